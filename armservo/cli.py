@@ -1,0 +1,86 @@
+"""Command line: ``armservo scenarios | robots | run SCENARIO [...]``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from armservo.errors import ArmservoError
+
+__all__ = ["main"]
+
+
+def _cmd_scenarios(_: argparse.Namespace) -> int:
+    from armservo.scenarios import REGISTRY
+
+    for name in sorted(REGISTRY):
+        sc = REGISTRY[name]
+        print(f"{name:24s} [{sc.kind}, {sc.default_duration:g} s] {sc.description}")
+    return 0
+
+
+def _cmd_robots(_: argparse.Namespace) -> int:
+    from armservo.robot import load_robot_config, shipped_robot_configs
+
+    for name, path in sorted(shipped_robot_configs().items()):
+        cfg = load_robot_config(path)
+        src = cfg.erd_name if cfg.source == "example-robot-data" else str(cfg.urdf)
+        print(f"{name:10s} {cfg.source}:{src}  camera on {cfg.camera_mount.parent_frame}  "
+              f"({path})")
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from armservo.runner import run_scenario
+
+    summary = run_scenario(args.scenario, robot=args.robot, duration=args.duration,
+                           out=args.out, headless=args.headless, progress=not args.quiet,
+                           replay=not args.no_replay, dt=args.dt, solver=args.solver,
+                           quaternion_sign=args.quaternion_sign, verbose=True)
+    if args.json:
+        print(json.dumps(summary))
+    if not args.headless:
+        try:
+            input("Viewer closed at exit; press Enter to quit. ")
+        except EOFError:
+            pass
+    return 0 if not summary["status"].startswith("stopped") else 3
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``armservo`` command."""
+    p = argparse.ArgumentParser(prog="armservo", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("scenarios", help="list the scenarios").set_defaults(func=_cmd_scenarios)
+    sub.add_parser("robots", help="list the shipped robot configs").set_defaults(
+        func=_cmd_robots)
+    r = sub.add_parser("run", help="run a scenario and write its folder")
+    r.add_argument("scenario")
+    r.add_argument("--robot", default=None, help="shipped robot name or a robot TOML file")
+    r.add_argument("--duration", type=float, default=None, help="seconds")
+    r.add_argument("--headless", action="store_true", help="open nothing, wait for no viewer")
+    r.add_argument("--out", default=None, help="output folder (default runs/SCENARIO)")
+    r.add_argument("--dt", type=float, default=1e-3, help="control period, s")
+    r.add_argument("--solver", default="daqp", help="QP solver of the resolver")
+    r.add_argument("--quaternion-sign", type=int, choices=(1, -1), default=1,
+                   help="Chapter 6 sign choice of the quaternion estimate")
+    r.add_argument("--no-replay", action="store_true", help="skip the replay HTML")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--json", action="store_true", help="print the summary as JSON")
+    r.set_defaults(func=_cmd_run)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``armservo`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ArmservoError as err:
+        print(f"armservo: error: {type(err).__name__}: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,86 @@
+"""Typed errors raised by armservo.
+
+Every bad input is turned into one of these, never into a silent NaN.
+"""
+
+from __future__ import annotations
+
+
+class ArmservoError(Exception):
+    """Base class of every error armservo raises on purpose."""
+
+
+# --- geometry and measurements -------------------------------------------------
+class GeometryError(ArmservoError, ValueError):
+    """A measurement or geometric quantity cannot be used."""
+
+
+class InvalidMeasurementError(GeometryError):
+    """NaN, inf or a wrongly shaped array where pixels or points were expected."""
+
+
+class InsufficientFeaturesError(GeometryError):
+    """Fewer feature points than the computation needs (a homography needs 4)."""
+
+
+class DegenerateFeaturesError(GeometryError):
+    """Duplicate or collinear feature points: the homography is not determined."""
+
+
+class PointsBehindCameraError(GeometryError):
+    """A feature point has a non-positive depth in the camera frame."""
+
+
+class FeaturesOutOfViewError(GeometryError):
+    """A feature point projects outside the image."""
+
+
+class DecompositionError(GeometryError):
+    """No physically valid solution of the homography decomposition."""
+
+
+# --- configuration ----------------------------------------------------------------
+class ConfigError(ArmservoError, ValueError):
+    """A configuration file or parameter is invalid."""
+
+
+class UnknownFrameError(ConfigError, KeyError):
+    """A frame named in a configuration does not exist in the robot model."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class UnknownRobotError(ConfigError, KeyError):
+    """No shipped robot config has this name, and it is not a TOML file."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+class UnknownScenarioError(ConfigError, KeyError):
+    """No scenario has this name."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+class CameraParameterError(ConfigError):
+    """Camera intrinsics are invalid (A not upper triangular with positive diagonal, ...)."""
+
+
+class GainConditionError(ConfigError):
+    """Controller gains violate a sufficient condition of the stability analysis."""
+
+
+# --- robot and resolver -------------------------------------------------------------
+class ResolverError(ArmservoError, RuntimeError):
+    """The QP velocity resolver failed."""
+
+
+class InfeasibleQPError(ResolverError):
+    """The velocity QP has no feasible solution (e.g. a joint already outside its limits)."""
+
+
+class JointLimitError(ArmservoError, ValueError):
+    """A configuration lies outside the joint position limits."""

@@ -1,0 +1,152 @@
+"""Run a scenario and write its folder: summary.json, signals.npz, plots, replay.html."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from armservo.errors import UnknownScenarioError
+from armservo.scenarios import REGISTRY, ScenarioOptions
+from armservo.sim.loop import RunResult, run_closed_loop
+from armservo.sim.plots import write_plots
+
+__all__ = ["run_scenario", "run_built", "summarize"]
+
+
+def _f(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def summarize(name: str, built, result: RunResult, wall_s: float) -> dict:
+    """The summary of a run (the keys documented in the README)."""
+    log = result.log
+    n = log.n
+    summary: dict = {"scenario": name, "robot": built.robot_name, "status": result.status,
+                     "duration_s": float(log["t"][-1]) if n else 0.0, "dt_s": result.dt,
+                     "ticks": n, "wall_time_s": wall_s}
+    if n:
+        nf = built.points_world.shape[0]  # feature points (vanishing points follow)
+        err = np.linalg.norm(log["p"][:, :nf] - log["p_d"][:, :nf], axis=2).max(axis=1)
+        summary["final_pixel_error_px"] = _f(err[-1])
+        summary["max_pixel_error_px"] = _f(err.max())
+        summary["final_rotation_error"] = _f(np.linalg.norm(log["q_tilde"][-1, 1:]))
+        summary["final_translation_error"] = _f(np.linalg.norm(log["e"][-1]))
+        summary["final_z_star_hat"] = _f(log["z_hat"][-1])
+    else:
+        for k in ("final_pixel_error_px", "max_pixel_error_px", "final_rotation_error",
+                  "final_translation_error"):
+            summary[k] = None
+    viol = log["joint_limit_violation"] if "joint_limit_violation" in log else np.zeros(1)
+    viol = viol[np.isfinite(viol)]
+    summary["max_joint_limit_violation_rad"] = float(np.max(viol)) if viol.size else 0.0
+    if "V" in log and n > 1:
+        V = log["V"]
+        dV = np.diff(V)
+        summary["lyapunov_V0"] = _f(V[0])
+        summary["lyapunov_final"] = _f(V[-1])
+        summary["lyapunov_max_increase"] = _f(max(0.0, float(dV.max())) / V[0]) if V[0] > 0 else 0.0
+    if built.initial_pixels:
+        summary["initial_pixels"] = built.initial_pixels
+    summary.update(built.extra_summary)
+    summary.update(result.extra)
+    if result.status == "finished" and summary.get("final_pixel_error_px") is not None \
+            and summary["final_pixel_error_px"] <= built.converge_px:
+        summary["status"] = "converged"
+    summary["converge_px"] = built.converge_px
+    return summary
+
+
+def run_scenario(name: str, robot: str | None = None, duration: float | None = None,
+                 out: str | Path | None = None, headless: bool = True, progress: bool = True,
+                 replay: bool = True, dt: float = 1e-3, solver: str = "daqp",
+                 quaternion_sign: int = 1, verbose: bool = False) -> dict:
+    """Build, run and record one scenario.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`armservo.scenarios.REGISTRY`.
+    robot : str, optional
+        Robot name or TOML path for arm scenarios (default ``ur5``).
+    duration : float, optional
+        Seconds; the scenario's default when None.
+    out : path, optional
+        Output folder (default ``runs/<name>``).
+    headless : bool
+        Open nothing and wait for no viewer.
+    progress : bool
+        Show a progress bar.
+    replay : bool
+        Export the replay HTML (needs a short-lived loopback Meshcat server).
+    dt : float
+        Control period, s.
+    solver : str
+        QP solver of the resolver.
+    quaternion_sign : int
+        Chapter 6 sign choice.
+    verbose : bool
+        Print where the results are.
+
+    Returns
+    -------
+    dict
+        The summary also written to ``summary.json``.
+    """
+    if name not in REGISTRY:
+        raise UnknownScenarioError(
+            f"unknown scenario {name!r}; known: {', '.join(sorted(REGISTRY))}")
+    scenario = REGISTRY[name]
+    options = ScenarioOptions(robot=robot, duration=duration, dt=dt, solver=solver,
+                              quaternion_sign=quaternion_sign)
+    built = scenario.build(options)
+    return run_built(name, built, options, out=out, headless=headless, progress=progress,
+                     replay=replay, verbose=verbose)
+
+
+def run_built(name: str, built, options: ScenarioOptions, out: str | Path | None = None,
+              headless: bool = True, progress: bool = True, replay: bool = True,
+              verbose: bool = False) -> dict:
+    """Run an already built scenario and write its folder (see :func:`run_scenario`)."""
+    out = Path(out) if out is not None else Path("runs") / name
+    out.mkdir(parents=True, exist_ok=True)
+    viewer = None
+    on_tick = None
+    if replay or not headless:
+        from armservo.viewer.session import ViewerSession
+
+        viewer = ViewerSession(built, live=not headless)
+        if not headless:
+            print(f"Meshcat viewer: {viewer.url}", flush=True)
+        on_tick = viewer.on_tick
+    t0 = time.perf_counter()
+    result = run_closed_loop(built.plant, built.camera, built.points_world, built.controller,
+                             built.duration, options.dt, truth=built.truth,
+                             truth_shapes=built.truth_shapes, on_tick=on_tick,
+                             progress=progress, label=name,
+                             directions_world=built.directions_world)
+    wall = time.perf_counter() - t0
+    summary = summarize(name, built, result, wall)
+    files = {"summary": "summary.json", "signals": "signals.npz"}
+    result.log.save(out / "signals.npz")
+    summary["plots"] = [p.name for p in write_plots(out, result.log)]
+    if viewer is not None:
+        try:
+            if replay:
+                viewer.export(out / "replay.html", result.log)
+                files["replay"] = "replay.html"
+        finally:
+            viewer.close()
+    summary["files"] = files
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if verbose:
+        print(f"{name}: {summary['status']}; final pixel error "
+              f"{summary['final_pixel_error_px']} px")
+        print(f"results: {out.resolve()}")
+        if "replay" in files:
+            print(f"replay:  {(out / 'replay.html').resolve()}")
+    return summary

@@ -1,0 +1,66 @@
+"""Scene objects of the simulations: planar feature patches and rigid poses.
+
+A pose ``(R, x)`` maps coordinates of a patch frame into a camera frame,
+``m_bar = R O + x`` (2-2); helpers turn poses into pinocchio ``SE3`` and back.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from armservo.errors import DegenerateFeaturesError, InvalidMeasurementError
+
+__all__ = ["PlanarPatch", "square_patch", "pose_inverse", "points_in_frame"]
+
+
+@dataclass(frozen=True)
+class PlanarPatch:
+    """Coplanar feature points ``O_i`` in the patch frame (z = 0 plane).
+
+    Attributes
+    ----------
+    points : numpy.ndarray, shape (N, 3)
+    name : str
+    """
+
+    points: np.ndarray
+    name: str = "target"
+
+    def __post_init__(self) -> None:
+        pts = np.asarray(self.points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
+            raise InvalidMeasurementError(f"patch points must be finite (N, 3), got {pts.shape}")
+        if pts.shape[0] < 4:
+            raise DegenerateFeaturesError(f"a patch needs at least 4 points, got {pts.shape[0]}")
+        if np.abs(pts[:, 2]).max() > 1e-12:
+            raise InvalidMeasurementError("patch points must lie in the z = 0 plane of the patch")
+        object.__setattr__(self, "points", pts)
+
+    @property
+    def n(self) -> int:
+        """Number of feature points."""
+        return self.points.shape[0]
+
+
+def square_patch(half_side: float, name: str = "target") -> PlanarPatch:
+    """The square of (3-47): O1 = (s, s), O2 = (s, -s), O3 = (-s, s), O4 = (-s, -s)."""
+    s = float(half_side)
+    return PlanarPatch(np.array([[s, s, 0.0], [s, -s, 0.0], [-s, s, 0.0], [-s, -s, 0.0]]), name)
+
+
+def pose_inverse(T: pin.SE3) -> pin.SE3:
+    """Inverse of a rigid transform."""
+    return T.inverse()
+
+
+def points_in_frame(T_frame_world: pin.SE3, points_world: np.ndarray,
+                    out: np.ndarray | None = None) -> np.ndarray:
+    """Coordinates in a frame of points given in the world: ``R p + x`` row-wise."""
+    R = T_frame_world.rotation
+    x = T_frame_world.translation
+    res = np.matmul(points_world, R.T, out=out)
+    res += x
+    return res
