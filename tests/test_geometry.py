@@ -192,3 +192,15 @@ def test_reconstruction_exact_on_random_scenes(seed):
     )
     assert np.abs(r.R - R).max() < 1e-8
     assert np.abs(r.alpha - m_star[:, 2] / m[:, 2]).max() < 1e-8
+
+
+def test_nan_anywhere_in_the_points_is_an_error():
+    cam = PinholeCamera(A_SKEW, (640, 480))
+    for k in range(3):
+        pts = np.array([[0.0, 0.0, 1.0], [0.01, 0.0, 1.0], [0.0, 0.01, 1.0]])
+        pts[k, 0] = np.nan
+        with pytest.raises(InvalidMeasurementError):
+            cam.project(pts)
+        pts[k, 0], pts[k, 2] = 0.0, np.nan
+        with pytest.raises(InvalidMeasurementError):
+            cam.project(pts)

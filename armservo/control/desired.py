@@ -110,6 +110,10 @@ class DesiredImageTrajectory:
             self._const = None
         self._y = np.empty(self._ncomp)
         self._yd = np.empty(self._ncomp)
+        steps = np.diff(times)
+        # uniform frame rate: the spline piece is found by arithmetic, not a search
+        self._h = float(steps.mean()) if K > 1 and np.ptp(steps) < 1e-9 * steps.mean() else 0.0
+        self._t0, self._t_end = float(times[0]), float(times[-1])
 
     @property
     def duration(self) -> float:
@@ -122,10 +126,12 @@ class DesiredImageTrajectory:
             self._yd[:] = 0.0
             return self._y, self._yd
         ts = self.times
-        if t <= ts[0]:
+        if t <= self._t0:
             k = 0
-        elif t >= ts[-1]:
+        elif t >= self._t_end:
             k = ts.size - 2
+        elif self._h > 0.0:
+            k = min(int((t - self._t0) / self._h), ts.size - 2)
         else:
             k = int(np.searchsorted(ts, t, side="right")) - 1
         s = t - ts[k]
@@ -154,19 +160,21 @@ class DesiredImageTrajectory:
         y, yd = self._eval(t)
         n, i = self.n_points, self.feature
         p_d = np.column_stack((y[:n], y[n:2 * n]))
-        p_ed = np.array((y[i], y[n + i], y[2 * n]))
-        p_ed_dot = np.array((yd[i], yd[n + i], yd[2 * n]))
+        yl, ydl = y.tolist(), yd.tolist()
+        p_ed = np.array((yl[i], yl[n + i], yl[2 * n]))
+        p_ed_dot = np.array((ydl[i], ydl[n + i], ydl[2 * n]))
         # normalize the fitted quaternion and project its rate on the tangent space
-        qr, qdr = y[2 * n + 1:], yd[2 * n + 1:]
-        norm = math.sqrt(float(qr @ qr))
-        q_d = qr / norm
-        q_dot = (qdr - q_d * float(q_d @ qdr)) / norm
-        q0, q1, q2, q3 = q_d.tolist()
-        d0, d1, d2, d3 = q_dot.tolist()
+        q0, q1, q2, q3 = yl[2 * n + 1:]
+        r0, r1, r2, r3 = ydl[2 * n + 1:]
+        inv = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+        q0, q1, q2, q3 = q0 * inv, q1 * inv, q2 * inv, q3 * inv
+        c = q0 * r0 + q1 * r1 + q2 * r2 + q3 * r3
+        d0, d1, d2, d3 = (r0 - q0 * c) * inv, (r1 - q1 * c) * inv, (r2 - q2 * c) * inv, \
+            (r3 - q3 * c) * inv
         # (3-14): w_cd = 2 (q0d qvd_dot - qvd q0d_dot) - 2 qvd^x qvd_dot
         w_cd = np.array((
             2.0 * (q0 * d1 - q1 * d0) - 2.0 * (q2 * d3 - q3 * d2),
             2.0 * (q0 * d2 - q2 * d0) - 2.0 * (q3 * d1 - q1 * d3),
             2.0 * (q0 * d3 - q3 * d0) - 2.0 * (q1 * d2 - q2 * d1),
         ))
-        return DesiredSample(p_d, p_ed, p_ed_dot, q_d, w_cd)
+        return DesiredSample(p_d, p_ed, p_ed_dot, np.array((q0, q1, q2, q3)), w_cd)

@@ -14,11 +14,7 @@ import numpy as np
 
 from armservo.control.desired import DesiredImageTrajectory
 from armservo.geometry.homography import EuclideanReconstructor
-from armservo.geometry.rotations import (
-    error_quaternion,
-    quaternion_from_rotation,
-    rotation_from_quaternion,
-)
+from armservo.geometry.rotations import error_quaternion, quaternion_from_rotation
 
 __all__ = ["TrackingGains", "ServoOutput", "CameraInHandTracker", "interaction_Lv"]
 
@@ -114,6 +110,10 @@ class CameraInHandTracker:
         self.z_hat0 = float(z_star_hat0)
         self._q = np.empty(4)
         self._qt = np.empty(4)
+        self._kw = gains.K_w.tolist()
+        self._kv = gains.K_v.tolist()
+        self._a11, self._a12, self._a22 = (float(self.A[0, 0]), float(self.A[0, 1]),
+                                           float(self.A[1, 1]))
 
     def reset(self) -> None:
         """Restore the initial depth estimate and forget the decomposition history."""
@@ -143,18 +143,40 @@ class CameraInHandTracker:
         qt = error_quaternion(q, d.q_d, out=self._qt)  # (3-5)
         if qt[0] < 0.0:  # same rotation; the minimal error has q~0 >= 0
             np.negative(qt, out=qt)
-        R_tilde = rotation_from_quaternion(qt)  # (3-4): R~ = R Rd^T
-        w_c = -g.K_w * qt[1:] + R_tilde @ d.w_cd  # (3-19)
+        t0, t1, t2, t3 = qt.tolist()
+        kw0, kw1, kw2 = self._kw
+        # (3-4): R~ = R Rd^T; R~ w_cd by (2-15) without forming the matrix
+        w0, w1, w2 = d.w_cd.tolist()
+        a = t0 * t0 - (t1 * t1 + t2 * t2 + t3 * t3)
+        dot = t1 * w0 + t2 * w1 + t3 * w2
+        c0, c1, c2 = t2 * w2 - t3 * w1, t3 * w0 - t1 * w2, t1 * w1 - t2 * w0  # qv x w
+        rw0 = a * w0 + 2.0 * t1 * dot - 2.0 * t0 * c0
+        rw1 = a * w1 + 2.0 * t2 * dot - 2.0 * t0 * c1
+        rw2 = a * w2 + 2.0 * t3 * dot - 2.0 * t0 * c2
+        wx, wy, wz = -kw0 * t1 + rw0, -kw1 * t2 + rw1, -kw2 * t3 + rw2  # (3-19)
         i = self.i
         alpha_i = float(rec.alpha[i])
-        m_i = rec.m[i]
-        p_e = np.array((p[i, 0], p[i, 1], -math.log(alpha_i)))  # (3-7)
-        e = p_e - d.p_ed  # (3-6)
-        Lv = interaction_Lv(self.A, m_i)
-        mx, my = float(m_i[0]), float(m_i[1])
-        wx, wy, wz = w_c.tolist()
-        m_cross_w = np.array((my * wz - wy, wx - mx * wz, mx * wy - my * wx))  # m_i^x w_c
-        W = Lv @ m_cross_w - d.p_ed_dot
-        v_c = np.linalg.solve(Lv, g.K_v * e + self.z_hat * W) / alpha_i  # (3-21)
-        self.z_hat += g.gamma * float(e @ W) * dt  # (3-22)
-        return ServoOutput(np.concatenate((v_c, w_c)), e, qt.copy(), self.z_hat, d.p_d)
+        u, v = p[i].tolist()
+        ued, ved, led = d.p_ed.tolist()
+        e0, e1, e2 = u - ued, v - ved, -math.log(alpha_i) - led  # (3-6), (3-7)
+        mx, my = rec.m[i, 0].item(), rec.m[i, 1].item()
+        # (3-18): L_v = [[a11, a12, -a11 x - a12 y], [0, a22, -a22 y], [0, 0, 1]]
+        a11, a12, a22 = self._a11, self._a12, self._a22
+        l02, l12 = -a11 * mx - a12 * my, -a22 * my
+        # m_i^x w_c, with m_i = (x, y, 1)
+        n0, n1, n2 = my * wz - wy, wx - mx * wz, mx * wy - my * wx
+        pd0, pd1, pd2 = d.p_ed_dot.tolist()
+        W0 = a11 * n0 + a12 * n1 + l02 * n2 - pd0  # L_v m^x w_c - p_ed_dot
+        W1 = a22 * n1 + l12 * n2 - pd1
+        W2 = n2 - pd2
+        kv0, kv1, kv2 = self._kv
+        zh = self.z_hat
+        b0, b1, b2 = kv0 * e0 + zh * W0, kv1 * e1 + zh * W1, kv2 * e2 + zh * W2
+        # (3-21): v_c = L_v^-1 b / alpha_i, by back substitution (L_v is upper triangular)
+        x2 = b2
+        x1 = (b1 - l12 * x2) / a22
+        x0 = (b0 - a12 * x1 - l02 * x2) / a11
+        ia = 1.0 / alpha_i
+        self.z_hat = zh + g.gamma * (e0 * W0 + e1 * W1 + e2 * W2) * dt  # (3-22)
+        twist = np.array((x0 * ia, x1 * ia, x2 * ia, wx, wy, wz))
+        return ServoOutput(twist, np.array((e0, e1, e2)), qt.copy(), self.z_hat, d.p_d)

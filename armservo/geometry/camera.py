@@ -113,7 +113,8 @@ class PinholeCamera:
         PointsBehindCameraError, FeaturesOutOfViewError, InvalidMeasurementError
         """
         z = points[:, 2]
-        if not np.all(z > self.min_depth):
+        zl = z.tolist()
+        if not (min(zl) > self.min_depth and math.isfinite(sum(zl))):
             if not np.all(np.isfinite(points)):
                 raise InvalidMeasurementError("points contain NaN or inf")
             bad = np.flatnonzero(~(z > self.min_depth))
@@ -121,11 +122,11 @@ class PinholeCamera:
                 f"feature point(s) {(bad + 1).tolist()} behind the camera (z = {z[bad].tolist()} m)"
             )
         uv = np.empty((points.shape[0], 2)) if out is None else out
-        x = points[:, 0] / z  # (2-3)
-        y = points[:, 1] / z
-        np.multiply(x, self._a11, out=uv[:, 0])  # (2-6) p = A m
+        np.divide(points[:, :2], z[:, None], out=uv)  # (2-3)
+        y = uv[:, 1].copy()
+        uv[:, 0] *= self._a11  # (2-6) p = A m
         uv[:, 0] += self._a12 * y + self._u0
-        np.multiply(y, self._a22, out=uv[:, 1])
+        uv[:, 1] *= self._a22
         uv[:, 1] += self._v0
         if check_bounds:
             self.check_in_image(uv)
@@ -139,8 +140,10 @@ class PinholeCamera:
     def check_in_image(self, uv: np.ndarray) -> None:
         """Raise :class:`FeaturesOutOfViewError` if a pixel lies outside the image."""
         w, h = self.resolution
-        u, v = uv[:, 0], uv[:, 1]
-        if not (u.min() >= 0.0 and v.min() >= 0.0 and u.max() <= w and v.max() <= h):
+        u, v = uv[:, 0].tolist(), uv[:, 1].tolist()
+        # min/max of a list skip NaN depending on its position: the sum catches it
+        if not (min(u) >= 0.0 and min(v) >= 0.0 and max(u) <= w and max(v) <= h
+                and math.isfinite(sum(u) + sum(v))):
             if not np.all(np.isfinite(uv)):
                 raise InvalidMeasurementError("pixels contain NaN or inf")
             bad = np.flatnonzero(~self.in_image(uv))

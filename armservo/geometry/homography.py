@@ -212,39 +212,49 @@ class HomographySolution:
     visible: bool
 
 
-def _decompose(H: np.ndarray, m_ref: list) -> list[tuple]:
-    """Candidates ``(R, t, n, visible)`` as nested lists; ``[]`` for a pure rotation."""
-    _, w, V = cv2.eigen(H.T @ H)  # descending: s1^2 >= s2^2 = 1 >= s3^2
-    s1, s3 = max(float(w[0, 0]), 1.0), min(float(w[2, 0]), 1.0)
+def _decompose(H: np.ndarray, m_ref: list, eig: tuple | None = None) -> list[tuple]:
+    """Candidates ``(R, t, n, visible)`` as nested lists; ``[]`` for a pure rotation.
+
+    ``eig = (w, V)`` may give the eigen-decomposition of ``H^T H`` (descending, rows)."""
+    if eig is None:
+        _, w, V = cv2.eigen(H.T @ H)  # descending: s1^2 >= s2^2 = 1 >= s3^2
+        w, V = w.ravel().tolist(), V.tolist()
+    else:
+        w, V = eig
+    s1, s3 = max(w[0], 1.0), min(w[2], 1.0)
     if s1 - s3 < 1e-12:
         return []
     h = H.tolist()
-    v1, v2, v3 = V.tolist()
+    v1, v2, v3 = V
     a, b, c = math.sqrt(1.0 - s3), math.sqrt(s1 - 1.0), math.sqrt(s1 - s3)
-    Hv2 = _matvec(h, v2)
+    (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = h
+    p0, p1, p2 = v2
+    # H v2
+    g0 = h00 * p0 + h01 * p1 + h02 * p2
+    g1 = h10 * p0 + h11 * p1 + h12 * p2
+    g2 = h20 * p0 + h21 * p1 + h22 * p2
     out = []
     for sb in (b, -b):
-        u = [(a * v1[i] + sb * v3[i]) / c for i in range(3)]
-        Hu = _matvec(h, u)
-        n = _cross(v2, u)
-        w3 = _cross(Hv2, Hu)
+        u0, u1, u2 = (a * v1[0] + sb * v3[0]) / c, (a * v1[1] + sb * v3[1]) / c, \
+            (a * v1[2] + sb * v3[2]) / c
+        k0 = h00 * u0 + h01 * u1 + h02 * u2  # H u
+        k1 = h10 * u0 + h11 * u1 + h12 * u2
+        k2 = h20 * u0 + h21 * u1 + h22 * u2
+        n0, n1, n2 = p1 * u2 - p2 * u1, p2 * u0 - p0 * u2, p0 * u1 - p1 * u0  # v2 x u
+        w0, w1, w2 = g1 * k2 - g2 * k1, g2 * k0 - g0 * k2, g0 * k1 - g1 * k0  # Hv2 x Hu
         # R = W U^T with U = [v2, u, v2 x u], W = [H v2, H u, H v2 x H u]
-        R = [[Hv2[i] * v2[j] + Hu[i] * u[j] + w3[i] * n[j] for j in range(3)] for i in range(3)]
-        t = [sum((h[i][j] - R[i][j]) * n[j] for j in range(3)) for i in range(3)]
-        side = [m[0] * n[0] + m[1] * n[1] + m[2] * n[2] for m in m_ref]
+        R = [[g * p0 + k * u0 + w * n0, g * p1 + k * u1 + w * n1, g * p2 + k * u2 + w * n2]
+             for g, k, w in ((g0, k0, w0), (g1, k1, w1), (g2, k2, w2))]
+        r0, r1, r2 = R
+        # t = (H - R) n
+        t = [(h00 - r0[0]) * n0 + (h01 - r0[1]) * n1 + (h02 - r0[2]) * n2,
+             (h10 - r1[0]) * n0 + (h11 - r1[1]) * n1 + (h12 - r1[2]) * n2,
+             (h20 - r2[0]) * n0 + (h21 - r2[1]) * n1 + (h22 - r2[2]) * n2]
+        side = [m0 * n0 + m1 * n1 + m2 * n2 for m0, m1, m2 in m_ref]
+        n = [n0, n1, n2]
         out.append((R, t, n, min(side) > 0.0))
-        out.append((R, [-x for x in t], [-x for x in n], max(side) < 0.0))
+        out.append((R, [-t[0], -t[1], -t[2]], [-n0, -n1, -n2], max(side) < 0.0))
     return out
-
-
-def _matvec(h: list, v: list) -> list:
-    return [h[0][0] * v[0] + h[0][1] * v[1] + h[0][2] * v[2],
-            h[1][0] * v[0] + h[1][1] * v[1] + h[1][2] * v[2],
-            h[2][0] * v[0] + h[2][1] * v[1] + h[2][2] * v[2]]
-
-
-def _cross(a: list, b: list) -> list:
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 
 
 def decompose_homography(H: np.ndarray, m_ref: np.ndarray,
@@ -428,14 +438,32 @@ class EuclideanReconstructor:
 
     def homography(self, m: np.ndarray) -> np.ndarray:
         """Normalized Euclidean homography ``H`` with ``m_i ~ H m_i*``, (2-4)."""
+        return self._homography(m)[0]
+
+    def _homography(self, m: np.ndarray) -> tuple[np.ndarray, tuple]:
         if self._C_ref is not None:
             H = _basis4(m) @ self._C_ref  # exact for four points
         else:
             G = projective_homography(self.p_ref, self.p_ref_like(m), check=False)
             H = self.A_inv @ G @ self.A
-        return euclidean_homography(H, _I3, _I3, self.m_ref)
+        # scale: the middle singular value of R + t n^T is 1; sign: positive depths
+        _, w, V = cv2.eigen(H.T @ H)
+        w = w.ravel().tolist()
+        if not (w[1] > 1e-300 and math.isfinite(w[0])):
+            raise DecompositionError("singular homography")
+        s2 = w[1]
+        h20, h21, h22 = H[2].tolist()
+        z = [h20 * a + h21 * b + h22 * c for a, b, c in self._m_ref_list]
+        scale = 1.0 / math.sqrt(s2)
+        if max(z) < 0.0:
+            scale = -scale
+        elif not min(z) > 0.0:
+            raise DecompositionError("the homography maps some reference points behind the camera")
+        H *= scale
+        return H, ([x / s2 for x in w], V.tolist())
 
     def p_ref_like(self, m: np.ndarray) -> np.ndarray:
+        """Pixels of normalized coordinates ``m`` (the inverse of the normalization)."""
         return m[:, :2] @ self.A[:2, :2].T + self.A[:2, 2]
 
     def reconstruct(self, p: np.ndarray, check: bool = True) -> Reconstruction:
@@ -453,15 +481,18 @@ class EuclideanReconstructor:
                     f"expected {self.p_ref.shape[0]} feature points, got {p.shape[0]}"
                 )
         m = _normalized(self.A_inv, p)
-        H = self.homography(m)
-        sol = self._select(H)
-        alpha = depth_ratios(H, self.m_ref, m)
-        if not np.all(alpha > 0.0):
+        H, eig = self._homography(m)
+        sol = self._select(H, eig)
+        # (2-4): alpha_i = z_i*/z_i along each ray (least squares), m_i = alpha_i H m_i*
+        Hm = self.m_ref @ H.T
+        alpha = (m * Hm).sum(axis=1) / (Hm * Hm).sum(axis=1)
+        if not min(alpha.tolist()) > 0.0:
             raise DecompositionError("non-positive depth ratio")
         return Reconstruction(sol[0], sol[1], sol[2], alpha, H, m)
 
-    def _select(self, H: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        cands = [c for c in _decompose(H, self._m_ref_list) if c[3]]
+    def _select(self, H: np.ndarray, eig: tuple | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        cands = [c for c in _decompose(H, self._m_ref_list, eig) if c[3]]
         if not cands and np.linalg.norm(H - project_to_so3(H)) < 1e-9:
             # pure rotation: x_f = 0, the normal is unobservable
             n = self.normal if self.normal is not None else np.full(3, np.nan)

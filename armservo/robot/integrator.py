@@ -45,7 +45,9 @@ def integrate(
     """
     q_next = pinocchio.integrate(robot.model, q, qd * dt)
     idx = robot.bounded_q_idx
-    if idx.size:
+    if idx.size == robot.nq:  # every joint bounded: one clamp, no fancy indexing
+        np.clip(q_next, robot.q_min, robot.q_max, out=q_next)
+    elif idx.size:
         q_next[idx] = np.clip(q_next[idx], robot.q_min[idx], robot.q_max[idx])
     if out is None:
         return q_next

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -152,6 +153,8 @@ class Robot:
         self.bounded_v_idx = np.array(v_idx, dtype=np.intp)
         self._bq_min = self.q_min[self.bounded_q_idx]
         self._bq_max = self.q_max[self.bounded_q_idx]
+        self._bq_min_list = self._bq_min.tolist()
+        self._bq_max_list = self._bq_max.tolist()
         # joint name of each velocity index, for messages
         self.v_names: list[str] = [""] * self.nv
         for j in range(1, model.njoints):
@@ -355,8 +358,12 @@ class Robot:
             raise ValueError(f"q must have shape ({self.nq},), got {q.shape}")
         if self.bounded_q_idx.size == 0:
             return 0.0
-        qb = q[self.bounded_q_idx]
-        return float(max(0.0, np.max(self._bq_min - qb), np.max(qb - self._bq_max)))
+        worst = 0.0
+        for x, lo, hi in zip(q[self.bounded_q_idx].tolist(), self._bq_min_list,
+                             self._bq_max_list, strict=True):
+            if not lo - worst <= x <= hi + worst:  # also true for NaN
+                worst = max(lo - x, x - hi) if x == x else math.inf
+        return float(worst)
 
     def __repr__(self) -> str:
         return (

@@ -13,6 +13,7 @@ import pinocchio as pin
 
 from armservo.errors import JointLimitError
 from armservo.robot import ResolverResult, Robot, VelocityResolver, integrate
+from armservo.robot.resolver import ACTIVE_TOLERANCE
 
 __all__ = ["ArmPlant"]
 
@@ -79,14 +80,19 @@ class ArmPlant:
 
     def apply(self, twist: np.ndarray, dt: float) -> dict[str, np.ndarray | float]:
         """Resolve ``twist`` (body twist of the controlled frame), integrate one step."""
+        extra = {}
+        if self.patch_frame_id is not None:  # the patch pose at the sensed q, for the replay
+            extra["patch_pose"] = pin.SE3ToXYZQUAT(self.robot.data.oMf[self.patch_frame_id])
         res = self.resolver.solve(self.q, twist, forward=not self._fk_done, out=self._res)
         self._fk_done = False
         self.qd[:] = res.qd
         integrate(self.robot, self.q, res.qd, dt, out=self.q)
+        qd, lb, ub = res.qd.tolist(), res.lb.tolist(), res.ub.tolist()
+        active = sum(1 for x, lo, hi in zip(qd, lb, ub, strict=True)
+                     if x <= lo + ACTIVE_TOLERANCE or x >= hi - ACTIVE_TOLERANCE)
         return {"q": self.q, "qd": res.qd, "achieved_twist": res.achieved_twist,
                 "joint_limit_violation": self.robot.limit_violation(self.q),
-                "active_bounds": float(np.count_nonzero(res.active_lower)
-                                       + np.count_nonzero(res.active_upper))}
+                "active_bounds": float(active), **extra}
 
     def stop(self) -> None:
         """Zero the joint velocity: the arm stands still."""
@@ -95,5 +101,8 @@ class ArmPlant:
     def log_shapes(self) -> dict[str, tuple[int, ...]]:
         """Joint signals logged every tick."""
         nq, nv = self.robot.nq, self.robot.nv
-        return {"q": (nq,), "qd": (nv,), "achieved_twist": (6,), "joint_limit_violation": (),
-                "active_bounds": ()}
+        shapes = {"q": (nq,), "qd": (nv,), "achieved_twist": (6,), "joint_limit_violation": (),
+                  "active_bounds": ()}
+        if self.patch_frame_id is not None:
+            shapes["patch_pose"] = (7,)
+        return shapes

@@ -42,34 +42,64 @@ class ViewerSession:
         self.url = self.scene.url
         cam = built.camera
         pts = built.points_world
-        T_target = built.scene.get("target_pose", pin.SE3.Identity())
-        ref = built.scene.get("reference_camera_pose")
-        dist = float(np.linalg.norm(ref.translation - pts.mean(axis=0))) if ref else 1.0
+        sc = built.scene
+        self.moving_target = bool(sc.get("moving_target", False))
+        T_target = sc.get("target_pose", pin.SE3.Identity())
+        ref = sc.get("reference_camera_pose")
+        if self.moving_target:  # eye-to-hand: points_world are the patch's s_i
+            cam_T = sc.get("fixed_camera_pose", pin.SE3.Identity())
+            world_pts = np.array([T_target.act(x) for x in pts])
+            dist = float(np.linalg.norm(cam_T.translation - world_pts.mean(axis=0)))
+        else:
+            world_pts = pts
+            dist = float(np.linalg.norm(ref.translation - pts.mean(axis=0))) if ref else 1.0
         depth = min(0.15, 0.25 * dist) if robot is not None else 0.12 * dist
-        size = max(0.005, 0.04 * np.ptp(pts, axis=0).max())
-        self.scene.add_target("target", pts, pose=T_target, point_radius=size)
+        size = max(0.005, 0.04 * np.ptp(world_pts, axis=0).max())
+        self.scene.add_target("target", world_pts, pose=T_target, point_radius=size)
         self.scene.add_camera("camera", cam.A, cam.resolution, _CAMERA_COLOR, depth=depth)
-        self.scene.add_frame_marker("desired", _DESIRED_COLOR, size=depth, A=cam.A,
-                                    resolution=cam.resolution)
-        if ref is not None:
-            self.scene.add_frame_marker("reference", _REFERENCE_COLOR, size=depth, A=cam.A,
-                                        resolution=cam.resolution, pose=ref)
-        dposes = built.scene.get("desired_camera_poses")
-        self._dtimes = np.asarray(built.scene.get("desired_times", [0.0]))
-        self._dposes = [_pose_from_vec(v) for v in dposes] if dposes is not None else []
+        if sc.get("camera_model") == "catadioptric":
+            self.scene.add_sphere_camera("viewing_sphere", radius=0.5 * depth)
+        self._dtimes = np.asarray(sc.get("desired_times", [0.0]))
+        if self.moving_target:
+            self.scene.update(None, {"camera": cam_T})
+            ghost = sc.get("desired_target_poses")
+            self._dposes = [_pose_from_vec(v) for v in ghost] if ghost is not None else []
+            T0 = self._dposes[0] if self._dposes else T_target
+            self.scene.add_target("desired", np.array([T0.act(x) for x in pts]), pose=T0,
+                                  color=_DESIRED_COLOR, opacity=0.2, point_radius=0.6 * size)
+            if "reference_target_pose" in sc:
+                Tr = sc["reference_target_pose"]
+                self.scene.add_target("reference", np.array([Tr.act(x) for x in pts]), pose=Tr,
+                                      color=_REFERENCE_COLOR, opacity=0.15,
+                                      point_radius=0.5 * size)
+            centre = world_pts.mean(axis=0)
+        else:
+            self.scene.add_frame_marker("desired", _DESIRED_COLOR, size=depth, A=cam.A,
+                                        resolution=cam.resolution)
+            if ref is not None:
+                self.scene.add_frame_marker("reference", _REFERENCE_COLOR, size=depth, A=cam.A,
+                                            resolution=cam.resolution, pose=ref)
+            dposes = sc.get("desired_camera_poses")
+            self._dposes = [_pose_from_vec(v) for v in dposes] if dposes is not None else []
+            centre = np.mean([T.translation for T in [*self._dposes, ref] if T is not None],
+                             axis=0)
         if len(self._dposes) > 1:
             self.scene.set_path("desired", np.array([T.translation for T in self._dposes]),
                                 color=_DESIRED_COLOR)
         if robot is None:
-            c = np.mean([T.translation for T in [*self._dposes, ref] if T is not None], axis=0)
-            self.scene.set_view(c * 1.8 + np.array([0.0, 0.0, 1.0]))
+            self.scene.set_view(centre * 1.8 + np.array([0.0, 0.0, 1.0]))
         self._next_t = 0.0
         self._period = 1.0 / self.scene.replay_rate_hz
 
     def _poses(self, t: float, plant) -> dict[str, pin.SE3]:
+        k = int(np.clip(np.searchsorted(self._dtimes, t), 0, max(len(self._dposes) - 1, 0)))
+        if self.moving_target:
+            poses = {"target": plant.patch_pose()}
+            if self._dposes:
+                poses["desired"] = self._dposes[k]
+            return poses
         poses = {"camera": plant.camera_pose()}
         if self._dposes:
-            k = int(np.clip(np.searchsorted(self._dtimes, t), 0, len(self._dposes) - 1))
             poses["desired"] = self._dposes[k]
         return poses
 
@@ -89,7 +119,10 @@ class ViewerSession:
 
     def export(self, path: Path, log) -> Path:
         """Write the self-contained replay HTML with the camera's path."""
-        xyz = log["camera_pose"][:, :3]
+        if self.moving_target:
+            xyz = log["patch_pose"][:-1, :3]
+        else:
+            xyz = log["camera_pose"][:, :3]
         paths = {"camera": xyz[:: max(1, len(xyz) // 2000)]} if len(xyz) > 1 else {}
         return self.scene.export_replay(path, paths)
 
