@@ -50,6 +50,12 @@ def summarize(name: str, built, result: RunResult, wall_s: float) -> dict:
         summary["lyapunov_V0"] = _f(V[0])
         summary["lyapunov_final"] = _f(V[-1])
         summary["lyapunov_max_increase"] = _f(max(0.0, float(dV.max())) / V[0]) if V[0] > 0 else 0.0
+        if "active_bounds" in log:  # on an arm: did a joint bound make V increase?
+            inc = dV > 1e-9 * V[0]
+            act = np.nan_to_num(log["active_bounds"][:-1]) > 0
+            summary["lyapunov_increase_ticks"] = int(inc.sum())
+            summary["lyapunov_increase_with_active_bound_ticks"] = int((inc & act).sum())
+            summary["joint_limit_made_lyapunov_increase"] = bool((inc & act).any())
     if built.initial_pixels:
         summary["initial_pixels"] = built.initial_pixels
     summary.update(built.extra_summary)

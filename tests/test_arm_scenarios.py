@@ -45,7 +45,8 @@ def test_features_leaving_the_image_stop_the_arm_and_keep_the_record(tmp_path):
 
 def _third_robot_toml(tmp_path: Path) -> Path:
     """A UR3 loaded from its URDF, described by a config file only."""
-    urdf = example_robot_data_share() / "example-robot-data/robots/ur_description/urdf/ur3_robot.urdf"
+    share = example_robot_data_share()
+    urdf = share / "example-robot-data/robots/ur_description/urdf/ur3_robot.urdf"
     text = UR5_TOML.read_text()
     text = text.replace('name = "ur5"', 'name = "my-ur3"', 1)
     text = text.replace('source = "example-robot-data"', 'source = "urdf"')
@@ -63,3 +64,21 @@ def test_a_robot_that_is_not_shipped_works_from_a_config_file_alone(tmp_path):
     assert summary["status"] == "converged"
     assert summary["final_pixel_error_px"] < 0.1
     assert summary["max_joint_limit_violation_rad"] == 0.0
+
+
+def test_saturated_joints_are_flagged_when_they_make_V_increase(tmp_path):
+    # the same UR5 with 2 % of its velocity limits: the QP cannot realise the twist
+    text = UR5_TOML.read_text().replace('name = "ur5"', 'name = "ur5-slow"', 1)
+    text = text.replace("velocity_limit_scale = 1.0", "velocity_limit_scale = 0.02")
+    toml = tmp_path / "ur5_slow.toml"
+    toml.write_text(text)
+    s = run_scenario("arm-regulation", robot=str(toml), duration=3.0, out=tmp_path / "run",
+                     replay=False, progress=False)
+    assert s["max_joint_limit_violation_rad"] == 0.0
+    assert s["joint_limit_made_lyapunov_increase"] is True
+    assert s["lyapunov_increase_with_active_bound_ticks"] == s["lyapunov_increase_ticks"] > 100
+    log = np.load(tmp_path / "run" / "signals.npz")
+    v_max = 0.02 * np.array([3.15, 3.15, 3.15, 3.2, 3.2, 3.2])  # the UR5's URDF limits
+    qd = np.abs(log["qd"][:-1])
+    assert np.all(qd <= v_max + 1e-12)
+    assert np.isclose(qd.max(axis=0), v_max).sum() >= 3  # several joints saturated

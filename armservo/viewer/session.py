@@ -57,7 +57,8 @@ class ViewerSession:
         size = max(0.005, 0.04 * np.ptp(world_pts, axis=0).max())
         self.scene.add_target("target", world_pts, pose=T_target, point_radius=size)
         self.scene.add_camera("camera", cam.A, cam.resolution, _CAMERA_COLOR, depth=depth)
-        if sc.get("camera_model") == "catadioptric":
+        self.sphere = sc.get("camera_model") == "catadioptric"
+        if self.sphere:  # the unit viewing sphere of the mirror model, at the camera
             self.scene.add_sphere_camera("viewing_sphere", radius=0.5 * depth)
         self._dtimes = np.asarray(sc.get("desired_times", [0.0]))
         if self.moving_target:
@@ -99,6 +100,8 @@ class ViewerSession:
                 poses["desired"] = self._dposes[k]
             return poses
         poses = {"camera": plant.camera_pose()}
+        if self.sphere:
+            poses["viewing_sphere"] = poses["camera"]
         if self._dposes:
             poses["desired"] = self._dposes[k]
         return poses
