@@ -63,6 +63,11 @@ class ViewerSession:
         self._dtimes = np.asarray(sc.get("desired_times", [0.0]))
         if self.moving_target:
             self.scene.update(None, {"camera": cam_T})
+            if ref is not None:  # a second camera (Chapter 4's fixed reference camera I_R)
+                ref_cam = sc.get("reference_camera", cam)
+                self.scene.add_camera("reference_camera", ref_cam.A, ref_cam.resolution,
+                                      _REFERENCE_COLOR, depth=depth)
+                self.scene.update(None, {"reference_camera": ref})
             ghost = sc.get("desired_target_poses")
             self._dposes = [_pose_from_vec(v) for v in ghost] if ghost is not None else []
             T0 = self._dposes[0] if self._dposes else T_target
@@ -94,8 +99,8 @@ class ViewerSession:
 
     def _poses(self, t: float, plant) -> dict[str, pin.SE3]:
         k = int(np.clip(np.searchsorted(self._dtimes, t), 0, max(len(self._dposes) - 1, 0)))
-        if self.moving_target:
-            poses = {"target": plant.patch_pose()}
+        if self.moving_target:  # the patch moves; the camera may move too (Chapter 4)
+            poses = {"target": plant.patch_pose(), "camera": plant.camera_pose()}
             if self._dposes:
                 poses["desired"] = self._dposes[k]
             return poses
