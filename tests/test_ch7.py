@@ -70,7 +70,7 @@ def test_regressor_identity_on_1000_random_draws():
 
 
 def test_derivation_script_matches_the_code_symbolically():
-    pytest.importorskip("sympy")
+    import sympy  # noqa: F401  (a test extra: the derivation needs it)
     import importlib.util
     from pathlib import Path
 
