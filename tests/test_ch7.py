@@ -70,9 +70,10 @@ def test_regressor_identity_on_1000_random_draws():
 
 
 def test_derivation_script_matches_the_code_symbolically():
-    import sympy  # noqa: F401  (a test extra: the derivation needs it)
     import importlib.util
     from pathlib import Path
+
+    import sympy  # noqa: F401  (a test extra: the derivation needs it)
 
     path = Path(__file__).resolve().parents[1] / "scripts" / "derive_ch7_regressor.py"
     spec = importlib.util.spec_from_file_location("derive_ch7_regressor", path)
