@@ -22,9 +22,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from armservo.control.quaternion_tracking import ServoOutput, TrackingGains
+from armservo.control.spline import SmoothSignal
 from armservo.errors import InvalidMeasurementError, PointsBehindCameraError
 from armservo.geometry.catadioptric import (
     CatadioptricCamera,
@@ -143,42 +143,12 @@ class CatadioptricDesiredTrajectory:
                 qk = -qk
             q[k] = qk
         self.q_samples, self.rho_samples = q, rho
-        Y = np.concatenate([images[:, :, 0], images[:, :, 1], rho, q], axis=1)
-        if K == 1:
-            self._const, self._coef = Y[0].copy(), None
-        else:
-            bc = "not-a-knot" if K >= 4 else "natural"
-            spline = CubicSpline(times, Y, axis=0, bc_type=bc)
-            self._coef = np.ascontiguousarray(spline.c.transpose(1, 0, 2))
-            self._const = None
-        self._y = np.empty(Y.shape[1])
-        self._yd = np.empty(Y.shape[1])
-
-    def _eval(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        if self._coef is None:
-            self._y[:] = self._const
-            self._yd[:] = 0.0
-            return self._y, self._yd
-        ts = self.times
-        k = 0 if t <= ts[0] else (ts.size - 2 if t >= ts[-1]
-                                  else int(np.searchsorted(ts, t, side="right")) - 1)
-        s = t - ts[k]
-        c = self._coef[k]
-        np.multiply(c[0], s, out=self._y)  # Horner
-        self._y += c[1]
-        self._y *= s
-        self._y += c[2]
-        self._y *= s
-        self._y += c[3]
-        np.multiply(c[0], 3.0 * s, out=self._yd)
-        self._yd += 2.0 * c[1]
-        self._yd *= s
-        self._yd += c[2]
-        return self._y, self._yd
+        self._signal = SmoothSignal(
+            times, np.concatenate([images[:, :, 0], images[:, :, 1], rho, q], axis=1))
 
     def sample(self, t: float) -> CatadioptricDesiredSample:
         """Desired signals at time ``t``, s (the spline ends extrapolate)."""
-        y, yd = self._eval(t)
+        y, yd = self._signal(t)
         n = self.n_points
         p_d = np.column_stack((y[:n], y[n:2 * n]))
         rho, rho_dot = y[2 * n:2 * n + 3].copy(), yd[2 * n:2 * n + 3].copy()

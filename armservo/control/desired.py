@@ -13,8 +13,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
+from armservo.control.spline import SmoothSignal
 from armservo.errors import InvalidMeasurementError
 from armservo.geometry.homography import EuclideanReconstructor, check_features
 from armservo.geometry.rotations import quaternion_from_rotation
@@ -98,56 +98,13 @@ class DesiredImageTrajectory:
             lna[k] = -math.log(rec.alpha[feature])
         self.q_samples = q
         # stacked channels: u (N), v (N), -ln alpha_i (1), q (4)
-        Y = np.concatenate([images[:, :, 0], images[:, :, 1], lna[:, None], q], axis=1)
-        self._ncomp = Y.shape[1]
-        if K == 1:
-            self._const = Y[0].copy()
-            self._coef = None
-        else:
-            bc = "not-a-knot" if K >= 4 else "natural"
-            spline = CubicSpline(times, Y, axis=0, bc_type=bc)
-            self._coef = np.ascontiguousarray(spline.c.transpose(1, 0, 2))  # (K-1, 4, comp)
-            self._const = None
-        self._y = np.empty(self._ncomp)
-        self._yd = np.empty(self._ncomp)
-        steps = np.diff(times)
-        # uniform frame rate: the spline piece is found by arithmetic, not a search
-        self._h = float(steps.mean()) if K > 1 and np.ptp(steps) < 1e-9 * steps.mean() else 0.0
-        self._t0, self._t_end = float(times[0]), float(times[-1])
+        self._signal = SmoothSignal(times, np.concatenate(
+            [images[:, :, 0], images[:, :, 1], lna[:, None], q], axis=1))
 
     @property
     def duration(self) -> float:
         """Time span covered by the desired images, s."""
         return float(self.times[-1] - self.times[0])
-
-    def _eval(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        if self._coef is None:
-            self._y[:] = self._const
-            self._yd[:] = 0.0
-            return self._y, self._yd
-        ts = self.times
-        if t <= self._t0:
-            k = 0
-        elif t >= self._t_end:
-            k = ts.size - 2
-        elif self._h > 0.0:
-            k = min(int((t - self._t0) / self._h), ts.size - 2)
-        else:
-            k = int(np.searchsorted(ts, t, side="right")) - 1
-        s = t - ts[k]
-        c = self._coef[k]
-        # Horner on the cubic piece and its derivative
-        np.multiply(c[0], s, out=self._y)
-        self._y += c[1]
-        self._y *= s
-        self._y += c[2]
-        self._y *= s
-        self._y += c[3]
-        np.multiply(c[0], 3.0 * s, out=self._yd)
-        self._yd += 2.0 * c[1]
-        self._yd *= s
-        self._yd += c[2]
-        return self._y, self._yd
 
     def sample(self, t: float) -> DesiredSample:
         """Desired signals at time ``t`` (clamped to the recorded span for the spline ends).
@@ -157,7 +114,7 @@ class DesiredImageTrajectory:
         t : float
             Time, s.
         """
-        y, yd = self._eval(t)
+        y, yd = self._signal(t)
         n, i = self.n_points, self.feature
         p_d = np.column_stack((y[:n], y[n:2 * n]))
         yl, ydl = y.tolist(), yd.tolist()

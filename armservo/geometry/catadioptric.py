@@ -54,7 +54,7 @@ from armservo.errors import (
     InvalidMeasurementError,
     PointsBehindCameraError,
 )
-from armservo.geometry.camera import validate_intrinsics
+from armservo.geometry.camera import PinholeCamera, validate_intrinsics
 from armservo.geometry.homography import decompose_homography
 from armservo.geometry.rotations import project_to_so3
 
@@ -152,6 +152,7 @@ class CatadioptricCamera:
         self.rim_radius = math.sin(rim_angle) / (self._cos_rim + self.xi)
         self.min_denominator = float(min_denominator)
         self.A_inv = np.linalg.inv(self.A)
+        self._pinhole = PinholeCamera(self.A, self.resolution)
         self._a11, self._a12, self._u0 = self.A[0, 0], self.A[0, 1], self.A[0, 2]
         self._a22, self._v0 = self.A[1, 1], self.A[1, 2]
 
@@ -307,16 +308,7 @@ class CatadioptricCamera:
         uv = np.asarray(uv, dtype=float)
         if uv.ndim != 2 or uv.shape[1] not in (2, 3):
             raise InvalidMeasurementError(f"expected (N, 2) pixels, got shape {uv.shape}")
-        m = np.empty((uv.shape[0], 3)) if out is None else out
-        y = m[:, 1]
-        np.subtract(uv[:, 1], self._v0, out=y)
-        y /= self._a22
-        x = m[:, 0]
-        np.subtract(uv[:, 0], self._u0, out=x)
-        x -= self._a12 * y
-        x /= self._a11
-        m[:, 2] = 1.0
-        return m
+        return self._pinhole.normalize(uv, out=out)  # the same A^-1 as a pinhole camera
 
     def lift(self, uv: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Unit-sphere points ``m_s`` of pixels, (5-17) then (5-6).
