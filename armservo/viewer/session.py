@@ -46,7 +46,8 @@ class ViewerSession:
         self.moving_target = bool(sc.get("moving_target", False))
         T_target = sc.get("target_pose", pin.SE3.Identity())
         ref = sc.get("reference_camera_pose")
-        if self.moving_target:  # eye-to-hand: points_world are the patch's s_i
+        if self.moving_target:  # the patch's own points s_i (eye-to-hand, Chapter 4)
+            pts = np.asarray(sc.get("patch_points", pts))
             cam_T = sc.get("fixed_camera_pose", pin.SE3.Identity())
             world_pts = np.array([T_target.act(x) for x in pts])
             dist = float(np.linalg.norm(cam_T.translation - world_pts.mean(axis=0)))

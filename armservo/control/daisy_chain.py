@@ -1,0 +1,244 @@
+"""Collaborative visual servo tracking by daisy chaining, moving camera (Chapter 4).
+
+A moving camera I (e.g. on a UAV; its motion is unknown to the controller) films the
+controlled patch pi and the fixed reference patch pi*. A fixed reference camera I_R
+filmed pi* (``p_ri*``) and, beforehand, the desired patch pi_d moving relative to pi*
+(the desired video ``p_rd(t)``). The controller (4-52), (4-54) with the adaptive law
+(4-55) drives the pose of F relative to I_R to that of F_d.
+
+What the controller receives each tick (``p`` of :meth:`DaisyChainTracker.update`),
+shape (2N, 2): the pixels of pi in camera I (rows 0..N-1, (4-31)) stacked over the
+pixels of pi* in camera I (rows N..2N-1, (4-33)). It also uses the calibrations A1,
+A2, the constant ``p_ri*``, the known ``R_r*``, the feature point ``s_i`` of (4-54) and
+the desired video, fitted by smooth splines (:class:`DesiredImageTrajectory`): the
+feedforward ``m_ed_dot`` and ``w_cd`` (4-50) come from those images only.
+
+Output: the BODY twist ``(v_c, w_c)`` of the patch frame F relative to the fixed I_R
+(the world), expressed in F (Appendix C, (C-2)).
+
+``ServoOutput.p_d`` has the shape of ``p``. Rows 0..N-1 are the pixels pi would have
+in camera I if it were at the desired pose F_d(t): the desired points of the video,
+``m_rdi / alpha_rdi`` in I_R, moved into I through the measured daisy-chain link
+(``R_r``, ``x_hr`` of G_r) and projected with A1, all in units of d* (no ground
+truth). Rows N..2N-1 are the measured pixels of pi*: pi* is not controlled, so its
+desired pixels are its current ones (zero error). ``p - p_d`` is thus the pixel
+tracking error of pi in the image of the moving camera.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from armservo.control.desired import DesiredImageTrajectory
+from armservo.control.quaternion_tracking import ServoOutput, TrackingGains
+from armservo.errors import ConfigError, InvalidMeasurementError
+from armservo.geometry.daisy_chain import DaisyChainReconstructor, quaternion_441_from_rotation
+from armservo.geometry.rotations import error_quaternion, rotation_from_quaternion
+
+__all__ = ["DaisyChainTracker", "translation_error", "interaction_Lv_prime"]
+
+
+def interaction_Lv_prime(m_prime: np.ndarray) -> np.ndarray:
+    """``L_v'`` of (4-51): ``[[1, 0, -x'/z'], [0, 1, -y'/z'], [0, 0, 1]]``."""
+    x, y = float(m_prime[0]), float(m_prime[1])
+    return np.array([[1.0, 0.0, -x], [0.0, 1.0, -y], [0.0, 0.0, 1.0]])
+
+
+def translation_error(m_prime_i: np.ndarray, ln_z_ratio: float, m_rd_i: np.ndarray,
+                      ln_z_rd_ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Translation error ``e = m_e - m_ed`` of (4-46), (4-47).
+
+    Parameters
+    ----------
+    m_prime_i : numpy.ndarray, shape (3,)
+        ``m_i'``, normalized coordinates of the feature of pi in I_R.
+    ln_z_ratio : float
+        ``ln(z_i'/z_ri*)``.
+    m_rd_i : numpy.ndarray, shape (3,) or (2,)
+        ``m_rdi``, normalized coordinates of the desired feature in I_R.
+    ln_z_rd_ratio : float
+        ``ln(z_rdi/z_ri*) = -ln(alpha_rdi)``.
+
+    Returns
+    -------
+    e, m_e, m_ed : numpy.ndarray, shape (3,)
+    """
+    m_e = np.array((float(m_prime_i[0]), float(m_prime_i[1]), float(ln_z_ratio)))  # (4-47)
+    m_ed = np.array((float(m_rd_i[0]), float(m_rd_i[1]), float(ln_z_rd_ratio)))  # (4-47)
+    return m_e - m_ed, m_e, m_ed  # (4-46)
+
+
+class DaisyChainTracker:
+    """Adaptive daisy-chaining tracker (4-52), (4-54), (4-55).
+
+    Parameters
+    ----------
+    chain : DaisyChainReconstructor
+        Holds A1, A2, ``p_ri*`` and ``R_r*``; reconstructs (4-35)-(4-40) each tick.
+    desired : DesiredImageTrajectory
+        The desired video of I_R, reconstructed against ``p_ri*`` by (4-37) with
+        ``rotation_map = desired_rotation_map_441(R_r*)``: its ``q_d`` is the (4-42)
+        quaternion of ``R_rd`` and its ``w_cd`` that of (4-50); its pixel channels are
+        those of I_R (A2).
+    s_i : numpy.ndarray, shape (3,)
+        The feature point ``s_i`` of (4-54), in F (the one ``desired.feature`` indexes).
+    gains : TrackingGains
+        ``K_w`` (4-52), ``K_v`` (4-54), ``gamma`` (4-55).
+    z_star_hat0 : float
+        Initial estimate of the unknown depth ``z_ri*`` of feature i of pi* in I_R, m.
+    feedforward_lead : float
+        The twist is held over ``[t, t + dt]`` (zero-order hold). The feedforward terms
+        ``w_cd`` (4-52) and ``m_ed_dot`` (4-54), (4-55) are sampled at
+        ``t + feedforward_lead * dt``; the default 0.5 (the middle of the hold) removes
+        the O(dt) lag of the hold, which otherwise leaves ``||q~_v|| ~ dt |w_cd_dot| /
+        (2 K_w)``. The errors ``q~`` and ``e`` use the desired signals at ``t``. 0 gives
+        the literal sampled law.
+    """
+
+    def __init__(self, chain: DaisyChainReconstructor, desired: DesiredImageTrajectory,
+                 s_i: np.ndarray, gains: TrackingGains, z_star_hat0: float,
+                 feedforward_lead: float = 0.5):
+        s_i = np.asarray(s_i, dtype=float).reshape(-1)
+        if s_i.shape != (3,) or not np.all(np.isfinite(s_i)):
+            raise InvalidMeasurementError(f"s_i must be a finite 3-vector, got {s_i}")
+        if desired.n_points != chain.n_points:
+            raise InvalidMeasurementError(
+                f"desired images have {desired.n_points} points, p_r* has {chain.n_points}")
+        if not (math.isfinite(z_star_hat0) and z_star_hat0 > 0.0):
+            raise ConfigError(f"z_star_hat0 must be a positive depth, got {z_star_hat0}")
+        if not (math.isfinite(feedforward_lead) and 0.0 <= feedforward_lead <= 1.0):
+            raise ConfigError(f"feedforward_lead must be in [0, 1], got {feedforward_lead}")
+        self.feedforward_lead = float(feedforward_lead)
+        self.chain = chain
+        self.desired = desired
+        self.s_i = s_i
+        self.gains = gains
+        self.i = desired.feature
+        self.n = chain.n_points
+        self.z_hat0 = float(z_star_hat0)
+        self.z_hat = self.z_hat0
+        self.z_hat_used = self.z_hat0  # the estimate the last tick used (for V checks)
+        self.last = None  # last DaisyChainReconstruction (for diagnostics)
+        self.last_p_d: np.ndarray | None = None  # last p_d (for checks)
+        A2i = chain.A2_inv
+        self._a2 = (float(A2i[0, 0]), float(A2i[0, 1]), float(A2i[0, 2]),
+                    float(A2i[1, 1]), float(A2i[1, 2]))
+        self._p_d = np.empty((2 * self.n, 2))
+        self._q = np.empty(4)
+        self._qt = np.empty(4)
+
+    def log_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Extra logged signals: desired pixels in I_R and ``w_cd``."""
+        return {"p_rd": (self.n, 2), "w_cd": (3,), "z_prime_ratio": ()}
+
+    def reset(self) -> None:
+        """Restore the initial estimate and forget the decomposition history."""
+        self.z_hat = self.z_hat_used = self.z_hat0
+        self.chain.reset()
+
+    def _normalize2(self, u: float, v: float) -> tuple[float, float]:
+        a, b, c, d, e = self._a2  # A2^-1 is upper triangular
+        return a * u + b * v + c, d * v + e
+
+    def desired_pixels_in_I(self, rec, p_rd: np.ndarray, alpha_rd_i: float,
+                            out: np.ndarray) -> np.ndarray:
+        """Pixels of pi at the desired pose F_d, seen by camera I, from measured signals.
+
+        The desired points in I_R in units of d*: ``m_bar_rdj/d* = (z_rj*/d*) m_rdj /
+        alpha_rdj`` with ``z_rj*/d* = (x_hr + R_r m_j*/(n*^T m_j*))_z`` (4-22) and
+        ``alpha_rdj`` of (4-37) at the fitted desired image; then into I by the inverse
+        of (4-12): ``m_bar/d* = R_r^T (m_bar_rdj/d* - x_hr)``; then A1 (4-31).
+
+        Parameters
+        ----------
+        rec : DaisyChainReconstruction
+            This tick's reconstruction.
+        p_rd : numpy.ndarray, shape (N, 2)
+            Fitted desired pixels in I_R.
+        alpha_rd_i : float
+            Fitted depth ratio ``alpha_rdi`` of the feature.
+        out : numpy.ndarray, shape (N, 2)
+        """
+        ch = self.chain
+        m_rd = np.empty((self.n, 3))
+        m_rd[:, :2] = p_rd
+        m_rd[:, 2] = 1.0
+        m_rd = m_rd @ ch.A2_inv.T
+        alpha_rd = ch.desired_depth_ratios(m_rd, self.i, alpha_rd_i)  # (4-37)
+        X_star = rec.m_star / (rec.m_star @ rec.n_star)[:, None]  # m_bar_j*/d* in I
+        z_r_star = X_star @ rec.R_r[2] + rec.x_hr[2]  # z_rj*/d* (4-22)
+        X_rd = m_rd * (z_r_star / alpha_rd)[:, None]  # m_bar_rdj/d* in I_R
+        X_I = (X_rd - rec.x_hr) @ rec.R_r  # R_r^T (X - x_hr), row-wise
+        pix = (X_I / X_I[:, 2:3]) @ ch.A1.T
+        out[:, :] = pix[:, :2]
+        return out
+
+    def update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        """One control tick from the pixels of camera I.
+
+        Parameters
+        ----------
+        p : numpy.ndarray, shape (2N, 2)
+            Pixels of pi (rows 0..N-1) then of pi* (rows N..2N-1) in camera I.
+        t : float
+            Time, s, at which the desired video is sampled.
+        dt : float
+            Step of the adaptive law's integration, s.
+
+        Returns
+        -------
+        ServoOutput
+            ``twist = (v_c, w_c)``, the body twist of F in F; ``e`` (4-46); ``q_tilde``
+            (4-44); ``z_hat``; ``p_d`` (see the module docstring).
+
+        Raises
+        ------
+        GeometryError
+            Bad or degenerate pixels, or no physical decomposition.
+        """
+        n = self.n
+        p = np.asarray(p, dtype=float)
+        if p.ndim != 2 or p.shape[0] != 2 * n or p.shape[1] != 2:
+            raise InvalidMeasurementError(
+                f"expected the pixels of pi and pi* stacked, shape ({2 * n}, 2); got {p.shape}")
+        g = self.gains
+        rec = self.chain.reconstruct(p[:n], p[n:])  # (4-35)-(4-40)
+        self.last = rec
+        d = self.desired.sample(t)  # desired signals at the measurement time
+        f = self.desired.sample(t + self.feedforward_lead * dt) if self.feedforward_lead \
+            else d  # feedforward at the middle of the hold
+        q = quaternion_441_from_rotation(rec.R_prime, out=self._q)  # (4-41)
+        qt = error_quaternion(q, d.q_d, out=self._qt)  # (4-44)
+        if qt[0] < 0.0:  # same rotation; the minimal error has q~0 >= 0
+            np.negative(qt, out=qt)
+        R_tilde = rotation_from_quaternion(qt)  # (4-43): R~ = R'^T R_rd
+        w_c = -g.K_w * qt[1:] + R_tilde @ f.w_cd  # (4-52)
+        i = self.i
+        ln_ratio = rec.log_z_prime_over_z_r_star(i)  # ln(z_i'/z_ri*) (Section 4.5)
+        u, v = float(d.p_ed[0]), float(d.p_ed[1])
+        x_d, y_d = self._normalize2(u, v)  # m_rdi = A2^-1 p_rdi (4-32)
+        a, b, _, dd, _ = self._a2
+        ud, vd = float(f.p_ed_dot[0]), float(f.p_ed_dot[1])
+        m_ed_dot = np.array((a * ud + b * vd, dd * vd, float(f.p_ed_dot[2])))
+        e, _, _ = translation_error(rec.m_prime[i], ln_ratio, (x_d, y_d),
+                                    float(d.p_ed[2]))  # (4-46), (4-47)
+        z_used = self.z_hat
+        r = g.K_v * e - z_used * m_ed_dot
+        xp, yp = float(rec.m_prime[i, 0]), float(rec.m_prime[i, 1])
+        r0, r1, r2 = r.tolist()
+        Linv_r = np.array((r0 + xp * r2, r1 + yp * r2, r2))  # L_v'^-1 r
+        wx, wy, wz = w_c.tolist()
+        sx, sy, sz = self.s_i.tolist()
+        w_cross_s = np.array((wy * sz - wz * sy, wz * sx - wx * sz, wx * sy - wy * sx))
+        v_c = -math.exp(ln_ratio) * (rec.R_prime.T @ Linv_r) - w_cross_s  # (4-54)
+        self.z_hat_used = z_used
+        self.z_hat = z_used - g.gamma * float(e @ m_ed_dot) * dt  # (4-55)
+        p_d = self._p_d
+        self.desired_pixels_in_I(rec, d.p_d, math.exp(-float(d.p_ed[2])), p_d[:n])
+        p_d[n:] = p[n:]  # pi* is not controlled: its desired pixels are its pixels
+        self.last_p_d = p_d.copy()
+        return ServoOutput(np.concatenate((v_c, w_c)), e, qt.copy(), self.z_hat, self.last_p_d,
+                           {"p_rd": d.p_d, "w_cd": f.w_cd,
+                            "z_prime_ratio": math.exp(ln_ratio)})

@@ -1,0 +1,633 @@
+"""Daisy-chained homographies of Chapter 4 (Sections 4.3 and 4.4).
+
+Frames (Table 4-1): a moving camera I, a fixed reference camera I_R, the reference
+patch pi* (frame F*, fixed), the controlled patch pi (frame F) and the desired patch
+pi_d (frame F_d, recorded beforehand by I_R). The patches share their feature points
+``s_i`` (``s_1i = s_2i``, the assumption of Section 4.3), in the z = 0 plane of their
+frame.
+
+Every tick, camera I sees pi and pi*; I_R saw pi* (its image ``p_ri*`` is constant).
+From pixels alone:
+
+- (4-38) ``G_r``: pi* in I -> pi* in I_R, gives ``R_r`` (I to I_R), ``x_hr``, ``n*``
+  (normal of pi* in I) and ``alpha_ri = z_i*/z_ri*``. The two cameras have their own
+  intrinsics, ``G_r = A2 H_r A1^-1``;
+- (4-35) ``G``: pi* -> pi, both in I, gives ``R_bar = R R*^T``, ``x_h`` and
+  ``alpha_i = z_i*/z_i``;
+- (4-36) ``G_n``: pi -> pi* in I (``G_n ~ G^-1``), gives ``R_n = R* R^T`` and the normal
+  ``n`` of pi in I;
+- with the known ``R_r*`` (F* to I_R): ``R* = R_r^T R_r*`` (4-13), ``R = R_bar R*``,
+  ``R' = R_r* R*^T R`` (4-1), and ``m_i'`` (pi in I_R) by (4-39), (4-40).
+
+(4-37) ``G_rd`` (pi* -> pi_d in I_R) is handled by :func:`desired_reconstructor` with
+the existing :class:`~armservo.geometry.homography.EuclideanReconstructor`.
+
+Branches of the decompositions are chosen with the physics: positive depths
+(cheirality), the known normal ``n_r* = R_r* e3`` of pi* in I_R (from ``R_r*`` and the
+patch plane), consistency of the normals between homographies, then continuity
+with the previous tick.
+
+Quaternions: (4-41) writes ``R(q) = (q0^2 - qv.qv) I + 2 qv qv^T + 2 q0 [qv]x``, the
+transpose of the (2-15) matrix used internally. :func:`quaternion_441_from_rotation`
+and :func:`rotation_from_quaternion_441` are the only conversions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from armservo.errors import (
+    ConfigError,
+    DecompositionError,
+    DegenerateFeaturesError,
+    InvalidMeasurementError,
+)
+from armservo.geometry.camera import validate_intrinsics
+from armservo.geometry.homography import (
+    EuclideanReconstructor,
+    check_features,
+    decompose_homography,
+    depth_ratios,
+    euclidean_homography,
+    projective_homography,
+)
+from armservo.geometry.rotations import project_to_so3, quaternion_from_rotation
+
+__all__ = [
+    "rotation_from_quaternion_441",
+    "quaternion_441_from_rotation",
+    "normalized_homography",
+    "reference_normal",
+    "reconstruct_m_prime",
+    "decompose_with_normal",
+    "depths_from_known_patch",
+    "DaisyChainReconstruction",
+    "DaisyChainReconstructor",
+    "desired_reconstructor",
+    "desired_rotation_map_441",
+]
+
+_I3 = np.eye(3)
+_TIE = 1e-9  # two branches whose scores differ by less are a tie
+
+
+# --- quaternion convention of (4-41) ------------------------------------------------
+def rotation_from_quaternion_441(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a unit quaternion in the convention of (4-41).
+
+    ``R = (q0^2 - qv.qv) I + 2 qv qv^T + 2 q0 [qv]x``, the transpose of (2-15).
+
+    Parameters
+    ----------
+    q : array_like, shape (4,)
+        ``(q0, qv)``; normalized first.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+    """
+    q = np.asarray(q, dtype=float)
+    n = math.sqrt(float(q @ q))
+    if not math.isfinite(n) or n < 1e-12:
+        raise InvalidMeasurementError(f"not a unit quaternion: {q}")
+    q0, q1, q2, q3 = (q / n).tolist()
+    qv = np.array((q1, q2, q3))
+    qx = np.array([[0.0, -q3, q2], [q3, 0.0, -q1], [-q2, q1, 0.0]])
+    return (q0 * q0 - qv @ qv) * _I3 + 2.0 * np.outer(qv, qv) + 2.0 * q0 * qx  # (4-41)
+
+
+def quaternion_441_from_rotation(R: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Unit quaternion ``q`` with ``rotation_from_quaternion_441(q) == R``, q0 >= 0.
+
+    Since the (4-41) matrix of ``q`` is the (2-15) matrix of ``q`` transposed, this is
+    the (2-15) quaternion of ``R^T`` (equivalently the conjugate of the (2-15)
+    quaternion of ``R``). With ``q = q441(R')`` and ``q_d = q441(R_rd)``, the (3-5)
+    error quaternion equals (4-44) and its (2-15) matrix is ``R'^T R_rd`` (4-43).
+
+    Parameters
+    ----------
+    R : numpy.ndarray, shape (3, 3)
+    out : numpy.ndarray, shape (4,), optional
+    """
+    return quaternion_from_rotation(R.T, out=out)
+
+
+# --- homographies -----------------------------------------------------------------------
+def _basis4(m: np.ndarray) -> np.ndarray:
+    """``B`` mapping the projective basis onto four points (``[m1 m2 m3] l = m4``)."""
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2), (d0, d1, d2) = m[:4].tolist()
+    det = a0 * (b1 * c2 - b2 * c1) - b0 * (a1 * c2 - a2 * c1) + c0 * (a1 * b2 - a2 * b1)
+    scale = max(abs(a0), abs(a1), abs(a2)) * max(abs(b0), abs(b1), abs(b2)) \
+        * max(abs(c0), abs(c1), abs(c2))
+    if not abs(det) > 1e-12 * scale:
+        raise DegenerateFeaturesError("three of the four feature points are collinear")
+    l1 = (d0 * (b1 * c2 - b2 * c1) - b0 * (d1 * c2 - d2 * c1) + c0 * (d1 * b2 - d2 * b1)) / det
+    l2 = (a0 * (d1 * c2 - d2 * c1) - d0 * (a1 * c2 - a2 * c1) + c0 * (a1 * d2 - a2 * d1)) / det
+    l3 = (a0 * (b1 * d2 - b2 * d1) - b0 * (a1 * d2 - a2 * d1) + d0 * (a1 * b2 - a2 * b1)) / det
+    if min(abs(l1), abs(l2), abs(l3)) < 1e-12 * max(abs(l1), abs(l2), abs(l3)):
+        raise DegenerateFeaturesError("three of the four feature points are collinear")
+    return np.array([[l1 * a0, l2 * b0, l3 * c0], [l1 * a1, l2 * b1, l3 * c1],
+                     [l1 * a2, l2 * b2, l3 * c2]])
+
+
+def _adjugate(B: np.ndarray) -> np.ndarray:
+    """``det(B) inv(B)``: rows are cross products of the columns (scale is irrelevant)."""
+    (a0, b0, c0), (a1, b1, c1), (a2, b2, c2) = B.tolist()  # columns a, b, c
+    return np.array([[b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0],
+                     [c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0],
+                     [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]])
+
+
+def _fix_scale(H: np.ndarray, m_ref: np.ndarray) -> np.ndarray:
+    """``H`` scaled to a middle singular value of 1, signed for positive depths (in place).
+
+    The same normalization as :func:`~armservo.geometry.homography.euclidean_homography`
+    without its intrinsics products (the hot path of the control tick).
+    """
+    w = cv2.eigen(H.T @ H)[1].ravel().tolist()
+    if not (w[1] > 1e-300 and math.isfinite(w[0])):
+        raise DecompositionError("singular or non-finite homography")
+    z = m_ref @ H[2]
+    scale = 1.0 / math.sqrt(w[1])
+    if z.max() < 0.0:
+        scale = -scale
+    elif not z.min() > 0.0:
+        raise DecompositionError("the homography maps some reference points behind the camera")
+    H *= scale
+    return H
+
+
+def _inverse3(H: np.ndarray) -> np.ndarray:
+    """Inverse of a 3x3 matrix by its adjugate."""
+    adj = _adjugate(H)
+    det = float(H[0] @ adj[:, 0])
+    if not abs(det) > 1e-300:
+        raise DecompositionError("singular homography")
+    adj /= det
+    return adj
+
+
+def normalized_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> np.ndarray:
+    """Euclidean homography ``H`` with ``m_cur ~ H m_ref`` from normalized coordinates.
+
+    Four points give the exact homography; more use the normalized DLT
+    (:func:`~armservo.geometry.homography.projective_homography` on ``(x/z, y/z)``).
+    The scale makes the middle singular value 1 and the sign gives positive depth
+    ratios (:func:`~armservo.geometry.homography.euclidean_homography`). Estimating
+    on normalized coordinates is ``A_cur^-1 G A_ref`` of (4-35)-(4-38) with the
+    intrinsics of each image, e.g. ``H_r = A2^-1 G_r A1``.
+
+    Parameters
+    ----------
+    m_ref, m_cur : numpy.ndarray, shape (N, 3)
+        Normalized coordinates ``(x/z, y/z, 1)`` of the same points in two views.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+    """
+    if m_ref.shape[0] == 4:
+        return _fix_scale(_basis4(m_cur) @ _adjugate(_basis4(m_ref)), m_ref)
+    H = projective_homography(m_ref[:, :2], m_cur[:, :2], check=False)
+    return euclidean_homography(H, _I3, _I3, m_ref)
+
+
+def reference_normal(R_r_star: np.ndarray, m_r_star: np.ndarray,
+                     patch_normal: np.ndarray | None = None) -> np.ndarray:
+    """Unit normal ``n_r*`` of pi* in I_R, (4-18), from the known ``R_r*``.
+
+    The feature points lie in the z = 0 plane of F*, so ``n_r* = +-R_r* e3``; the sign
+    is the one that puts the plane in front of I_R (``n_r*^T m_ri* > 0``, i.e.
+    ``d_r* > 0``).
+
+    Parameters
+    ----------
+    R_r_star : numpy.ndarray, shape (3, 3)
+        Rotation from F* to I_R, known a priori.
+    m_r_star : numpy.ndarray, shape (N, 3)
+        Normalized coordinates of pi* in I_R.
+    patch_normal : numpy.ndarray, shape (3,), optional
+        Normal of the patch plane in F* (default e3).
+    """
+    nF = np.array([0.0, 0.0, 1.0]) if patch_normal is None else np.asarray(patch_normal, float)
+    n = R_r_star @ (nF / np.linalg.norm(nF))
+    side = m_r_star @ n
+    if np.all(side < 0.0):
+        n = -n
+    elif not np.all(side > 0.0):
+        raise DegenerateFeaturesError("the reference camera I_R sees pi* edge-on")
+    return n
+
+
+def decompose_with_normal(H: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The decomposition ``H = R + t n^T`` of a Euclidean homography whose unit normal
+    ``n`` (in the reference frame) is known: ``R u = H u`` for every ``u`` orthogonal to
+    ``n``, so ``R = [H u1, H u2, H u1 x H u2] [u1, u2, n]^T`` and ``t = H n - R n``.
+
+    Parameters
+    ----------
+    H : numpy.ndarray, shape (3, 3)
+        Normalized Euclidean homography (middle singular value 1, positive depths).
+    n : numpy.ndarray, shape (3,)
+        Unit normal of the plane in the reference frame.
+
+    Returns
+    -------
+    R : numpy.ndarray, shape (3, 3)
+        Projected on SO(3) if the data are not exact.
+    t : numpy.ndarray, shape (3,)
+
+    Raises
+    ------
+    DecompositionError
+        If ``H`` is far from a Euclidean homography with that normal.
+    """
+    n0, n1, n2 = (float(x) for x in n)
+    # u1: orthogonal to n, from the axis least aligned with n
+    if abs(n0) <= abs(n1) and abs(n0) <= abs(n2):
+        u = (0.0, n2, -n1)
+    elif abs(n1) <= abs(n2):
+        u = (-n2, 0.0, n0)
+    else:
+        u = (n1, -n0, 0.0)
+    k = 1.0 / math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    a0, a1, a2 = u[0] * k, u[1] * k, u[2] * k
+    U = np.array(((a0, n1 * a2 - n2 * a1, n0), (a1, n2 * a0 - n0 * a2, n1),
+                  (a2, n0 * a1 - n1 * a0, n2)))  # columns u1, u2 = n x u1, n
+    HU = H @ U
+    (x0, y0, hn0), (x1, y1, hn1), (x2, y2, hn2) = HU.tolist()  # H u1, H u2, H n
+    dev = max(abs(x0 * x0 + x1 * x1 + x2 * x2 - 1.0), abs(y0 * y0 + y1 * y1 + y2 * y2 - 1.0),
+              abs(x0 * y0 + x1 * y1 + x2 * y2))
+    if not dev < 0.5:
+        raise DecompositionError(
+            f"the homography does not fit the known plane normal (deviation {dev:.3g})")
+    HU[0, 2], HU[1, 2], HU[2, 2] = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
+    R = HU @ U.T  # R u1 = H u1, R u2 = H u2, R n = H u1 x H u2
+    if dev > 1e-12:
+        R = project_to_so3(R)
+    return R, np.array((hn0, hn1, hn2)) - R @ np.array((n0, n1, n2))
+
+
+def depths_from_known_patch(A: np.ndarray, p: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Depths ``z_i`` of a planar patch of known metric shape from one calibrated image.
+
+    The points ``s_i`` lie in the z = 0 plane of their frame, so the image is
+    ``m_i ~ [r1 r2 x] (s_ix, s_iy, 1)``: the homography from the plane coordinates to
+    ``m_i`` gives ``[r1 r2 x]`` up to a scale fixed by ``||r1|| = ||r2|| = 1``. Used once,
+    to initialise the depth estimate of Chapter 4 from the reference image ``p_ri*``
+    and the feature geometry ``s_i`` that (4-54) already needs.
+
+    Parameters
+    ----------
+    A : numpy.ndarray, shape (3, 3)
+    p : numpy.ndarray, shape (N, 2)
+        Pixels of the patch.
+    s : numpy.ndarray, shape (N, 3)
+        The points in their frame (z = 0).
+
+    Returns
+    -------
+    numpy.ndarray, shape (N,)
+    """
+    A = validate_intrinsics(A)
+    s = np.asarray(s, dtype=float)
+    if s.ndim != 2 or s.shape[1] != 3 or np.abs(s[:, 2]).max() > 1e-12:
+        raise InvalidMeasurementError("patch points must be (N, 3) with z = 0")
+    p = check_features(p, "patch pixels")
+    if p.shape[0] != s.shape[0]:
+        raise InvalidMeasurementError(f"{p.shape[0]} pixels for {s.shape[0]} points")
+    m = _normalize_pixels(np.linalg.inv(A), p)
+    P = np.column_stack((s[:, 0], s[:, 1], np.ones(len(s))))
+    if len(s) == 4:
+        M = _basis4(m) @ _adjugate(_basis4(P))
+    else:
+        M = projective_homography(P[:, :2], m[:, :2], check=False)
+    k = 2.0 / (np.linalg.norm(M[:, 0]) + np.linalg.norm(M[:, 1]))
+    z = k * (P @ M[2])
+    if z.max() < 0.0:
+        z = -z
+    if not z.min() > 0.0:
+        raise DecompositionError("the patch is not in front of the camera")
+    return z
+
+
+def reconstruct_m_prime(R_r: np.ndarray, x_hr: np.ndarray, alpha: np.ndarray,
+                        n_star: np.ndarray, n: np.ndarray, m_star: np.ndarray,
+                        m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normalized coordinates ``m_i'`` of pi in I_R and ``z_i'/z_i``, (4-39), (4-40).
+
+    Parameters
+    ----------
+    R_r : numpy.ndarray, shape (3, 3)
+        Rotation from I to I_R.
+    x_hr : numpy.ndarray, shape (3,)
+        ``x_fr / d*`` (4-30).
+    alpha : numpy.ndarray, shape (N,)
+        ``alpha_i = z_i* / z_i``.
+    n_star, n : numpy.ndarray, shape (3,)
+        Unit normals of pi* and of pi, expressed in I.
+    m_star, m : numpy.ndarray, shape (N, 3)
+        Normalized coordinates of pi* and pi in I.
+
+    Returns
+    -------
+    m_prime : numpy.ndarray, shape (N, 3)
+    z_ratio : numpy.ndarray, shape (N,)
+        ``z_i' / z_i``.
+    """
+    nm = m @ n  # n^T m_i
+    if not nm.min() > 0.0:
+        raise DecompositionError("pi is not in front of camera I (n^T m_i <= 0)")
+    c = alpha * (m_star @ n_star) / nm  # alpha_i n*^T m_i* / n^T m_i
+    # (R_r + x_hr c_i n^T) m_i = R_r m_i + x_hr c_i (n^T m_i)
+    w = m @ R_r.T + np.outer(c * nm, x_hr)
+    z_ratio = w[:, 2].copy()  # (4-40)
+    if not z_ratio.min() > 0.0:
+        raise DecompositionError("pi is not in front of the reference camera I_R")
+    return w / z_ratio[:, None], z_ratio  # (4-39)
+
+
+@dataclass
+class DaisyChainReconstruction:
+    """Everything (4-35)-(4-40) give at one instant (frames of Table 4-1).
+
+    Attributes
+    ----------
+    m, m_star : numpy.ndarray, shape (N, 3)
+        Normalized coordinates of pi and pi* in I (4-24).
+    H, H_n, H_r : numpy.ndarray, shape (3, 3)
+        Normalized Euclidean homographies of (4-26), (4-27), (4-29).
+    alpha : numpy.ndarray, shape (N,)
+        ``alpha_i = z_i*/z_i``.
+    alpha_r : numpy.ndarray, shape (N,)
+        ``alpha_ri = z_i*/z_ri*``.
+    R_bar, R_n, R_r : numpy.ndarray, shape (3, 3)
+        (4-13): ``R R*^T``, ``R* R^T``, ``R_r* R*^T`` (I to I_R).
+    x_h, x_nh, x_hr : numpy.ndarray, shape (3,)
+        Scaled translations (4-30).
+    n_star, n : numpy.ndarray, shape (3,)
+        Normals of pi* and pi in I.
+    R_star, R, R_prime : numpy.ndarray, shape (3, 3)
+        F* to I, F to I, and F to I_R (4-1).
+    m_prime : numpy.ndarray, shape (N, 3)
+        Normalized coordinates of pi in I_R (4-39).
+    z_ratio : numpy.ndarray, shape (N,)
+        ``z_i'/z_i`` (4-40).
+    """
+
+    m: np.ndarray
+    m_star: np.ndarray
+    H: np.ndarray
+    H_n: np.ndarray
+    H_r: np.ndarray
+    alpha: np.ndarray
+    alpha_r: np.ndarray
+    R_bar: np.ndarray
+    R_n: np.ndarray
+    R_r: np.ndarray
+    x_h: np.ndarray
+    x_nh: np.ndarray
+    x_hr: np.ndarray
+    n_star: np.ndarray
+    n: np.ndarray
+    R_star: np.ndarray
+    R: np.ndarray
+    R_prime: np.ndarray
+    m_prime: np.ndarray
+    z_ratio: np.ndarray
+
+    def log_z_prime_over_z_r_star(self, i: int) -> float:
+        """``ln(z_i'/z_ri*) = ln((z_i'/z_i) alpha_ri / alpha_i)`` (Section 4.5)."""
+        return math.log(float(self.z_ratio[i]) * float(self.alpha_r[i]) / float(self.alpha[i]))
+
+
+def _normalize_pixels(A_inv: np.ndarray, p: np.ndarray) -> np.ndarray:
+    m = np.empty((p.shape[0], 3))
+    m[:, :2] = p[:, :2]
+    m[:, 2] = 1.0
+    m = m @ A_inv.T
+    return m / m[:, 2:3]
+
+
+def _check_rotation(R: np.ndarray, name: str) -> np.ndarray:
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise ConfigError(f"{name} must be a finite 3x3 rotation matrix, got shape {R.shape}")
+    if np.abs(R.T @ R - _I3).max() > 1e-9 or np.linalg.det(R) < 0.0:
+        raise ConfigError(f"{name} is not a rotation matrix:\n{R}")
+    return R
+
+
+def _pick(cands: list, score, previous: np.ndarray | None, what: str):
+    """The best-scoring candidate; a tie is broken by continuity with ``previous``."""
+    if not cands:
+        raise DecompositionError(f"{what}: no solution puts the plane in front of the camera")
+    if len(cands) == 1:
+        return cands[0]
+    scored = sorted(cands, key=score, reverse=True)
+    if score(scored[0]) - score(scored[1]) > _TIE or previous is None:
+        return scored[0]
+    return max(scored[:2], key=lambda s: float(np.sum(s.R * previous)))
+
+
+class DaisyChainReconstructor:
+    """Reconstruction of Section 4.4 from the pixels of camera I and the constant ``p_ri*``.
+
+    Parameters
+    ----------
+    A1, A2 : numpy.ndarray, shape (3, 3)
+        Intrinsics of the moving camera I and of the reference camera I_R (4-31), (4-32).
+    p_r_star : numpy.ndarray, shape (N, 2)
+        Pixels of pi* in I_R (constant).
+    R_r_star : numpy.ndarray, shape (3, 3)
+        Rotation from F* to I_R, known a priori (Section 4.3).
+    patch_normal : numpy.ndarray, shape (3,), optional
+        Normal of the patch plane in its own frame (default e3: points in z = 0).
+    branch : {"known-normal", "decompose"}
+        How the physical solution of G_r and G is found. ``"decompose"``: all
+        candidates of :func:`~armservo.geometry.homography.decompose_homography`, the
+        visible ones (positive depths) scored by the physics (``R_r n* = n_r*`` for
+        G_r, the normal ``n*`` shared with G_r for G), ties broken by continuity with
+        the previous tick. ``"known-normal"`` (default, faster): the same choice in
+        closed form, since a homography whose plane normal is known has a single
+        decomposition (:func:`decompose_with_normal`); identical on exact data.
+
+    Attributes
+    ----------
+    n_r_star : numpy.ndarray, shape (3,)
+        Normal of pi* in I_R (:func:`reference_normal`).
+    m_r_star : numpy.ndarray, shape (N, 3)
+        Normalized coordinates of pi* in I_R.
+    desired_rec : EuclideanReconstructor
+        The (4-37) reconstructor of desired images against ``p_ri*``.
+
+    Raises
+    ------
+    CameraParameterError, ConfigError, GeometryError
+        On invalid intrinsics, a non-rotation ``R_r*`` or degenerate ``p_ri*``.
+    """
+
+    def __init__(self, A1: np.ndarray, A2: np.ndarray, p_r_star: np.ndarray,
+                 R_r_star: np.ndarray, patch_normal: np.ndarray | None = None,
+                 branch: str = "known-normal"):
+        if branch not in ("known-normal", "decompose"):
+            raise ConfigError(f"branch must be 'known-normal' or 'decompose', got {branch!r}")
+        self.branch = branch
+        self.A1 = validate_intrinsics(A1)
+        self.A2 = validate_intrinsics(A2)
+        self.A1_inv = np.linalg.inv(self.A1)
+        self.A2_inv = np.linalg.inv(self.A2)
+        self.R_r_star = _check_rotation(R_r_star, "R_r*")
+        self.p_r_star = check_features(p_r_star, "reference features p_r*")
+        self.n_points = self.p_r_star.shape[0]
+        self.m_r_star = _normalize_pixels(self.A2_inv, self.p_r_star)  # (4-32)
+        self.n_r_star = reference_normal(self.R_r_star, self.m_r_star, patch_normal)
+        self._B_r = _basis4(self.m_r_star) if self.n_points == 4 else None
+        self._adj_B_r = _adjugate(self._B_r) if self._B_r is not None else None
+        # (4-37) homographies of desired images against p_r* (stateless use only)
+        self.desired_rec = desired_reconstructor(self.A2, self.p_r_star, self.n_r_star)
+        self.previous_R_r: np.ndarray | None = None
+        self.previous_R_bar: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the branch history (continuity prior)."""
+        self.previous_R_r = None
+        self.previous_R_bar = None
+
+    def _check(self, p: np.ndarray, name: str) -> np.ndarray:
+        if self.n_points == 4 and isinstance(p, np.ndarray) and p.shape == (4, 2):
+            # four points: collinear or coincident ones are caught by the exact
+            # four-point homography (DegenerateFeaturesError); check the values here
+            if not math.isfinite(float(p.sum())):
+                raise InvalidMeasurementError(f"{name}: NaN or inf in the measurements")
+            return p
+        p = check_features(p, name)
+        if p.shape[0] != self.n_points:
+            raise InvalidMeasurementError(
+                f"{name}: expected {self.n_points} feature points, got {p.shape[0]}")
+        return p
+
+    def reconstruct(self, p: np.ndarray, p_star: np.ndarray,
+                    check: bool = True) -> DaisyChainReconstruction:
+        """Reconstruct pi in I_R from the pixels of pi and pi* in camera I.
+
+        Parameters
+        ----------
+        p : numpy.ndarray, shape (N, 2)
+            Pixels ``p_i`` of pi in I (4-31).
+        p_star : numpy.ndarray, shape (N, 2)
+            Pixels ``p_i*`` of pi* in I.
+        check : bool
+            Validate the pixels (:func:`~armservo.geometry.homography.check_features`).
+
+        Raises
+        ------
+        GeometryError
+            Bad or degenerate pixels, or no physical decomposition.
+        """
+        if check:
+            p = self._check(p, "features of pi")
+            p_star = self._check(p_star, "features of pi*")
+        m = _normalize_pixels(self.A1_inv, p)  # (4-31)
+        m_s = _normalize_pixels(self.A1_inv, p_star)
+        # (4-38): m_ri* = alpha_ri (R_r + x_hr n*^T) m_i*
+        if self._B_r is not None:  # four points: exact homographies, one basis of m_s
+            adj_s = _adjugate(_basis4(m_s))
+            H_r = _fix_scale(self._B_r @ adj_s, m_s)
+            H = _fix_scale(_basis4(m) @ adj_s, m_s)  # (4-35)
+        else:
+            H_r = normalized_homography(m_s, self.m_r_star)
+            H = normalized_homography(m_s, m)  # (4-35)
+        n_r = self.n_r_star
+        if self.branch == "known-normal":
+            # n_r* is known, so H_r^-1 = R_r^T + y n_r*^T has one decomposition
+            Rt, _ = decompose_with_normal(_inverse3(H_r), n_r)
+            R_r = Rt.T
+            n_star = Rt @ n_r  # n* = R_r^T n_r* (4-18)
+            x_hr = H_r @ n_star - R_r @ n_star  # H_r n* = R_r n* + x_hr
+            # ... and G shares n*: one decomposition again
+            R_bar, x_h = decompose_with_normal(H, n_star)
+        else:
+            cr = [c for c in decompose_homography(H_r, m_s) if c.visible]
+            # physics: R_r n* must be the known normal n_r* of pi* in I_R
+            sr = _pick(cr, lambda c: float((c.R @ c.n) @ n_r), self.previous_R_r, "G_r (4-38)")
+            R_r, x_hr, n_star = sr.R, sr.t, sr.n
+            if not np.all(np.isfinite(n_star)):  # pure rotation of I relative to I_R
+                n_star = R_r.T @ n_r
+            # (4-35): m_i = alpha_i (R_bar + x_h n*^T) m_i*, n* shared with G_r
+            cg = [c for c in decompose_homography(H, m_s, normal_prior=n_star) if c.visible]
+            sg = _pick(cg, lambda c: float(c.n @ n_star), self.previous_R_bar, "G (4-35)")
+            R_bar, x_h = sg.R, sg.t
+        alpha_r = depth_ratios(H_r, m_s, self.m_r_star)
+        alpha = depth_ratios(H, m_s, m)
+        if not min(alpha.min(), alpha_r.min()) > 0.0:
+            raise DecompositionError("non-positive depth ratio")
+        # (4-36): m_i* = (1/alpha_i)(R_n + x_nh n^T) m_i with G_n ~ G^-1. Its physical
+        # branch is the one consistent with G: R_n = R* R^T = R_bar^T and n = R_bar n*
+        # (the normal of pi rotates with the patch), so x_nh = (H_n - R_n) n.
+        H_n = _inverse3(H)  # inv(H): also has a middle singular value of 1
+        R_n = R_bar.T
+        n = R_bar @ n_star
+        x_nh = (H_n - R_n) @ n
+        R_star = R_r.T @ self.R_r_star  # (4-13): R_r = R_r* R*^T
+        R = R_bar @ R_star  # (4-13): R_bar = R R*^T
+        R_prime = self.R_r_star @ R_star.T @ R  # (4-1)
+        m_prime, z_ratio = reconstruct_m_prime(R_r, x_hr, alpha, n_star, n, m_s, m)
+        self.previous_R_r, self.previous_R_bar = R_r, R_bar
+        return DaisyChainReconstruction(m, m_s, H, H_n, H_r, alpha, alpha_r, R_bar, R_n, R_r,
+                                        x_h, x_nh, x_hr, n_star, n, R_star, R, R_prime,
+                                        m_prime, z_ratio)
+
+    def desired_depth_ratios(self, m_rd: np.ndarray, i: int, alpha_rd_i: float) -> np.ndarray:
+        """``alpha_rdj = z_rj*/z_rdj`` of all points of a desired image, (4-37).
+
+        The homography is taken up to scale (exact on four points) and scaled so that
+        feature ``i`` has the depth ratio ``alpha_rd_i`` given (e.g. by the fitted
+        desired signals), which avoids an SVD per tick.
+
+        Parameters
+        ----------
+        m_rd : numpy.ndarray, shape (N, 3)
+            Normalized coordinates of the desired image in I_R.
+        i : int
+        alpha_rd_i : float
+        """
+        if self._adj_B_r is not None:
+            H = _basis4(m_rd) @ self._adj_B_r  # ~ G_rd in normalized coordinates
+        else:
+            H = self.desired_rec.homography(m_rd)
+        a = depth_ratios(H, self.m_r_star, m_rd)
+        return a * (alpha_rd_i / float(a[i]))
+
+    def desired_reconstructor(self) -> EuclideanReconstructor:
+        """The (4-37) reconstructor of the desired images (:func:`desired_reconstructor`)."""
+        return desired_reconstructor(self.A2, self.p_r_star, self.n_r_star)
+
+
+def desired_reconstructor(A2: np.ndarray, p_r_star: np.ndarray,
+                          n_r_star: np.ndarray) -> EuclideanReconstructor:
+    """Reconstructor of (4-37), ``m_rdi = alpha_rdi (R_bar_rd + x_hrd n_r*^T) m_ri*``.
+
+    Its ``reconstruct(p_rd)`` returns ``R = R_bar_rd = R_rd R_r*^T`` and
+    ``alpha = alpha_rdi = z_ri*/z_rdi``; the known normal ``n_r*`` picks the branch.
+    """
+    return EuclideanReconstructor(A2, p_r_star, n_r_star)
+
+
+def desired_rotation_map_441(R_r_star: np.ndarray):
+    """``R_bar_rd -> R_rd^T`` with ``R_rd = R_bar_rd R_r*`` (4-13).
+
+    Given to :class:`~armservo.control.desired.DesiredImageTrajectory` as
+    ``rotation_map``: the (2-15) quaternion of ``R_rd^T`` it stores is the (4-42)
+    quaternion ``q_d`` of ``R_rd``, and its (3-14) rate is ``w_cd`` of (4-50).
+    """
+    R_r_star = _check_rotation(R_r_star, "R_r*")
+
+    def f(R_bar_rd: np.ndarray) -> np.ndarray:
+        return (R_bar_rd @ R_r_star).T
+
+    return f
