@@ -139,7 +139,7 @@ def run_built(name: str, built, options: ScenarioOptions, out: str | Path | None
     summary = summarize(name, built, result, wall)
     files = {"summary": "summary.json", "signals": "signals.npz"}
     result.log.save(out / "signals.npz")
-    summary["plots"] = [p.name for p in write_plots(out, result.log)]
+    summary["plots"] = [p.name for p in write_plots(out, result.log, built.pixel_groups)]
     if viewer is not None:
         try:
             if replay:

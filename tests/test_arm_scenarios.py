@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from armservo.errors import ConfigError
 from armservo.geometry.camera import PinholeCamera
 from armservo.robot import example_robot_data_share
 from armservo.runner import run_built, run_scenario
@@ -82,3 +83,12 @@ def test_saturated_joints_are_flagged_when_they_make_V_increase(tmp_path):
     qd = np.abs(log["qd"][:-1])
     assert np.all(qd <= v_max + 1e-12)
     assert np.isclose(qd.max(axis=0), v_max).sum() >= 3  # several joints saturated
+
+
+def test_a_pinhole_law_refuses_a_catadioptric_config(tmp_path):
+    text = UR5_TOML.read_text().replace('model = "pinhole"', 'model = "catadioptric"\nxi = 0.8')
+    toml = tmp_path / "ur5_mirror.toml"
+    toml.write_text(text)
+    with pytest.raises(ConfigError, match="pinhole"):
+        run_scenario("arm-tracking", robot=str(toml), duration=0.1, out=tmp_path / "run",
+                     replay=False, progress=False)

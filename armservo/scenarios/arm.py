@@ -15,6 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from armservo.control.quaternion_tracking import TrackingGains
+from armservo.errors import ConfigError
 from armservo.geometry.camera import PinholeCamera
 from armservo.robot import VelocityResolver, load_robot
 from armservo.scenarios.base import BuiltScenario, Scenario, ScenarioOptions, register
@@ -23,7 +24,7 @@ from armservo.sim.arm import ArmPlant
 from armservo.sim.scene import square_patch
 
 __all__ = ["ARM", "ArmTeaching", "build_arm_camera_in_hand", "ch3_controller",
-           "scripted_joint_path", "place_target"]
+           "pinhole_from_config", "scripted_joint_path", "place_target"]
 
 ARM = {
     "target_distance": 0.45,  # m along the home camera's optical axis
@@ -54,6 +55,22 @@ def scripted_joint_path(q_home: np.ndarray, t: float, amplitude: float, move_tim
     q = q_home.copy()
     q[:nv] += dq  # revolute arms: nq == nv on the joints moved
     return q
+
+
+def pinhole_from_config(robot) -> PinholeCamera:
+    """The robot config's camera, which must be a pinhole for the Chapter 3, 4, 6, 7 laws.
+
+    Raises
+    ------
+    ConfigError
+        If the config declares another camera model (use ``arm-catadioptric``).
+    """
+    spec = robot.config.camera
+    if spec.model != "pinhole":
+        raise ConfigError(
+            f"{robot.config.name}: this scenario needs a pinhole camera, the config has "
+            f"model = {spec.model!r} (the catadioptric camera runs in arm-catadioptric)")
+    return PinholeCamera(spec.A, spec.resolution)
 
 
 def place_target(T_wc: pin.SE3, distance: float, tilt: float) -> pin.SE3:
@@ -137,9 +154,8 @@ def build_arm_camera_in_hand(options: ScenarioOptions, make_controller, regulati
     robot = load_robot(options.robot or "ur5")
     duration = options.duration if options.duration is not None else c["default_duration"]
     dt = options.dt
-    cam_spec = robot.config.camera
     if camera is None:
-        camera = PinholeCamera(cam_spec.A, cam_spec.resolution)
+        camera = pinhole_from_config(robot)
     q_home = robot.q_home.copy()
     nv = robot.nv if robot.nq == robot.nv else min(robot.nq, robot.nv)
 

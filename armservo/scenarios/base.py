@@ -59,6 +59,8 @@ class BuiltScenario:
         Keys added to ``summary.json``.
     directions_world : numpy.ndarray, shape (M, 3), optional
         Vanishing-point directions (points at infinity) seen by the camera.
+    pixel_groups : dict, optional
+        Names of row ranges ``(start, stop)`` of the pixels, plotted apart.
     scene : dict
         Viewer data: ``target_pose`` (SE3), ``desired_camera_poses`` (K,7) and their
         ``desired_times``, and optionally ``robot`` (the armservo Robot).
@@ -77,6 +79,7 @@ class BuiltScenario:
     scene: dict = field(default_factory=dict)
     extra_summary: dict = field(default_factory=dict)
     directions_world: np.ndarray | None = None
+    pixel_groups: dict | None = None
 
 
 @dataclass(frozen=True)

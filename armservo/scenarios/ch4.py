@@ -378,6 +378,7 @@ def _build_preset(options: ScenarioOptions) -> BuiltScenario:
     return BuiltScenario(
         plant=plant, camera=cam1, controller=ctrl, points_world=points0, duration=duration,
         truth=truth, truth_shapes=shapes, initial_pixels=initial, converge_px=0.2,
+        pixel_groups={"pi": (0, 4), "pi_star": (4, 8)},
         scene={"target_pose": T_w_F0, "moving_target": True,
                "patch_points": s, "static_points": star_world,
                "desired_target_poses": np.array([pin.SE3ToXYZQUAT(poses[k]) for k in idx]),
@@ -573,6 +574,7 @@ def _build_arm(options: ScenarioOptions) -> BuiltScenario:
     return BuiltScenario(
         plant=plant, camera=cam1, controller=ctrl, points_world=points0, duration=duration,
         truth=truth, truth_shapes=shapes, converge_px=0.1, robot_name=robot.config.name,
+        pixel_groups={"pi": (0, 4), "pi_star": (4, 8)},
         initial_pixels={"p": p0.tolist(), "p_star": p_star0.tolist(),
                         "p_r_star": p_r_star.tolist(), "p_rd": images[0].tolist()},
         scene={"target_pose": T_F0, "moving_target": True, "robot": robot,

@@ -26,6 +26,7 @@ from armservo.geometry.rotations import quaternion_from_rotation
 from armservo.geometry.vanishing import calibration_error_matrix, vanishing_pixels
 from armservo.scenarios.arm import ARM, build_arm_camera_in_hand
 from armservo.scenarios.base import BuiltScenario, Scenario, ScenarioOptions, register
+from armservo.scenarios.common import camera_pose_from_printed
 from armservo.scenarios.dissertation import PRINTED_ORDER, printed_rotation
 from armservo.sim.loop import FreeFlyingCamera
 from armservo.sim.scene import square_patch
@@ -136,11 +137,6 @@ def ch6_lyapunov(points_world: np.ndarray, T_wc_star: pin.SE3, sign: int, featur
     return truth, {"V": (), "q_true": (4,), "e_true": (3,)}
 
 
-def _camera_pose(R: np.ndarray, x_f) -> pin.SE3:
-    """``T_world_camera`` of a camera that sees the patch frame I at ``R O + x_f``."""
-    return pin.SE3(R, np.asarray(x_f, float)).inverse()
-
-
 def build_ch6(options: ScenarioOptions, A_hat: np.ndarray | None = None) -> BuiltScenario:
     """The Section 6.7 preset (free-flying camera).
 
@@ -159,8 +155,8 @@ def build_ch6(options: ScenarioOptions, A_hat: np.ndarray | None = None) -> Buil
     camera = PinholeCamera(c["A"], c["resolution"])
     O = square_patch(c["half_side"]).points
     R1, R2 = printed_rotation(*c["R1"]), printed_rotation(*c["R2"])
-    T0 = _camera_pose(R1, c["x_f1"])
-    Ts = _camera_pose(R2, c["x_f2"])
+    T0 = camera_pose_from_printed(R1, c["x_f1"])
+    Ts = camera_pose_from_printed(R2, c["x_f2"])
     D = c["m_v"] @ Ts.rotation.T  # directions of F* in the world (patch frame I)
     p0 = camera.project(O @ R1.T + np.asarray(c["x_f1"]))
     p_star = camera.project(O @ R2.T + np.asarray(c["x_f2"]))

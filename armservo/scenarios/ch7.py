@@ -42,6 +42,7 @@ from armservo.geometry.rotations import quaternion_from_rotation
 from armservo.geometry.uncalibrated import project_directions
 from armservo.scenarios.arm import ARM, build_arm_camera_in_hand
 from armservo.scenarios.base import BuiltScenario, Scenario, ScenarioOptions, register
+from armservo.scenarios.common import camera_pose_from_printed
 from armservo.scenarios.dissertation import PRINTED_ORDER, printed_rotation
 from armservo.sim.loop import FreeFlyingCamera
 from armservo.sim.scene import square_patch
@@ -98,11 +99,6 @@ ARM_CH7 = {
     "Gamma_base": 1e5,
     "default_duration": 10.0,
 }
-
-
-def _camera_pose(R: np.ndarray, x_f) -> pin.SE3:
-    """``T_world_camera`` of a camera that sees the patch frame I at ``R O + x_f``."""
-    return pin.SE3(R, np.asarray(x_f, float)).inverse()
 
 
 def _printed_pixels(R1: np.ndarray, R2: np.ndarray) -> dict:
@@ -224,8 +220,8 @@ def build_ch7(options: ScenarioOptions, K_w=None, check_gains: bool = False) -> 
     camera = PinholeCamera(A, c["resolution"])
     O = square_patch(c["half_side"]).points
     R1, R2 = printed_rotation(*c["R1"]), printed_rotation(*c["R2"])
-    T0 = _camera_pose(R1, c["x_f1"])
-    Ts = _camera_pose(R2, c["x_f2"])
+    T0 = camera_pose_from_printed(R1, c["x_f1"])
+    Ts = camera_pose_from_printed(R2, c["x_f2"])
     D = c["m_v"] @ Ts.rotation.T  # directions of F* in the world (patch frame I)
     p0 = camera.project(O @ R1.T + np.asarray(c["x_f1"]))
     p_star = camera.project(O @ R2.T + np.asarray(c["x_f2"]))

@@ -11,7 +11,13 @@ from armservo.geometry.homography import EuclideanReconstructor, estimate_refere
 from armservo.geometry.rotations import error_quaternion, quaternion_from_rotation
 from armservo.sim.scene import points_in_frame
 
-__all__ = ["integrate_body_path", "record_images", "build_tracker", "ch3_lyapunov"]
+__all__ = ["camera_pose_from_printed", "integrate_body_path", "record_images", "build_tracker",
+           "ch3_lyapunov"]
+
+
+def camera_pose_from_printed(R: np.ndarray, x_f) -> pin.SE3:
+    """``T_world_camera`` of a camera that sees the patch frame at ``m_bar = R O + x_f`` (2-2)."""
+    return pin.SE3(np.asarray(R, float), np.asarray(x_f, float)).inverse()
 
 
 def integrate_body_path(T0: pin.SE3, twist_fn, duration: float, dt: float) -> list[pin.SE3]:

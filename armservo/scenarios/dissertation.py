@@ -19,6 +19,7 @@ from armservo.geometry.rotations import rot_x, rot_y, rot_z
 from armservo.scenarios.base import BuiltScenario, Scenario, ScenarioOptions, register
 from armservo.scenarios.common import (
     build_tracker,
+    camera_pose_from_printed,
     ch3_lyapunov,
     integrate_body_path,
     record_images,
@@ -34,11 +35,6 @@ PRINTED_ORDER = [0, 1, 3, 2]  # printed lists follow O1, O2, O4, O3
 def printed_rotation(a: float, b: float, c: float) -> np.ndarray:
     """The matrix printed as ``Rx(a) Ry(b) Rz(c)`` (degrees), computed as Rx Rz Ry."""
     return rot_x(math.radians(a)) @ rot_z(math.radians(c)) @ rot_y(math.radians(b))
-
-
-def _camera_pose(R: np.ndarray, x_f) -> pin.SE3:
-    """``T_world_camera`` of a camera that sees the patch frame I at ``m = R O + x_f``."""
-    return pin.SE3(R, np.asarray(x_f, float)).inverse()
 
 
 # Section 3.5, (3-47)-(3-52); A from Section 3.6.
@@ -73,9 +69,9 @@ def _build_ch3(options: ScenarioOptions, regulation: bool) -> BuiltScenario:
     dt = options.dt
     camera = PinholeCamera(c["A"], c["resolution"])
     patch = square_patch(c["half_side"])
-    T0 = _camera_pose(printed_rotation(*c["R1"]), c["x_f1"])
-    Ts = _camera_pose(printed_rotation(*c["R2"]), c["x_f2"])
-    Td0 = _camera_pose(printed_rotation(*c["R3"]), c["x_f3"])
+    T0 = camera_pose_from_printed(printed_rotation(*c["R1"]), c["x_f1"])
+    Ts = camera_pose_from_printed(printed_rotation(*c["R2"]), c["x_f2"])
+    Td0 = camera_pose_from_printed(printed_rotation(*c["R3"]), c["x_f3"])
     O = patch.points
     if regulation:
         poses = [Td0]

@@ -22,7 +22,7 @@ from armservo.geometry.camera import PinholeCamera
 from armservo.geometry.homography import EuclideanReconstructor, estimate_reference_normal
 from armservo.geometry.rotations import error_quaternion, quaternion_from_rotation
 from armservo.robot import VelocityResolver, load_robot
-from armservo.scenarios.arm import ARM, scripted_joint_path
+from armservo.scenarios.arm import ARM, pinhole_from_config, scripted_joint_path
 from armservo.scenarios.base import BuiltScenario, Scenario, ScenarioOptions, register
 from armservo.scenarios.common import integrate_body_path
 from armservo.scenarios.dissertation import CH3, PRINTED_ORDER, desired_twist_ch3, printed_rotation
@@ -149,8 +149,7 @@ def _build_arm(options: ScenarioOptions) -> BuiltScenario:
     patch_id = add_patch_frame(robot, e["patch_offset"])
     duration = options.duration if options.duration is not None else a["default_duration"]
     dt = options.dt
-    spec = robot.config.camera
-    camera = PinholeCamera(spec.A, spec.resolution)
+    camera = pinhole_from_config(robot)  # the fixed camera has the config's intrinsics
     patch = square_patch(a["half_side"])
     s = patch.points
     q_home = robot.q_home.copy()

@@ -30,8 +30,31 @@ def _stack(path: Path, t: np.ndarray, y: np.ndarray, labels: list[str], title: s
     return path
 
 
-def write_plots(out: Path, log) -> list[Path]:
-    """Write the PNG plots of a run's log into ``out``; return their paths."""
+def _pixels(path: Path, t: np.ndarray, p: np.ndarray, pd: np.ndarray | None,
+            title: str) -> Path:
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    for k in range(p.shape[1]):
+        for ax, c in zip(axes, (0, 1), strict=True):
+            (line,) = ax.plot(t, p[:, k, c], lw=1.2, label=f"point {k + 1}")
+            if pd is not None:
+                ax.plot(t, pd[:, k, c], "--", lw=1.0, color=line.get_color())
+    axes[0].set_ylabel("u [px]")
+    axes[1].set_ylabel("v [px]")
+    axes[0].set_title(title)
+    axes[0].legend(fontsize=7, ncol=4)
+    axes[1].set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_plots(out: Path, log, groups: dict[str, tuple[int, int]] | None = None) -> list[Path]:
+    """Write the PNG plots of a run's log into ``out``; return their paths.
+
+    ``groups`` names row ranges of the pixel array plotted apart (e.g. Chapter 4's
+    controlled patch and reference patch, Figures 4-4 and 4-5).
+    """
     out = Path(out)
     t = log["t"]
     if t.size == 0:
@@ -49,20 +72,13 @@ def write_plots(out: Path, log) -> list[Path]:
                "Adaptive estimate of z1*", "m"),
     ]
     p, pd = log["p"], log["p_d"]
-    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
-    for k in range(p.shape[1]):
-        for ax, c in zip(axes, (0, 1), strict=True):
-            (line,) = ax.plot(t, p[:, k, c], lw=1.2, label=f"point {k + 1}")
-            ax.plot(t, pd[:, k, c], "--", lw=1.0, color=line.get_color())
-    axes[0].set_ylabel("u [px]")
-    axes[1].set_ylabel("v [px]")
-    axes[0].set_title("p(t) (solid) against p_d(t) (dashed)")
-    axes[0].legend(fontsize=7, ncol=4)
-    axes[1].set_xlabel("time [s]")
-    fig.tight_layout()
-    fig.savefig(out / "pixels.png", dpi=110)
-    plt.close(fig)
-    files.append(out / "pixels.png")
+    for name, (a, b) in (groups or {"": (0, p.shape[1])}).items():
+        fname = f"pixels_{name}.png" if name else "pixels.png"
+        files.append(_pixels(out / fname, t, p[:, a:b], pd[:, a:b],
+                             f"p(t) (solid) against p_d(t) (dashed){' - ' + name if name else ''}"))
+    if "p_rd" in log:  # Chapter 4: the desired video of the reference camera (Figure 4-3)
+        files.append(_pixels(out / "desired_video_p_rd.png", t, log["p_rd"], None,
+                             "p_rd(t): desired video of the reference camera I_R"))
     err = np.linalg.norm(p - pd, axis=2)
     fig, ax = plt.subplots(figsize=(7, 3))
     ax.semilogy(t, np.maximum(err, 1e-12))
