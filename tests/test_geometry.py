@@ -35,9 +35,12 @@ def _scene(seed, n_points=4):
     pts = np.c_[rng.uniform(-0.2, 0.2, size=(n_points, 2)), np.zeros(n_points)]
     pts[:4, :2] = [[0.15, 0.1], [0.12, -0.14], [-0.13, -0.11], [-0.1, 0.16]]
     m_star = pts @ R_star.T + np.array([0.05, -0.03, 1.5])  # F* coordinates
-    R = Rotation.from_rotvec(rng.normal(size=3) * 0.4).as_matrix()  # F* relative to F
-    x_f = rng.normal(size=3) * 0.2
-    m = m_star @ R.T + x_f
+    while True:  # a current view that sees the points (all in front of the camera)
+        R = Rotation.from_rotvec(rng.normal(size=3) * 0.4).as_matrix()  # F* relative to F
+        x_f = rng.normal(size=3) * 0.2
+        m = m_star @ R.T + x_f
+        if m[:, 2].min() > 0.2:
+            break
     n_star = R_star @ np.array([0.0, 0.0, -1.0])
     d_star = n_star @ m_star[0]
     if d_star < 0:

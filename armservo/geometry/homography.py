@@ -375,11 +375,12 @@ def estimate_reference_normal(A: np.ndarray, p_ref: np.ndarray, images: list[np.
 
 
 def _normalized(A_inv: np.ndarray, p: np.ndarray) -> np.ndarray:
+    # m = A^-1 [u, v, 1]^T; A of (2-7) keeps the last row (0, 0, 1), so m_z = 1
     m = np.empty((p.shape[0], 3))
-    m[:, :2] = p[:, :2]
+    np.matmul(p[:, :2], A_inv[:2, :2].T, out=m[:, :2])
+    m[:, :2] += A_inv[:2, 2]
     m[:, 2] = 1.0
-    m = m @ A_inv.T
-    return m / m[:, 2:3]
+    return m
 
 
 @dataclass
@@ -433,8 +434,28 @@ class EuclideanReconstructor:
         self.m_ref = _normalized(self.A_inv, self.p_ref)
         self._m_ref_list = self.m_ref.tolist()
         self._C_ref = np.linalg.inv(_basis4(self.m_ref)) if len(self.p_ref) == 4 else None
-        self.normal = None if normal is None else np.asarray(normal, float) / np.linalg.norm(normal)
+        self._normal: np.ndarray | None = None
+        self.normal = normal
         self.previous_R: np.ndarray | None = None
+
+    @property
+    def normal(self) -> np.ndarray | None:
+        """The plane normal ``n*`` in F* (None until known)."""
+        return self._normal
+
+    @normal.setter
+    def normal(self, n) -> None:
+        if n is None:
+            self._normal, self._plane_basis = None, None
+            return
+        n = np.asarray(n, dtype=float)
+        n = n / np.linalg.norm(n)
+        # an orthonormal basis (a1, a2, n) with a1 x a2 = n
+        a1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        a1 /= np.linalg.norm(a1)
+        a2 = np.cross(n, a1)
+        self._normal = n
+        self._plane_basis = (a1.tolist(), a2.tolist(), n.tolist())
 
     def homography(self, m: np.ndarray) -> np.ndarray:
         """Normalized Euclidean homography ``H`` with ``m_i ~ H m_i*``, (2-4)."""
@@ -481,14 +502,83 @@ class EuclideanReconstructor:
                     f"expected {self.p_ref.shape[0]} feature points, got {p.shape[0]}"
                 )
         m = _normalized(self.A_inv, p)
+        if self._C_ref is not None and self.normal is not None:
+            fast = self._known_normal(_basis4(m) @ self._C_ref)
+            if fast is not None:
+                H, R, t = fast
+                return Reconstruction(R, t, self.normal, self._alpha(H, m), H, m)
         H, eig = self._homography(m)
         sol = self._select(H, eig)
+        return Reconstruction(sol[0], sol[1], sol[2], self._alpha(H, m), H, m)
+
+    def _alpha(self, H: np.ndarray, m: np.ndarray) -> np.ndarray:
         # (2-4): alpha_i = z_i*/z_i along each ray (least squares), m_i = alpha_i H m_i*
-        Hm = self.m_ref @ H.T
-        alpha = (m * Hm).sum(axis=1) / (Hm * Hm).sum(axis=1)
-        if not min(alpha.tolist()) > 0.0:
+        (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = H.tolist()
+        out = []
+        for (a, b, c), (x, y, z) in zip(self._m_ref_list, m.tolist(), strict=True):
+            u = h00 * a + h01 * b + h02 * c
+            v = h10 * a + h11 * b + h12 * c
+            w = h20 * a + h21 * b + h22 * c
+            out.append((x * u + y * v + z * w) / (u * u + v * v + w * w))
+        if not min(out) > 0.0:
             raise DecompositionError("non-positive depth ratio")
-        return Reconstruction(sol[0], sol[1], sol[2], alpha, H, m)
+        return np.array(out)
+
+    def _known_normal(self, H_raw: np.ndarray) -> tuple | None:
+        """``(H, R, x_f/d*)`` from an unscaled homography when ``n*`` is known.
+
+        For ``a`` orthogonal to ``n*``, ``H a = R a`` (2-4): two such directions fix R,
+        their length fixes the scale of H, and positive depths its sign. The unique
+        solution on the known normal is the physical branch, so no decomposition is
+        needed. Returns None when ``H`` does not fit the normal (then the caller
+        decomposes).
+        """
+        a1, a2, n = self._plane_basis
+        (h00, h01, h02), (h10, h11, h12), (h20, h21, h22) = H_raw.tolist()
+        g = [h00 * a1[0] + h01 * a1[1] + h02 * a1[2], h10 * a1[0] + h11 * a1[1] + h12 * a1[2],
+             h20 * a1[0] + h21 * a1[1] + h22 * a1[2]]
+        k = [h00 * a2[0] + h01 * a2[1] + h02 * a2[2], h10 * a2[0] + h11 * a2[1] + h12 * a2[2],
+             h20 * a2[0] + h21 * a2[1] + h22 * a2[2]]
+        lg = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+        lk = math.sqrt(k[0] * k[0] + k[1] * k[1] + k[2] * k[2])
+        if not (lg > 0.0 and lk > 0.0 and math.isfinite(lg + lk)):
+            return None
+        # H a1 and H a2 must be orthogonal and of equal length (a rotation of a1, a2)
+        gk = g[0] * k[0] + g[1] * k[1] + g[2] * k[2]
+        if abs(lg - lk) > 1e-6 * lg or abs(gk) > 1e-6 * lg * lk:
+            return None
+        z = [h20 * a + h21 * b + h22 * c for a, b, c in self._m_ref_list]
+        lam = math.sqrt(lg * lk)
+        if max(z) < 0.0:
+            lam = -lam
+        elif not min(z) > 0.0:
+            return None
+        b1 = [x / lg for x in g]
+        d = b1[0] * k[0] + b1[1] * k[1] + b1[2] * k[2]
+        b2 = [k[0] - d * b1[0], k[1] - d * b1[1], k[2] - d * b1[2]]
+        l2 = math.sqrt(b2[0] * b2[0] + b2[1] * b2[1] + b2[2] * b2[2])
+        b2 = [x / l2 for x in b2]
+        if lam < 0.0:  # H a = R a after the sign flip
+            b1, b2 = [-x for x in b1], [-x for x in b2]
+        b3 = [b1[1] * b2[2] - b1[2] * b2[1], b1[2] * b2[0] - b1[0] * b2[2],
+              b1[0] * b2[1] - b1[1] * b2[0]]
+        # R = b1 a1^T + b2 a2^T + b3 n^T, so R n = b3
+        R = np.array([[b1[0] * a1[0] + b2[0] * a2[0] + b3[0] * n[0],
+                       b1[0] * a1[1] + b2[0] * a2[1] + b3[0] * n[1],
+                       b1[0] * a1[2] + b2[0] * a2[2] + b3[0] * n[2]],
+                      [b1[1] * a1[0] + b2[1] * a2[0] + b3[1] * n[0],
+                       b1[1] * a1[1] + b2[1] * a2[1] + b3[1] * n[1],
+                       b1[1] * a1[2] + b2[1] * a2[2] + b3[1] * n[2]],
+                      [b1[2] * a1[0] + b2[2] * a2[0] + b3[2] * n[0],
+                       b1[2] * a1[1] + b2[2] * a2[1] + b3[2] * n[1],
+                       b1[2] * a1[2] + b2[2] * a2[2] + b3[2] * n[2]]])
+        H = H_raw / lam
+        # (2-4): (H - R) n* = x_f/d*, since n*^T n* = 1
+        t = np.array(((h00 * n[0] + h01 * n[1] + h02 * n[2]) / lam - b3[0],
+                      (h10 * n[0] + h11 * n[1] + h12 * n[2]) / lam - b3[1],
+                      (h20 * n[0] + h21 * n[1] + h22 * n[2]) / lam - b3[2]))
+        self.previous_R = R
+        return H, R, t
 
     def _select(self, H: np.ndarray, eig: tuple | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
