@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import os
-import time
 from pathlib import Path
 
 import example_robot_data
@@ -102,11 +101,10 @@ def replay(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, ServoScene]:
         T = _tool_pose(model, data, q)
         path.append(T.translation)
         assert scene.record(k / 25, q, {"eye": T})
-    t0 = time.perf_counter()
     out = scene.export_replay(
         tmp_path_factory.mktemp("replay") / "ur5.html", paths={"eye": np.array(path)}
     )
-    print(f"export: {time.perf_counter() - t0:.2f} s, {out.stat().st_size / 1e6:.1f} MB")
+    assert out.stat().st_size > 1_000_000  # the meshes are embedded
     scene.close()
     return out, scene
 
