@@ -23,8 +23,9 @@ from armservo.scenarios.common import build_tracker, ch3_lyapunov
 from armservo.sim.arm import ArmPlant
 from armservo.sim.scene import square_patch
 
-__all__ = ["ARM", "ArmTeaching", "build_arm_camera_in_hand", "ch3_controller",
-           "pinhole_from_config", "scripted_joint_path", "place_target"]
+__all__ = ["ARM", "ArmTeaching", "TeachingSchedule", "teaching_schedule",
+           "build_arm_camera_in_hand", "ch3_controller", "pinhole_from_config",
+           "scripted_joint_path", "place_target"]
 
 ARM = {
     "target_distance": 0.45,  # m along the home camera's optical axis
@@ -77,6 +78,48 @@ def place_target(T_wc: pin.SE3, distance: float, tilt: float) -> pin.SE3:
     """A patch pose facing the camera pose ``T_wc`` at ``distance`` along its axis."""
     R = pin.utils.rotate("x", math.pi + tilt)  # patch z axis roughly towards the camera
     return T_wc * pin.SE3(R, np.array([0.0, 0.0, distance]))
+
+
+@dataclass
+class TeachingSchedule:
+    """When and where the teaching phase films, and where the tracking run starts.
+
+    Attributes
+    ----------
+    qpath : callable
+        ``t -> q`` on :func:`scripted_joint_path`.
+    tick_times : numpy.ndarray
+        Control instants of the run, ``k dt`` (ground truth of the desired pose).
+    frame_times : numpy.ndarray
+        Instants of the desired images, at ``ARM["frame_rate"]``, past the run's end.
+    q0 : numpy.ndarray
+        Start of the tracking run, ``start_offset`` away from home, within limits.
+    """
+
+    qpath: object
+    tick_times: np.ndarray
+    frame_times: np.ndarray
+    q0: np.ndarray
+
+
+def teaching_schedule(robot, duration: float, dt: float,
+                      move_time: float | None = None) -> TeachingSchedule:
+    """The scripted teaching path of an arm scenario and the tracking start."""
+    c = ARM
+    move_time = c["move_time"] if move_time is None else move_time
+    q_home = robot.q_home.copy()
+    nv = robot.nv if robot.nq == robot.nv else min(robot.nq, robot.nv)
+
+    def qpath(t: float) -> np.ndarray:
+        return scripted_joint_path(q_home, t, c["amplitude"], move_time, nv)
+
+    n_ticks = int(round(duration / dt))
+    step = max(1, int(round(1.0 / (c["frame_rate"] * dt))))
+    frame_times = np.arange(0.0, max(duration, move_time) + 0.5, step * dt)
+    j = np.arange(robot.nq)
+    q0 = np.clip(q_home + c["start_offset"] * np.where(j % 3 == 0, -1.0, 1.0) * (j < nv),
+                 robot.q_min, robot.q_max)
+    return TeachingSchedule(qpath, np.arange(n_ticks + 1) * dt, frame_times, q0)
 
 
 @dataclass
@@ -157,7 +200,6 @@ def build_arm_camera_in_hand(options: ScenarioOptions, make_controller, regulati
     if camera is None:
         camera = pinhole_from_config(robot)
     q_home = robot.q_home.copy()
-    nv = robot.nv if robot.nq == robot.nv else min(robot.nq, robot.nv)
 
     def cam_pose(q: np.ndarray) -> pin.SE3:
         robot.forward(q)
@@ -176,22 +218,17 @@ def build_arm_camera_in_hand(options: ScenarioOptions, make_controller, regulati
         return np.vstack((p, camera.project(D @ T.rotation)))
 
     p_star = image(T_home)  # reference image
-    qpath = lambda t: scripted_joint_path(q_home, t, c["amplitude"], c["move_time"], nv)  # noqa: E731
-    n_ticks = int(round(duration / dt))
+    sched = teaching_schedule(robot, duration, dt)
+    qpath, q0 = sched.qpath, sched.q0
     if regulation:
         frames = [cam_pose(qpath(c["move_time"]))]
         desired_poses = frames
         times = np.array([0.0])
     else:
-        desired_poses = [cam_pose(qpath(k * dt)) for k in range(n_ticks + 1)]
-        span = max(duration, c["move_time"]) + 0.5
-        step = max(1, int(round(1.0 / (c["frame_rate"] * dt))))
-        times = np.arange(0.0, span, step * dt)
+        desired_poses = [cam_pose(qpath(t)) for t in sched.tick_times]
+        times = sched.frame_times
         frames = [cam_pose(qpath(t)) for t in times]
     images = np.array([image(T) for T in frames])
-    j = np.arange(robot.nq)
-    q0 = q_home + c["start_offset"] * np.where(j % 3 == 0, -1.0, 1.0) * (j < nv)
-    q0 = np.clip(q0, robot.q_min, robot.q_max)
     p0 = image(cam_pose(q0))
 
     def desired_pose(t: float) -> pin.SE3:

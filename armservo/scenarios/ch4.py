@@ -47,7 +47,7 @@ from armservo.geometry.daisy_chain import (
 )
 from armservo.geometry.rotations import error_quaternion, rot_x, rot_z
 from armservo.robot import VelocityResolver, load_robot
-from armservo.scenarios.arm import ARM, scripted_joint_path
+from armservo.scenarios.arm import teaching_schedule
 from armservo.scenarios.base import BuiltScenario, Scenario, ScenarioOptions, register
 from armservo.scenarios.common import integrate_body_path
 from armservo.sim.arm import ArmPlant
@@ -444,21 +444,10 @@ def add_patch_frame(robot, offset: float, name: str = "armservo_patch") -> int:
 
     The frame is ``offset`` metres back from the end-effector frame along its z axis
     and turned by Rx(180): its normal (z) points against the flange's axis (up when the
-    tool points down). Uses :meth:`Robot.add_frame` when the Robot class has it;
-    otherwise adds the frame to the Pinocchio model and recreates ``robot.data``.
+    tool points down).
     """
     placement = pin.SE3(rot_x(math.pi), np.array([0.0, 0.0, -offset]))
-    if hasattr(robot, "add_frame"):
-        return int(robot.add_frame(name, robot.ee_frame_id, placement))
-    model = robot.model
-    if model.existFrame(name):
-        return int(model.getFrameId(name))
-    parent = model.frames[robot.ee_frame_id]
-    frame = pin.Frame(name, parent.parentJoint, robot.ee_frame_id,
-                      parent.placement * placement, pin.FrameType.OP_FRAME)
-    fid = int(model.addFrame(frame, False))
-    robot.data = model.createData()
-    return fid
+    return robot.add_frame(name, robot.ee_frame_id, placement)
 
 
 def _drone_path(T0: pin.SE3, speed: float, yaw: float, roll: float):
@@ -474,7 +463,7 @@ def _drone_path(T0: pin.SE3, speed: float, yaw: float, roll: float):
 
 
 def _build_arm(options: ScenarioOptions) -> BuiltScenario:
-    a, c = ARM, ARM4
+    c = ARM4
     robot = load_robot(options.robot or "ur5")
     patch_id = add_patch_frame(robot, c["patch_offset"])
     duration = options.duration if options.duration is not None else c["default_duration"]
@@ -484,7 +473,6 @@ def _build_arm(options: ScenarioOptions) -> BuiltScenario:
     cam1 = PinholeCamera(c["A1"], c["resolution1"])
     cam2 = PinholeCamera(c["A2"], c["resolution2"])
     q_home = robot.q_home.copy()
-    nv = robot.nv if robot.nq == robot.nv else min(robot.nq, robot.nv)
 
     def patch_pose(q: np.ndarray) -> pin.SE3:
         robot.forward(q)
@@ -507,18 +495,13 @@ def _build_arm(options: ScenarioOptions) -> BuiltScenario:
     def image(camera, T_cam_patch: pin.SE3) -> np.ndarray:
         return camera.project(ch4_points(T_cam_patch.rotation, T_cam_patch.translation, s))
 
-    qpath = lambda t: scripted_joint_path(q_home, t, a["amplitude"], c["move_time"], nv)  # noqa: E731
-    n_ticks = int(round(duration / dt))
-    desired_poses = [patch_pose(qpath(k * dt)) for k in range(n_ticks + 1)]
-    span = max(duration, c["move_time"]) + 0.5
-    step = max(1, int(round(1.0 / (a["frame_rate"] * dt))))
-    times = np.arange(0.0, span, step * dt)
-    frames = [patch_pose(qpath(t)) for t in times]
+    sched = teaching_schedule(robot, duration, dt, move_time=c["move_time"])
+    q0 = sched.q0
+    desired_poses = [patch_pose(sched.qpath(t)) for t in sched.tick_times]
+    times = sched.frame_times
+    frames = [patch_pose(sched.qpath(t)) for t in times]
     images = np.array([image(cam2, T_ref_w * T) for T in frames])  # desired video of I_R
     p_r_star = image(cam2, T_ref_w * T_w_star)
-    j = np.arange(robot.nq)
-    q0 = np.clip(q_home + a["start_offset"] * np.where(j % 3 == 0, -1.0, 1.0) * (j < nv),
-                 robot.q_min, robot.q_max)
     T_F0 = patch_pose(q0)
     p0 = image(cam1, drone(0.0).inverse() * T_F0)
     p_star0 = image(cam1, drone(0.0).inverse() * T_w_star)

@@ -22,7 +22,7 @@ from armservo.geometry.camera import PinholeCamera
 from armservo.geometry.homography import EuclideanReconstructor, estimate_reference_normal
 from armservo.geometry.rotations import error_quaternion, quaternion_from_rotation
 from armservo.robot import VelocityResolver, load_robot
-from armservo.scenarios.arm import ARM, pinhole_from_config, scripted_joint_path
+from armservo.scenarios.arm import ARM, pinhole_from_config, teaching_schedule
 from armservo.scenarios.base import BuiltScenario, Scenario, ScenarioOptions, register
 from armservo.scenarios.common import integrate_body_path
 from armservo.scenarios.dissertation import CH3, PRINTED_ORDER, desired_twist_ch3, printed_rotation
@@ -153,7 +153,6 @@ def _build_arm(options: ScenarioOptions) -> BuiltScenario:
     patch = square_patch(a["half_side"])
     s = patch.points
     q_home = robot.q_home.copy()
-    nv = robot.nv if robot.nq == robot.nv else min(robot.nq, robot.nv)
 
     def patch_pose(q: np.ndarray) -> pin.SE3:
         robot.forward(q)
@@ -169,17 +168,12 @@ def _build_arm(options: ScenarioOptions) -> BuiltScenario:
         T = T_cw * T_wp
         return camera.project(s @ T.rotation.T + T.translation)
 
-    qpath = lambda t: scripted_joint_path(q_home, t, a["amplitude"], a["move_time"], nv)  # noqa: E731
-    n_ticks = int(round(duration / dt))
-    desired_poses = [patch_pose(qpath(k * dt)) for k in range(n_ticks + 1)]
-    span = max(duration, a["move_time"]) + 0.5
-    step = max(1, int(round(1.0 / (a["frame_rate"] * dt))))
-    times = np.arange(0.0, span, step * dt)
-    frames = [patch_pose(qpath(t)) for t in times]
+    sched = teaching_schedule(robot, duration, dt)
+    q0 = sched.q0
+    desired_poses = [patch_pose(sched.qpath(t)) for t in sched.tick_times]
+    times = sched.frame_times
+    frames = [patch_pose(sched.qpath(t)) for t in times]
     images = np.array([image(T) for T in frames])
-    j = np.arange(robot.nq)
-    q0 = np.clip(q_home + a["start_offset"] * np.where(j % 3 == 0, -1.0, 1.0) * (j < nv),
-                 robot.q_min, robot.q_max)
     p_star, p0 = image(T_ps), image(patch_pose(q0))
     R_star = (T_cw * T_ps).rotation  # known a priori (Section 3.4.1)
     gains = TrackingGains(np.array(e["arm_K_w"]), np.array(e["arm_K_v"]), e["arm_gamma"])
