@@ -65,6 +65,15 @@ class UnknownScenarioError(ConfigError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
+class AmbiguousFrameError(UnknownFrameError):
+    """A frame name matches several frames of the model (the message lists them and the
+    config key that picks one)."""
+
+
+class UnderactuatedRobotError(ConfigError):
+    """The robot has fewer joints than a 6-DoF twist of its controlled frame needs."""
+
+
 class CameraParameterError(ConfigError):
     """Camera intrinsics are invalid (A not upper triangular with positive diagonal, ...)."""
 
@@ -83,4 +92,27 @@ class InfeasibleQPError(ResolverError):
 
 
 class JointLimitError(ArmservoError, ValueError):
-    """A configuration lies outside the joint position limits."""
+    """A configuration lies outside the joint position limits (or is not a valid
+    configuration, e.g. a continuous joint's (cos, sin) pair off the unit circle)."""
+
+
+# --- scenarios ---------------------------------------------------------------------
+class FeasibilityError(ArmservoError):
+    """A scenario cannot be run on this robot and camera; checked before the run.
+
+    Attributes
+    ----------
+    phase : str
+        ``"target placement"``, ``"teaching"`` or ``"start"``.
+    time : float or None
+        Time into the phase, s.
+    quantity : str
+        What failed, with its value and its limit.
+    remedy : str
+        What to change.
+    """
+
+    def __init__(self, phase: str, time: float | None, quantity: str, remedy: str):
+        self.phase, self.time, self.quantity, self.remedy = phase, time, quantity, remedy
+        at = "" if time is None else f" at t = {time:.3f} s"
+        super().__init__(f"{phase}{at}: {quantity}; remedy: {remedy}")
