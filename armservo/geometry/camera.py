@@ -1,6 +1,7 @@
 """Pinhole camera with a full upper-triangular intrinsic matrix A, (2-6)-(2-7).
 
-Camera frame: z along the optical axis, x right, y down. Pixels are (u, v).
+Camera frame: z along the optical axis, x right, y down. Pixels are (u, v); the image
+is ``[0, w] x [0, h]``.
 """
 
 from __future__ import annotations
@@ -10,14 +11,18 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from armservo._jit import kernel
 from armservo.errors import (
     CameraParameterError,
     FeaturesOutOfViewError,
     InvalidMeasurementError,
     PointsBehindCameraError,
 )
+from armservo.geometry.linalg3 import all_finite
+from armservo.status import BEHIND, NONFINITE, OK, OUT_OF_VIEW
 
-__all__ = ["validate_intrinsics", "intrinsics_from_angles", "PinholeCamera"]
+__all__ = ["validate_intrinsics", "intrinsics_from_angles", "PinholeCamera", "project_2_6",
+           "normalize_2_6", "in_image_kernel", "as_points"]
 
 
 def validate_intrinsics(A: np.ndarray) -> np.ndarray:
@@ -26,10 +31,13 @@ def validate_intrinsics(A: np.ndarray) -> np.ndarray:
     Raises
     ------
     CameraParameterError
-        If ``A`` is not 3x3 and finite, not upper triangular, has a non-positive
+        If ``A`` is not 3x3, numeric and finite, not upper triangular, has a non-positive
         focal term on its diagonal, or ``A[2, 2] != 1``.
     """
-    A = np.asarray(A, dtype=float)
+    try:
+        A = np.asarray(A, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise CameraParameterError(f"A is not numeric: {exc}") from exc
     if A.shape != (3, 3) or not np.all(np.isfinite(A)):
         raise CameraParameterError(f"A must be a finite 3x3 matrix, got shape {A.shape}")
     if A[1, 0] != 0.0 or A[2, 0] != 0.0 or A[2, 1] != 0.0:
@@ -38,7 +46,7 @@ def validate_intrinsics(A: np.ndarray) -> np.ndarray:
         raise CameraParameterError(f"A must have a positive diagonal (2-7), got\n{A}")
     if A[2, 2] != 1.0:
         raise CameraParameterError(f"A[2, 2] must be 1 (2-7), got {A[2, 2]}")
-    return A
+    return np.ascontiguousarray(A)
 
 
 def intrinsics_from_angles(alpha: float, beta: float, phi: float, u0: float,
@@ -63,6 +71,79 @@ def intrinsics_from_angles(alpha: float, beta: float, phi: float, u0: float,
     )
 
 
+def as_points(x, n_cols: int, name: str) -> np.ndarray:
+    """An array-like as a contiguous ``(N, n_cols)`` float array, or a typed error.
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Non-numeric, complex, ragged or wrongly shaped input.
+    """
+    if isinstance(x, np.ndarray) and x.dtype == np.float64 and x.ndim == 2 \
+            and x.shape[1] == n_cols:
+        return np.ascontiguousarray(x)
+    try:
+        a = np.asarray(x)
+        if a.dtype.kind not in "fiu":
+            raise TypeError(f"dtype {a.dtype}")
+        a = a.astype(float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidMeasurementError(f"{name}: expected numbers, got {type(x).__name__}: "
+                                      f"{exc}") from exc
+    if a.ndim != 2 or a.shape[1] != n_cols:
+        raise InvalidMeasurementError(f"{name}: expected an (N, {n_cols}) array, got shape "
+                                      f"{a.shape}")
+    return np.ascontiguousarray(a)
+
+
+@kernel
+def in_image_kernel(p: np.ndarray, width: float, height: float) -> bool:
+    """Whether every pixel lies in ``[0, w] x [0, h]`` (False for NaN)."""
+    for i in range(p.shape[0]):
+        if not (0.0 <= p[i, 0] <= width and 0.0 <= p[i, 1] <= height):
+            return False
+    return True
+
+
+@kernel
+def project_2_6(A: np.ndarray, X: np.ndarray, width: float, height: float, min_depth: float,
+                check_bounds: bool) -> tuple[int, np.ndarray]:
+    """Pixels ``p = A m`` (2-6) of points ``X`` in the camera frame, ``m = X / z`` (2-3).
+
+    Returns
+    -------
+    status : int
+        ``OK``, ``NONFINITE``, ``BEHIND`` (``z <= min_depth``) or ``OUT_OF_VIEW``.
+    p : numpy.ndarray, shape (N, 2)
+    """
+    n = X.shape[0]
+    p = np.empty((n, 2))
+    if not all_finite(X):
+        return NONFINITE, p
+    for i in range(n):
+        z = X[i, 2]
+        if not z > min_depth:
+            return BEHIND, p
+        x, y = X[i, 0] / z, X[i, 1] / z  # (2-3)
+        p[i, 0] = A[0, 0] * x + A[0, 1] * y + A[0, 2]  # (2-6)
+        p[i, 1] = A[1, 1] * y + A[1, 2]
+    if check_bounds and not in_image_kernel(p, width, height):
+        return OUT_OF_VIEW, p
+    return OK, p
+
+
+@kernel
+def normalize_2_6(A_inv: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Normalized coordinates ``m = A^-1 [u, v, 1]^T`` of pixels (rows ``(x, y, 1)``)."""
+    n = p.shape[0]
+    m = np.empty((n, 3))
+    for i in range(n):
+        m[i, 0] = A_inv[0, 0] * p[i, 0] + A_inv[0, 1] * p[i, 1] + A_inv[0, 2]
+        m[i, 1] = A_inv[1, 1] * p[i, 1] + A_inv[1, 2]
+        m[i, 2] = 1.0
+    return m
+
+
 class PinholeCamera:
     """A calibrated pinhole camera ``p = A m``, (2-6).
 
@@ -80,19 +161,20 @@ class PinholeCamera:
 
     def __init__(self, A: np.ndarray, resolution: Sequence[int], min_depth: float = 1e-6):
         self.A = validate_intrinsics(A)
-        w, h = int(resolution[0]), int(resolution[1])
-        if w <= 0 or h <= 0:
+        try:
+            w, h = int(resolution[0]), int(resolution[1])
+        except (TypeError, ValueError, IndexError) as exc:
+            raise CameraParameterError(f"resolution must be (width, height), got "
+                                       f"{resolution!r}") from exc
+        if w <= 0 or h <= 0 or len(resolution) != 2:
             raise CameraParameterError(f"resolution must be positive, got {resolution}")
         self.resolution = (w, h)
         self.min_depth = float(min_depth)
         self.A_inv = np.linalg.inv(self.A)
-        self._a11, self._a12, self._u0 = self.A[0, 0], self.A[0, 1], self.A[0, 2]
-        self._a22, self._v0 = self.A[1, 1], self.A[1, 2]
 
     # -- projection ---------------------------------------------------------------
-    def project(
-        self, points: np.ndarray, check_bounds: bool = True, out: np.ndarray | None = None
-    ) -> np.ndarray:
+    def project(self, points: np.ndarray, check_bounds: bool = True,
+                out: np.ndarray | None = None) -> np.ndarray:
         """Pixels of 3-D points expressed in the camera frame, (2-3) and (2-6).
 
         Parameters
@@ -103,34 +185,29 @@ class PinholeCamera:
             Raise if a feature falls outside the image.
         out : numpy.ndarray, shape (N, 2), optional
 
-        Returns
-        -------
-        numpy.ndarray, shape (N, 2)
-            Pixel coordinates (u, v).
-
         Raises
         ------
         PointsBehindCameraError, FeaturesOutOfViewError, InvalidMeasurementError
         """
-        z = points[:, 2]
-        zl = z.tolist()
-        if not (min(zl) > self.min_depth and math.isfinite(sum(zl))):
-            if not np.all(np.isfinite(points)):
-                raise InvalidMeasurementError("points contain NaN or inf")
-            bad = np.flatnonzero(~(z > self.min_depth))
+        X = as_points(points, 3, "points")
+        w, h = self.resolution
+        status, p = project_2_6(self.A, X, float(w), float(h), self.min_depth, check_bounds)
+        if status != OK:
+            self._raise(status, X, p)
+        if out is None:
+            return p
+        out[...] = p
+        return out
+
+    def _raise(self, status: int, X: np.ndarray, p: np.ndarray) -> None:
+        if status == NONFINITE:
+            raise InvalidMeasurementError("points contain NaN or inf")
+        if status == BEHIND:
+            bad = np.flatnonzero(~(X[:, 2] > self.min_depth))
             raise PointsBehindCameraError(
-                f"feature point(s) {(bad + 1).tolist()} behind the camera (z = {z[bad].tolist()} m)"
-            )
-        uv = np.empty((points.shape[0], 2)) if out is None else out
-        np.divide(points[:, :2], z[:, None], out=uv)  # (2-3)
-        y = uv[:, 1].copy()
-        uv[:, 0] *= self._a11  # (2-6) p = A m
-        uv[:, 0] += self._a12 * y + self._u0
-        uv[:, 1] *= self._a22
-        uv[:, 1] += self._v0
-        if check_bounds:
-            self.check_in_image(uv)
-        return uv
+                f"feature point(s) {(bad + 1).tolist()} behind the camera "
+                f"(z = {X[bad, 2].tolist()} m)")
+        self.check_in_image(p)
 
     def in_image(self, uv: np.ndarray) -> np.ndarray:
         """Boolean mask of the pixels that lie inside the image."""
@@ -139,43 +216,33 @@ class PinholeCamera:
 
     def check_in_image(self, uv: np.ndarray) -> None:
         """Raise :class:`FeaturesOutOfViewError` if a pixel lies outside the image."""
-        w, h = self.resolution
-        u, v = uv[:, 0].tolist(), uv[:, 1].tolist()
-        # min/max of a list skip NaN depending on its position: the sum catches it
-        if not (min(u) >= 0.0 and min(v) >= 0.0 and max(u) <= w and max(v) <= h
-                and math.isfinite(sum(u) + sum(v))):
-            if not np.all(np.isfinite(uv)):
-                raise InvalidMeasurementError("pixels contain NaN or inf")
-            bad = np.flatnonzero(~self.in_image(uv))
+        uv = as_points(uv, 2, "pixels")
+        if not np.all(np.isfinite(uv)):
+            raise InvalidMeasurementError("pixels contain NaN or inf")
+        inside = self.in_image(uv)
+        if not np.all(inside):
+            w, h = self.resolution
+            bad = np.flatnonzero(~inside)
             raise FeaturesOutOfViewError(
                 f"feature point(s) {(bad + 1).tolist()} left the {w}x{h} image: "
-                f"{np.round(uv[bad], 1).tolist()} px"
-            )
+                f"{np.round(uv[bad], 1).tolist()} px")
+
+    def margin(self, uv: np.ndarray) -> float:
+        """Smallest distance of the pixels to the image border, px (negative outside)."""
+        w, h = self.resolution
+        return float(np.min(np.minimum.reduce([uv[:, 0], w - uv[:, 0], uv[:, 1],
+                                               h - uv[:, 1]])))
 
     # -- back-projection --------------------------------------------------------------
     def normalize(self, uv: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Normalized coordinates ``m = A^-1 p`` of pixels, (2-6).
-
-        Parameters
-        ----------
-        uv : numpy.ndarray, shape (N, 2)
-        out : numpy.ndarray, shape (N, 3), optional
-
-        Returns
-        -------
-        numpy.ndarray, shape (N, 3)
-            Rows ``(x/z, y/z, 1)``.
-        """
-        m = np.empty((uv.shape[0], 3)) if out is None else out
-        y = m[:, 1]
-        np.subtract(uv[:, 1], self._v0, out=y)
-        y /= self._a22
-        x = m[:, 0]
-        np.subtract(uv[:, 0], self._u0, out=x)
-        x -= self._a12 * y
-        x /= self._a11
-        m[:, 2] = 1.0
-        return m
+        """Normalized coordinates ``m = A^-1 p`` of pixels, rows ``(x/z, y/z, 1)``, (2-6)."""
+        if np.ndim(uv) == 2 and np.shape(uv)[1] == 3:
+            uv = np.asarray(uv)[:, :2]
+        m = normalize_2_6(self.A_inv, as_points(uv, 2, "pixels"))
+        if out is None:
+            return m
+        out[...] = m
+        return out
 
     def corners(self) -> np.ndarray:
         """Pixel corners of the image, shape (4, 2), clockwise from the top left."""
@@ -186,6 +253,15 @@ class PinholeCamera:
         """Largest angle off the optical axis seen in the image, rad."""
         m = self.normalize(self.corners())
         return float(np.max(np.arctan(np.hypot(m[:, 0], m[:, 1]))))
+
+    def view_half_angle(self) -> float:
+        """Smallest angle off the optical axis to the image border, rad: the half field
+        of view within which a feature is seen in every direction."""
+        w, h = self.resolution
+        u0, v0 = self.A[0, 2], self.A[1, 2]
+        edges = np.array([[0.0, v0], [w, v0], [u0, 0.0], [u0, h]])
+        m = self.normalize(edges)
+        return float(np.min(np.arctan(np.hypot(m[:, 0], m[:, 1]))))
 
     def __repr__(self) -> str:
         return f"PinholeCamera(A={self.A.tolist()}, resolution={self.resolution})"

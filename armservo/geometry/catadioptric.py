@@ -2,37 +2,30 @@
 
 A point ``m_bar = (x, y, z)`` in the frame F of the single effective viewpoint is
 projected on the unit sphere, ``m_s = m_bar / L`` (5-1), (5-2), then from the
-reprojection centre a distance ``xi`` behind the viewpoint on the optical axis onto
-the normalized plane, ``m_p = (x, y) / (z + xi L)`` (5-3), (5-4), and into pixels by
-``p = A m_p`` (5-17). ``lift`` inverts the map back onto the sphere (5-6).
+reprojection centre a distance ``xi`` behind the viewpoint onto the normalized plane,
+``m_p = (x, y) / (z + xi L)`` (5-3), (5-4), and into pixels by ``p = A m_p`` (5-17).
+:meth:`CatadioptricCamera.lift` inverts the map back onto the sphere (5-6).
 
 Visible region (stated precisely)
 ---------------------------------
 With ``theta`` the angle between a point's ray and the optical axis (``cos theta =
 z / L``):
 
-1. *Model condition* (5-6): the third element of ``m_bar_p`` must be positive,
-   ``z / L + xi > 0``, that is ``theta < arccos(-xi)``. For ``0 < xi <= 1`` this is
-   more than a hemisphere (``arccos(-0.8) = 143.1 deg``, ``arccos(-1) = 180 deg``):
-   points with ``z < 0`` are imaged. A point outside it (or at the viewpoint) raises
-   :class:`~armservo.errors.PointsBehindCameraError`. Inside it the map is a
-   bijection: ``r = sin(theta) / (cos(theta) + xi)`` increases strictly with
-   ``theta`` since ``dr/dtheta = (1 + xi cos theta) / (cos theta + xi)^2 > 0``.
-2. *Image bounds* (our choice, the dissertation is silent): the mirror's rim limits
-   the angle off the axis, ``theta <= rim_angle`` (a circle ``||m_p|| <= r_rim`` of
-   normalized coordinates, an ellipse in pixels if ``A`` has unequal focal terms or a
-   skew), and the sensor limits the pixels to the resolution rectangle
-   ``[0, w] x [0, h]``. The visible image is the intersection of both; a point
-   outside it raises :class:`~armservo.errors.FeaturesOutOfViewError`.
-   ``rim_angle`` defaults to ``min(105 deg, arccos(-xi) - 1 deg)`` (a mirror that
-   sees 15 deg above the horizon).
+1. *Model condition* (5-6): ``z / L + xi > 0``, that is ``theta < arccos(-xi)``; for
+   ``0 < xi <= 1`` more than a hemisphere, so points with ``z < 0`` are imaged. Outside
+   it (or at the viewpoint): :class:`~armservo.errors.PointsBehindCameraError`. Inside,
+   the map is a bijection (``r = sin(theta) / (cos(theta) + xi)`` increases with theta).
+2. *Image bounds* (our choice, the dissertation is silent): the mirror's rim,
+   ``theta <= rim_angle``, and the sensor rectangle ``[0, w] x [0, h]``. Outside:
+   :class:`~armservo.errors.FeaturesOutOfViewError`. ``rim_angle`` defaults to
+   ``min(105 deg, arccos(-xi) - 1 deg)``.
 
 Homography on the sphere (5-16): ``m_s = alpha H m_s*`` with ``H = R + (x_f/d*) n*^T``
-and ``alpha_i = L_i* / L_i``. It is estimated by a DLT on the sphere points taken as
-homogeneous coordinates, scaled to a unit middle singular value, and decomposed by
-:func:`armservo.geometry.homography.decompose_homography`. Since ``||m_s|| = 1`` the
-depth ratio is ``alpha_i = 1 / ||H m_si*||``, and the pinhole depth ratio of the text
-is ``beta_i = z_i* / z_i = alpha_i (z_i*/L_i*) / (z_i/L_i)``.
+and ``alpha_i = L_i* / L_i``: the four-point basis or the DLT of
+:mod:`armservo.geometry.projective` on the rays, scaled to a unit middle singular
+value, decomposed by :func:`~armservo.geometry.homography.decompose_2_4`. Since
+``||m_s|| = 1``, ``alpha_i = 1 / ||H m_si*||``; the pinhole depth ratio is ``beta_i =
+z_i*/z_i = alpha_i (z_i*/L_i*) / (z_i/L_i)``.
 """
 
 from __future__ import annotations
@@ -40,27 +33,38 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from itertools import combinations
 
-import cv2
 import numpy as np
 
+from armservo import status as st
+from armservo._jit import kernel
 from armservo.errors import (
     CameraParameterError,
-    DecompositionError,
-    DegenerateFeaturesError,
     FeaturesOutOfViewError,
     InsufficientFeaturesError,
     InvalidMeasurementError,
     PointsBehindCameraError,
 )
-from armservo.geometry.camera import PinholeCamera, validate_intrinsics
-from armservo.geometry.homography import decompose_homography
+from armservo.geometry.camera import as_points, in_image_kernel, normalize_2_6, validate_intrinsics
+from armservo.geometry.homography import (
+    decompose_homography,
+    plane_basis,
+    select_solution,
+)
+from armservo.geometry.linalg3 import all_finite, dot
+from armservo.geometry.projective import (
+    COLLINEAR_TOL,
+    ReferenceHomography,
+    point_homography,
+    projective_basis,
+)
 from armservo.geometry.rotations import project_to_so3
 
 __all__ = [
     "DEFAULT_RIM_ANGLE",
     "validate_xi",
+    "project_5_17",
+    "lift_5_6",
     "CatadioptricCamera",
     "check_sphere_points",
     "sphere_homography",
@@ -73,7 +77,6 @@ __all__ = [
 ]
 
 DEFAULT_RIM_ANGLE = math.radians(105.0)
-_SMALL = 16  # up to this many points, float math is faster than array math
 
 
 def validate_xi(xi: float) -> float:
@@ -93,29 +96,75 @@ def validate_xi(xi: float) -> float:
     return xi
 
 
+@kernel
+def project_5_17(A: np.ndarray, xi: float, X: np.ndarray, cos_rim: float, width: float,
+                 height: float, eps: float, check_bounds: bool) -> tuple[int, np.ndarray]:
+    """Pixels of points in the viewpoint frame: ``m_p = (x, y) / (z + xi L)`` (5-4),
+    ``p = A m_p`` (5-17).
+
+    Returns
+    -------
+    status : int
+        ``OK``, ``NONFINITE``, ``BEHIND`` (``z/L + xi <= eps`` or ``L <= eps``) or
+        ``OUT_OF_VIEW`` (beyond the rim or off the sensor).
+    p : numpy.ndarray, shape (N, 2)
+    """
+    n = X.shape[0]
+    p = np.empty((n, 2))
+    if not all_finite(X):
+        return st.NONFINITE, p
+    rim = False
+    for i in range(n):
+        x, y, z = X[i, 0], X[i, 1], X[i, 2]
+        L = math.sqrt(x * x + y * y + z * z)  # (5-2)
+        den = z + xi * L  # (5-4): L (z/L + xi)
+        if not (den > eps * L and L > eps):
+            return st.BEHIND, p
+        rim = rim or not z >= cos_rim * L
+        mx, my = x / den, y / den  # (5-4)
+        p[i, 0] = A[0, 0] * mx + A[0, 1] * my + A[0, 2]  # (5-17)
+        p[i, 1] = A[1, 1] * my + A[1, 2]
+    if check_bounds and (rim or not in_image_kernel(p, width, height)):
+        return st.OUT_OF_VIEW, p
+    return st.OK, p
+
+
+@kernel
+def lift_5_6(A_inv: np.ndarray, xi: float, p: np.ndarray) -> tuple[int, np.ndarray]:
+    """Unit-sphere points of pixels, (5-17) then (5-6): ``m_s = (lam mx, lam my, lam - xi)``,
+    ``lam = (xi + sqrt(1 + (1 - xi^2) r^2)) / (1 + r^2)``, ``r^2 = mx^2 + my^2``."""
+    if not all_finite(p):
+        return st.NONFINITE, np.zeros((p.shape[0], 3))
+    m = normalize_2_6(A_inv, p)
+    for i in range(p.shape[0]):
+        r2 = m[i, 0] * m[i, 0] + m[i, 1] * m[i, 1]
+        lam = (xi + math.sqrt(1.0 + (1.0 - xi * xi) * r2)) / (1.0 + r2)  # (5-6)
+        m[i, 0] *= lam
+        m[i, 1] *= lam
+        m[i, 2] = lam - xi
+    return st.OK, m
+
+
 class CatadioptricCamera:
     """A calibrated central catadioptric camera, unified sphere model (5-1)-(5-17).
 
-    Same interface as :class:`armservo.geometry.camera.PinholeCamera` (``project``,
-    ``A``, ``resolution``, ``in_image``, ``check_in_image``, ``half_fov``), plus
+    Same interface as :class:`armservo.geometry.camera.PinholeCamera`, plus
     :meth:`lift` back onto the unit sphere (5-6). See the module docstring for the
     visible region.
 
     Parameters
     ----------
     A : array_like, shape (3, 3)
-        Intrinsics of the camera and mirror (5-17), upper triangular, positive diagonal.
+        Intrinsics of camera and mirror (5-17).
     xi : float
-        Mirror parameter, distance from the viewpoint to the reprojection centre on
-        the unit sphere, ``0 < xi <= 1`` (1: parabolic mirror).
+        Mirror parameter, ``0 < xi <= 1`` (1: parabolic mirror).
     resolution : (int, int)
         Sensor width and height in pixels.
     rim_angle : float, optional
-        Largest angle off the optical axis the mirror's rim lets through, rad,
-        ``0 < rim_angle < arccos(-xi)``. Default ``min(105 deg, arccos(-xi) - 1 deg)``.
+        Largest angle off the optical axis the rim lets through, rad,
+        ``0 < rim_angle < arccos(-xi)``.
     min_denominator : float
-        Smallest ``z/L + xi`` accepted (model condition, relative), and smallest range
-        ``L`` in metres.
+        Smallest ``z/L + xi`` accepted (relative), and smallest range ``L`` (m).
 
     Raises
     ------
@@ -132,8 +181,8 @@ class CatadioptricCamera:
         try:
             w, h = int(resolution[0]), int(resolution[1])
         except (TypeError, ValueError, IndexError) as exc:
-            raise CameraParameterError(f"resolution must be (width, height), got {resolution!r}") \
-                from exc
+            raise CameraParameterError(f"resolution must be (width, height), got "
+                                       f"{resolution!r}") from exc
         if w <= 0 or h <= 0 or len(resolution) != 2:
             raise CameraParameterError(f"resolution must be positive, got {resolution}")
         self.resolution = (w, h)
@@ -144,109 +193,57 @@ class CatadioptricCamera:
         if not (math.isfinite(rim_angle) and 0.0 < rim_angle < self.max_angle):
             raise CameraParameterError(
                 f"rim_angle must lie in (0, arccos(-xi)) = (0, {math.degrees(self.max_angle):.2f}"
-                f" deg), got {math.degrees(rim_angle) if math.isfinite(rim_angle) else rim_angle}"
-            )
+                f" deg), got {math.degrees(rim_angle) if math.isfinite(rim_angle) else rim_angle}")
         self.rim_angle = rim_angle
         self._cos_rim = math.cos(rim_angle)
-        # normalized radius of the rim circle: r = sin / (cos + xi)
-        self.rim_radius = math.sin(rim_angle) / (self._cos_rim + self.xi)
+        self.rim_radius = math.sin(rim_angle) / (self._cos_rim + self.xi)  # r = sin/(cos + xi)
         self.min_denominator = float(min_denominator)
         self.A_inv = np.linalg.inv(self.A)
-        self._pinhole = PinholeCamera(self.A, self.resolution)
-        self._a11, self._a12, self._u0 = self.A[0, 0], self.A[0, 1], self.A[0, 2]
-        self._a22, self._v0 = self.A[1, 1], self.A[1, 2]
 
     # -- projection ---------------------------------------------------------------
     def project(self, points: np.ndarray, check_bounds: bool = True,
                 out: np.ndarray | None = None) -> np.ndarray:
-        """Pixels of 3-D points expressed in the viewpoint frame F, (5-1)-(5-4), (5-17).
-
-        Parameters
-        ----------
-        points : numpy.ndarray, shape (N, 3)
-            Euclidean coordinates ``m_bar_i`` in F, m. ``z < 0`` is allowed.
-        check_bounds : bool
-            Raise if a feature falls outside the mirror rim or the sensor.
-        out : numpy.ndarray, shape (N, 2), optional
-
-        Returns
-        -------
-        numpy.ndarray, shape (N, 2)
-            Pixel coordinates (u, v).
+        """Pixels of 3-D points in the viewpoint frame, (5-1)-(5-4), (5-17).
 
         Raises
         ------
         PointsBehindCameraError
             ``z/L + xi <= 0``: the ray cannot be imaged (model condition of (5-6)).
         FeaturesOutOfViewError
-            Beyond the rim angle or outside the resolution rectangle.
+            Beyond the rim angle or outside the sensor.
         InvalidMeasurementError
             NaN, inf or a wrong shape.
         """
-        points = np.asarray(points, dtype=float)
-        if points.ndim != 2 or points.shape[1] != 3:
-            raise InvalidMeasurementError(f"expected (N, 3) points, got shape {points.shape}")
-        if points.shape[0] <= _SMALL:
-            uv = self._project_small(points, check_bounds, out)
-            if uv is not None:
-                return uv  # else: some check failed; the array path below raises
-        x, y, z = points[:, 0], points[:, 1], points[:, 2]
-        L = np.sqrt(x * x + y * y + z * z)  # (5-2)
-        den = z + self.xi * L  # (5-4): L (z/L + xi), the third element of (5-3) times L
-        eps = self.min_denominator
-        if not (np.all(den > eps * L) and np.all(L > eps)):
-            if not np.all(np.isfinite(points)):
-                raise InvalidMeasurementError("points contain NaN or inf")
-            bad = np.flatnonzero(~((den > eps * L) & (L > eps)))
-            ang = np.degrees(np.arccos(np.clip(z[bad] / np.maximum(L[bad], 1e-300), -1, 1)))
+        X = as_points(points, 3, "points")
+        w, h = self.resolution
+        status, p = project_5_17(self.A, self.xi, X, self._cos_rim, float(w), float(h),
+                                 self.min_denominator, check_bounds)
+        if status != st.OK:
+            self._raise(status, X, p)
+        if out is None:
+            return p
+        out[...] = p
+        return out
+
+    def _raise(self, status: int, X: np.ndarray, p: np.ndarray) -> None:
+        if status == st.NONFINITE:
+            raise InvalidMeasurementError("points contain NaN or inf")
+        L = np.linalg.norm(X, axis=1)
+        ang = np.degrees(np.arccos(np.clip(X[:, 2] / np.maximum(L, 1e-300), -1.0, 1.0)))
+        if status == st.BEHIND:
+            eps = self.min_denominator
+            bad = np.flatnonzero(~((X[:, 2] + self.xi * L > eps * L) & (L > eps)))
             raise PointsBehindCameraError(
                 f"feature point(s) {(bad + 1).tolist()} outside the catadioptric model's "
-                f"region z/L + xi > 0 (angle off axis {np.round(ang, 2).tolist()} deg >= "
-                f"{math.degrees(self.max_angle):.2f} deg)"
-            )
-        uv = np.empty((points.shape[0], 2)) if out is None else out
-        mx = x / den  # (5-4)
-        my = y / den
-        np.multiply(mx, self._a11, out=uv[:, 0])  # (5-17) p = A m_p
-        uv[:, 0] += self._a12 * my + self._u0
-        np.multiply(my, self._a22, out=uv[:, 1])
-        uv[:, 1] += self._v0
-        if check_bounds:
-            if not np.all(z >= self._cos_rim * L):  # theta <= rim_angle
-                bad = np.flatnonzero(~(z >= self._cos_rim * L))
-                ang = np.degrees(np.arccos(np.clip(z[bad] / L[bad], -1.0, 1.0)))
-                raise FeaturesOutOfViewError(
-                    f"feature point(s) {(bad + 1).tolist()} beyond the mirror rim: "
-                    f"{np.round(ang, 2).tolist()} deg off axis > "
-                    f"{math.degrees(self.rim_angle):.2f} deg"
-                )
-            self._check_rectangle(uv)
-        return uv
-
-    def _project_small(self, points: np.ndarray, check_bounds: bool,
-                       out: np.ndarray | None) -> np.ndarray | None:
-        """:meth:`project` with float math for a few points; None if a check fails."""
-        xi, eps, cr = self.xi, self.min_denominator, self._cos_rim
-        a11, a12, u0, a22, v0 = self._a11, self._a12, self._u0, self._a22, self._v0
-        w, h = self.resolution
-        res = []
-        for x, y, z in points.tolist():
-            L = math.sqrt(x * x + y * y + z * z)  # (5-2)
-            den = z + xi * L  # (5-4)
-            if not (den > eps * L and L > eps):
-                return None
-            if check_bounds and not z >= cr * L:
-                return None
-            mx, my = x / den, y / den  # (5-4)
-            u = mx * a11 + (a12 * my + u0)  # (5-17)
-            v = my * a22 + v0
-            if check_bounds and not (0.0 <= u <= w and 0.0 <= v <= h):
-                return None
-            res.append((u, v))
-        if out is None:
-            return np.array(res).reshape(-1, 2)
-        out[:] = res
-        return out
+                f"region z/L + xi > 0 (angle off axis {np.round(ang[bad], 2).tolist()} deg >= "
+                f"{math.degrees(self.max_angle):.2f} deg)")
+        rim = np.flatnonzero(~(X[:, 2] >= self._cos_rim * L))
+        if rim.size:
+            raise FeaturesOutOfViewError(
+                f"feature point(s) {(rim + 1).tolist()} beyond the mirror rim: "
+                f"{np.round(ang[rim], 2).tolist()} deg off axis > "
+                f"{math.degrees(self.rim_angle):.2f} deg")
+        self._check_rectangle(p)
 
     def angle_off_axis(self, points: np.ndarray) -> np.ndarray:
         """Angle between each point's ray and the optical axis, rad, shape (N,)."""
@@ -260,16 +257,15 @@ class CatadioptricCamera:
         return (uv[:, 0] >= 0.0) & (uv[:, 0] <= w) & (uv[:, 1] >= 0.0) & (uv[:, 1] <= h)
 
     def _check_rectangle(self, uv: np.ndarray) -> None:
-        w, h = self.resolution
-        u, v = uv[:, 0], uv[:, 1]
-        if not (u.min() >= 0.0 and v.min() >= 0.0 and u.max() <= w and v.max() <= h):
-            if not np.all(np.isfinite(uv)):
-                raise InvalidMeasurementError("pixels contain NaN or inf")
-            bad = np.flatnonzero(~self._in_rectangle(uv))
+        if not np.all(np.isfinite(uv)):
+            raise InvalidMeasurementError("pixels contain NaN or inf")
+        inside = self._in_rectangle(uv)
+        if not inside.all():
+            w, h = self.resolution
+            bad = np.flatnonzero(~inside)
             raise FeaturesOutOfViewError(
                 f"feature point(s) {(bad + 1).tolist()} left the {w}x{h} sensor: "
-                f"{np.round(uv[bad], 1).tolist()} px"
-            )
+                f"{np.round(uv[bad], 1).tolist()} px")
 
     def in_image(self, uv: np.ndarray) -> np.ndarray:
         """Boolean mask of the pixels inside the mirror rim and the sensor rectangle."""
@@ -279,14 +275,20 @@ class CatadioptricCamera:
 
     def check_in_image(self, uv: np.ndarray) -> None:
         """Raise :class:`FeaturesOutOfViewError` if a pixel lies outside the visible image."""
-        uv = np.asarray(uv, dtype=float)
-        if not np.all(np.isfinite(uv)):
-            raise InvalidMeasurementError("pixels contain NaN or inf")
+        uv = as_points(uv, 2, "pixels")
         self._check_rectangle(uv)
         inside = self.in_image(uv)
         if not np.all(inside):
             bad = np.flatnonzero(~inside)
             raise FeaturesOutOfViewError(f"pixel(s) {(bad + 1).tolist()} beyond the mirror rim")
+
+    def margin(self, uv: np.ndarray) -> float:
+        """Smallest distance of the pixels to the sensor border or the rim circle, px."""
+        w, h = self.resolution
+        rect = np.minimum.reduce([uv[:, 0], w - uv[:, 0], uv[:, 1], h - uv[:, 1]])
+        m = self.normalize(uv)
+        rim = (self.rim_radius - np.hypot(m[:, 0], m[:, 1])) * min(self.A[0, 0], self.A[1, 1])
+        return float(np.min(np.minimum(rect, rim)))
 
     def corners(self) -> np.ndarray:
         """Pixel corners of the sensor, shape (4, 2), clockwise from the top left."""
@@ -294,77 +296,43 @@ class CatadioptricCamera:
         return np.array([[0.0, 0.0], [w, 0.0], [w, h], [0.0, h]])
 
     def half_fov(self) -> float:
-        """Largest angle off the optical axis seen in the image, rad.
-
-        The angle grows with the normalized radius, whose maximum over the sensor is
-        at a corner; the rim caps it. Assumes the principal point lies on the sensor.
-        """
+        """Largest angle off the optical axis seen in the image (the rim caps it), rad."""
         s = self.lift(self.corners())
         return float(min(self.rim_angle, np.max(np.arccos(np.clip(s[:, 2], -1.0, 1.0)))))
+
+    def view_half_angle(self) -> float:
+        """Smallest angle off the optical axis to the image border or the rim, rad."""
+        w, h = self.resolution
+        u0, v0 = self.A[0, 2], self.A[1, 2]
+        s = self.lift(np.array([[0.0, v0], [w, v0], [u0, 0.0], [u0, h]]))
+        return float(min(self.rim_angle, np.min(np.arccos(np.clip(s[:, 2], -1.0, 1.0)))))
 
     # -- back-projection ----------------------------------------------------------
     def normalize(self, uv: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Normalized coordinates ``m_p = A^-1 p`` of pixels, (5-17), rows ``(mx, my, 1)``."""
         uv = np.asarray(uv, dtype=float)
-        if uv.ndim != 2 or uv.shape[1] not in (2, 3):
-            raise InvalidMeasurementError(f"expected (N, 2) pixels, got shape {uv.shape}")
-        return self._pinhole.normalize(uv, out=out)  # the same A^-1 as a pinhole camera
+        if uv.ndim == 2 and uv.shape[1] == 3:
+            uv = uv[:, :2]
+        m = normalize_2_6(self.A_inv, as_points(uv, 2, "pixels"))
+        if out is None:
+            return m
+        out[...] = m
+        return out
 
     def lift(self, uv: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Unit-sphere points ``m_s`` of pixels, (5-17) then (5-6).
-
-        ``m_s = (lam mx, lam my, lam - xi)`` with
-        ``lam = (xi + sqrt(1 + (1 - xi^2) r^2)) / (1 + r^2)`` and ``r^2 = mx^2 + my^2``:
-        the root with ``z/L + xi = lam > 0`` (the other root is ``<= 0`` for xi <= 1).
-
-        Parameters
-        ----------
-        uv : numpy.ndarray, shape (N, 2)
-        out : numpy.ndarray, shape (N, 3), optional
-
-        Returns
-        -------
-        numpy.ndarray, shape (N, 3)
-            Unit vectors in F.
+        """Unit-sphere points ``m_s`` of pixels, (5-17) then (5-6), shape (N, 3).
 
         Raises
         ------
         InvalidMeasurementError
             NaN, inf or a wrong shape.
         """
-        uv = np.asarray(uv, dtype=float)
-        if uv.ndim == 2 and uv.shape[1] == 2 and uv.shape[0] <= _SMALL:
-            s = self._lift_small(uv, out)
-            if s is not None:
-                return s
-        m = self.normalize(uv, out=out)
-        mx, my = m[:, 0], m[:, 1]
-        r2 = mx * mx + my * my
-        if not np.all(np.isfinite(r2)):
+        status, s = lift_5_6(self.A_inv, self.xi, as_points(uv, 2, "pixels"))
+        if status != st.OK:
             raise InvalidMeasurementError("pixels contain NaN or inf")
-        xi = self.xi
-        lam = (xi + np.sqrt(1.0 + (1.0 - xi * xi) * r2)) / (1.0 + r2)  # (5-6)
-        mx *= lam
-        my *= lam
-        m[:, 2] = lam - xi
-        return m
-
-    def _lift_small(self, uv: np.ndarray, out: np.ndarray | None) -> np.ndarray | None:
-        """:meth:`lift` with float math for a few pixels; None on NaN or inf."""
-        xi = self.xi
-        a11, a12, u0, a22, v0 = self._a11, self._a12, self._u0, self._a22, self._v0
-        res = []
-        for u, v in uv.tolist():
-            my = (v - v0) / a22  # (5-17)
-            mx = ((u - u0) - a12 * my) / a11
-            r2 = mx * mx + my * my
-            if not math.isfinite(r2):
-                return None
-            lam = (xi + math.sqrt(1.0 + (1.0 - xi * xi) * r2)) / (1.0 + r2)  # (5-6)
-            res.append((lam * mx, lam * my, lam - xi))
         if out is None:
-            return np.array(res).reshape(-1, 3)
-        out[:] = res
+            return s
+        out[...] = s
         return out
 
     def __repr__(self) -> str:
@@ -373,12 +341,12 @@ class CatadioptricCamera:
 
 
 # --- homography on the sphere (5-16) -------------------------------------------------
-_DUPLICATE_ANGLE = 1e-9  # rad
-_DEPENDENT_TOL = 1e-9  # |det| of three unit rays
-
-
 def check_sphere_points(s: np.ndarray, name: str = "sphere points") -> np.ndarray:
     """Validate unit-sphere feature points for a homography and return them (N, 3).
+
+    Two rays closer than :data:`~armservo.geometry.projective.COLLINEAR_TOL` coincide;
+    some four rays (the first four tried first) must pass the projective basis test,
+    i.e. no three features collinear in space.
 
     Raises
     ------
@@ -387,12 +355,9 @@ def check_sphere_points(s: np.ndarray, name: str = "sphere points") -> np.ndarra
     InsufficientFeaturesError
         Fewer than 4 points.
     DegenerateFeaturesError
-        Two rays coincide, or no 4 rays of which no 3 are linearly dependent (three
-        features collinear in space, seen from the viewpoint in one plane).
+        Coincident rays, or no 4 rays in general position.
     """
-    s = np.asarray(s, dtype=float)
-    if s.ndim != 2 or s.shape[1] != 3:
-        raise InvalidMeasurementError(f"{name}: expected an (N, 3) array, got shape {s.shape}")
+    s = as_points(s, 3, name)
     if not np.all(np.isfinite(s)):
         raise InvalidMeasurementError(f"{name}: NaN or inf")
     n = s.shape[0]
@@ -400,49 +365,23 @@ def check_sphere_points(s: np.ndarray, name: str = "sphere points") -> np.ndarra
         raise InsufficientFeaturesError(f"{name}: a homography needs at least 4 points, got {n}")
     if np.abs(np.linalg.norm(s, axis=1) - 1.0).max() > 1e-9:
         raise InvalidMeasurementError(f"{name}: rows must be unit vectors (5-1)")
-    pts = s.tolist()
-    for i in range(n):
-        a = pts[i]
-        for j in range(i + 1, n):
-            b = pts[j]
-            d2 = (a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2 + (a[2] - b[2]) ** 2
-            if d2 <= _DUPLICATE_ANGLE * _DUPLICATE_ANGLE:
-                raise DegenerateFeaturesError(f"{name}: rays {i + 1} and {j + 1} coincide")
+    d = np.linalg.norm(s[:, None] - s[None], axis=2) + 2.0 * np.eye(n)
+    if d.min() <= COLLINEAR_TOL:
+        i, j = np.unravel_index(np.argmin(d), d.shape)
+        st.raise_for(st.DEGENERATE, name, f"rays {min(i, j) + 1} and {max(i, j) + 1} coincide")
+    from itertools import combinations
 
-    def general(idx) -> bool:
-        return all(abs(_det3(pts[i], pts[j], pts[k])) > _DEPENDENT_TOL
-                   for i, j, k in combinations(idx, 3))
-
-    if not general(range(4)) and not any(general(c) for c in combinations(range(n), 4)):
-        raise DegenerateFeaturesError(
-            f"{name}: no 4 rays in general position (three features collinear in space)"
-        )
+    if projective_basis(s[:4])[0] != st.OK and not any(
+            projective_basis(s[list(c)])[0] == st.OK for c in combinations(range(n), 4)):
+        st.raise_for(st.DEGENERATE, name,
+                     "no 4 rays in general position (three features collinear in space)")
     return s
 
 
-def _det3(a: list, b: list, c: list) -> float:
-    return (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
-            + a[2] * (b[0] * c[1] - b[1] * c[0]))
-
-
 def sphere_homography(s_ref: np.ndarray, s_cur: np.ndarray, check: bool = True) -> np.ndarray:
-    """Homography ``G`` with ``s_cur ~ G s_ref`` from sphere points by a DLT, (5-16).
+    """Homography ``G`` with ``s_cur ~ G s_ref`` from sphere points, (5-16), ``||G||_F = 1``.
 
-    Each pair gives ``s_i x (G s_i*) = 0``: three equations, two independent (the text's
-    "3 independent equations per feature point" count them all); the null vector of
-    the stacked ``(3N, 9)`` system is found by SVD. Unit rays need no normalization.
-
-    Parameters
-    ----------
-    s_ref, s_cur : numpy.ndarray, shape (N, 3), N >= 4
-        Unit-sphere points ``m_si*`` and ``m_si``.
-    check : bool
-        Validate both sets (:func:`check_sphere_points`).
-
-    Returns
-    -------
-    numpy.ndarray, shape (3, 3)
-        ``G`` up to scale, ``||G||_F = 1``.
+    Four rays: the projective basis; more: the DLT on rays (no normalization needed).
 
     Raises
     ------
@@ -455,70 +394,55 @@ def sphere_homography(s_ref: np.ndarray, s_cur: np.ndarray, check: bool = True) 
         if s_ref.shape != s_cur.shape:
             raise InvalidMeasurementError(
                 f"point sets differ in size: {s_ref.shape[0]} vs {s_cur.shape[0]}")
-    n = s_ref.shape[0]
-    M = np.zeros((3 * n, 9))
-    a, b, c = s_cur[:, 0:1], s_cur[:, 1:2], s_cur[:, 2:3]
-    r = s_ref
-    # rows of [s]x (I kron r^T) h = 0, h = row-major vec(G)
-    M[0::3, 3:6] = -c * r
-    M[0::3, 6:9] = b * r
-    M[1::3, 0:3] = c * r
-    M[1::3, 6:9] = -a * r
-    M[2::3, 0:3] = -b * r
-    M[2::3, 3:6] = a * r
-    _, sv, Vt = np.linalg.svd(M)
-    if sv[7] <= 1e-10 * sv[0]:
-        raise DegenerateFeaturesError("the sphere DLT system is rank deficient: degenerate rays")
-    G = Vt[8].reshape(3, 3)
+    status, G = point_homography(np.ascontiguousarray(s_ref), np.ascontiguousarray(s_cur), False)
+    st.raise_for(status, "sphere homography")
     return G / np.linalg.norm(G)
+
+
+@kernel
+def scale_sphere_5_16(G: np.ndarray, s_ref: np.ndarray, s_cur: np.ndarray):
+    """``H`` from ``G`` up to scale: unit middle singular value, and the sign that makes
+    every depth ratio ``alpha_i`` positive, ``m_si . (H m_si*) > 0``. Returns
+    ``(status, H)``."""
+    if not all_finite(G):
+        return st.NONFINITE, G
+    w = np.linalg.eigvalsh(G.T @ G)  # ascending
+    if not (w[1] > 1e-300 and w[0] > 1e-24 * w[2]):
+        return st.SINGULAR, G
+    H = G / math.sqrt(w[1])
+    pos, neg = 0, 0
+    for i in range(s_ref.shape[0]):
+        side = dot(s_cur[i], H @ s_ref[i])
+        pos += side > 0.0
+        neg += side < 0.0
+    if neg == s_ref.shape[0]:
+        return st.OK, -H
+    if pos != s_ref.shape[0]:
+        return st.NEGATIVE_DEPTH, H
+    return st.OK, H
 
 
 def normalize_sphere_homography(G: np.ndarray, s_ref: np.ndarray,
                                 s_cur: np.ndarray) -> np.ndarray:
     """Euclidean homography ``H = R + (x_f/d*) n*^T`` from ``G`` up to scale, (5-15), (5-16).
 
-    Scale: unit middle singular value (``R + t n^T`` has it). Sign: positive depth
-    ratios ``alpha_i = L_i*/L_i``, i.e. ``m_si . (H m_si*) > 0`` for every i. (The
-    pinhole test ``(H m_i*)_z > 0`` does not apply: sphere points may have ``z < 0``.)
-
-    Parameters
-    ----------
-    G : numpy.ndarray, shape (3, 3)
-    s_ref, s_cur : numpy.ndarray, shape (N, 3)
-        Reference and current sphere points.
-
     Raises
     ------
     DecompositionError
         Singular ``G``, or depth ratios of both signs.
     """
-    if not np.all(np.isfinite(G)):
-        raise DecompositionError("homography contains NaN or inf")
-    _, w, _ = cv2.eigen(G.T @ G)  # descending squared singular values
-    w0, w1, w2 = float(w[0, 0]), float(w[1, 0]), float(w[2, 0])
-    if not w1 > 1e-300 or not w2 > 1e-24 * w0:
-        raise DecompositionError("singular homography")
-    H = G * (1.0 / math.sqrt(w1))
-    h = H.tolist()
-    pos = neg = 0
-    for r, c in zip(s_ref.tolist(), s_cur.tolist(), strict=True):  # m_si . (H m_si*)
-        side = sum(c[k] * (h[k][0] * r[0] + h[k][1] * r[1] + h[k][2] * r[2]) for k in range(3))
-        pos += side > 0.0
-        neg += side < 0.0
-    n = len(s_ref)
-    if neg == n:
-        return -H
-    if pos != n:
-        raise DecompositionError("the homography gives depth ratios of both signs")
+    status, H = scale_sphere_5_16(np.ascontiguousarray(G, float), np.ascontiguousarray(s_ref),
+                                  np.ascontiguousarray(s_cur))
+    if status == st.NONFINITE:
+        st.raise_for(st.SINGULAR, "sphere homography", "homography contains NaN or inf")
+    st.raise_for(status, "sphere homography", "the homography gives depth ratios of both "
+                 "signs" if status == st.NEGATIVE_DEPTH else "")
     return H
 
 
 def sphere_depth_ratios(H: np.ndarray, s_ref: np.ndarray,
                         out: np.ndarray | None = None) -> np.ndarray:
-    """Depth ratios ``alpha_i = L_i*/L_i = 1 / ||H m_si*||`` on the sphere, (5-16).
-
-    ``m_si = alpha_i H m_si*`` and ``||m_si|| = 1`` give the norm form.
-    """
+    """Depth ratios ``alpha_i = L_i*/L_i = 1 / ||H m_si*||`` on the sphere, (5-16)."""
     Hs = s_ref @ H.T
     return np.divide(1.0, np.sqrt((Hs * Hs).sum(axis=1)), out=out)
 
@@ -529,7 +453,7 @@ def pinhole_depth_ratios(alpha: np.ndarray, s_ref: np.ndarray, s_cur: np.ndarray
     Raises
     ------
     PointsBehindCameraError
-        If some ``z_i/L_i`` or ``z_i*/L_i*`` is not positive (beta is then undefined).
+        If some ``z_i/L_i`` or ``z_i*/L_i*`` is not positive.
     """
     if not (np.all(s_cur[:, 2] > 0.0) and np.all(s_ref[:, 2] > 0.0)):
         raise PointsBehindCameraError("beta_i = z_i*/z_i needs z_i > 0 and z_i* > 0")
@@ -539,7 +463,7 @@ def pinhole_depth_ratios(alpha: np.ndarray, s_ref: np.ndarray, s_cur: np.ndarray
 def estimate_sphere_normal(camera: CatadioptricCamera, p_ref: np.ndarray,
                            images: list[np.ndarray], min_translation: float = 1e-3
                            ) -> np.ndarray:
-    """The normal ``n*`` of the plane in F*, shared by several views (sphere version of
+    """The normal ``n*`` in F*, shared by several views (the sphere version of
     :func:`armservo.geometry.homography.estimate_reference_normal`).
 
     Raises
@@ -559,9 +483,9 @@ def estimate_sphere_normal(camera: CatadioptricCamera, p_ref: np.ndarray,
             continue
         sets.append([c.n for c in cands])
     if len(sets) < 2:
-        raise DecompositionError(
-            "the plane normal is ambiguous: fewer than two views with translation; "
-            "give a normal prior")
+        st.raise_for(st.AMBIGUOUS, "plane normal",
+                     "the plane normal is ambiguous: fewer than two views with translation; "
+                     "give a normal prior")
     best, best_score = None, -np.inf
     for n in sets[0]:
         score = sum(max(float(n @ m) for m in others) for others in sets[1:])
@@ -585,7 +509,6 @@ class SphereReconstruction:
     alpha : numpy.ndarray, shape (N,)
         ``L_i*/L_i``.
     H : numpy.ndarray, shape (3, 3)
-        Euclidean homography (unit middle singular value).
     s : numpy.ndarray, shape (N, 3)
         Current sphere points ``m_si``.
     """
@@ -607,7 +530,6 @@ class SphereReconstructor:
     Parameters
     ----------
     camera : CatadioptricCamera
-        Calibration used for the lift (5-6), (5-17).
     p_ref : numpy.ndarray, shape (N, 2)
         Reference pixels ``p*``.
     normal : numpy.ndarray, shape (3,), optional
@@ -619,23 +541,16 @@ class SphereReconstructor:
         self.camera = camera
         self.p_ref = np.asarray(p_ref, dtype=float)
         self.s_ref = check_sphere_points(camera.lift(self.p_ref), "reference sphere points")
-        self._C_ref = np.linalg.inv(_basis4(self.s_ref)) if len(self.s_ref) == 4 else None
-        self.normal = None if normal is None else np.asarray(normal, float) / np.linalg.norm(normal)
+        self.reference = ReferenceHomography(self.s_ref, False, "reference sphere points")
+        self.normal = None if normal is None else plane_basis(normal)[2]
         self.previous_R: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the previous rotation (the continuity prior)."""
+        self.previous_R = None
 
     def reconstruct(self, p: np.ndarray, check: bool = True) -> SphereReconstruction:
         """Reconstruction of the view with pixels ``p`` (N, 2).
-
-        With four points the homography is the exact four-point construction
-        ``H ~ B(m_s) B(m_s*)^-1`` (``B`` maps the projective basis to the rays), else
-        the DLT of :func:`sphere_homography`.
-
-        Parameters
-        ----------
-        p : numpy.ndarray, shape (N, 2)
-        check : bool
-            Run the full degeneracy test :func:`check_sphere_points` on the current
-            rays (degenerate rays raise anyway, through a singular system).
 
         Raises
         ------
@@ -646,54 +561,22 @@ class SphereReconstructor:
         if s.shape[0] != self.s_ref.shape[0]:
             raise InvalidMeasurementError(
                 f"expected {self.s_ref.shape[0]} feature points, got {s.shape[0]}")
-        if check and self._C_ref is None:
+        if check and s.shape[0] > 4:
             check_sphere_points(s, "current sphere points")
-        if self._C_ref is not None:
-            G = _basis4(s) @ self._C_ref  # exact for four pairs, (5-16)
-        else:
-            G = sphere_homography(self.s_ref, s, check=False)
-        H = normalize_sphere_homography(G, self.s_ref, s)
+        H = normalize_sphere_homography(self.reference(s, "current sphere points"),
+                                        self.s_ref, s)
         R, t, n = self._select(H)
-        alpha = sphere_depth_ratios(H, self.s_ref)
-        return SphereReconstruction(R, t, n, alpha, H, s)
+        return SphereReconstruction(R, t, n, sphere_depth_ratios(H, self.s_ref), H, s)
 
     def _select(self, H: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         sols = decompose_homography(H, self.s_ref, self.normal)
-        cands = [c for c in sols if c.visible]
-        if len(sols) == 1 and not np.any(sols[0].t):  # pure rotation
-            cands = sols
-        if not cands and np.linalg.norm(H - project_to_so3(H)) < 1e-9:
-            R = project_to_so3(H)  # pure rotation: x_f = 0, n unobservable
+        if len(sols) == 1:  # pure rotation: x_f = 0, n unobservable
+            R = project_to_so3(H)
             self.previous_R = R
             n = self.normal if self.normal is not None else np.full(3, np.nan)
             return R, np.zeros(3), n
-        if not cands:
-            raise DecompositionError("no solution puts the plane in front of the reference view")
-        if len(cands) > 1:
-            if self.normal is not None:
-                best = max(cands, key=lambda c: float(c.n @ self.normal))
-            elif self.previous_R is not None:
-                best = max(cands, key=lambda c: float(np.sum(c.R * self.previous_R)))
-            else:
-                raise DecompositionError(
-                    "two physically valid decompositions; give a normal prior or a second view")
-        else:
-            best = cands[0]
+        best = select_solution(sols, self.normal, self.previous_R)
         if self.normal is None and not np.isnan(best.n).any():
             self.normal = best.n
         self.previous_R = best.R
         return best.R, best.t, best.n
-
-
-def _basis4(m: np.ndarray) -> np.ndarray:
-    """``B = [l1 m1, l2 m2, l3 m3]`` with ``[m1 m2 m3] l = m4``: the matrix mapping the
-    projective basis to four rays (homogeneous 3-vectors)."""
-    a, b, c, d = m[:4].tolist()
-    det = _det3(a, b, c)  # Cramer's rule for [a b c] l = d
-    if abs(det) < 1e-12:
-        raise DegenerateFeaturesError("three of the four feature rays are linearly dependent")
-    l1, l2, l3 = _det3(d, b, c) / det, _det3(a, d, c) / det, _det3(a, b, d) / det
-    if min(abs(l1), abs(l2), abs(l3)) < 1e-12:
-        raise DegenerateFeaturesError("three of the four feature rays are linearly dependent")
-    return np.array([[l1 * a[0], l2 * b[0], l3 * c[0]], [l1 * a[1], l2 * b[1], l3 * c[1]],
-                     [l1 * a[2], l2 * b[2], l3 * c[2]]])

@@ -37,9 +37,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
+from armservo import status as st
 from armservo.errors import (
     ConfigError,
     DecompositionError,
@@ -52,10 +52,13 @@ from armservo.geometry.homography import (
     check_features,
     decompose_homography,
     depth_ratios,
-    euclidean_homography,
-    projective_homography,
+    known_normal_2_4,
+    plane_basis,
+    scale_euclidean_2_4,
 )
-from armservo.geometry.rotations import project_to_so3, quaternion_from_rotation
+from armservo.geometry.linalg3 import inverse3, is_singular
+from armservo.geometry.projective import ReferenceHomography, point_homography
+from armservo.geometry.rotations import quaternion_from_rotation
 
 __all__ = [
     "rotation_from_quaternion_441",
@@ -73,6 +76,7 @@ __all__ = [
 
 _I3 = np.eye(3)
 _TIE = 1e-9  # two branches whose scores differ by less are a tie
+_FIT_TOL = 0.5  # how far H u1, H u2 may be from orthonormal with the known normal
 
 
 # --- quaternion convention of (4-41) ------------------------------------------------
@@ -117,83 +121,31 @@ def quaternion_441_from_rotation(R: np.ndarray, out: np.ndarray | None = None) -
 
 
 # --- homographies -----------------------------------------------------------------------
-def _basis4(m: np.ndarray) -> np.ndarray:
-    """``B`` mapping the projective basis onto four points (``[m1 m2 m3] l = m4``)."""
-    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2), (d0, d1, d2) = m[:4].tolist()
-    det = a0 * (b1 * c2 - b2 * c1) - b0 * (a1 * c2 - a2 * c1) + c0 * (a1 * b2 - a2 * b1)
-    scale = max(abs(a0), abs(a1), abs(a2)) * max(abs(b0), abs(b1), abs(b2)) \
-        * max(abs(c0), abs(c1), abs(c2))
-    if not abs(det) > 1e-12 * scale:
-        raise DegenerateFeaturesError("three of the four feature points are collinear")
-    l1 = (d0 * (b1 * c2 - b2 * c1) - b0 * (d1 * c2 - d2 * c1) + c0 * (d1 * b2 - d2 * b1)) / det
-    l2 = (a0 * (d1 * c2 - d2 * c1) - d0 * (a1 * c2 - a2 * c1) + c0 * (a1 * d2 - a2 * d1)) / det
-    l3 = (a0 * (b1 * d2 - b2 * d1) - b0 * (a1 * d2 - a2 * d1) + d0 * (a1 * b2 - a2 * b1)) / det
-    if min(abs(l1), abs(l2), abs(l3)) < 1e-12 * max(abs(l1), abs(l2), abs(l3)):
-        raise DegenerateFeaturesError("three of the four feature points are collinear")
-    return np.array([[l1 * a0, l2 * b0, l3 * c0], [l1 * a1, l2 * b1, l3 * c1],
-                     [l1 * a2, l2 * b2, l3 * c2]])
-
-
-def _adjugate(B: np.ndarray) -> np.ndarray:
-    """``det(B) inv(B)``: rows are cross products of the columns (scale is irrelevant)."""
-    (a0, b0, c0), (a1, b1, c1), (a2, b2, c2) = B.tolist()  # columns a, b, c
-    return np.array([[b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0],
-                     [c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0],
-                     [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]])
-
-
 def _fix_scale(H: np.ndarray, m_ref: np.ndarray) -> np.ndarray:
-    """``H`` scaled to a middle singular value of 1, signed for positive depths (in place).
-
-    The same normalization as :func:`~armservo.geometry.homography.euclidean_homography`
-    without its intrinsics products (the hot path of the control tick).
-    """
-    w = cv2.eigen(H.T @ H)[1].ravel().tolist()
-    if not (w[1] > 1e-300 and math.isfinite(w[0])):
-        raise DecompositionError("singular or non-finite homography")
-    z = m_ref @ H[2]
-    scale = 1.0 / math.sqrt(w[1])
-    if z.max() < 0.0:
-        scale = -scale
-    elif not z.min() > 0.0:
-        raise DecompositionError("the homography maps some reference points behind the camera")
-    H *= scale
+    """``H`` scaled to a middle singular value of 1, signed for positive depths."""
+    status, H = scale_euclidean_2_4(np.ascontiguousarray(H), m_ref)
+    st.raise_for(status, "homography", "the homography maps some reference points behind "
+                 "the camera" if status == st.NEGATIVE_DEPTH else "")
     return H
 
 
 def _inverse3(H: np.ndarray) -> np.ndarray:
-    """Inverse of a 3x3 matrix by its adjugate."""
-    adj = _adjugate(H)
-    det = float(H[0] @ adj[:, 0])
-    if not abs(det) > 1e-300:
-        raise DecompositionError("singular homography")
-    adj /= det
-    return adj
+    if is_singular(H):
+        st.raise_for(st.SINGULAR, "homography")
+    return inverse3(H)
 
 
 def normalized_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> np.ndarray:
     """Euclidean homography ``H`` with ``m_cur ~ H m_ref`` from normalized coordinates.
 
-    Four points give the exact homography; more use the normalized DLT
-    (:func:`~armservo.geometry.homography.projective_homography` on ``(x/z, y/z)``).
-    The scale makes the middle singular value 1 and the sign gives positive depth
-    ratios (:func:`~armservo.geometry.homography.euclidean_homography`). Estimating
-    on normalized coordinates is ``A_cur^-1 G A_ref`` of (4-35)-(4-38) with the
-    intrinsics of each image, e.g. ``H_r = A2^-1 G_r A1``.
-
-    Parameters
-    ----------
-    m_ref, m_cur : numpy.ndarray, shape (N, 3)
-        Normalized coordinates ``(x/z, y/z, 1)`` of the same points in two views.
-
-    Returns
-    -------
-    numpy.ndarray, shape (3, 3)
+    Exact from four points, the DLT from more (:mod:`armservo.geometry.projective`); the
+    scale makes the middle singular value 1 and the sign gives positive depth ratios.
+    Estimating on normalized coordinates is ``A_cur^-1 G A_ref`` of (4-35)-(4-38) with
+    the intrinsics of each image, e.g. ``H_r = A2^-1 G_r A1``.
     """
-    if m_ref.shape[0] == 4:
-        return _fix_scale(_basis4(m_cur) @ _adjugate(_basis4(m_ref)), m_ref)
-    H = projective_homography(m_ref[:, :2], m_cur[:, :2], check=False)
-    return euclidean_homography(H, _I3, _I3, m_ref)
+    status, H = point_homography(np.ascontiguousarray(m_ref), np.ascontiguousarray(m_cur), True)
+    st.raise_for(status, "homography")
+    return _fix_scale(H, m_ref)
 
 
 def reference_normal(R_r_star: np.ndarray, m_r_star: np.ndarray,
@@ -223,53 +175,32 @@ def reference_normal(R_r_star: np.ndarray, m_r_star: np.ndarray,
     return n
 
 
-def decompose_with_normal(H: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def decompose_with_normal(H: np.ndarray, n: np.ndarray,
+                          m_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The decomposition ``H = R + t n^T`` of a Euclidean homography whose unit normal
-    ``n`` (in the reference frame) is known: ``R u = H u`` for every ``u`` orthogonal to
-    ``n``, so ``R = [H u1, H u2, H u1 x H u2] [u1, u2, n]^T`` and ``t = H n - R n``.
+    ``n`` (in the reference frame) is known (:func:`~armservo.geometry.homography.
+    known_normal_2_4`: ``R u = H u`` for every ``u`` orthogonal to ``n``).
 
     Parameters
     ----------
     H : numpy.ndarray, shape (3, 3)
-        Normalized Euclidean homography (middle singular value 1, positive depths).
+        Homography (any scale).
     n : numpy.ndarray, shape (3,)
         Unit normal of the plane in the reference frame.
-
-    Returns
-    -------
-    R : numpy.ndarray, shape (3, 3)
-        Projected on SO(3) if the data are not exact.
-    t : numpy.ndarray, shape (3,)
+    m_ref : numpy.ndarray, shape (N, 3)
+        Reference points (for the sign of positive depths).
 
     Raises
     ------
     DecompositionError
         If ``H`` is far from a Euclidean homography with that normal.
     """
-    n0, n1, n2 = (float(x) for x in n)
-    # u1: orthogonal to n, from the axis least aligned with n
-    if abs(n0) <= abs(n1) and abs(n0) <= abs(n2):
-        u = (0.0, n2, -n1)
-    elif abs(n1) <= abs(n2):
-        u = (-n2, 0.0, n0)
-    else:
-        u = (n1, -n0, 0.0)
-    k = 1.0 / math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
-    a0, a1, a2 = u[0] * k, u[1] * k, u[2] * k
-    U = np.array(((a0, n1 * a2 - n2 * a1, n0), (a1, n2 * a0 - n0 * a2, n1),
-                  (a2, n0 * a1 - n1 * a0, n2)))  # columns u1, u2 = n x u1, n
-    HU = H @ U
-    (x0, y0, hn0), (x1, y1, hn1), (x2, y2, hn2) = HU.tolist()  # H u1, H u2, H n
-    dev = max(abs(x0 * x0 + x1 * x1 + x2 * x2 - 1.0), abs(y0 * y0 + y1 * y1 + y2 * y2 - 1.0),
-              abs(x0 * y0 + x1 * y1 + x2 * y2))
-    if not dev < 0.5:
-        raise DecompositionError(
-            f"the homography does not fit the known plane normal (deviation {dev:.3g})")
-    HU[0, 2], HU[1, 2], HU[2, 2] = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
-    R = HU @ U.T  # R u1 = H u1, R u2 = H u2, R n = H u1 x H u2
-    if dev > 1e-12:
-        R = project_to_so3(R)
-    return R, np.array((hn0, hn1, hn2)) - R @ np.array((n0, n1, n2))
+    a1, a2, nn = plane_basis(n)
+    status, _, R, t = known_normal_2_4(np.ascontiguousarray(H), nn, a1, a2,
+                                       np.ascontiguousarray(m_ref), _FIT_TOL)
+    st.raise_for(status, "homography", "the homography does not fit the known plane normal"
+                 if status == st.INCONSISTENT else "")
+    return R, t
 
 
 def depths_from_known_patch(A: np.ndarray, p: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -302,10 +233,8 @@ def depths_from_known_patch(A: np.ndarray, p: np.ndarray, s: np.ndarray) -> np.n
         raise InvalidMeasurementError(f"{p.shape[0]} pixels for {s.shape[0]} points")
     m = _normalize_pixels(np.linalg.inv(A), p)
     P = np.column_stack((s[:, 0], s[:, 1], np.ones(len(s))))
-    if len(s) == 4:
-        M = _basis4(m) @ _adjugate(_basis4(P))
-    else:
-        M = projective_homography(P[:, :2], m[:, :2], check=False)
+    status, M = point_homography(P, m, True)
+    st.raise_for(status, "patch pixels")
     k = 2.0 / (np.linalg.norm(M[:, 0]) + np.linalg.norm(M[:, 1]))
     z = k * (P @ M[2])
     if z.max() < 0.0:
@@ -486,8 +415,7 @@ class DaisyChainReconstructor:
         self.n_points = self.p_r_star.shape[0]
         self.m_r_star = _normalize_pixels(self.A2_inv, self.p_r_star)  # (4-32)
         self.n_r_star = reference_normal(self.R_r_star, self.m_r_star, patch_normal)
-        self._B_r = _basis4(self.m_r_star) if self.n_points == 4 else None
-        self._adj_B_r = _adjugate(self._B_r) if self._B_r is not None else None
+        self._ref_r = ReferenceHomography(self.m_r_star, True, "reference features p_r*")
         # (4-37) homographies of desired images against p_r* (stateless use only)
         self.desired_rec = desired_reconstructor(self.A2, self.p_r_star, self.n_r_star)
         self.previous_R_r: np.ndarray | None = None
@@ -535,22 +463,17 @@ class DaisyChainReconstructor:
         m = _normalize_pixels(self.A1_inv, p)  # (4-31)
         m_s = _normalize_pixels(self.A1_inv, p_star)
         # (4-38): m_ri* = alpha_ri (R_r + x_hr n*^T) m_i*
-        if self._B_r is not None:  # four points: exact homographies, one basis of m_s
-            adj_s = _adjugate(_basis4(m_s))
-            H_r = _fix_scale(self._B_r @ adj_s, m_s)
-            H = _fix_scale(_basis4(m) @ adj_s, m_s)  # (4-35)
-        else:
-            H_r = normalized_homography(m_s, self.m_r_star)
-            H = normalized_homography(m_s, m)  # (4-35)
+        H_r = normalized_homography(m_s, self.m_r_star)
+        H = normalized_homography(m_s, m)  # (4-35)
         n_r = self.n_r_star
         if self.branch == "known-normal":
             # n_r* is known, so H_r^-1 = R_r^T + y n_r*^T has one decomposition
-            Rt, _ = decompose_with_normal(_inverse3(H_r), n_r)
+            Rt, _ = decompose_with_normal(_inverse3(H_r), n_r, self.m_r_star)
             R_r = Rt.T
             n_star = Rt @ n_r  # n* = R_r^T n_r* (4-18)
             x_hr = H_r @ n_star - R_r @ n_star  # H_r n* = R_r n* + x_hr
             # ... and G shares n*: one decomposition again
-            R_bar, x_h = decompose_with_normal(H, n_star)
+            R_bar, x_h = decompose_with_normal(H, n_star, m_s)
         else:
             cr = [c for c in decompose_homography(H_r, m_s) if c.visible]
             # physics: R_r n* must be the known normal n_r* of pi* in I_R
@@ -596,10 +519,7 @@ class DaisyChainReconstructor:
         i : int
         alpha_rd_i : float
         """
-        if self._adj_B_r is not None:
-            H = _basis4(m_rd) @ self._adj_B_r  # ~ G_rd in normalized coordinates
-        else:
-            H = self.desired_rec.homography(m_rd)
+        H = self._ref_r(m_rd, "desired image")  # ~ G_rd in normalized coordinates
         a = depth_ratios(H, self.m_r_star, m_rd)
         return a * (alpha_rd_i / float(a[i]))
 

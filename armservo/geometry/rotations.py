@@ -8,6 +8,9 @@ the *aerospace* formula (2-15)::
 so ``R(q)`` is the transpose of the usual (Hamilton, robotics) rotation of ``q``.
 Pinocchio and scipy store Hamilton quaternions as (x, y, z, w); the converters at
 the bottom of this module are the only places where the conventions meet.
+
+The ``*_2_15``, ``*_2_20``, ``*_3_5``, ``*_3_12`` and ``*_3_14`` functions are the
+compiled kernels; the others validate their input and call them.
 """
 
 from __future__ import annotations
@@ -16,13 +19,20 @@ import math
 
 import numpy as np
 
+from armservo._jit import kernel
 from armservo.errors import InvalidMeasurementError
+from armservo.geometry.linalg3 import cross, skew
 
 __all__ = [
     "skew",
     "rot_x",
     "rot_y",
     "rot_z",
+    "rotation_2_15",
+    "quaternion_2_20",
+    "error_quaternion_3_5",
+    "quaternion_rate_3_12",
+    "angular_velocity_3_14",
     "rotation_from_quaternion",
     "quaternion_from_rotation",
     "error_quaternion",
@@ -36,22 +46,7 @@ __all__ = [
     "cross3",
 ]
 
-
-def skew(k: np.ndarray) -> np.ndarray:
-    """Skew-symmetric matrix ``[k]x`` of a 3-vector, (2-10).
-
-    Parameters
-    ----------
-    k : array_like, shape (3,)
-
-    Returns
-    -------
-    numpy.ndarray, shape (3, 3)
-        ``skew(a) @ b == numpy.cross(a, b)``.
-    """
-    return np.array(
-        [[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]], dtype=float
-    )
+_I3 = np.eye(3)
 
 
 def rot_x(angle: float) -> np.ndarray:
@@ -72,146 +67,128 @@ def rot_z(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion, (2-15) / (2-16).
+# --- kernels -----------------------------------------------------------------------
+@kernel
+def rotation_2_15(q: np.ndarray) -> np.ndarray:
+    """``R(q) = (q0^2 - qv.qv) I + 2 qv qv^T - 2 q0 [qv]x`` of a unit quaternion, (2-15)."""
+    q0, qv = q[0], q[1:]
+    return (q0 * q0 - qv @ qv) * np.eye(3) + 2.0 * np.outer(qv, qv) - 2.0 * q0 * skew(qv)
 
-    Parameters
-    ----------
-    q : array_like, shape (4,)
-        ``(q0, qv1, qv2, qv3)``; it is normalized first.
 
-    Returns
-    -------
-    numpy.ndarray, shape (3, 3)
+@kernel
+def quaternion_2_20(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion of a rotation by Shuster's method, (2-20)-(2-24), with ``q0 >= 0``.
+
+    The largest of the four squared terms of (2-20) is the pivot, so the extraction
+    stays accurate at 180 deg and near ``q0 = 0``.
     """
-    q = np.asarray(q, dtype=float)
-    n = math.sqrt(float(q @ q))
-    if not math.isfinite(n) or n < 1e-12:
-        raise InvalidMeasurementError(f"not a unit quaternion: {q}")
-    q0, q1, q2, q3 = q / n
-    # (2-16): R = (q0^2 - qv.qv) I + 2 qv qv^T - 2 q0 [qv]x
-    a, b, c, d = q0 * q0, q1 * q1, q2 * q2, q3 * q3
-    return np.array(
-        [
-            [a + b - c - d, 2 * (q1 * q2 + q3 * q0), 2 * (q1 * q3 - q2 * q0)],
-            [2 * (q1 * q2 - q3 * q0), a - b + c - d, 2 * (q2 * q3 + q1 * q0)],
-            [2 * (q1 * q3 + q2 * q0), 2 * (q2 * q3 - q1 * q0), a - b - c + d],
-        ]
-    )
-
-
-def quaternion_from_rotation(R: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Unit quaternion of a rotation matrix by Shuster's method, (2-20)-(2-24).
-
-    The largest of the four squared terms of (2-20) is used as the pivot, so the
-    extraction is accurate at 180 deg and near ``q0 = 0``. The result has
-    ``q0 >= 0`` (the minimal rotation).
-
-    Parameters
-    ----------
-    R : array_like, shape (3, 3)
-        A rotation matrix (orthonormal, det +1).
-    out : numpy.ndarray, shape (4,), optional
-        Buffer for the result.
-
-    Returns
-    -------
-    numpy.ndarray, shape (4,)
-        ``(q0, qv)`` with ``rotation_from_quaternion(q) == R``.
-    """
-    r11, r12, r13 = R[0, 0], R[0, 1], R[0, 2]
-    r21, r22, r23 = R[1, 0], R[1, 1], R[1, 2]
-    r31, r32, r33 = R[2, 0], R[2, 1], R[2, 2]
-    tr = r11 + r22 + r33
-    if not math.isfinite(tr):
-        raise InvalidMeasurementError("rotation matrix contains NaN or inf")
-    # (2-20): the four squared components
-    s0 = tr + 1.0
-    s1 = r11 - r22 - r33 + 1.0
-    s2 = r22 - r11 - r33 + 1.0
-    s3 = r33 - r11 - r22 + 1.0
-    q = np.empty(4) if out is None else out
-    k = max(range(4), key=(s0, s1, s2, s3).__getitem__)
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    s = np.array((tr + 1.0, 1.0 + 2.0 * R[0, 0] - tr, 1.0 + 2.0 * R[1, 1] - tr,
+                  1.0 + 2.0 * R[2, 2] - tr))  # (2-20): 4 q_k^2
+    w = np.array((R[1, 2] - R[2, 1], R[2, 0] - R[0, 2], R[0, 1] - R[1, 0]))  # 4 q0 qv
+    S = R + R.T  # off-diagonal: 4 (qj qk + qk qj) / 2
+    q = np.empty(4)
+    k = int(np.argmax(s))
+    qk = 0.5 * math.sqrt(s[k])
+    f = 0.25 / qk
     if k == 0:  # (2-21)
-        q0 = 0.5 * math.sqrt(s0)
-        f = 0.25 / q0
-        q[0], q[1], q[2], q[3] = q0, (r23 - r32) * f, (r31 - r13) * f, (r12 - r21) * f
-    elif k == 1:  # (2-22)
-        q1 = 0.5 * math.sqrt(s1)
-        f = 0.25 / q1
-        q[0], q[1], q[2], q[3] = (r23 - r32) * f, q1, (r12 + r21) * f, (r13 + r31) * f
-    elif k == 2:  # (2-23)
-        q2 = 0.5 * math.sqrt(s2)
-        f = 0.25 / q2
-        q[0], q[1], q[2], q[3] = (r31 - r13) * f, (r12 + r21) * f, q2, (r23 + r32) * f
-    else:  # (2-24)
-        q3 = 0.5 * math.sqrt(s3)
-        f = 0.25 / q3
-        q[0], q[1], q[2], q[3] = (r12 - r21) * f, (r13 + r31) * f, (r23 + r32) * f, q3
-    if q[0] < 0.0:  # sign chosen so that q0 >= 0
-        np.negative(q, out=q)
+        q[0], q[1:] = qk, w * f
+    else:  # (2-22)-(2-24)
+        j = k - 1
+        q[0] = w[j] * f
+        for m in range(3):
+            q[1 + m] = qk if m == j else S[j, m] * f
+    if q[0] < 0.0:
+        q = -q
     return q
 
 
-def error_quaternion(q: np.ndarray, qd: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Error quaternion ``q~`` of ``R~ = R Rd^T``, (3-5).
+@kernel
+def error_quaternion_3_5(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+    """``q~`` of ``R~ = R Rd^T``, (3-5): ``q~0 = q0 q0d + qv.qvd``,
+    ``q~v = q0d qv - q0 qvd + qv x qvd``."""
+    out = np.empty(4)
+    out[0] = q[0] * qd[0] + q[1:] @ qd[1:]
+    out[1:] = qd[0] * q[1:] - q[0] * qd[1:] + cross(q[1:], qd[1:])
+    return out
 
-    Parameters
-    ----------
-    q, qd : array_like, shape (4,)
-        Quaternions of R and Rd.
-    out : numpy.ndarray, shape (4,), optional
 
-    Returns
-    -------
-    numpy.ndarray, shape (4,)
-        ``(q~0, q~v)`` with ``rotation_from_quaternion(q~) == R @ Rd.T``.
+@kernel
+def quaternion_rate_3_12(q: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``q_dot = 1/2 [-qv^T; q0 I + [qv]x] w`` for the body angular velocity ``w``, (3-12)."""
+    out = np.empty(4)
+    out[0] = -0.5 * (q[1:] @ w)
+    out[1:] = 0.5 * (q[0] * w + cross(q[1:], w))
+    return out
+
+
+@kernel
+def angular_velocity_3_14(q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
+    """``w = 2 (q0 qv_dot - qv q0_dot) - 2 qv^x qv_dot``, (3-14)."""
+    return 2.0 * (q[0] * q_dot[1:] - q[1:] * q_dot[0]) - 2.0 * cross(q[1:], q_dot[1:])
+
+
+# --- validating wrappers -------------------------------------------------------------
+def _vector(x, n: int, name: str) -> np.ndarray:
+    try:
+        v = np.asarray(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise InvalidMeasurementError(f"{name} is not numeric: {exc}") from exc
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise InvalidMeasurementError(f"{name} must be {n} finite numbers, got {x!r}")
+    return v
+
+
+def rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a quaternion (normalized first), (2-15), (2-16).
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Non-finite, wrongly shaped or zero quaternion.
     """
-    r = np.empty(4) if out is None else out
-    q0, q1, q2, q3 = q[0], q[1], q[2], q[3]
-    d0, d1, d2, d3 = qd[0], qd[1], qd[2], qd[3]
-    r[0] = q0 * d0 + q1 * d1 + q2 * d2 + q3 * d3  # (3-5) q~0
-    # (3-5) q~v = q0d qv - q0 qvd + qv x qvd
-    r[1] = d0 * q1 - q0 * d1 + (q2 * d3 - q3 * d2)
-    r[2] = d0 * q2 - q0 * d2 + (q3 * d1 - q1 * d3)
-    r[3] = d0 * q3 - q0 * d3 + (q1 * d2 - q2 * d1)
-    return r
+    q = _vector(q, 4, "quaternion")
+    n = math.sqrt(float(q @ q))
+    if n < 1e-12:
+        raise InvalidMeasurementError(f"not a unit quaternion: {q}")
+    return rotation_2_15(q / n)
+
+
+def quaternion_from_rotation(R: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Unit quaternion ``(q0, qv)``, ``q0 >= 0``, of a rotation matrix, (2-20)-(2-24).
+
+    Raises
+    ------
+    InvalidMeasurementError
+        NaN, inf or a wrong shape.
+    """
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise InvalidMeasurementError("rotation matrix must be a finite 3x3 array")
+    q = quaternion_2_20(np.ascontiguousarray(R))
+    if out is None:
+        return q
+    out[:] = q
+    return out
+
+
+def error_quaternion(q: np.ndarray, qd: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Error quaternion ``q~`` of ``R~ = R Rd^T``, (3-5)."""
+    r = error_quaternion_3_5(_vector(q, 4, "q"), _vector(qd, 4, "q_d"))
+    if out is None:
+        return r
+    out[:] = r
+    return out
 
 
 def quaternion_rate(q: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Quaternion kinematics ``q_dot`` for angular velocity ``w``, (3-12).
-
-    Parameters
-    ----------
-    q : array_like, shape (4,)
-    w : array_like, shape (3,)
-        Angular velocity of the moving frame, expressed in that frame.
-
-    Returns
-    -------
-    numpy.ndarray, shape (4,)
-    """
-    q0, qv = q[0], np.asarray(q[1:4])
-    rate = np.empty(4)
-    rate[0] = -0.5 * float(qv @ w)  # (3-12) first row
-    rate[1:] = 0.5 * (q0 * np.asarray(w) + np.cross(qv, w))  # (3-12) (q0 I + qv^x) w / 2
-    return rate
+    """Quaternion kinematics ``q_dot`` for the body angular velocity ``w``, (3-12)."""
+    return quaternion_rate_3_12(_vector(q, 4, "q"), _vector(w, 3, "w"))
 
 
 def angular_velocity_from_quaternion_rate(q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
-    """Angular velocity from a quaternion and its derivative, (3-14).
-
-    Parameters
-    ----------
-    q, qdot : array_like, shape (4,)
-
-    Returns
-    -------
-    numpy.ndarray, shape (3,)
-        ``w = 2 (q0 qv_dot - qv q0_dot) - 2 qv^x qv_dot``.
-    """
-    qv, qvd = np.asarray(q[1:4]), np.asarray(qdot[1:4])
-    return 2.0 * (q[0] * qvd - qv * qdot[0]) - 2.0 * np.cross(qv, qvd)  # (3-14)
+    """Body angular velocity from a quaternion and its rate, (3-14)."""
+    return angular_velocity_3_14(_vector(q, 4, "q"), _vector(qdot, 4, "q_dot"))
 
 
 def project_to_so3(M: np.ndarray) -> np.ndarray:
@@ -222,33 +199,25 @@ def project_to_so3(M: np.ndarray) -> np.ndarray:
     return U @ D @ Vt
 
 
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors."""
+    return cross(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+
+
 # --- boundaries to Pinocchio and scipy ------------------------------------------
 # The dissertation's q of a matrix R is the Hamilton quaternion of R^T, that is the
 # conjugate of the Hamilton quaternion of R. Both libraries store (x, y, z, w).
 
 
 def quaternion_to_pinocchio(q: np.ndarray):
-    """Pinocchio ``Quaternion`` whose matrix equals ``rotation_from_quaternion(q)``.
-
-    Parameters
-    ----------
-    q : array_like, shape (4,)
-        Dissertation quaternion ``(q0, qv)``.
-
-    Returns
-    -------
-    pinocchio.Quaternion
-    """
+    """Pinocchio ``Quaternion`` whose matrix equals ``rotation_from_quaternion(q)``."""
     import pinocchio as pin
 
     return pin.Quaternion(float(q[0]), -float(q[1]), -float(q[2]), -float(q[3]))
 
 
 def quaternion_from_pinocchio(quat) -> np.ndarray:
-    """Dissertation quaternion ``(q0, qv)`` of the matrix of a Pinocchio ``Quaternion``.
-
-    The sign is chosen so that ``q0 >= 0``.
-    """
+    """Dissertation quaternion ``(q0, qv)``, ``q0 >= 0``, of a Pinocchio ``Quaternion``."""
     q = np.array([quat.w, -quat.x, -quat.y, -quat.z])
     return -q if q[0] < 0 else q
 
@@ -262,10 +231,3 @@ def quaternion_from_scipy(xyzw: np.ndarray) -> np.ndarray:
     """Dissertation quaternion ``(q0, qv)`` from scipy's (x, y, z, w), with q0 >= 0."""
     q = np.array([xyzw[3], -xyzw[0], -xyzw[1], -xyzw[2]], dtype=float)
     return -q if q[0] < 0 else q
-
-
-def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two 3-vectors (numpy.cross is slow on tiny arrays)."""
-    a0, a1, a2 = a.tolist() if isinstance(a, np.ndarray) else a
-    b0, b1, b2 = b.tolist() if isinstance(b, np.ndarray) else b
-    return np.array((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0))

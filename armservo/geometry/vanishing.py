@@ -1,16 +1,23 @@
-"""Vanishing points and the rotation estimate under calibration error (Sections 6.2, 6.4).
+"""Vanishing points: the rotation they give, and its quaternion (Chapters 6 and 7).
 
 A vanishing point is the image of a point at infinity: a direction ``d`` seen by a
-camera of rotation ``R`` projects to ``p_v = A (R d) / (R d)_z``; the translation
-plays no part. For four vanishing points ``d* = inf`` so the homography is the
-rotation itself, ``H = R`` (6-8), and with a best-guess ``A_hat`` the homography of
-the estimated normalized coordinates ``m_hat = A_hat^-1 p`` (6-1), (6-2) is
+camera of rotation ``R`` projects to ``p_v ~ A R d``; the translation plays no part.
+For four (or more) vanishing points ``d* = inf``, so their homography is the rotation
+itself, ``H = R`` (6-8), seen through the intrinsics:
 
-    H_hat = A~ R A~^-1 = R_hat,   A~ = A_hat^-1 A        (6-3), (6-9)
+- with a best guess ``A_hat`` and ``m_hat = A_hat^-1 p`` (6-1), (6-2):
+  ``R_hat = A~ R A~^-1``, ``A~ = A_hat^-1 A`` (6-9);
+- without calibration, on pixels: ``R_bar = A R A^-1`` (7-8), the case ``A_hat = I``.
 
-which is similar to a rotation but not a rotation. The quaternion estimate
-(6-22), (6-23) is taken from it, with the sign ambiguity of the eigenvector
-``u_hat`` handled by :class:`QuaternionEstimator`.
+Both are fixed in scale by ``det = 1``, (6-10)-(6-13) and (7-9)-(7-12)
+(:func:`vanishing_rotation_6_13`). A matrix similar to a rotation has the quaternion
+(6-22), (6-23) / (7-16), (7-17): ``q0 = sqrt(1 + tr) / 2`` and ``qv = u sqrt(3 - tr) / 2``
+with ``u`` its unit eigenvector for the eigenvalue 1, up to a sign that each chapter
+fixes its own way (:func:`similar_rotation_axis`).
+
+The feature homography of the same image has a scale that the rotation fixes: ``W =
+R^-1 M`` has a double eigenvalue ``mu`` (the plane directions), ``lambda = 1/mu``,
+(6-6) and Appendix E (:func:`double_eigenvalue`).
 """
 
 from __future__ import annotations
@@ -19,59 +26,57 @@ import math
 
 import numpy as np
 
+from armservo import status as st
+from armservo._jit import kernel
 from armservo.errors import (
     ConfigError,
     DecompositionError,
-    DegenerateFeaturesError,
     InvalidMeasurementError,
     PointsBehindCameraError,
 )
 from armservo.geometry.camera import validate_intrinsics
-from armservo.geometry.homography import check_features, projective_homography
+from armservo.geometry.homography import check_features
+from armservo.geometry.linalg3 import adjugate, all_finite, det3, dot
+from armservo.geometry.projective import ReferenceHomography, homogeneous
 
 __all__ = [
+    "TRACE_TOL",
+    "RANK_ONE_TOL",
     "vanishing_pixels",
     "normalized_estimates",
-    "projective_basis",
-    "point_homography",
+    "vanishing_rotation_6_13",
+    "similar_rotation_axis",
+    "skew_part_sign",
+    "double_eigenvalue",
     "rotation_from_homography",
     "estimated_rotation",
+    "VanishingRotation",
+    "point_homography",
     "homography_scale",
     "calibration_error_matrix",
     "quaternion_estimate",
     "QuaternionEstimator",
 ]
 
-_TRACE_TOL = 1e-6  # tr(R_hat) may exceed [-1, 3] by this much (round-off) before raising
-_COLLINEAR_TOL = 1e-9  # relative volume under which points count as collinear
+TRACE_TOL = 1e-6
+"""``tr(R_hat)`` may leave ``[-1, 3]`` by this much (round-off) before ``R_hat`` counts as
+not similar to a rotation."""
+
+RANK_ONE_TOL = 1e-6
+"""``W - mu I`` must be of rank one to this relative tolerance (``|adj(W - mu I)| <=
+RANK_ONE_TOL |W|^2``), else the feature and vanishing-point homographies disagree."""
 
 
 def vanishing_pixels(A: np.ndarray, R: np.ndarray, directions: np.ndarray,
                      min_z: float = 1e-9) -> np.ndarray:
-    """Pixels of points at infinity: ``p_v = A (R d) / (R d)_z``.
-
-    Parameters
-    ----------
-    A : numpy.ndarray, shape (3, 3)
-        Intrinsics (2-7).
-    R : numpy.ndarray, shape (3, 3)
-        Rotation that maps the frame of the directions into the camera frame (for
-        directions given in F*, ``R`` is the rotation of F* relative to F).
-    directions : numpy.ndarray, shape (M, 3)
-        Directions ``d`` (any length).
-    min_z : float
-        Smallest accepted ``(R d)_z / ||d||``.
-
-    Returns
-    -------
-    numpy.ndarray, shape (M, 2)
+    """Pixels of points at infinity: ``p_v = A (R d) / (R d)_z`` (simulator only).
 
     Raises
     ------
     InvalidMeasurementError
         Wrong shape, NaN or inf, or a zero direction.
     PointsBehindCameraError
-        A direction points away from the image plane (its vanishing point is not seen).
+        A direction points away from the image plane.
     """
     A = validate_intrinsics(A)
     d = np.asarray(directions, dtype=float)
@@ -85,249 +90,216 @@ def vanishing_pixels(A: np.ndarray, R: np.ndarray, directions: np.ndarray,
         bad = np.flatnonzero(~(dc[:, 2] > min_z * norms))
         raise PointsBehindCameraError(
             f"vanishing direction(s) {(bad + 1).tolist()} do not point in front of the camera")
-    m = dc / dc[:, 2:3]
-    return (m @ A.T)[:, :2]
+    return ((dc / dc[:, 2:3]) @ A.T)[:, :2]
 
 
 def normalized_estimates(A_hat_inv: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Estimated normalized coordinates ``m_hat = A_hat^-1 p``, (6-1), (6-2), shape (N, 3)."""
-    m = np.empty((p.shape[0], 3))
-    m[:, :2] = p[:, :2]
-    m[:, 2] = 1.0
-    m = m @ A_hat_inv.T
+    m = homogeneous(np.asarray(p, dtype=float)) @ np.asarray(A_hat_inv).T
     return m / m[:, 2:3]
 
 
-def _basis4_list(m: list) -> list:
-    """List form of :func:`projective_basis` (m: four [x, y, z] lists)."""
-    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2), (d0, d1, d2) = m[0], m[1], m[2], m[3]
-    det = a0 * (b1 * c2 - b2 * c1) - b0 * (a1 * c2 - a2 * c1) + c0 * (a1 * b2 - a2 * b1)
-    na, nb, nc = math.hypot(a0, a1, a2), math.hypot(b0, b1, b2), math.hypot(c0, c1, c2)
-    if not abs(det) > _COLLINEAR_TOL * na * nb * nc:
-        if not math.isfinite(det):
-            raise InvalidMeasurementError("NaN or inf in the points")
-        raise DegenerateFeaturesError("three of the four points are collinear")
-    l1 = (d0 * (b1 * c2 - b2 * c1) - b0 * (d1 * c2 - d2 * c1) + c0 * (d1 * b2 - d2 * b1)) / det
-    l2 = (a0 * (d1 * c2 - d2 * c1) - d0 * (a1 * c2 - a2 * c1) + c0 * (a1 * d2 - a2 * d1)) / det
-    l3 = (a0 * (b1 * d2 - b2 * d1) - b0 * (a1 * d2 - a2 * d1) + d0 * (a1 * b2 - a2 * b1)) / det
-    if min(abs(l1) * na, abs(l2) * nb, abs(l3) * nc) <= _COLLINEAR_TOL * math.hypot(d0, d1, d2):
-        if not math.isfinite(l1 + l2 + l3):
-            raise InvalidMeasurementError("NaN or inf in the points")
-        raise DegenerateFeaturesError("the fourth point is collinear with two others")
-    return [[l1 * a0, l2 * b0, l3 * c0], [l1 * a1, l2 * b1, l3 * c1], [l1 * a2, l2 * b2, l3 * c2]]
+# --- kernels -------------------------------------------------------------------------
+@kernel
+def vanishing_rotation_6_13(H: np.ndarray) -> tuple[int, np.ndarray]:
+    """``H_n = H / H33`` (6-10), ``R_hat = H_n / det(H_n)^(1/3)`` (6-13): ``det R_hat = 1``
+    (6-11); the same scaling is (7-9)-(7-12). When ``H33`` vanishes the largest entry
+    normalizes instead (the cube root fixes any scale)."""
+    if not all_finite(H):
+        return st.NONFINITE, H
+    big = np.abs(H).max()
+    if big == 0.0:
+        return st.SINGULAR, H
+    h33 = H[2, 2]
+    Hn = H / h33 if abs(h33) > 1e-9 * big else H / big  # (6-10)
+    d = det3(Hn)
+    if not abs(d) > 1e-12 * np.abs(Hn).max() ** 3:
+        return st.SINGULAR, Hn
+    return st.OK, Hn / math.copysign(abs(d) ** (1.0 / 3.0), d)  # (6-13)
 
 
-def projective_basis(m: np.ndarray) -> np.ndarray:
-    """``B = [l1 m1, l2 m2, l3 m3]`` with ``[m1 m2 m3] l = m4``: the projective basis map.
+@kernel
+def similar_rotation_axis(Rs: np.ndarray) -> tuple[int, float, float, np.ndarray]:
+    """``q0``, ``|qv|`` and the unit axis ``u`` (up to sign) of a matrix similar to a
+    rotation, (6-22), (6-23) and (7-16), (7-17).
 
-    ``B`` maps the standard projective basis onto four points (rows of ``m``,
-    shape (4, 3)), so the homography of four correspondences is
-    ``B(m_cur) B(m_ref)^-1``.
-
-    Raises
-    ------
-    DegenerateFeaturesError
-        Three of the four points are collinear (or two coincide).
-    """
-    return np.array(_basis4_list(np.asarray(m, dtype=float)[:4].tolist()))
-
-
-def _matmul(a: list, b: list) -> list:
-    """3x3 product of nested lists."""
-    b0, b1, b2 = b
-    return [[r[0] * b0[0] + r[1] * b1[0] + r[2] * b2[0], r[0] * b0[1] + r[1] * b1[1] + r[2] * b2[1],
-             r[0] * b0[2] + r[1] * b1[2] + r[2] * b2[2]] for r in a]
-
-
-def _det(a: list) -> float:
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
-    return a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20) \
-        + a02 * (a10 * a21 - a11 * a20)
-
-
-def _adjugate(a: list) -> list:
-    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
-    return [[a11 * a22 - a12 * a21, a02 * a21 - a01 * a22, a01 * a12 - a02 * a11],
-            [a12 * a20 - a10 * a22, a00 * a22 - a02 * a20, a02 * a10 - a00 * a12],
-            [a10 * a21 - a11 * a20, a01 * a20 - a00 * a21, a00 * a11 - a01 * a10]]
-
-
-def _normalized_list(Ai: tuple, flat: list, start: int, count: int) -> list:
-    """``m_hat = A_hat^-1 p`` (6-1) for ``count`` pixels of a flat [u0, v0, u1, ...] list.
-
-    ``Ai = (u0, v0, a12, a11, a22)`` of the upper triangular ``A_hat``.
-    """
-    u0, v0, a12, a11, a22 = Ai
-    out = []
-    for k in range(start, start + count):
-        y = (flat[2 * k + 1] - v0) / a22
-        out.append([(flat[2 * k] - u0 - a12 * y) / a11, y, 1.0])
-    return out
-
-
-def point_homography(m_ref: np.ndarray, m_cur: np.ndarray,
-                     ref_basis_inv: np.ndarray | None = None) -> np.ndarray:
-    """Homography ``M`` (any scale) with ``m_cur ~ M m_ref``, (6-4).
-
-    Exact from four points (projective basis), normalized DLT from more.
-
-    Parameters
-    ----------
-    m_ref, m_cur : numpy.ndarray, shape (N, 3)
-        Normalized coordinates (third component 1).
-    ref_basis_inv : numpy.ndarray, optional
-        Cached ``inv(projective_basis(m_ref))`` for N = 4.
-
-    Raises
-    ------
-    DegenerateFeaturesError
-        Collinear points.
-    """
-    if m_ref.shape[0] == 4:
-        C = np.linalg.inv(projective_basis(m_ref)) if ref_basis_inv is None else ref_basis_inv
-        return projective_basis(m_cur) @ C  # exact for four points
-    return projective_homography(m_ref[:, :2], m_cur[:, :2], check=False)
-
-
-def _rotation_from_homography_list(H: list) -> list:
-    """List form of :func:`rotation_from_homography`."""
-    h33 = H[2][2]
-    scale = max(abs(x) for row in H for x in row)
-    if not math.isfinite(sum(abs(x) for row in H for x in row)):
-        raise DecompositionError("vanishing-point homography contains NaN or inf")
-    if scale == 0.0:
-        raise DecompositionError("vanishing-point homography is zero")
-    if abs(h33) > 1e-9 * scale:
-        f = 1.0 / h33  # (6-10): H_n = H_hat / H_hat33
-    else:  # H33 = 0: (6-12) holds for any normalization; use the largest entry
-        f = 1.0 / scale
-    Hn = [[x * f for x in row] for row in H]
-    det = _det(Hn)
-    big = max(abs(x) for row in Hn for x in row)
-    if not abs(det) > 1e-12 * big ** 3:
-        raise DecompositionError("singular vanishing-point homography")
-    c = 1.0 / (math.copysign(abs(det) ** (1.0 / 3.0), det))  # real cube root
-    return [[x * c for x in row] for row in Hn]  # (6-13): det(H_hat) = 1 (6-11)
-
-
-def rotation_from_homography(H: np.ndarray) -> np.ndarray:
-    """Scale a vanishing-point homography so that ``det = 1``: ``R_hat``, (6-10)-(6-13).
-
-    Parameters
-    ----------
-    H : numpy.ndarray, shape (3, 3)
-        ``H_hat`` up to scale (and sign).
+    ``q0 = sqrt(1 + tr) / 2``; ``|qv| = sqrt(3 - tr) / 2`` with ``3 - tr`` evaluated as the
+    trace of ``adj(Rs - I)`` (the same ``2 - 2 cos theta`` for any matrix similar to a
+    rotation, without cancellation near the identity); ``u`` is the largest column of
+    ``adj(Rs - I)``, whose columns span its null vector.
 
     Returns
     -------
-    numpy.ndarray, shape (3, 3)
-        ``R_hat = H_n / det(H_n)^(1/3)`` (6-13), ``H_n = H / H_33`` (6-10).
+    status : int
+        ``OK``, ``NONFINITE`` or ``NOT_ROTATION`` (trace outside ``[-1, 3]`` by more
+        than :data:`TRACE_TOL`).
+    q0, s : float
+    u : numpy.ndarray, shape (3,)
+        Zeros when ``Rs = I`` (no axis).
+    """
+    u = np.zeros(3)
+    if not all_finite(Rs):
+        return st.NONFINITE, 1.0, 0.0, u
+    tr = Rs[0, 0] + Rs[1, 1] + Rs[2, 2]
+    if tr > 3.0 + TRACE_TOL or tr < -1.0 - TRACE_TOL:
+        return st.NOT_ROTATION, 1.0, 0.0, u
+    q0 = 0.5 * math.sqrt(max(1.0 + tr, 0.0))  # (6-22), (7-16)
+    C = adjugate(Rs - np.eye(3))
+    s = 0.5 * math.sqrt(min(max(C[0, 0] + C[1, 1] + C[2, 2], 0.0), 4.0))  # (6-23), (7-17)
+    best, bn = -1, 0.0
+    for k in range(3):
+        nk = dot(C[:, k], C[:, k])
+        if nk > bn:
+            best, bn = k, nk
+    if best < 0 or s == 0.0:
+        return st.OK, q0, 0.0, u
+    u = C[:, best] / math.sqrt(bn)
+    return st.OK, q0, s, u
+
+
+@kernel
+def skew_part_sign(Rs: np.ndarray, u: np.ndarray) -> float:
+    """The sign of ``u`` that agrees with the skew part of ``Rs``, as (6-21) does for a
+    rotation (``R - R^T = -4 q0 [qv]x`` by (2-15)); at 180 deg, a fixed convention."""
+    w = np.array((Rs[1, 2] - Rs[2, 1], Rs[2, 0] - Rs[0, 2], Rs[0, 1] - Rs[1, 0]))
+    d = dot(u, w)
+    if abs(d) > 1e-12:
+        return 1.0 if d > 0.0 else -1.0
+    k = int(np.argmax(np.abs(u)))
+    return 1.0 if u[k] > 0.0 else -1.0
+
+
+@kernel
+def double_eigenvalue(W: np.ndarray) -> tuple[int, float]:
+    """The double eigenvalue ``mu`` of ``W``, similar to ``(I + a n^T) mu``, (6-6), (E-3).
+
+    With ``c1 = tr W = 2 mu + nu`` and ``D = c1^2 - 3 c2 = (mu - nu)^2`` (evaluated
+    without cancellation), ``mu = (c1 +- sqrt(D)) / 3``: the root that leaves ``W - mu I``
+    of rank one (:data:`RANK_ONE_TOL`).
+
+    Returns
+    -------
+    status : int
+        ``OK``, ``NONFINITE``, ``SINGULAR`` (``mu = 0``) or ``INCONSISTENT``.
+    mu : float
+    """
+    if not all_finite(W):
+        return st.NONFINITE, 0.0
+    c1 = W[0, 0] + W[1, 1] + W[2, 2]
+    D = 0.5 * ((W[0, 0] - W[1, 1]) ** 2 + (W[0, 0] - W[2, 2]) ** 2 + (W[1, 1] - W[2, 2]) ** 2) \
+        + 3.0 * (W[0, 1] * W[1, 0] + W[0, 2] * W[2, 0] + W[1, 2] * W[2, 1])
+    size2 = np.sum(W * W)
+    if D < -1e-8 * size2:
+        return st.INCONSISTENT, 0.0
+    r = math.sqrt(max(D, 0.0))
+    best, mu = np.inf, 0.0
+    for sgn in (1.0, -1.0):
+        cand = (c1 + sgn * r) / 3.0
+        res = math.sqrt(np.sum(adjugate(W - cand * np.eye(3)) ** 2))  # 0 for rank one
+        if res < best:
+            best, mu = res, cand
+    if not abs(mu) > 1e-12 * math.sqrt(size2):
+        return st.SINGULAR, mu
+    if best > RANK_ONE_TOL * size2:
+        return st.INCONSISTENT, mu
+    return st.OK, mu
+
+
+# --- wrappers --------------------------------------------------------------------------
+def rotation_from_homography(H: np.ndarray) -> np.ndarray:
+    """``R_hat`` of a vanishing-point homography (any scale and sign), (6-10)-(6-13).
 
     Raises
     ------
     DecompositionError
-        Wrong shape, NaN, or a singular homography.
+        Wrong shape, NaN, a zero or singular homography.
     """
-    H = np.asarray(H, dtype=float)
+    H = np.ascontiguousarray(H, dtype=float)
     if H.shape != (3, 3):
         raise DecompositionError(f"vanishing-point homography must be 3x3, got {H.shape}")
-    return np.array(_rotation_from_homography_list(H.tolist()))
+    status, R = vanishing_rotation_6_13(H)
+    if status == st.NONFINITE:
+        raise DecompositionError("vanishing-point homography contains NaN or inf")
+    st.raise_for(status, "vanishing-point homography")
+    return R
+
+
+class VanishingRotation:
+    """``R_hat`` (or ``R_bar``) of the current vanishing points against the desired ones.
+
+    Parameters
+    ----------
+    p_v_star : numpy.ndarray, shape (M, 2), M >= 4
+        Desired (reference) vanishing-point pixels.
+    A_hat : numpy.ndarray, optional
+        Best-guess intrinsics: ``R_hat = A~ R A~^-1`` (6-9). None: on pixels,
+        ``R_bar = A R A^-1`` (7-8).
+
+    Raises
+    ------
+    GeometryError
+        Bad or degenerate reference vanishing points.
+    """
+
+    def __init__(self, p_v_star: np.ndarray, A_hat: np.ndarray | None = None):
+        self.p_v_star = check_features(p_v_star, "desired vanishing points")
+        self.A_hat_inv = np.eye(3) if A_hat is None else np.linalg.inv(validate_intrinsics(A_hat))
+        self.reference = ReferenceHomography(self.estimates(self.p_v_star), True,
+                                             "desired vanishing points")
+
+    def estimates(self, p: np.ndarray) -> np.ndarray:
+        """``m_hat = A_hat^-1 p`` (6-1) (pixels themselves when uncalibrated)."""
+        return normalized_estimates(self.A_hat_inv, p)
+
+    def __call__(self, p_v: np.ndarray) -> np.ndarray:
+        """``R_hat`` of the current vanishing-point pixels, (6-4), (6-9)-(6-13)."""
+        if p_v.shape != self.p_v_star.shape:
+            raise InvalidMeasurementError(f"expected {self.p_v_star.shape[0]} vanishing "
+                                          f"points, got {p_v.shape}")
+        return rotation_from_homography(self.reference(self.estimates(p_v),
+                                                       "current vanishing points"))
 
 
 def estimated_rotation(p_v_ref: np.ndarray, p_v_cur: np.ndarray, A_hat: np.ndarray,
                        check: bool = True) -> np.ndarray:
     """``R_hat = A~ R A~^-1`` from vanishing-point pixels and the best-guess ``A_hat``.
 
-    (6-1), (6-2) give ``m_hat``; the homography of the four (or more) vanishing
-    points is ``H_hat = R_hat`` (6-9), scaled by (6-10)-(6-13).
-
-    Parameters
-    ----------
-    p_v_ref, p_v_cur : numpy.ndarray, shape (M, 2), M >= 4
-        Desired and current vanishing-point pixels.
-    A_hat : numpy.ndarray, shape (3, 3)
-        Best-guess intrinsics.
-    check : bool
-        Validate the pixels (count, NaN, duplicates, collinearity).
-
     Raises
     ------
     InvalidMeasurementError, InsufficientFeaturesError, DegenerateFeaturesError,
     DecompositionError
     """
-    if check:
-        p_v_ref = check_features(p_v_ref, "desired vanishing points")
-        p_v_cur = check_features(p_v_cur, "current vanishing points")
-        if p_v_ref.shape != p_v_cur.shape:
-            raise InvalidMeasurementError(
-                f"vanishing point sets differ in size: {p_v_ref.shape[0]} vs {p_v_cur.shape[0]}")
-    A_hat_inv = np.linalg.inv(validate_intrinsics(A_hat))
-    m_ref = normalized_estimates(A_hat_inv, p_v_ref)  # (6-2)
-    m_cur = normalized_estimates(A_hat_inv, p_v_cur)  # (6-1)
-    return rotation_from_homography(point_homography(m_ref, m_cur))  # (6-4), (6-9)
+    p_v_cur = check_features(p_v_cur, "current vanishing points") if check \
+        else np.asarray(p_v_cur, float)
+    return VanishingRotation(p_v_ref, A_hat)(p_v_cur)
 
 
-def _homography_scale_list(M: list, R_hat: list) -> float:
-    """List form of :func:`homography_scale` (``det R_hat = 1``, so its inverse is its adjugate)."""
-    N = _matmul(_adjugate(R_hat), M)
-    (n00, n01, n02), (n10, n11, n12), (n20, n21, n22) = N
-    s1 = n00 + n11 + n22
-    s2 = (n00 * n11 - n01 * n10) + (n00 * n22 - n02 * n20) + (n11 * n22 - n12 * n21)
-    s3 = _det(N)
-    if not math.isfinite(s1 + s2 + s3):
-        raise DecompositionError("feature homography contains NaN or inf")
-    # eigenvalues (mu, mu, nu): s1 = 2 mu + nu, s2 = mu^2 + 2 mu nu, s3 = mu^2 nu, so
-    # 3 mu^2 - 2 s1 mu + s2 = 0 (discriminant (mu - nu)^2); the root with s3 decides
-    disc = s1 * s1 - 3.0 * s2
-    size = abs(s1) + math.sqrt(abs(s2)) + abs(s3) ** (1.0 / 3.0)
-    if disc < -1e-8 * size * size:
-        raise DecompositionError(
-            "feature and vanishing-point homographies are inconsistent (no double eigenvalue)")
-    r = math.sqrt(max(disc, 0.0))
-    best, res = 0.0, math.inf
-    for mu in ((s1 + r) / 3.0, (s1 - r) / 3.0):
-        e = abs(mu * mu * (s1 - 2.0 * mu) - s3)
-        if e < res:
-            best, res = mu, e
-    if not abs(best) > 1e-12 * size:
-        raise DecompositionError("singular feature homography")
-    if res > 1e-6 * size ** 3:
-        raise DecompositionError(
-            "feature and vanishing-point homographies are inconsistent (no double eigenvalue)")
-    return 1.0 / best
+def point_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> np.ndarray:
+    """Homography ``M`` (any scale) with ``m_cur ~ M m_ref``, (6-4)."""
+    return ReferenceHomography(m_ref, True)(m_cur)
 
 
 def homography_scale(M: np.ndarray, R_hat: np.ndarray) -> float:
     """The scale ``lambda`` with ``lambda M = R_hat + x_hat n_hat^T``, (6-6).
 
-    ``R_hat^-1 (lambda M) = I + a n_hat^T`` has the eigenvalue 1 twice (on the
-    plane ``n_hat^T w = 0``), so ``1/lambda`` is the double eigenvalue ``mu`` of
-    ``N = R_hat^-1 M``: the root of ``3 mu^2 - 2 tr(N) mu + s2(N) = 0`` that agrees
-    with ``det N = mu^2 (tr N - 2 mu)``. This is the rank-one condition that
-    Appendix E (E-3) solves element-wise, in a form that divides by no entry of
-    ``G_n``. Near ``x_f = 0`` the two roots merge and ``lambda`` is accurate to
-    about 1e-8 relative.
-
-    Parameters
-    ----------
-    M : numpy.ndarray, shape (3, 3)
-        Feature-point homography of the estimated coordinates, any scale and sign.
-    R_hat : numpy.ndarray, shape (3, 3)
-        Estimated rotation from the vanishing points, ``det = 1`` (6-13).
+    ``R_hat^-1 (lambda M) = I + a n_hat^T`` has the eigenvalue 1 twice, so ``1/lambda``
+    is the double eigenvalue of ``R_hat^-1 M`` (:func:`double_eigenvalue`).
 
     Raises
     ------
     DecompositionError
-        If ``R_hat^-1 M`` has no double eigenvalue (inconsistent inputs) or is singular.
+        ``det R_hat != 1``, or ``R_hat^-1 M`` has no double eigenvalue or is singular.
     """
-    M = np.asarray(M, dtype=float)
-    R_hat = np.asarray(R_hat, dtype=float)
+    M = np.ascontiguousarray(M, dtype=float)
+    R_hat = np.ascontiguousarray(R_hat, dtype=float)
     if M.shape != (3, 3) or R_hat.shape != (3, 3):
         raise DecompositionError("homographies must be 3x3")
     d = float(np.linalg.det(R_hat))
     if not abs(d - 1.0) < 1e-6:
         raise DecompositionError(f"R_hat must have det 1 (6-11), got {d:.9g}")
-    return _homography_scale_list(M.tolist(), R_hat.tolist())
+    status, mu = double_eigenvalue(adjugate(R_hat) @ M)  # det R_hat = 1: R_hat^-1 = adj
+    st.raise_for(status, "feature homography")
+    return 1.0 / mu
 
 
 def calibration_error_matrix(A_hat: np.ndarray, A: np.ndarray) -> np.ndarray:
@@ -335,147 +307,98 @@ def calibration_error_matrix(A_hat: np.ndarray, A: np.ndarray) -> np.ndarray:
     return np.linalg.solve(validate_intrinsics(A_hat), validate_intrinsics(A))
 
 
-def _axis_and_trace(r: list, trace_tol: float) -> tuple[list, float, float]:
-    """Unit null vector of ``R_hat - I`` (up to sign), ``q0_hat`` and ``sin(theta_hat/2)``.
-
-    ``3 - tr(R_hat)`` of (6-23) is evaluated as the sum of the principal 2x2 minors
-    of ``R_hat - I`` (equal for any matrix similar to a rotation: both are
-    ``2 - 2 cos theta``), which keeps its relative accuracy near ``theta = 0``.
-    """
-    tr = r[0][0] + r[1][1] + r[2][2]
-    if not math.isfinite(tr) or not all(math.isfinite(x) for row in r for x in row):
-        raise InvalidMeasurementError("R_hat contains NaN or inf")
-    if tr > 3.0 + trace_tol or tr < -1.0 - trace_tol:
-        raise DecompositionError(
-            f"tr(R_hat) = {tr:.9g} outside [-1, 3]: R_hat is not similar to a rotation")
-    q0 = 0.5 * math.sqrt(max(1.0 + tr, 0.0))  # (6-22)
-    a = [r[0][0] - 1.0, r[0][1], r[0][2]]
-    b = [r[1][0], r[1][1] - 1.0, r[1][2]]
-    c = [r[2][0], r[2][1], r[2][2] - 1.0]
-    s2 = (a[0] * b[1] - a[1] * b[0]) + (a[0] * c[2] - a[2] * c[0]) + (b[1] * c[2] - b[2] * c[1])
-    s = 0.5 * math.sqrt(min(max(s2, 0.0), 4.0))  # (6-23): sin(theta/2) = sqrt(3 - tr)/2
-    # the null vector of a rank-2 matrix is the cross product of two independent rows
-    best, best_n = None, 0.0
-    for x, y in ((a, b), (a, c), (b, c)):
-        v = [x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2], x[0] * y[1] - x[1] * y[0]]
-        n = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
-        if n > best_n:
-            best, best_n = v, n
-    if best is None or best_n == 0.0:
-        return [], q0, 0.0  # R_hat = I: no axis, q_v_hat = 0
-    n = math.sqrt(best_n)
-    return [best[0] / n, best[1] / n, best[2] / n], q0, s
-
-
-def _reference_sign(r: list, u: list) -> float:
-    """Sign of ``u`` that agrees with the skew part of ``R_hat`` (as (6-21) does for R).
-
-    For ``A~ = I`` this gives the true ``q_v``; for a calibration error it gives the
-    branch ``q_v_hat = gamma A~ q_v`` of (6-40) while ``A~`` is near I.
-    """
-    w = (r[1][2] - r[2][1], r[2][0] - r[0][2], r[0][1] - r[1][0])
-    d = u[0] * w[0] + u[1] * w[1] + u[2] * w[2]
-    if abs(d) > 1e-12:
-        return 1.0 if d > 0.0 else -1.0
-    k = max(range(3), key=lambda i: abs(u[i]))  # q0 = 0 (180 deg): a fixed convention
-    return 1.0 if u[k] > 0.0 else -1.0
-
-
 def quaternion_estimate(R_hat: np.ndarray, sign: int = 1,
-                        trace_tol: float = _TRACE_TOL) -> np.ndarray:
+                        trace_tol: float = TRACE_TOL) -> np.ndarray:
     """The quaternion estimate (6-22), (6-23) of one ``R_hat``, without memory.
 
-    ``sign = +1`` takes ``u_hat`` along the skew part of ``R_hat`` (the (6-40) branch
-    for moderate calibration error), ``-1`` the opposite one. Over a trajectory use
+    ``sign = +1`` takes ``u_hat`` along the skew part of ``R_hat`` (the (6-40) branch for
+    moderate calibration error), ``-1`` the opposite one. Over a trajectory use
     :class:`QuaternionEstimator`, which keeps ``u_hat`` continuous.
 
-    Returns
-    -------
-    numpy.ndarray, shape (4,)
-        ``(q0_hat, q_v_hat)``; ``q0_hat^2 + ||q_v_hat||^2 = 1``.
+    Raises
+    ------
+    DecompositionError
+        ``tr(R_hat)`` outside ``[-1, 3]``.
     """
     if sign not in (1, -1):
         raise ConfigError(f"quaternion sign must be +1 or -1, got {sign!r}")
-    R_hat = np.asarray(R_hat, dtype=float)
+    R_hat = np.ascontiguousarray(R_hat, dtype=float)
     if R_hat.shape != (3, 3):
         raise InvalidMeasurementError(f"R_hat must be 3x3, got {R_hat.shape}")
-    r = R_hat.tolist()
-    u, q0, s = _axis_and_trace(r, trace_tol)
-    if not u or s == 0.0:
+    status, q0, s, u = similar_rotation_axis(R_hat)
+    st.raise_for(status, "R_hat", "tr(R_hat) outside [-1, 3]: R_hat is not similar to a "
+                                  "rotation" if status == st.NOT_ROTATION else "")
+    if s == 0.0:
         return np.array([q0, 0.0, 0.0, 0.0])
-    k = sign * _reference_sign(r, u) * s
-    return np.array([q0, k * u[0], k * u[1], k * u[2]])  # (6-23)
+    k = sign * skew_part_sign(R_hat, u) * s
+    return np.concatenate(([q0], k * u))  # (6-23)
 
 
 class QuaternionEstimator:
     """Quaternion estimate (6-22), (6-23) with the sign of ``u_hat`` chosen once.
 
-    The first ``R_hat`` that is not the identity fixes the sign of ``u_hat`` from
-    ``sign`` (see :func:`quaternion_estimate`); every later ``u_hat`` is the one
-    closest to the previous (continuity), as Section 6.4.1 prescribes: "once the
-    initial sign of u_hat is chosen, the same sign can be used".
+    The first ``R_hat`` that is not the identity fixes the sign from ``sign`` (see
+    :func:`quaternion_estimate`); every later ``u_hat`` is the one closest to the
+    previous, as Section 6.4.1 prescribes ("once the initial sign of u_hat is chosen,
+    the same sign can be used").
 
     Parameters
     ----------
     sign : int
         +1 or -1, the choice of Figures 6-2 and 6-3.
-    trace_tol : float
-        Tolerance on ``tr(R_hat)`` outside ``[-1, 3]`` (round-off) before raising.
-
-    Attributes
-    ----------
-    axis : numpy.ndarray or None
-        The signed ``u_hat`` of the last update (None before the sign is chosen).
     """
 
-    def __init__(self, sign: int = 1, trace_tol: float = _TRACE_TOL):
+    def __init__(self, sign: int = 1, trace_tol: float = TRACE_TOL):
         if sign not in (1, -1):
             raise ConfigError(f"quaternion sign must be +1 or -1, got {sign!r}")
         self.sign = int(sign)
-        self.trace_tol = float(trace_tol)
-        self._u: list | None = None
+        self.u = np.zeros(3)  # the signed u_hat of the last update; zeros: not chosen
 
     @property
     def axis(self) -> np.ndarray | None:
-        """Signed ``u_hat`` of the last update."""
-        return None if self._u is None else np.array(self._u)
+        """Signed ``u_hat`` of the last update (None before the sign is chosen)."""
+        return None if not self.u.any() else self.u.copy()
 
     def reset(self) -> None:
         """Forget the sign: the next update chooses it again from ``sign``."""
-        self._u = None
+        self.u[:] = 0.0
 
     def update(self, R_hat: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The estimate ``(q0_hat, q_v_hat)`` of this ``R_hat``, (6-22), (6-23).
 
-        Parameters
-        ----------
-        R_hat : numpy.ndarray or nested list, shape (3, 3)
-        out : numpy.ndarray, shape (4,), optional
-
         Raises
         ------
         DecompositionError
-            ``tr(R_hat)`` outside ``[-1, 3]``: ``R_hat`` is not similar to a rotation.
+            ``tr(R_hat)`` outside ``[-1, 3]``.
         InvalidMeasurementError
-            NaN in ``R_hat``, or a wrong shape.
+            NaN, or a wrong shape.
         """
-        r = R_hat.tolist() if isinstance(R_hat, np.ndarray) else R_hat
-        if len(r) != 3 or any(len(row) != 3 for row in r):
+        R_hat = np.ascontiguousarray(R_hat, dtype=float)
+        if R_hat.shape != (3, 3):
             raise InvalidMeasurementError("R_hat must be 3x3")
-        q = np.empty(4) if out is None else out
-        q[0], q[1], q[2], q[3] = self.update_list(r)
-        return q
+        status, q, u = estimate_6_23(R_hat, self.sign, self.u)
+        st.raise_for(status, "R_hat", "tr(R_hat) outside [-1, 3]: R_hat is not similar to a "
+                                      "rotation" if status == st.NOT_ROTATION else "")
+        self.u[:] = u
+        if out is None:
+            return q
+        out[:] = q
+        return out
 
-    def update_list(self, r: list) -> tuple[float, float, float, float]:
-        """:meth:`update` on a nested-list ``R_hat`` (the controller's hot path)."""
-        u, q0, s = _axis_and_trace(r, self.trace_tol)
-        if not u:  # R_hat = I: the sign stays unchosen (or as chosen)
-            return q0, 0.0, 0.0, 0.0
-        if self._u is None:  # first non-trivial R_hat: the sign is chosen once
-            k = self.sign * _reference_sign(r, u)
-        else:  # continuity of u_hat with the previous tick
-            p = self._u
-            k = 1.0 if u[0] * p[0] + u[1] * p[1] + u[2] * p[2] >= 0.0 else -1.0
-        u = [k * u[0], k * u[1], k * u[2]]
-        self._u = u
-        return q0, s * u[0], s * u[1], s * u[2]  # (6-22), (6-23)
+
+@kernel
+def estimate_6_23(R_hat: np.ndarray, sign: int, u_prev: np.ndarray):
+    """``q_hat`` of (6-22), (6-23) with the sign chosen once (``u_prev = 0``: not yet),
+    then kept by continuity with ``u_prev``. Returns ``(status, q_hat, u_hat)``."""
+    status, q0, s, u = similar_rotation_axis(R_hat)
+    q = np.zeros(4)
+    q[0] = q0
+    if status != st.OK or s == 0.0:  # R_hat = I: the sign stays as chosen (or unchosen)
+        return status, q, u_prev.copy()
+    if not (u_prev[0] != 0.0 or u_prev[1] != 0.0 or u_prev[2] != 0.0):
+        k = sign * skew_part_sign(R_hat, u)  # first non-trivial R_hat: chosen once
+    else:
+        k = 1.0 if dot(u, u_prev) >= 0.0 else -1.0  # continuity of u_hat
+    u = k * u
+    q[1:] = s * u
+    return st.OK, q, u

@@ -1,0 +1,236 @@
+"""Homographies of point correspondences: the 4-point projective basis and the DLT.
+
+Points are rows of homogeneous 3-vectors: normalized coordinates ``m = (x, y, 1)``,
+pixels ``(u, v, 1)`` or unit rays of a catadioptric camera. A homography ``H`` maps a
+reference set onto a current set up to scale, ``x_i ~ H x_i*``.
+
+- Four points: exact, ``H = B(x) B(x*)^-1`` with the projective basis ``B`` (the matrix
+  that maps ``e1, e2, e3`` and ``(1, 1, 1)`` onto the four points).
+- More: the DLT, ``x_i x (H x_i*) = 0`` stacked and solved for its null vector, on
+  Hartley-normalized points when the rows are affine (third element 1).
+
+Tolerances: :data:`COLLINEAR_TOL` (the basis) and :data:`RANK_TOL` (the DLT).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from armservo._jit import kernel
+from armservo.geometry.linalg3 import adjugate, all_finite, det3
+from armservo.status import DEGENERATE, NONFINITE, OK
+
+__all__ = ["COLLINEAR_TOL", "RANK_TOL", "projective_basis", "hartley_transform", "dlt",
+           "point_homography", "reference_basis", "homography_to_reference",
+           "ReferenceHomography", "homogeneous"]
+
+COLLINEAR_TOL = 1e-9
+"""Four points are degenerate when three of them are collinear: ``|det[x1 x2 x3]| <=
+COLLINEAR_TOL |x1| |x2| |x3|``, or when the fourth lies on a line through two of the
+others (a coefficient ``|l_k x_k| <= COLLINEAR_TOL |x4|`` of ``x4 = sum l_k x_k``)."""
+
+RANK_TOL = 1e-6
+"""The DLT system ``M h = 0`` is rank deficient when its second smallest singular value is
+at most ``RANK_TOL`` times its largest (a second null vector: degenerate points)."""
+
+
+@kernel
+def projective_basis(x: np.ndarray) -> tuple[int, np.ndarray]:
+    """``B = [l1 x1, l2 x2, l3 x3]`` with ``[x1 x2 x3] l = x4``, from the first four rows.
+
+    Returns
+    -------
+    status : int
+        ``OK``, ``NONFINITE`` or ``DEGENERATE`` (see :data:`COLLINEAR_TOL`).
+    B : numpy.ndarray, shape (3, 3)
+    """
+    X = x[:3].T.copy()  # columns x1, x2, x3
+    B = np.zeros((3, 3))
+    if not all_finite(x[:4]):
+        return NONFINITE, B
+    n = np.array((math.sqrt(x[0] @ x[0]), math.sqrt(x[1] @ x[1]), math.sqrt(x[2] @ x[2])))
+    d = det3(X)
+    if not abs(d) > COLLINEAR_TOL * n[0] * n[1] * n[2]:
+        return DEGENERATE, B
+    l = adjugate(X) @ x[3] / d  # Cramer's rule
+    n4 = math.sqrt(x[3] @ x[3])
+    for k in range(3):
+        if not abs(l[k]) * n[k] > COLLINEAR_TOL * n4:
+            return DEGENERATE, B
+        B[:, k] = l[k] * X[:, k]
+    return OK, B
+
+
+@kernel
+def hartley_transform(x: np.ndarray) -> np.ndarray:
+    """``T`` moving affine points (rows ``(x, y, 1)``) to their centroid at the origin and
+    a mean distance ``sqrt(2)`` (Hartley's normalization); the identity if they coincide."""
+    c = np.zeros(2)
+    n = x.shape[0]
+    for i in range(n):
+        c += x[i, :2]
+    c /= n
+    d = 0.0
+    for i in range(n):
+        d += math.hypot(x[i, 0] - c[0], x[i, 1] - c[1])
+    d /= n
+    s = math.sqrt(2.0) / d if d > 0.0 else 1.0
+    return np.array(((s, 0.0, -s * c[0]), (0.0, s, -s * c[1]), (0.0, 0.0, 1.0)))
+
+
+@kernel
+def dlt(x_ref: np.ndarray, x_cur: np.ndarray) -> tuple[int, np.ndarray]:
+    """``H`` with ``x_cur x (H x_ref) = 0`` for every row, in the least-squares sense.
+
+    Three equations per pair (two independent), ``M h = 0`` with ``h`` the rows of
+    ``H``; ``h`` is the eigenvector of the smallest eigenvalue of ``M^T M``.
+
+    Returns
+    -------
+    status : int
+        ``OK``, ``NONFINITE`` or ``DEGENERATE`` (see :data:`RANK_TOL`).
+    H : numpy.ndarray, shape (3, 3)
+        ``||H||_F = 1``.
+    """
+    n = x_ref.shape[0]
+    if not (all_finite(x_ref) and all_finite(x_cur)):
+        return NONFINITE, np.zeros((3, 3))
+    M = np.zeros((3 * n, 9))
+    for i in range(n):
+        r, a = x_ref[i], x_cur[i]  # [a]x (I kron r^T) h = 0
+        M[3 * i, 3:6] = -a[2] * r
+        M[3 * i, 6:9] = a[1] * r
+        M[3 * i + 1, 0:3] = a[2] * r
+        M[3 * i + 1, 6:9] = -a[0] * r
+        M[3 * i + 2, 0:3] = -a[1] * r
+        M[3 * i + 2, 3:6] = a[0] * r
+    w, V = np.linalg.eigh(M.T @ M)  # ascending
+    if not w[1] > RANK_TOL * RANK_TOL * w[8]:
+        return DEGENERATE, np.zeros((3, 3))
+    return OK, V[:, 0].copy().reshape(3, 3)
+
+
+@kernel
+def point_homography(x_ref: np.ndarray, x_cur: np.ndarray,
+                     affine: bool) -> tuple[int, np.ndarray]:
+    """``H`` with ``x_cur ~ H x_ref``: exact from four points, the DLT from more.
+
+    ``affine`` rows ``(x, y, 1)`` are Hartley-normalized first (both sets); rays are used
+    as given.
+
+    Returns
+    -------
+    status : int
+    H : numpy.ndarray, shape (3, 3)
+        Any scale.
+    """
+    T_ref, T_cur = np.eye(3), np.eye(3)
+    if affine:
+        T_ref, T_cur = hartley_transform(x_ref), hartley_transform(x_cur)
+    a, b = x_ref @ T_ref.T, x_cur @ T_cur.T
+    if x_ref.shape[0] == 4:
+        s1, B_ref = projective_basis(a)
+        s2, B_cur = projective_basis(b)
+        if s1 != OK:
+            return s1, B_ref
+        if s2 != OK:
+            return s2, B_cur
+        Hn = B_cur @ adjugate(B_ref)  # B(x) B(x*)^-1 up to scale
+    else:
+        s, Hn = dlt(a, b)
+        if s != OK:
+            return s, Hn
+    return OK, adjugate(T_cur) @ Hn @ T_ref  # T_cur^-1 Hn T_ref up to scale
+
+
+@kernel
+def reference_basis(x_ref: np.ndarray, affine: bool) -> tuple[int, np.ndarray, np.ndarray]:
+    """What :func:`homography_to_reference` needs of a fixed reference set.
+
+    Returns
+    -------
+    status : int
+    T_ref : numpy.ndarray, shape (3, 3)
+        Hartley normalization of the reference (identity unless ``affine``).
+    C_ref : numpy.ndarray, shape (3, 3)
+        ``adj(B(T_ref x*)) T_ref`` for four points (``~ B^-1 T_ref``); unused otherwise.
+    """
+    T_ref = hartley_transform(x_ref) if affine else np.eye(3)
+    C = np.eye(3)
+    if x_ref.shape[0] == 4:
+        s, B = projective_basis(x_ref @ T_ref.T)
+        if s != OK:
+            return s, T_ref, C
+        C = adjugate(B) @ T_ref
+    elif not all_finite(x_ref):
+        return NONFINITE, T_ref, C
+    return OK, T_ref, C
+
+
+@kernel
+def homography_to_reference(x_ref: np.ndarray, T_ref: np.ndarray, C_ref: np.ndarray,
+                            x_cur: np.ndarray, affine: bool) -> tuple[int, np.ndarray]:
+    """:func:`point_homography` with the reference's part precomputed by
+    :func:`reference_basis` (the per-tick path of a fixed reference image)."""
+    T_cur = hartley_transform(x_cur) if affine else np.eye(3)
+    b = x_cur @ T_cur.T
+    if x_ref.shape[0] == 4:
+        s, B_cur = projective_basis(b)
+        if s != OK:
+            return s, B_cur
+        return OK, adjugate(T_cur) @ B_cur @ C_ref
+    s, Hn = dlt(x_ref @ T_ref.T, b)
+    if s != OK:
+        return s, Hn
+    return OK, adjugate(T_cur) @ Hn @ T_ref
+
+
+class ReferenceHomography:
+    """``x ~ H x*`` for a fixed reference set ``x*``, its part computed once.
+
+    Parameters
+    ----------
+    x_ref : numpy.ndarray, shape (N, 3)
+        Homogeneous reference points (N >= 4).
+    affine : bool
+        Rows are ``(x, y, 1)`` (pixels or normalized coordinates): Hartley-normalize.
+    name : str
+        Named in error messages.
+
+    Raises
+    ------
+    GeometryError
+        NaN or degenerate reference points.
+    """
+
+    def __init__(self, x_ref: np.ndarray, affine: bool = True, name: str = "reference points"):
+        from armservo.status import raise_for
+
+        self.x_ref = np.ascontiguousarray(x_ref, dtype=float)
+        self.affine = bool(affine)
+        self.name = name
+        status, self.T_ref, self.C_ref = reference_basis(self.x_ref, self.affine)
+        raise_for(status, name)
+
+    @property
+    def n(self) -> int:
+        """Number of reference points."""
+        return self.x_ref.shape[0]
+
+    def __call__(self, x: np.ndarray, name: str = "current points") -> np.ndarray:
+        """``H`` (any scale) with ``x_i ~ H x_i*``."""
+        from armservo.status import raise_for
+
+        status, H = homography_to_reference(self.x_ref, self.T_ref, self.C_ref,
+                                            np.ascontiguousarray(x, dtype=float), self.affine)
+        raise_for(status, name)
+        return H
+
+
+def homogeneous(p: np.ndarray) -> np.ndarray:
+    """Rows ``(u, v, 1)`` of pixels (N, 2)."""
+    x = np.ones((p.shape[0], 3))
+    x[:, :2] = p[:, :2]
+    return x
