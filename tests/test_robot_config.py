@@ -132,6 +132,11 @@ def test_ur5_model(ur5: Robot) -> None:
     assert ur5.model.frames[ur5.camera_frame_id].name == CAMERA_FRAME_NAME
     assert ur5.frame_id(CAMERA_FRAME_NAME) == ur5.camera_frame_id
     assert ur5.frame_id("tool0") == ur5.ee_frame_id
+    assert ur5.frame_id("tool0", "BODY") == ur5.ee_frame_id
+    with pytest.raises(UnknownFrameError, match="type OP_FRAME.*BODY"):
+        ur5.frame_id("tool0", "OP_FRAME")
+    assert ur5.dof == 6 and ur5.default_velocity_joints == []
+    ur5.require_full_twist()  # 6 joints: no error
     assert ur5.limit_violation(ur5.q_home) == 0.0
     assert min_singular_value(ur5, ur5.ee_frame_id) > 0.2  # 0.2247
     assert min_singular_value(ur5, ur5.camera_frame_id) > 0.05
@@ -245,6 +250,26 @@ def test_continuous_joints_get_no_position_bound(tmp_path: Path) -> None:
     q = integrate(robot, robot.q_home, res.qd * 100.0, 1e-2)
     for i in (0, 4, 7):
         assert np.hypot(q[i], q[i + 1]) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_new_optional_keys_are_parsed(tmp_path: Path) -> None:
+    p = write_config(tmp_path)
+    text = p.read_text().replace("home = ", "default_velocity_limit = 2.5\nhome = ")
+    text = text.replace('end_effector_frame = "tool0"',
+                        'end_effector_frame = "tool0"\nend_effector_frame_type = "body"')
+    text = text.replace('parent_frame = "tool0"',
+                        'parent_frame = "tool0"\nparent_frame_type = "BODY"')
+    p.write_text(text)
+    cfg = load_robot_config(p)
+    assert cfg.default_velocity_limit == 2.5
+    assert cfg.end_effector_frame_type == "BODY"  # case-insensitive, stored upper case
+    assert cfg.camera_mount.parent_frame_type == "BODY"
+    # defaults
+    cfg = load_robot_config(write_config(tmp_path))
+    assert cfg.default_velocity_limit == 1.0
+    assert cfg.end_effector_frame_type is None and cfg.camera_mount.parent_frame_type is None
+    with pytest.raises(ConfigError, match="frame type"):
+        CameraMount("tool0", pinocchio.SE3.Identity(), parent_frame_type="LINK")
 
 
 def test_velocity_limit_scale(tmp_path: Path) -> None:
@@ -374,6 +399,18 @@ def test_missing_key_names_key_and_file(tmp_path: Path) -> None:
             "either",
         ),
         ('name = "myrobot"', "name = = 1", "invalid TOML"),
+        (
+            'end_effector_frame = "tool0"',
+            'end_effector_frame = "tool0"\nend_effector_frame_type = "LINK"',
+            "model.end_effector_frame_type",
+        ),
+        (
+            'parent_frame = "tool0"',
+            'parent_frame = "tool0"\nparent_frame_type = 3',
+            "camera_mount.parent_frame_type",
+        ),
+        ("home = [", "default_velocity_limit = -1.0\nhome = [", "model.default_velocity_limit"),
+        ("home = [", "default_velocity_limit = inf\nhome = [", "model.default_velocity_limit"),
     ],
 )
 def test_wrong_type_or_unknown_key(tmp_path: Path, old: str, new: str, match: str) -> None:

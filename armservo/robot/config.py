@@ -3,6 +3,10 @@
 A robot config names the kinematic model (an example-robot-data robot or a URDF file),
 the joints to lock, the end-effector frame, a home configuration, where the camera is
 mounted and the camera's intrinsics. ``robots/ur5.toml`` documents the format.
+
+A minimal config needs ``name``, ``[model]`` (``source`` with ``name`` or ``urdf``,
+``end_effector_frame``, ``home``), ``[camera_mount]`` (``parent_frame``) and ``[camera]``;
+every other key has a default.
 """
 
 from __future__ import annotations
@@ -22,11 +26,14 @@ from armservo.errors import CameraParameterError, ConfigError, UnknownRobotError
 
 __all__ = [
     "CAMERA_MODELS",
+    "DEFAULT_VELOCITY_LIMIT",
+    "FRAME_TYPES",
     "MODEL_SOURCES",
     "CameraMount",
     "CameraSpec",
     "RobotConfig",
     "example_robot_data_share",
+    "frame_type",
     "load_robot_config",
     "robot_config_dirs",
     "shipped_robot_configs",
@@ -34,6 +41,34 @@ __all__ = [
 
 CAMERA_MODELS = ("pinhole", "catadioptric")
 MODEL_SOURCES = ("example-robot-data", "urdf")
+# names of pinocchio.FrameType, for model.end_effector_frame_type / camera_mount.parent_frame_type
+FRAME_TYPES = ("BODY", "FIXED_JOINT", "OP_FRAME", "JOINT", "SENSOR")
+# rad/s (or m/s): velocity limit of joints whose URDF limit is not finite and positive
+DEFAULT_VELOCITY_LIMIT = 1.0
+
+
+def frame_type(name: str | pinocchio.FrameType) -> pinocchio.FrameType:
+    """Return the ``pinocchio.FrameType`` named ``name``.
+
+    Parameters
+    ----------
+    name : str or pinocchio.FrameType
+        One of :data:`FRAME_TYPES` (case-insensitive), or a ``pinocchio.FrameType``.
+
+    Returns
+    -------
+    pinocchio.FrameType
+
+    Raises
+    ------
+    ConfigError
+        If ``name`` is not a frame type.
+    """
+    if isinstance(name, pinocchio.FrameType):
+        return name
+    if isinstance(name, str) and name.upper() in FRAME_TYPES:
+        return pinocchio.FrameType.names[name.upper()]
+    raise ConfigError(f"unknown frame type {name!r}; expected one of {list(FRAME_TYPES)}")
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -131,10 +166,14 @@ class CameraMount:
     placement : pinocchio.SE3
         Pose of the camera frame in the parent frame (parent -> camera). The camera frame
         has z along the optical axis, x to the image right and y down.
+    parent_frame_type : str or None
+        Type of the parent frame (one of :data:`FRAME_TYPES`), to pick among frames of
+        the same name; None if the name is unique.
     """
 
     parent_frame: str
     placement: pinocchio.SE3
+    parent_frame_type: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.parent_frame, str) or not self.parent_frame:
@@ -145,6 +184,9 @@ class CameraMount:
             raise ConfigError(
                 f"camera_mount.placement must be a pinocchio.SE3, got {self.placement!r}"
             )
+        if self.parent_frame_type is not None:
+            t = frame_type(self.parent_frame_type)  # raises ConfigError
+            object.__setattr__(self, "parent_frame_type", str(t.name))
         object.__setattr__(self, "placement", pinocchio.SE3(self.placement))  # own copy
 
 
@@ -170,7 +212,10 @@ class RobotConfig:
     end_effector_frame : str
         Frame controlled by default.
     home : numpy.ndarray
-        Home configuration of the REDUCED model (length nq), rad.
+        Home configuration of the REDUCED model, as given: either one angle (rad, or m
+        for a prismatic joint) per joint, also for continuous joints, or a full
+        configuration of length nq (a continuous joint as its (cos, sin) pair).
+        :class:`armservo.robot.Robot` turns it into ``q_home`` (length nq).
     camera_mount : CameraMount
         Camera placement on the robot.
     camera : CameraSpec
@@ -179,6 +224,13 @@ class RobotConfig:
         Factor in (0, 1] applied to the model's joint velocity limits.
     path : pathlib.Path or None
         TOML file this config was read from.
+    end_effector_frame_type : str or None
+        Type of the end-effector frame (one of :data:`FRAME_TYPES`), to pick among frames
+        of the same name; None if the name is unique.
+    default_velocity_limit : float or None
+        Velocity limit (rad/s, or m/s) given to joints whose model limit is not finite and
+        positive (inf, NaN, <= 0 or beyond ``LIMIT_INFINITY``), before
+        ``velocity_limit_scale``. None gives no default: such joints are a ConfigError.
     """
 
     name: str
@@ -193,6 +245,8 @@ class RobotConfig:
     camera: CameraSpec
     velocity_limit_scale: float = 1.0
     path: Path | None = field(default=None)
+    end_effector_frame_type: str | None = None
+    default_velocity_limit: float | None = DEFAULT_VELOCITY_LIMIT
 
     def __post_init__(self) -> None:
         where = f" in {self.path}" if self.path else ""
@@ -210,6 +264,20 @@ class RobotConfig:
         s = self.velocity_limit_scale
         if not (isinstance(s, int | float) and math.isfinite(s) and 0.0 < s <= 1.0):
             raise ConfigError(f"model.velocity_limit_scale must be in (0, 1], got {s!r}{where}")
+        d = self.default_velocity_limit
+        if d is not None:
+            if isinstance(d, bool) or not (isinstance(d, int | float) and math.isfinite(d)
+                                           and d > 0.0):
+                raise ConfigError(
+                    f"model.default_velocity_limit must be a finite number > 0, got {d!r}{where}"
+                )
+            object.__setattr__(self, "default_velocity_limit", float(d))
+        if self.end_effector_frame_type is not None:
+            try:
+                t = frame_type(self.end_effector_frame_type)
+            except ConfigError as exc:
+                raise ConfigError(f"model.end_effector_frame_type: {exc}{where}") from exc
+            object.__setattr__(self, "end_effector_frame_type", str(t.name))
         object.__setattr__(self, "home", _readonly(home))
         object.__setattr__(self, "package_dirs", tuple(Path(p) for p in self.package_dirs))
         object.__setattr__(self, "locked_joints", tuple(self.locked_joints))
@@ -361,6 +429,16 @@ def _resolve(p: str, base: Path) -> Path:
     return (path if path.is_absolute() else base / path).resolve()
 
 
+def _frame_type_key(t: _Table, k: str) -> str | None:
+    v = t.str_(k, None)
+    if v is None:
+        return None
+    try:
+        return str(frame_type(v).name)
+    except ConfigError:
+        raise t.err(k, f"expected one of {list(FRAME_TYPES)}, got {v!r}") from None
+
+
 def _parse_camera(t: _Table) -> CameraSpec:
     model = t.str_("model", "pinhole")
     if t.has("A") and any(t.has(k) for k in ("fx", "fy", "cx", "cy", "skew")):
@@ -417,12 +495,17 @@ def _parse(data: dict[str, Any], file: Path) -> RobotConfig:
         pkg.append(share)  # so package://example-robot-data/... always resolves
     locked = m.strs("locked_joints", [])
     ee = m.str_("end_effector_frame")
+    ee_type = _frame_type_key(m, "end_effector_frame_type")
     home = m.floats("home")
     scale = m.float_("velocity_limit_scale", 1.0)
+    v_default = m.float_("default_velocity_limit", DEFAULT_VELOCITY_LIMIT)
+    if v_default <= 0.0:
+        raise m.err("default_velocity_limit", f"expected a number > 0, got {v_default!r}")
     m.check_unused()
 
     cm = top.table("camera_mount")
     parent = cm.str_("parent_frame")
+    parent_type = _frame_type_key(cm, "parent_frame_type")
     translation = cm.floats("translation", 3, [0.0, 0.0, 0.0])
     rpy = cm.floats("rpy", 3, [0.0, 0.0, 0.0])
     cm.check_unused()
@@ -446,10 +529,14 @@ def _parse(data: dict[str, Any], file: Path) -> RobotConfig:
         locked_joints=tuple(locked),
         end_effector_frame=ee,
         home=np.array(home),
-        camera_mount=CameraMount(parent_frame=parent, placement=placement),
+        camera_mount=CameraMount(
+            parent_frame=parent, placement=placement, parent_frame_type=parent_type
+        ),
         camera=camera,
         velocity_limit_scale=scale,
         path=file,
+        end_effector_frame_type=ee_type,
+        default_velocity_limit=v_default,
     )
 
 

@@ -8,14 +8,28 @@ from pathlib import Path
 import numpy as np
 import pinocchio
 
-from armservo.errors import ConfigError, JointLimitError, UnknownFrameError
-from armservo.robot.config import RobotConfig, example_robot_data_share, load_robot_config
+from armservo.errors import (
+    AmbiguousFrameError,
+    ConfigError,
+    JointLimitError,
+    UnderactuatedRobotError,
+    UnknownFrameError,
+)
+from armservo.robot.config import (
+    RobotConfig,
+    example_robot_data_share,
+    frame_type,
+    load_robot_config,
+)
 
-__all__ = ["CAMERA_FRAME_NAME", "LIMIT_INFINITY", "Robot", "load_robot"]
+__all__ = ["CAMERA_FRAME_NAME", "LIMIT_INFINITY", "UNIT_NORM_TOL", "Robot", "find_frame",
+           "load_robot"]
 
 CAMERA_FRAME_NAME = "armservo_camera"
-# position limits at or beyond this (or inf) mean "no limit"
+# position (and velocity) limits at or beyond this (or inf) mean "no limit"
 LIMIT_INFINITY = 1e10
+# a home (cos, sin) pair whose norm is off 1 by more than this is an error; less is normalized
+UNIT_NORM_TOL = 1e-6
 
 
 def _load_wrapper(cfg: RobotConfig) -> pinocchio.RobotWrapper:
@@ -47,7 +61,89 @@ def _reference_configuration(model: pinocchio.Model) -> np.ndarray:
 
 
 def _frame_names(model: pinocchio.Model) -> list[str]:
-    return [f.name for f in model.frames]
+    return list(dict.fromkeys(f.name for f in model.frames))  # unique, in model order
+
+
+def find_frame(
+    model: pinocchio.Model,
+    name: str,
+    ftype: str | pinocchio.FrameType | None = None,
+    *,
+    type_key: str = "frame_type",
+    where: str = "",
+) -> int:
+    """Return the id of the frame called ``name`` (of type ``ftype``, if given).
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        The model.
+    name : str
+        Frame name.
+    ftype : str or pinocchio.FrameType or None
+        Frame type (``"BODY"``, ``"FIXED_JOINT"``, ``"OP_FRAME"``, ``"JOINT"``,
+        ``"SENSOR"``); needed only when several frames share the name.
+    type_key : str
+        What picks the type (a config key or an argument), named in the messages.
+    where : str
+        Prefix of the messages (e.g. ``"<file>: model.end_effector_frame: "``).
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    UnknownFrameError
+        If no frame has that name (and type); the message lists the frames.
+    AmbiguousFrameError
+        If several frames match; the message lists them with their types, ids and parent
+        joints, and names ``type_key``.
+    """
+    named = [i for i, f in enumerate(model.frames) if f.name == name]
+    if not named:
+        raise UnknownFrameError(f"{where}no frame {name!r} in the model; frames: "
+                                f"{_frame_names(model)}")
+    cand = named
+    if ftype is not None:
+        t = frame_type(ftype)
+        cand = [i for i in named if model.frames[i].type == t]
+        if not cand:
+            have = sorted({str(model.frames[i].type.name) for i in named})
+            raise UnknownFrameError(
+                f"{where}no frame {name!r} of type {t.name}; the frames of that name have"
+                f" type(s) {have} ({type_key})"
+            )
+    if len(cand) > 1:
+        listed = "; ".join(
+            f"id {i}: type {model.frames[i].type.name}, parent joint"
+            f" {model.names[model.frames[i].parentJoint]!r}"
+            for i in cand
+        )
+        types = sorted({str(model.frames[i].type.name) for i in cand})
+        hint = (
+            f"set {type_key} to one of {types}"
+            if len(types) == len(cand)
+            else "rename the frames in the URDF (they also share a type)"
+        )
+        raise AmbiguousFrameError(
+            f"{where}frame name {name!r} matches {len(cand)} frames ({listed}); {hint}"
+        )
+    return int(cand[0])
+
+
+# joint types whose configuration holds a unit vector: (start, stop) inside the joint's q
+_UNIT_PARTS = {
+    "JointModelFreeFlyer": (3, 7),  # quaternion
+    "JointModelSpherical": (0, 4),
+    "JointModelPlanar": (2, 4),  # (cos, sin)
+}
+
+
+def _unit_part(jm: pinocchio.JointModel) -> tuple[int, int] | None:
+    if jm.nq == 2 and jm.nv == 1:  # continuous (revolute unbounded): (cos, sin)
+        return (0, 2)
+    return _UNIT_PARTS.get(jm.shortname())
 
 
 class Robot:
@@ -77,6 +173,13 @@ class Robot:
         Indices (into q and into v) of the one-dof joints (revolute, prismatic) with
         finite position limits. Continuous joints (nq != nv) and limits beyond
         ``LIMIT_INFINITY`` get no position bound.
+    joint_names : list of str
+        Joints of the reduced model, in order.
+    v_names : list of str
+        Joint name of each velocity index.
+    default_velocity_joints : list of str
+        Joints whose model velocity limit was not finite and positive (inf, NaN, <= 0 or
+        beyond ``LIMIT_INFINITY``) and got ``config.default_velocity_limit`` instead.
     """
 
     def __init__(
@@ -90,20 +193,20 @@ class Robot:
         where = str(config.path or config.name)
 
         # frames named in the config
-        for key, fname in (
-            ("model.end_effector_frame", config.end_effector_frame),
-            ("camera_mount.parent_frame", config.camera_mount.parent_frame),
-        ):
-            if not model.existFrame(fname):
-                raise UnknownFrameError(
-                    f"{where}: {key}: no frame {fname!r} in the model;"
-                    f" frames: {_frame_names(model)}"
-                )
+        ee_id = find_frame(
+            model, config.end_effector_frame, config.end_effector_frame_type,
+            type_key="model.end_effector_frame_type",
+            where=f"{where}: model.end_effector_frame: ",
+        )
+        parent_id = find_frame(
+            model, config.camera_mount.parent_frame, config.camera_mount.parent_frame_type,
+            type_key="camera_mount.parent_frame_type",
+            where=f"{where}: camera_mount.parent_frame: ",
+        )
         if model.existFrame(CAMERA_FRAME_NAME):
             raise ConfigError(f"{where}: the model already has a frame named {CAMERA_FRAME_NAME!r}")
 
         # camera frame: parent frame placement (in its joint) * mount placement
-        parent_id = model.getFrameId(config.camera_mount.parent_frame)
         parent = model.frames[parent_id]
         cam = pinocchio.Frame(
             CAMERA_FRAME_NAME,
@@ -113,7 +216,7 @@ class Robot:
             pinocchio.FrameType.OP_FRAME,
         )
         self.camera_frame_id: int = int(model.addFrame(cam, False))
-        self.ee_frame_id: int = int(model.getFrameId(config.end_effector_frame))
+        self.ee_frame_id: int = ee_id  # frames are appended: ids stay valid
 
         self.model = model
         self.data = model.createData()
@@ -125,20 +228,24 @@ class Robot:
         # limits
         self.q_min = np.array(model.lowerPositionLimit, dtype=float)
         self.q_max = np.array(model.upperPositionLimit, dtype=float)
-        v_max = np.array(model.velocityLimit, dtype=float) * config.velocity_limit_scale
-        bad = [
-            model.names[j]
-            for j in range(1, model.njoints)
-            if not np.all(
-                v_max[model.joints[j].idx_v : model.joints[j].idx_v + model.joints[j].nv] > 0
-            )
-        ]
-        if bad:
-            raise ConfigError(
-                f"{where}: joints {bad} have no positive velocity limit in the model;"
-                " give them one in the URDF"
-            )
-        self.v_max = v_max
+        self.joint_names: list[str] = list(model.names)[1:]
+        # velocity limits: no finite positive model limit -> config.default_velocity_limit
+        v_max = np.array(model.velocityLimit, dtype=float)
+        self.default_velocity_joints: list[str] = []
+        for j in range(1, model.njoints):
+            sl = slice(model.joints[j].idx_v, model.joints[j].idx_v + model.joints[j].nv)
+            v = v_max[sl]
+            if np.all(np.isfinite(v) & (v > 0.0) & (v < LIMIT_INFINITY)):
+                continue
+            if config.default_velocity_limit is None:
+                raise ConfigError(
+                    f"{where}: joint {model.names[j]!r} has no finite positive velocity limit"
+                    f" in the model ({v.tolist()}); give it one in the URDF or set"
+                    " model.default_velocity_limit"
+                )
+            v_max[sl] = config.default_velocity_limit
+            self.default_velocity_joints.append(model.names[j])
+        self.v_max = v_max * config.velocity_limit_scale
         q_idx: list[int] = []
         v_idx: list[int] = []
         for j in range(1, model.njoints):
@@ -162,22 +269,11 @@ class Robot:
             for k in range(jm.idx_v, jm.idx_v + jm.nv):
                 self.v_names[k] = model.names[j]
 
-        # home
-        home = np.array(config.home, dtype=float)
-        if home.shape != (self.nq,):
-            raise JointLimitError(
-                f"{where}: model.home has {home.size} values, the (reduced) model has"
-                f" nq = {self.nq}"
-                f" (joints: {list(model.names)[1:]})"
-            )
-        if not pinocchio.isNormalized(model, home, 1e-9):
-            raise JointLimitError(
-                f"{where}: model.home is not a valid configuration (the (cos, sin) pair of"
-                " a continuous joint must have norm 1)"
-            )
+        # home: one angle per joint, or a full q
+        home = self._home_configuration(np.array(config.home, dtype=float), where)
         if self.limit_violation(home) > 0.0:
             out = [
-                f"{model.names[j]} (home[{i}] = {home[i]:.6g}, limits [{self.q_min[i]:.6g},"
+                f"{model.names[j]} (q[{i}] = {home[i]:.6g}, limits [{self.q_min[i]:.6g},"
                 f" {self.q_max[i]:.6g}])"
                 for j in range(1, model.njoints)
                 for i in [model.joints[j].idx_q]
@@ -208,8 +304,15 @@ class Robot:
         UnknownFrameError
             If a locked joint, the end-effector frame or the camera parent frame does not
             exist (the message lists the valid names).
+        AmbiguousFrameError
+            If the end-effector or camera parent frame name matches several frames and no
+            ``*_frame_type`` key picks one.
+        ConfigError
+            If a joint has no finite positive velocity limit and
+            ``config.default_velocity_limit`` is None.
         JointLimitError
-            If ``home`` has the wrong length or lies outside the position limits.
+            If ``home`` has the wrong length, a (cos, sin) pair off the unit circle by more
+            than ``UNIT_NORM_TOL``, or lies outside the position limits.
         """
         rw = _load_wrapper(cfg)
         model, visual, collision = rw.model, rw.visual_model, rw.collision_model
@@ -228,14 +331,152 @@ class Robot:
             )
         return cls(cfg, model, visual, collision)
 
+    # --- configurations --------------------------------------------------------------
+    def _home_configuration(self, home: np.ndarray, where: str) -> np.ndarray:
+        """Turn ``config.home`` (per-joint angles or a full q) into a q of length nq."""
+        n_joints = len(self.joint_names)
+        if home.shape == (self.nq,):
+            return self._normalized(home, f"{where}: model.home")
+        if home.shape == (n_joints,):
+            try:
+                return self.q_from_angles(home)
+            except JointLimitError as exc:
+                raise JointLimitError(f"{where}: model.home: {exc}") from None
+        raise JointLimitError(
+            f"{where}: model.home has {home.size} values; give one angle per joint"
+            f" ({n_joints}) or a full configuration (nq = {self.nq})"
+            f" (joints: {self.joint_names})"
+        )
+
+    def _normalized(self, q: np.ndarray, what: str) -> np.ndarray:
+        """Check the unit-norm parts of q (within UNIT_NORM_TOL) and normalize them."""
+        q = np.array(q, dtype=float)
+        for j in range(1, self.model.njoints):
+            jm = self.model.joints[j]
+            part = _unit_part(jm)
+            if part is None:
+                continue
+            sl = slice(jm.idx_q + part[0], jm.idx_q + part[1])
+            norm = float(np.linalg.norm(q[sl]))
+            if not abs(norm - 1.0) <= UNIT_NORM_TOL:  # also catches NaN
+                kind = "(cos, sin) pair" if jm.nq == 2 else "unit part"
+                raise JointLimitError(
+                    f"{what}: joint {self.model.names[j]!r} (q[{sl.start}:{sl.stop}] ="
+                    f" {q[sl].tolist()}): its {kind} has norm {norm:.9g}, not 1"
+                    f" (tolerance {UNIT_NORM_TOL:g})"
+                )
+            q[sl] /= norm
+        if not pinocchio.isNormalized(self.model, q, 1e-12):
+            raise JointLimitError(f"{what}: not a valid configuration of the model")
+        return q
+
+    def q_from_angles(self, angles: np.ndarray) -> np.ndarray:
+        """Return the configuration with one angle per joint (a continuous joint's angle
+        becomes its (cos, sin) pair).
+
+        Parameters
+        ----------
+        angles : numpy.ndarray
+            One value per joint of the reduced model (``len(joint_names)``), rad (m for a
+            prismatic joint).
+
+        Returns
+        -------
+        numpy.ndarray
+            q, length nq.
+
+        Raises
+        ------
+        JointLimitError
+            If the length is wrong, or a joint has more than one degree of freedom (a
+            free-flyer or spherical joint needs a full q).
+        """
+        a = np.asarray(angles, dtype=float).reshape(-1)
+        if a.size != len(self.joint_names):
+            raise JointLimitError(
+                f"expected {len(self.joint_names)} joint angles, got {a.size}"
+            )
+        q = np.zeros(self.nq)
+        for j in range(1, self.model.njoints):
+            jm, x = self.model.joints[j], float(a[j - 1])
+            if jm.nq == 1 and jm.nv == 1:
+                q[jm.idx_q] = x
+            elif jm.nq == 2 and jm.nv == 1:  # continuous
+                q[jm.idx_q : jm.idx_q + 2] = (math.cos(x), math.sin(x))
+            else:
+                raise JointLimitError(
+                    f"joint {self.model.names[j]!r} ({jm.shortname()}, nq = {jm.nq}) has no"
+                    f" single angle; give a full configuration (nq = {self.nq})"
+                )
+        return q
+
+    def joint_angles(self, q: np.ndarray) -> np.ndarray:
+        """Return one angle per joint: the inverse of :meth:`q_from_angles`.
+
+        Parameters
+        ----------
+        q : numpy.ndarray
+            Configuration, length nq.
+
+        Returns
+        -------
+        numpy.ndarray
+            One value per joint (a continuous joint's ``atan2(sin, cos)`` in (-pi, pi]).
+
+        Raises
+        ------
+        JointLimitError
+            If a joint has more than one degree of freedom.
+        """
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.nq,):
+            raise ValueError(f"q must have shape ({self.nq},), got {q.shape}")
+        out = np.zeros(len(self.joint_names))
+        for j in range(1, self.model.njoints):
+            jm = self.model.joints[j]
+            if jm.nq == 1 and jm.nv == 1:
+                out[j - 1] = q[jm.idx_q]
+            elif jm.nq == 2 and jm.nv == 1:
+                out[j - 1] = math.atan2(q[jm.idx_q + 1], q[jm.idx_q])
+            else:
+                raise JointLimitError(
+                    f"joint {self.model.names[j]!r} ({jm.shortname()}) has no single angle"
+                )
+        return out
+
     # --- queries ---------------------------------------------------------------------
-    def frame_id(self, name: str) -> int:
+    @property
+    def dof(self) -> int:
+        """Number of degrees of freedom (= nv)."""
+        return self.nv
+
+    def require_full_twist(self) -> None:
+        """Check that the robot can realize any 6-DoF body twist (nv >= 6).
+
+        Raises
+        ------
+        UnderactuatedRobotError
+            If nv < 6 (the message names the robot, its nv and its joints).
+        """
+        if self.nv < 6:
+            raise UnderactuatedRobotError(
+                f"robot {self.config.name!r} has nv = {self.nv} (joints {self.v_names}); a"
+                " 6-DoF body twist of the camera (3 linear + 3 angular velocities) needs at"
+                f" least 6 joints, so {6 - self.nv} twist direction(s) cannot be realized."
+                " Use a robot with 6 or more joints (or a controller that only needs"
+                f" {self.nv} DoF)"
+            )
+
+    def frame_id(self, name: str, frame_type: str | pinocchio.FrameType | None = None) -> int:
         """Return the id of a frame.
 
         Parameters
         ----------
         name : str
             Frame name.
+        frame_type : str or pinocchio.FrameType, optional
+            Frame type (``"BODY"``, ``"FIXED_JOINT"``, ``"OP_FRAME"``, ``"JOINT"``,
+            ``"SENSOR"``), to pick among frames of the same name.
 
         Returns
         -------
@@ -245,10 +486,11 @@ class Robot:
         ------
         UnknownFrameError
             If there is no such frame (the message lists the frames).
+        AmbiguousFrameError
+            If several frames have that name (and no ``frame_type`` picks one); the message
+            lists them with their types.
         """
-        if not self.model.existFrame(name):
-            raise UnknownFrameError(f"no frame {name!r}; frames: {_frame_names(self.model)}")
-        return int(self.model.getFrameId(name))
+        return find_frame(self.model, name, frame_type, type_key="frame_type")
 
     def forward(self, q: np.ndarray) -> None:
         """Compute the kinematics at ``q``: joint placements, joint Jacobians, frames.
