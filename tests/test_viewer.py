@@ -14,8 +14,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from armservo.viewer import ServoScene, frustum_corners, point_colors, read_replay_commands
-from armservo.viewer import meshcat_scene as ms
+from armservo.viewer import ServoScene, frustum_corners, point_colors, read_replay_commands, server
 
 Q_UR5 = np.array([0.0, -1.2, 1.6, -1.97, -1.57, 0.0])
 A = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
@@ -88,14 +87,14 @@ def test_export_contains_node_paths_and_tracks(
     ur5: pin.RobotWrapper, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     started = []
-    real_start = ms._start_loopback_server
+    real_start = server.start_loopback_server
 
     def spy_start(*args, **kwargs):
         out = real_start(*args, **kwargs)
         started.append(out[0])
         return out
 
-    monkeypatch.setattr(ms, "_start_loopback_server", spy_start)
+    monkeypatch.setattr(server, "start_loopback_server", spy_start)
     oMc = _tool_pose(ur5.model, Q_UR5)
     scene = ServoScene(ur5.model, ur5.visual_model, live=False)
     scene.add_target("plate", _target_points(oMc))
@@ -268,8 +267,8 @@ def test_server_exits_when_its_parent_dies() -> None:
     """A server whose parent is killed (no finalizers run) stops by itself."""
     code = (
         "import os\n"
-        "from armservo.viewer.meshcat_scene import _start_loopback_server\n"
-        "proc = _start_loopback_server()[0]\n"
+        "from armservo.viewer.server import start_loopback_server\n"
+        "proc = start_loopback_server()[0]\n"
         "print(proc.pid, flush=True)\n"
         "os._exit(0)\n"
     )

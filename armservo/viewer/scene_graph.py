@@ -1,0 +1,409 @@
+"""Meshcat scene of a servoing arm: the arm, targets, cameras, markers and paths.
+
+The arm's visual meshes are loaded through ``pinocchio.visualize.MeshcatVisualizer``,
+with ``.dae``/``.obj`` files converted to per-material OBJ meshes (see
+:mod:`armservo.viewer.meshes`). Replay recording and export come from
+:class:`armservo.viewer.recording.ReplayRecorder`, servers and windows from
+:mod:`armservo.viewer.server`.
+
+Node-path scheme (below meshcat's root ``/meshcat``)::
+
+    robot/visuals/<geometry name>          arm meshes (pinocchio's own naming)
+    armservo/targets/<name>/patch          semi-transparent patch of a target
+    armservo/targets/<name>/point_<i>      feature point i = 1..N (one colour each)
+    armservo/cameras/<name>/frustum        camera frustum (line segments)
+    armservo/cameras/<name>/triad          camera axes (x red, y green, z blue)
+    armservo/cameras/<name>/sphere         catadioptric camera drawn as a sphere
+    armservo/markers/<name>/...            pose marker (triad, ghost frustum)
+    armservo/paths/<name>                  polyline of a path
+
+Servers are bound to 127.0.0.1 only. In headless mode (``live=False``) no server
+runs while the scene is built and recorded: the commands are kept in memory and a
+loopback server lives only for the few hundred milliseconds of ``export_replay``.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import weakref
+from collections.abc import Mapping
+
+import meshcat
+import meshcat.geometry as mg
+import numpy as np
+import pinocchio as pin
+
+from armservo.viewer.drawing import (
+    Decimator,
+    as_matrix,
+    check_name,
+    fit_patch,
+    frustum_corners,
+    frustum_segments,
+    point_colors,
+    translation,
+)
+from armservo.viewer.meshes import ServoVisualizer
+from armservo.viewer.recording import ReplayRecorder
+from armservo.viewer.server import RecordingWindow, ServerWindow, start_loopback_server
+
+__all__ = ["ROBOT_ROOT", "ROOT", "ServoScene"]
+
+#: Root of every armservo node (targets, cameras, markers, paths).
+ROOT = "armservo"
+#: Root node name of the robot, as given to ``loadViewerModel``.
+ROBOT_ROOT = "robot"
+
+# A plain light background, so that screenshots are easy to judge.
+_BACKGROUND = [0.93, 0.93, 0.93]
+# Default eye of the viewing camera (world frame), closer than meshcat's (3, 0, 1).
+_DEFAULT_EYE = (1.2, 1.2, 0.8)
+
+
+class ServoScene(ReplayRecorder):
+    """Meshcat scene of an arm with targets, cameras, markers and paths.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        Kinematic model of the arm (possibly reduced with ``buildReducedModel``).
+    visual_model : pinocchio.GeometryModel
+        Visual geometries matching ``model``.
+    live : bool
+        True: run a meshcat server bound to 127.0.0.1 (see ``url``) and send every
+        drawing command to it. False (headless): no server, nothing opened or waited
+        for; commands are kept in memory and a short-lived loopback server is only
+        started by ``export_replay``.
+    zmq_url : str, optional
+        Connect to this already running server (``tcp://127.0.0.1:<port>``) instead
+        of starting one. Only loopback addresses are accepted.
+    rate_hz : float
+        Redraw rate that ``should_draw`` lets through (25 Hz by default).
+    replay_rate_hz : float
+        Rate at which ``record`` keeps frames (25 Hz by default).
+    convert_meshes : bool
+        Send ``.dae``/``.obj`` visual meshes as per-material OBJ meshes (the default;
+        see :mod:`armservo.viewer.meshes`). False sends them as pinocchio does, and the
+        example-robot-data UR5 then renders disassembled.
+
+    Attributes
+    ----------
+    url : str or None
+        Web address of the live viewer (None when headless).
+    vis : meshcat.Visualizer
+        The underlying visualizer (root ``/meshcat``).
+    viz : armservo.viewer.meshes.ServoVisualizer
+        Pinocchio's visualizer (a subclass converting the meshes) holding the arm.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        visual_model: pin.GeometryModel,
+        *,
+        live: bool,
+        zmq_url: str | None = None,
+        rate_hz: float = 25.0,
+        replay_rate_hz: float = 25.0,
+        convert_meshes: bool = True,
+    ) -> None:
+        self.live = bool(live)
+        self.rate_hz = float(rate_hz)
+        self.replay_rate_hz = float(replay_rate_hz)
+        self._draw_gate = Decimator(rate_hz)
+        self._record_gate = Decimator(replay_rate_hz)
+
+        if zmq_url is not None:
+            host = zmq_url.split("://", 1)[-1].rsplit(":", 1)[0]
+            if host not in ("127.0.0.1", "localhost"):
+                raise ValueError(f"only loopback meshcat servers are allowed, got {zmq_url!r}")
+            self._window = ServerWindow(zmq_url)
+        elif self.live:
+            proc, url, web_url = start_loopback_server()
+            self._window = ServerWindow(url, proc, web_url)
+        else:
+            self._window = RecordingWindow()
+        # Stop the server on close(), on garbage collection and at interpreter exit.
+        self._finalizer = weakref.finalize(self, self._window.close)
+        self.url: str | None = self._window.web_url
+        self.vis = meshcat.Visualizer(window=self._window)
+
+        self.model = model
+        self.visual_model = visual_model
+        self.viz = ServoVisualizer(model, None, visual_model)
+        self.viz.convert_meshes = bool(convert_meshes)
+        self.viz.initViewer(viewer=self.vis)
+        self.viz.loadViewerModel(rootNodeName=ROBOT_ROOT)
+        self.viz.setBackgroundColor(col_top=_BACKGROUND, col_bot=_BACKGROUND)
+        self.set_view(_DEFAULT_EYE)
+        # Own data for the replay, so the export never disturbs the live viewer.
+        self._data = model.createData()
+        self._gdata = pin.GeometryData(visual_model)
+
+        self._nodes: dict[str, str] = {}  # movable object name -> node path
+        self._colors: dict[str, int] = {}
+        self._frames: list[tuple[float, np.ndarray, dict[str, np.ndarray]]] = []
+
+    # -- context manager and cleanup -------------------------------------------------
+    def __enter__(self) -> ServoScene:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the meshcat server this scene started (idempotent)."""
+        self._finalizer()
+
+    @property
+    def server_proc(self) -> subprocess.Popen | None:
+        """The server process this scene started, if any (headless: None)."""
+        return self._window.server_proc
+
+    @property
+    def zmq_url(self) -> str | None:
+        """ZeroMQ address of the server in use, for other scenes to share (headless: None)."""
+        return getattr(self._window, "zmq_url", None)
+
+    # -- scene content ---------------------------------------------------------------
+    def _register(self, name: str, path: str, color: int | None = None) -> str:
+        check_name(name)
+        old = self._nodes.get(name)
+        if old is not None and old != path:
+            raise ValueError(f"name {name!r} is already used by {old}")
+        self._nodes[name] = path
+        if color is not None:
+            self._colors[name] = color
+        self.vis[path].delete()  # re-adding replaces
+        return path
+
+    def node_path(self, name: str) -> str:
+        """Full meshcat path (e.g. ``/meshcat/armservo/cameras/cam``) of a named object."""
+        return "/meshcat/" + self._nodes[name]
+
+    def add_target(
+        self,
+        name: str,
+        points_world: np.ndarray,
+        *,
+        pose: pin.SE3 | np.ndarray | None = None,
+        corners: np.ndarray | None = None,
+        color: int = 0x6A8CC8,
+        opacity: float = 0.35,
+        point_radius: float = 0.008,
+    ) -> None:
+        """Draw a target: a semi-transparent patch and one coloured sphere per point.
+
+        Parameters
+        ----------
+        name : str
+            Target name; nodes go to ``armservo/targets/<name>``.
+        points_world : (N, 3) array
+            Feature points in the world frame, for the target at ``pose``.
+        pose : pinocchio.SE3 or (4, 4) array, optional
+            Pose of the target frame now (identity by default). ``update`` and
+            ``record`` move the target by giving its later poses.
+        corners : (M, 3) array, optional
+            Corners of the patch in the world frame (a planar polygon, M >= 3).
+            Without it a rectangle fitted to the points, with a margin, is drawn.
+        color, opacity : int, float
+            Colour (0xRRGGBB) and opacity of the patch.
+        point_radius : float
+            Radius of the point spheres (metres).
+        """
+        P = np.atleast_2d(np.asarray(points_world, dtype=float))
+        if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
+            raise ValueError("points_world must be an (N, 3) array with N >= 1")
+        path = self._register(name, f"{ROOT}/targets/{name}", color)
+        T = as_matrix(pose)
+        Tinv = np.linalg.inv(T)
+        local = P @ Tinv[:3, :3].T + Tinv[:3, 3]
+        node = self.vis[path]
+
+        if corners is not None:
+            C = np.asarray(corners, dtype=float)
+            if C.ndim != 2 or C.shape[1] != 3 or len(C) < 3:
+                raise ValueError("corners must be an (M, 3) array with M >= 3")
+            C = C @ Tinv[:3, :3].T + Tinv[:3, 3]
+        else:
+            C = fit_patch(local, margin=4 * point_radius)
+        if C is not None:
+            faces = np.array([[0, i, i + 1] for i in range(1, len(C) - 1)], dtype=np.uint32)
+            material = mg.MeshLambertMaterial(
+                color=color, opacity=opacity, transparent=True, depthWrite=False
+            )
+            node["patch"].set_object(mg.TriangularMeshGeometry(C, faces), material)
+
+        for i, (p, c) in enumerate(zip(local, point_colors(len(local)), strict=True), start=1):
+            point = node[f"point_{i}"]
+            point.set_object(mg.Sphere(point_radius), mg.MeshLambertMaterial(color=c))
+            point.set_transform(translation(p))
+        node.set_transform(T)
+
+    def add_camera(
+        self,
+        name: str,
+        A: np.ndarray,
+        resolution: tuple[int, int],
+        color: int,
+        depth: float = 0.15,
+    ) -> None:
+        """Draw a pinhole camera as a frustum of line segments and a small triad.
+
+        Parameters
+        ----------
+        name : str
+            Camera name; node ``armservo/cameras/<name>`` (its pose is the camera frame:
+            z forward, x right, y down).
+        A : (3, 3) array
+            Intrinsic matrix.
+        resolution : (w, h)
+            Image size in pixels.
+        color : int
+            Colour 0xRRGGBB of the frustum.
+        depth : float
+            Depth of the drawn far rectangle (metres).
+        """
+        path = self._register(name, f"{ROOT}/cameras/{name}", color)
+        corners = frustum_corners(A, resolution, depth)
+        node = self.vis[path]
+        node["frustum"].set_object(
+            mg.LineSegments(
+                mg.PointsGeometry(frustum_segments(corners)), mg.LineBasicMaterial(color=color)
+            )
+        )
+        node["triad"].set_object(mg.triad(0.4 * depth))
+
+    def add_sphere_camera(self, name: str, radius: float = 0.03, color: int = 0x8E44AD) -> None:
+        """Draw a (catadioptric) camera as a semi-transparent sphere with a triad.
+
+        Parameters
+        ----------
+        name : str
+            Camera name; node ``armservo/cameras/<name>``.
+        radius : float
+            Sphere radius (metres).
+        color : int
+            Colour 0xRRGGBB.
+        """
+        path = self._register(name, f"{ROOT}/cameras/{name}", color)
+        node = self.vis[path]
+        node["sphere"].set_object(
+            mg.Sphere(radius), mg.MeshLambertMaterial(color=color, opacity=0.5)
+        )
+        node["triad"].set_object(mg.triad(2.0 * radius))
+
+    def add_frame_marker(
+        self,
+        name: str,
+        color: int,
+        *,
+        size: float = 0.08,
+        A: np.ndarray | None = None,
+        resolution: tuple[int, int] | None = None,
+        pose: pin.SE3 | np.ndarray | None = None,
+    ) -> None:
+        """Draw a pose marker (e.g. the desired camera pose): a triad and a ghost.
+
+        Parameters
+        ----------
+        name : str
+            Marker name; node ``armservo/markers/<name>``.
+        color : int
+            Colour 0xRRGGBB of the ghost.
+        size : float
+            Length of the triad axes (metres); also the ghost frustum depth.
+        A, resolution : optional
+            Intrinsics and image size: the ghost is then a frustum, else a small sphere.
+        pose : pinocchio.SE3 or (4, 4) array, optional
+            Initial pose (identity by default).
+        """
+        path = self._register(name, f"{ROOT}/markers/{name}", color)
+        node = self.vis[path]
+        node["triad"].set_object(mg.triad(size))
+        if A is not None and resolution is not None:
+            seg = frustum_segments(frustum_corners(A, resolution, size))
+            node["ghost"].set_object(
+                mg.LineSegments(
+                    mg.PointsGeometry(seg), mg.LineBasicMaterial(color=color, opacity=0.5)
+                )
+            )
+        else:
+            node["ghost"].set_object(
+                mg.Sphere(0.15 * size), mg.MeshLambertMaterial(color=color, opacity=0.4)
+            )
+        node.set_transform(as_matrix(pose))
+
+    def set_path(self, name: str, points_world: np.ndarray, color: int | None = None) -> None:
+        """Draw (or replace) a polyline, e.g. the path of a camera.
+
+        Parameters
+        ----------
+        name : str
+            Path name; node ``armservo/paths/<name>``.
+        points_world : (K, 3) array
+            Vertices in the world frame, K >= 2 (fewer draws nothing).
+        color : int, optional
+            Colour 0xRRGGBB; by default that of the camera/marker of the same name.
+        """
+        check_name(name)
+        P = np.asarray(points_world, dtype=float).reshape(-1, 3)
+        node = self.vis[f"{ROOT}/paths/{name}"]
+        if len(P) < 2:
+            node.delete()
+            return
+        if color is None:
+            color = self._colors.get(name, 0x333333)
+        node.set_object(
+            mg.Line(mg.PointsGeometry(P.T.astype(np.float32)), mg.LineBasicMaterial(color=color))
+        )
+
+    def set_view(self, eye_world: np.ndarray) -> None:
+        """Place the default viewing camera at ``eye_world``; it looks at the origin.
+
+        Parameters
+        ----------
+        eye_world : (3,) array
+            Eye position in the world frame (z up). The orbit target stays the origin.
+        """
+        x, y, z = (float(v) for v in np.asarray(eye_world, dtype=float).reshape(3))
+        # meshcat's camera sits in ``rotated``, a Y-up frame: world (x, y, z) = (x, -z', y').
+        self.vis["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
+
+    # -- drawing -------------------------------------------------------------------
+    def should_draw(self, t: float) -> bool:
+        """Tell whether to redraw at time ``t`` to keep to ``rate_hz`` (then True).
+
+        Parameters
+        ----------
+        t : float
+            Current (simulated) time in seconds.
+        """
+        return self._draw_gate(t)
+
+    def update(
+        self,
+        q: np.ndarray | None,
+        poses: Mapping[str, pin.SE3 | np.ndarray] | None = None,
+    ) -> None:
+        """Redraw the arm at ``q`` and move the named cameras, markers and targets.
+
+        About 5 ms: call it at 25-30 Hz (see ``should_draw``), not every control tick.
+
+        Parameters
+        ----------
+        q : (nq,) array or None
+            Joint configuration (None leaves the arm where it is).
+        poses : dict name -> pinocchio.SE3 or (4, 4) array, optional
+            World poses of objects added before.
+        """
+        if q is not None:
+            self.viz.display(np.asarray(q, dtype=float))
+        for name, pose in (poses or {}).items():
+            self.vis[self._path_of(name)].set_transform(as_matrix(pose))
+
+    def _path_of(self, name: str) -> str:
+        try:
+            return self._nodes[name]
+        except KeyError:
+            raise KeyError(f"no camera, marker or target named {name!r}") from None
