@@ -28,10 +28,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-import armservo.scenarios.ch6 as ch6
 from armservo.errors import ArmservoError
 from armservo.geometry.camera import PinholeCamera
-from armservo.scenarios.base import ScenarioOptions
+from armservo.scenarios import ARM_CH6_GAINS, CH6_GAINS, laws, with_law, wrong_intrinsics
+from armservo.scenarios.model import ScenarioOptions
+from armservo.scenarios.presets import SECTION_6_7
 from armservo.sim.loop import run_closed_loop
 
 DEFAULT_FACTORS = [-8.0, -4.0, -2.0, 0.0, 1.0, 2.0, 3.0, 4.0, 4.5, 5.0, 5.2, 5.3, 5.4]
@@ -47,8 +48,7 @@ class UnboundedCamera(PinholeCamera):
 
 def _arm_error(A: np.ndarray) -> np.ndarray:
     """The arm scenario's error direction ``dA = A_hat0 - A``."""
-    a = ch6.ARM_CH6
-    return ch6.wrong_intrinsics(A, a["focal_factors"], a["principal_shift"], a["skew"]) - A
+    return wrong_intrinsics(A) - A
 
 
 def run_case(k: float, sign: int, duration: float | None, dt: float, arm: str | None,
@@ -62,25 +62,26 @@ def run_case(k: float, sign: int, duration: float | None, dt: float, arm: str | 
     row: dict = {"factor": k, "sign": sign}
     try:
         if arm is None:
-            A = ch6.CH6["A"]
-            built = ch6.build_ch6(opts, A_hat=A + k * (ch6.CH6["A_hat"] - A))
+            A = SECTION_6_7.A
+            law = laws.calibration_error(CH6_GAINS, A + k * (SECTION_6_7.other["A_hat"] - A))
+            built = with_law("ch6-calibration-error", law).build(opts)
             if no_fov:
-                built.camera = UnboundedCamera(A, ch6.CH6["resolution"])
+                built.camera = UnboundedCamera(A, SECTION_6_7.resolution)
         else:
-            built = ch6.build_arm_ch6(opts, A_hat=lambda A: A + k * _arm_error(A))
+            law = laws.calibration_error(ARM_CH6_GAINS, lambda A: A + k * _arm_error(A))
+            built = with_law("arm-calibration-error", law).build(opts)
     except ArmservoError as err:  # e.g. A_hat with a non-positive focal length
         row.update(status=f"invalid: {type(err).__name__}", final_px=None, t_conv=None,
                    dV=None, lam_min=None, lam_max=None)
         return row
-    res = run_closed_loop(built.plant, built.camera, built.points_world, built.controller,
-                          built.duration, dt, truth=built.truth, truth_shapes=built.truth_shapes,
-                          progress=False, directions_world=built.directions_world)
+    res = run_closed_loop(built.plant, built.camera, built.controller, built.duration, dt,
+                          progress=False)
     log = res.log
-    nf = built.points_world.shape[0]
+    nf = built.feature_rows
     err = np.linalg.norm(log["p"][:, :nf] - log["p_d"][:, :nf], axis=2).max(axis=1)
     final = float(err[-1]) if err.size else math.nan
     below = np.flatnonzero(err <= built.converge_px)
-    V = log["V"]
+    V = built.truth(log)["V"] if log.n else np.zeros(0)
     dV = float(max(0.0, np.diff(V).max()) / V[0]) if V.size > 1 and V[0] > 0 else 0.0
     if res.status != "finished":
         status = res.status.split(":")[0] + ": " + type(res.error).__name__

@@ -1,6 +1,7 @@
-"""Chapter 3 servo on real arms: UR5, Panda, and a robot that ships no config."""
+"""The Chapter 3 servo on real arms, in task space: UR5, Panda, other cameras, other arms."""
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -8,7 +9,7 @@ import pytest
 
 from armservo.errors import ConfigError
 from armservo.geometry.camera import PinholeCamera
-from armservo.robot import example_robot_data_share
+from armservo.robot import VelocityResolver, example_robot_data_share
 from armservo.runner import run_built, run_scenario
 from armservo.scenarios import REGISTRY, ScenarioOptions
 
@@ -18,25 +19,64 @@ UR5_TOML = Path(__file__).resolve().parents[1] / "robots" / "ur5.toml"
 
 @pytest.mark.parametrize("robot", ROBOTS)
 @pytest.mark.parametrize("name", ["arm-tracking", "arm-regulation", "arm-eye-to-hand"])
-def test_arm_scenarios_converge_within_joint_limits(tmp_path, name, robot):
-    summary = run_scenario(name, robot=robot, out=tmp_path, replay=False, progress=False)
+def test_arm_scenarios_converge_within_joint_limits(run_once, name, robot):
+    run = run_once(name, robot=robot)
+    summary = run.summary
     assert summary["status"] == "converged", summary["status"]
-    assert summary["final_pixel_error_px"] < 0.1
+    assert summary["final_pixel_error_px"] < 0.01
     assert summary["max_joint_limit_violation_rad"] == 0.0
     assert summary["lyapunov_max_increase"] <= 1e-6
-    log = np.load(tmp_path / "signals.npz")
-    q = log["q"][:-1]
+    q = run.log["q"]
     assert q.shape[1] == (6 if robot == "ur5" else 7)
     assert np.isfinite(q).all()
     assert summary["max_pixel_error_px"] > 10.0  # it really started away from the goal
+    assert np.all(run.log["qd"][-1] == 0.0)  # the last row: the final state, at rest
+
+
+def _config(tmp_path: Path, name: str, **replace) -> Path:
+    text = UR5_TOML.read_text().replace('name = "ur5"', f'name = "{name}"', 1)
+    for old, new in replace.items():
+        text = text.replace(old, new)
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("hfov_deg", [50.0, 90.0])
+def test_the_task_space_motion_scales_with_the_field_of_view(tmp_path, hfov_deg):
+    f = 320.0 / math.tan(math.radians(hfov_deg / 2))
+    toml = _config(tmp_path, f"ur5-fov{int(hfov_deg)}", **{"fx = 800.0": f"fx = {f}",
+                                                            "fy = 800.0": f"fy = {f}"})
+    built = REGISTRY["arm-tracking"].build(ScenarioOptions(robot=str(toml)))
+    margin = min(built.camera.margin(im) for im in built.teaching.images)
+    assert margin > 0.05 * 480  # the desired features keep a margin in both cameras
+    summary = run_built(built, out=tmp_path / "run", replay=False, progress=False)
+    assert summary["status"] == "converged"
+    assert summary["final_pixel_error_px"] < 0.01
+
+
+def test_an_infeasible_motion_names_its_phase_and_writes_a_summary(tmp_path):
+    s = run_scenario("arm-tracking", robot="ur5", motion_scale=20.0, out=tmp_path,
+                     replay=False, progress=False)
+    assert s["status"].startswith("infeasible: FeasibilityError")
+    assert s["phase"] in ("target placement", "teaching", "start")
+    assert "motion-scale" in s["remedy"]
+    assert json.loads((tmp_path / "summary.json").read_text())["status"] == s["status"]
+
+
+def test_motion_scale_scales_the_taught_motion(built_once):
+    small = built_once("arm-tracking", robot="ur5", motion_scale=0.5).teaching
+    full = built_once("arm-tracking", robot="ur5").teaching
+    d_small = np.abs(small.images - small.p_star).max()
+    d_full = np.abs(full.images - full.p_star).max()
+    assert 0.35 < d_small / d_full < 0.65
 
 
 def test_features_leaving_the_image_stop_the_arm_and_keep_the_record(tmp_path):
     built = REGISTRY["arm-tracking"].build(ScenarioOptions(robot="ur5", duration=4.0))
-    # a narrower sensor: the recorded path runs out of it
-    built.camera = PinholeCamera(built.camera.A, (640, 300))
-    summary = run_built("arm-tracking", built, ScenarioOptions(), out=tmp_path, replay=False,
-                        progress=False)
+    # a narrower sensor: the desired features run out of it
+    built.camera = PinholeCamera(built.camera.A, (640, 330))
+    summary = run_built(built, out=tmp_path, replay=False, progress=False)
     assert summary["status"].startswith("stopped: FeaturesOutOfViewError")
     assert summary["max_joint_limit_violation_rad"] == 0.0
     assert json.loads((tmp_path / "summary.json").read_text())["status"] == summary["status"]
@@ -44,21 +84,10 @@ def test_features_leaving_the_image_stop_the_arm_and_keep_the_record(tmp_path):
     assert np.all(built.plant.qd == 0.0)  # the arm was stopped
 
 
-def _third_robot_toml(tmp_path: Path) -> Path:
-    """A UR3 loaded from its URDF, described by a config file only."""
-    share = example_robot_data_share()
-    urdf = share / "example-robot-data/robots/ur_description/urdf/ur3_robot.urdf"
-    text = UR5_TOML.read_text()
-    text = text.replace('name = "ur5"', 'name = "my-ur3"', 1)
-    text = text.replace('source = "example-robot-data"', 'source = "urdf"')
-    text = text.replace('name = "ur5"', f'urdf = "{urdf}"')
-    path = tmp_path / "my_ur3.toml"
-    path.write_text(text)
-    return path
-
-
 def test_a_robot_that_is_not_shipped_works_from_a_config_file_alone(tmp_path):
-    toml = _third_robot_toml(tmp_path)
+    urdf = example_robot_data_share() / "example-robot-data/robots/ur_description/urdf/ur3_robot.urdf"
+    toml = _config(tmp_path, "my-ur3", **{'source = "example-robot-data"': 'source = "urdf"',
+                                          'name = "ur5"': f'urdf = "{urdf}"'})
     summary = run_scenario("arm-regulation", robot=str(toml), out=tmp_path / "run",
                            replay=False, progress=False)
     assert summary["robot"] == "my-ur3"
@@ -68,27 +97,24 @@ def test_a_robot_that_is_not_shipped_works_from_a_config_file_alone(tmp_path):
 
 
 def test_saturated_joints_are_flagged_when_they_make_V_increase(tmp_path):
-    # the same UR5 with 2 % of its velocity limits: the QP cannot realise the twist
-    text = UR5_TOML.read_text().replace('name = "ur5"', 'name = "ur5-slow"', 1)
-    text = text.replace("velocity_limit_scale = 1.0", "velocity_limit_scale = 0.02")
-    toml = tmp_path / "ur5_slow.toml"
-    toml.write_text(text)
-    s = run_scenario("arm-regulation", robot=str(toml), duration=3.0, out=tmp_path / "run",
-                     replay=False, progress=False)
+    # taught at full speed, run at 2 % of the velocity limits: the QP cannot realise the twist
+    built = REGISTRY["arm-regulation"].build(ScenarioOptions(robot="ur5", duration=3.0))
+    body = built.plant.body
+    body.robot.v_max = 0.02 * body.robot.v_max
+    body.resolver = VelocityResolver(body.robot, body.frame_id, built.dt)
+    s = run_built(built, out=tmp_path / "run", replay=False, progress=False)
     assert s["max_joint_limit_violation_rad"] == 0.0
     assert s["joint_limit_made_lyapunov_increase"] is True
     assert s["lyapunov_increase_with_active_bound_ticks"] == s["lyapunov_increase_ticks"] > 100
     log = np.load(tmp_path / "run" / "signals.npz")
     v_max = 0.02 * np.array([3.15, 3.15, 3.15, 3.2, 3.2, 3.2])  # the UR5's URDF limits
-    qd = np.abs(log["qd"][:-1])
+    qd = np.abs(log["qd"])
     assert np.all(qd <= v_max + 1e-12)
     assert np.isclose(qd.max(axis=0), v_max).sum() >= 3  # several joints saturated
 
 
 def test_a_pinhole_law_refuses_a_catadioptric_config(tmp_path):
-    text = UR5_TOML.read_text().replace('model = "pinhole"', 'model = "catadioptric"\nxi = 0.8')
-    toml = tmp_path / "ur5_mirror.toml"
-    toml.write_text(text)
+    toml = _config(tmp_path, "ur5-mirror", **{'model = "pinhole"': 'model = "catadioptric"\nxi = 0.8'})
     with pytest.raises(ConfigError, match="pinhole"):
         run_scenario("arm-tracking", robot=str(toml), duration=0.1, out=tmp_path / "run",
                      replay=False, progress=False)

@@ -6,7 +6,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-import armservo.scenarios.ch4  # noqa: F401  (registers ch4-daisy-chain and arm-daisy-chain)
 from armservo.control.daisy_chain import (
     DaisyChainTracker,
     interaction_Lv_prime,
@@ -39,30 +38,35 @@ from armservo.geometry.rotations import (
     skew,
 )
 from armservo.robot import VelocityResolver
-from armservo.runner import run_built, run_scenario
+from armservo.runner import run_built
 from armservo.scenarios import REGISTRY, ScenarioOptions
-from armservo.scenarios.ch4 import CH4, ch4_points, ch4_rotation
+from armservo.scenarios.presets import SECTION_4_7, ch4_rotation
 
 RNG = np.random.default_rng(4)
 A1 = np.array([[1545.1, 0.0, 640.0], [0.0, 1545.1, 512.0], [0.0, 0.0, 1.0]])
 A2 = np.array([[900.0, 3.0, 420.0], [0.0, 880.0, 300.0], [0.0, 0.0, 1.0]])  # with skew
-S = CH4["s"]
+S = SECTION_4_7.other["s"]
+
+
+def ch4_points(R, x, s):
+    """Points ``x + R s_i`` of a patch in a camera frame, (4-2)-(4-4)."""
+    return s @ np.asarray(R).T + np.asarray(x, dtype=float)
 
 
 # --- printed numbers of Section 4.7 ----------------------------------------------------
 @pytest.fixture(scope="module")
-def built():
-    return REGISTRY["ch4-daisy-chain"].build(ScenarioOptions())
+def built(built_once):
+    return built_once("ch4-daisy-chain")
 
 
 def test_printed_pixels_reproduced(built):
     got = built.initial_pixels
     assert list(got) == ["p", "p_star", "p_r_star", "p_rd"]
     for key in ("p_star", "p_r_star", "p_rd"):
-        d = np.abs(np.array(got[key]) - np.array(CH4["printed"][key]))
+        d = np.abs(np.array(got[key]) - np.array(SECTION_4_7.printed[key]))
         assert d.max() < 0.1, key  # the print's precision
     # p(0): the printed pose misses the printed pixels by up to 4.34 px (point 3)
-    d = np.linalg.norm(np.array(got["p"]) - np.array(CH4["printed"]["p"]), axis=1)
+    d = np.linalg.norm(np.array(got["p"]) - np.array(SECTION_4_7.printed["p"]), axis=1)
     assert 2.0 < d.max() < 4.5
     res = built.extra_summary["printed_pixel_residual_px"]
     assert res["p"] == pytest.approx(d.max())
@@ -229,7 +233,7 @@ def test_branch_choice_against_every_candidate():
         assert errs[0] < 1e-9 and errs[1] > 1e-3
         np.testing.assert_allclose(rec.R_r, R_r_true, atol=1e-9)
         # the closed form with the known normal gives the same branch
-        Rt, _ = decompose_with_normal(np.linalg.inv(rec.H_r), chain.n_r_star)
+        Rt, _ = decompose_with_normal(np.linalg.inv(rec.H_r), chain.n_r_star, chain.m_r_star)
         np.testing.assert_allclose(Rt.T, rec.R_r, atol=1e-9)
         R_bar_true = T_I_F.rotation @ T_I_star.rotation.T
         cg = [c for c in decompose_homography(rec.H, rec.m_star) if c.visible]
@@ -276,7 +280,8 @@ def test_bad_input_raises_typed_errors(built):
     with pytest.raises(ConfigError):
         DaisyChainReconstructor(A1, A2, p_r_star, T_R_star.rotation, branch="guess")
     with pytest.raises(DecompositionError):
-        decompose_with_normal(3.0 * np.eye(3), np.array([0.0, 0.0, 1.0]))
+        decompose_with_normal(np.diag([3.0, 1.0, 1.0]), np.array([0.0, 0.0, 1.0]),
+                              np.array([[0.0, 0.0, 1.0]]))
     ctrl = built.controller
     with pytest.raises(InvalidMeasurementError):
         ctrl.update(p, 0.0, 1e-3)  # only pi: pi* rows missing
@@ -300,18 +305,12 @@ def test_translation_error_4_46():
 
 
 # --- the Section 4.7 preset, run once ---------------------------------------------------------
-@pytest.fixture(scope="module")
-def preset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ch4-daisy-chain")
-    return run_scenario("ch4-daisy-chain", out=out, replay=False, progress=False), out
-
-
-def test_preset_rotation_converges_with_printed_gains(preset):
-    summary, out = preset
+def test_preset_rotation_converges_with_printed_gains(run_once):
+    run = run_once("ch4-daisy-chain")
+    summary, log = run.summary, run.log
     assert summary["duration_s"] == pytest.approx(25.0)
     assert summary["status"] in ("converged", "finished")
     assert summary["final_rotation_error"] <= 1e-5
-    log = np.load(out / "signals.npz")
     qv = np.linalg.norm(log["q_tilde"][:, 1:], axis=1)
     t = log["t"]
     # (4-53) with K_w = 1 from 120 deg: tan(theta/4) = tan(30 deg) exp(-t/2)
@@ -319,9 +318,9 @@ def test_preset_rotation_converges_with_printed_gains(preset):
     assert qv[k] == pytest.approx(2 * math.tan(math.radians(30)) * math.exp(-10.0), rel=0.05)
 
 
-def test_preset_translation_and_pixels(preset):
-    summary, out = preset
-    log = np.load(out / "signals.npz")
+def test_preset_translation_and_pixels(run_once):
+    run = run_once("ch4-daisy-chain")
+    summary, log = run.summary, run.log
     # e -> 0 like z~ m_ed_dot / K_v: the depth estimate converges slowly with the
     # printed gamma = 20 (time constant ~600 s), so the pixel error plateaus near 1 px
     assert summary["final_translation_error"] < 1e-3
@@ -333,41 +332,38 @@ def test_preset_translation_and_pixels(preset):
     assert np.abs(log["p"][:, 4:] - log["p_d"][:, 4:]).max() == 0.0
 
 
-def test_preset_lyapunov_non_increasing(preset):
-    summary, out = preset
-    V = np.load(out / "signals.npz")["V"]
-    assert summary["lyapunov_max_increase"] <= 1e-9
-    assert V[-1] < 1e-3 * V[0]
+def test_preset_lyapunov_non_increasing(run_once):
+    run = run_once("ch4-daisy-chain")
+    assert run.summary["lyapunov_max_increase"] <= 1e-9
+    assert run.log["V"][-1] < 1e-3 * run.log["V"][0]
 
 
 # --- the arm scenario ---------------------------------------------------------------------------
 @pytest.mark.parametrize("robot", ["ur5", "panda"])
-def test_arm_daisy_chain_converges_without_limit_violation(robot, tmp_path):
-    summary = run_scenario("arm-daisy-chain", robot=robot, out=tmp_path, replay=False,
-                           progress=False)
+def test_arm_daisy_chain_converges_without_limit_violation(run_once, robot):
+    run = run_once("arm-daisy-chain", robot=robot)
+    summary = run.summary
     assert summary["status"] == "converged"
-    assert summary["final_pixel_error_px"] < 0.1
+    assert summary["final_pixel_error_px"] < 0.01
     assert summary["max_joint_limit_violation_rad"] == 0.0
     assert summary["lyapunov_max_increase"] <= 1e-9
-    assert summary["lyapunov_increase_with_joint_limit_active"] is False
+    assert summary["joint_limit_made_lyapunov_increase"] is False
     assert list(summary["initial_pixels"]) == ["p", "p_star", "p_r_star", "p_rd"]
-    log = np.load(tmp_path / "signals.npz")
-    assert log["p_d_true_error"].max() < 0.01
+    assert run.log["p_d_true_error"].max() < 0.01
 
 
 def test_arm_flags_a_lyapunov_increase_while_a_joint_bound_is_active(tmp_path):
     """A joint boxed in to +-2 mrad cannot realise the twist: V rises and it is flagged."""
     b = REGISTRY["arm-daisy-chain"].build(ScenarioOptions(robot="ur5", duration=2.0))
-    arm = b.plant.arm
+    arm = b.plant.body
     robot = arm.robot
     robot.q_min[0], robot.q_max[0] = arm.q[0] - 2e-3, arm.q[0] + 2e-3
     robot._bq_min = robot.q_min[robot.bounded_q_idx]
     robot._bq_max = robot.q_max[robot.bounded_q_idx]
-    arm.resolver = VelocityResolver(robot, arm.resolver.frame_id, 1e-3)
-    summary = run_built("arm-daisy-chain", b, ScenarioOptions(robot="ur5", duration=2.0),
-                        out=tmp_path, replay=False, progress=False)
+    robot._bq_min_list, robot._bq_max_list = robot._bq_min.tolist(), robot._bq_max.tolist()
+    arm.resolver = VelocityResolver(robot, arm.frame_id, 1e-3)
+    summary = run_built(b, out=tmp_path, replay=False, progress=False)
     assert summary["max_joint_limit_violation_rad"] == 0.0
     assert summary["joint_limit_active_ticks"] > 1000
-    assert summary["lyapunov_increase_with_joint_limit_active"] is True
-    assert summary["lyapunov_increase_ticks_with_joint_limit_active"] > 0
-    assert summary["lyapunov_max_increase_with_joint_limit_active"] > 0.0
+    assert summary["joint_limit_made_lyapunov_increase"] is True
+    assert summary["lyapunov_increase_with_active_bound_ticks"] > 0

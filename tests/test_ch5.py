@@ -6,7 +6,6 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-import armservo.scenarios.ch5  # noqa: F401  (registers the Chapter 5 scenarios)
 from armservo.control.catadioptric import matrix_Lv, matrix_Lvw
 from armservo.errors import (
     CameraParameterError,
@@ -27,11 +26,19 @@ from armservo.geometry.catadioptric import (
 )
 from armservo.geometry.homography import decompose_homography
 from armservo.geometry.rotations import rot_x, rot_y, rot_z
-from armservo.runner import run_scenario
+from armservo.geometry.camera import PinholeCamera
+from armservo.robot import load_robot
 from armservo.scenarios import REGISTRY, ScenarioOptions
-from armservo.scenarios.ch5 import CH5, arm_camera, desired_twist_ch5, look_at, pinhole_60deg
-from armservo.scenarios.common import integrate_body_path
+from armservo.scenarios.arms import catadioptric_from_config
+from armservo.scenarios.model import Motion
+from armservo.scenarios.presets import CHAPTER_5, twist_5
 from armservo.sim.scene import points_in_frame
+
+
+def pinhole_60deg() -> PinholeCamera:
+    w, h = CHAPTER_5.resolution
+    f = 0.5 * w / math.tan(math.radians(30.0))
+    return PinholeCamera([[f, 0.0, 0.5 * w], [0.0, f, 0.5 * h], [0.0, 0.0, 1.0]], (w, h))
 
 A_SKEW = np.array([[300.0, 2.5, 640.0], [0.0, 290.0, 512.0], [0.0, 0.0, 1.0]])
 
@@ -57,10 +64,10 @@ def test_lift_inverts_projection_over_the_whole_fov(xi):
     assert np.abs(cam.lift(cam.project(d2, check_bounds=False)) - d2).max() <= 1e-12
 
 
-def test_few_point_path_equals_the_array_path():
+def test_projection_is_pointwise():
     cam = CatadioptricCamera(A_SKEW, 0.8, (1280, 1024))
     d = directions(cam.rim_angle, 40, 13) * 1.7
-    big_uv = cam.project(d, check_bounds=False)  # > 16 points: array math
+    big_uv = cam.project(d, check_bounds=False)
     small_uv = np.vstack([cam.project(d[k:k + 4], check_bounds=False)
                           for k in range(0, len(d) - 3, 4)])
     np.testing.assert_array_equal(small_uv, big_uv[:len(small_uv)])
@@ -216,11 +223,11 @@ def test_Lv_Lvw_are_the_perspective_open_loop():
 def test_closed_loop_translation_error_5_39_with_exact_depth():
     """With z*-hat = z*, (5-37) (with 1/beta_i) gives z* e_dot = -K_v e on the true error."""
     built = REGISTRY["ch5-catadioptric"].build(ScenarioOptions(duration=2.0))
-    ctrl, plant, cam, O = built.controller, built.plant, built.camera, built.points_world
+    ctrl, cam, O = built.controller, built.camera, built.teaching.rig.world_points
     ctrl.z_hat = built.extra_summary["z_star_true"]
     ctrl.gains = type(ctrl.gains)(ctrl.gains.K_w, ctrl.gains.K_v, 0.0)  # freeze the estimate
     t, h = 0.5, 1e-3
-    T = plant.camera_pose()
+    T = built.teaching.rig.start
     p = cam.project(points_in_frame(T.inverse(), O))
     out = ctrl.update(p, t, h)
     poses = {}
@@ -228,9 +235,8 @@ def test_closed_loop_translation_error_5_39_with_exact_depth():
         poses[k] = T * pin.exp6(pin.Motion(out.twist * k * h))
     e_true = {}
     # desired pose from its scripted body twist (ground truth of the desired sequence)
-    Td0 = look_at(CH5["desired_eye"], CH5["desired_target"],
-                  math.radians(CH5["desired_roll_deg"]))
-    path = integrate_body_path(Td0, desired_twist_ch5, t + 2 * h, h)
+    Td0 = built.teaching.rig.desired_start
+    path = [Td0 * T_rel for T_rel in Motion(twist=twist_5).poses(int(round((t + 2 * h) / h)), h)]
     i = ctrl.i
     for k in (-1, 0, 1):
         Tc = T if k == 0 else poses[k]
@@ -257,19 +263,14 @@ def test_closed_loop_translation_error_5_39_with_exact_depth():
 
 
 # --- preset ----------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def preset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ch5")
-    return run_scenario("ch5-catadioptric", out=out, replay=False, progress=False), out
-
-
-def test_features_start_far_outside_a_pinhole_fov(preset):
-    summary, _ = preset
+def test_features_start_far_outside_a_pinhole_fov(run_once, built_once):
+    summary = run_once("ch5-catadioptric").summary
     off = np.array(summary["initial_off_axis_deg"])
     assert off.min() >= 70.0 and off.max() > 90.0  # one even behind the image plane
     assert summary["pinhole_60deg_features_seen"] == 0
-    built = REGISTRY["ch5-catadioptric"].build(ScenarioOptions(duration=1.0))
-    m0 = points_in_frame(built.plant.camera_pose().inverse(), built.points_world)
+    built = built_once("ch5-catadioptric", duration=1.0)
+    rig = built.teaching.rig
+    m0 = points_in_frame(rig.start.inverse(), rig.world_points)
     pin60 = pinhole_60deg()
     assert math.degrees(pin60.half_fov()) < 40.0
     with pytest.raises((FeaturesOutOfViewError, PointsBehindCameraError)):
@@ -277,42 +278,39 @@ def test_features_start_far_outside_a_pinhole_fov(preset):
     front = m0[m0[:, 2] > 0]
     assert not pin60.in_image(pin60.project(front, check_bounds=False)).any()
     built.camera.project(m0)  # the catadioptric camera sees all four
-    assert built.scene["camera_model"] == "catadioptric" and built.scene["xi"] == CH5["xi"]
+    assert built.camera.model == "catadioptric" and built.camera.xi == CHAPTER_5.other["xi"]
 
 
-def test_preset_converges_as_a_tracking_preset(preset):
-    summary, out = preset
+def test_preset_converges_as_a_tracking_preset(run_once):
+    run = run_once("ch5-catadioptric")
+    summary, log = run.summary, run.log
     assert summary["status"] == "converged"
-    assert summary["duration_s"] == pytest.approx(CH5["default_duration"])
+    assert summary["duration_s"] == pytest.approx(10.0)
     assert summary["final_rotation_error"] <= 1e-5
     assert summary["final_pixel_error_px"] <= 0.2
-    log = np.load(out / "signals.npz")
     assert summary["max_pixel_error_px"] > 100.0  # it really started far away
     # the measured error (5-24) is the true one
     assert np.abs(log["e"] - log["e_true"]).max() < 1e-6
 
 
-def test_lyapunov_non_increasing(preset):
-    summary, out = preset
-    V = np.load(out / "signals.npz")["V"]
-    assert summary["lyapunov_max_increase"] <= 1e-6
-    assert V[-1] < 0.6 * V[0]
+def test_lyapunov_non_increasing(run_once):
+    run = run_once("ch5-catadioptric")
+    assert run.summary["lyapunov_max_increase"] <= 1e-6
+    assert run.log["V"][-1] < 0.6 * run.log["V"][0]
 
 
-def test_feedforward_from_images_matches_ground_truth():
-    built = REGISTRY["ch5-catadioptric"].build(ScenarioOptions(duration=10.0))
-    desired = built.controller.desired
+def test_feedforward_from_images_matches_ground_truth(built_once):
+    desired = built_once("ch5-catadioptric").controller.desired
     for t in np.linspace(0.5, 9.5, 19):
-        np.testing.assert_allclose(desired.sample(t).w_cd, desired_twist_ch5(t)[3:], atol=2e-3)
+        np.testing.assert_allclose(desired.sample(t).w_cd, twist_5(t)[3:], atol=2e-3)
 
 
 # --- arm --------------------------------------------------------------------------------
 @pytest.mark.parametrize("robot", ["ur5", "panda"])
-def test_arm_catadioptric_converges(robot, tmp_path):
-    summary = run_scenario("arm-catadioptric", robot=robot, out=tmp_path, replay=False,
-                           progress=False)
+def test_arm_catadioptric_converges(run_once, robot):
+    summary = run_once("arm-catadioptric", robot=robot).summary
     assert summary["status"] == "converged"
-    assert summary["final_pixel_error_px"] < 0.1
+    assert summary["final_pixel_error_px"] < 0.01
     assert summary["max_joint_limit_violation_rad"] == 0.0
     assert summary["camera_model"] == "catadioptric" and summary["xi"] == 0.8
 
@@ -324,5 +322,5 @@ def test_arm_camera_uses_a_catadioptric_config(tmp_path):
     text = text.replace('model = "pinhole"', 'model = "catadioptric"\nxi = 0.6')
     path = tmp_path / "ur5_cata.toml"
     path.write_text(text)
-    assert arm_camera(str(path)).xi == 0.6
-    assert arm_camera("ur5").xi == 0.8  # pinhole config: its A with the default xi
+    assert catadioptric_from_config(load_robot(str(path))).xi == 0.6
+    assert catadioptric_from_config(load_robot("ur5")).xi == 0.8  # pinhole: its A, xi 0.8

@@ -9,7 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import armservo.scenarios.ch6  # noqa: F401  (registers the presets)
 from armservo.control.calibration_error import CalibrationErrorController, CalibrationErrorGains
 from armservo.errors import (
     ConfigError,
@@ -22,15 +21,15 @@ from armservo.errors import (
 )
 from armservo.geometry import vanishing as V
 from armservo.geometry.rotations import quaternion_from_rotation, rotation_from_quaternion
-from armservo.runner import run_scenario
-from armservo.scenarios.base import ScenarioOptions
-from armservo.scenarios.ch6 import CH6, build_ch6
-from armservo.scenarios.dissertation import printed_rotation
+from armservo.geometry.projective import projective_basis
+from armservo.scenarios.presets import SECTION_6_7, printed_rotation
 
-A = CH6["A"]
-A_HAT = CH6["A_hat"]
-R1 = printed_rotation(*CH6["R1"])
-R2 = printed_rotation(*CH6["R2"])
+S = SECTION_6_7
+A = S.A
+A_HAT = S.other["A_hat"]
+R1 = printed_rotation(*S.poses["F"][0])
+R2 = printed_rotation(*S.poses["F*"][0])
+CH6 = {"m_v": S.other["m_v"], "x_f1": S.poses["F"][1], "x_f2": S.poses["F*"][1]}
 R0 = R1 @ R2.T  # F* relative to F at t = 0
 A_T = V.calibration_error_matrix(A_HAT, A)
 
@@ -41,15 +40,15 @@ def _rot(axis, angle):
 
 
 # --- printed pixels ------------------------------------------------------------------------
-def test_printed_pixels_reproduced():
-    built = build_ch6(ScenarioOptions())
+def test_printed_pixels_reproduced(built_once):
+    built = built_once("ch6-calibration-error")
     ip = built.initial_pixels
-    assert set(ip) == {"p", "p_star", "p_v", "p_v_star"}
-    for key, printed in CH6["printed"].items():
+    assert set(ip) == {"p", "p_star", "p_d", "p_v", "p_v_star"}
+    for key, printed in S.printed.items():
         res = np.abs(np.array(ip[key]) - np.array(printed)).max()
         assert res < 0.05, (key, res)
     # and the reproduction is much better than the tolerance (0.004-0.006 px measured)
-    assert max(built.extra_summary["reproduction_residual_px"].values()) < 0.01
+    assert max(built.extra_summary["printed_pixel_residual_px"].values()) < 0.01
 
 
 # --- R_hat from H_hat ------------------------------------------------------------------------
@@ -158,8 +157,8 @@ def test_bad_inputs_raise_typed_errors():
     line = np.array([[10.0, 10.0], [20.0, 20.0], [30.0, 30.0], [40.0, 40.0]])
     with pytest.raises(DegenerateFeaturesError):
         V.estimated_rotation(pvs, line, A_HAT)
-    with pytest.raises(DegenerateFeaturesError):
-        V.projective_basis(np.array([[0, 0, 1], [1, 1, 1], [2, 2, 1], [0, 1, 1.0]]))
+    status, _ = projective_basis(np.array([[0, 0, 1], [1, 1, 1], [2, 2, 1], [0, 1, 1.0]]))
+    assert status != 0
     with pytest.raises(DecompositionError):
         V.rotation_from_homography(np.zeros((3, 3)))
     with pytest.raises(DecompositionError):
@@ -176,8 +175,8 @@ def test_bad_inputs_raise_typed_errors():
         CalibrationErrorGains(K_w=0.0)
 
 
-def test_controller_rejects_bad_pixels():
-    built = build_ch6(ScenarioOptions())
+def test_controller_rejects_bad_pixels(built_once):
+    built = built_once("ch6-calibration-error")
     ctrl = built.controller
     order = [0, 1, 3, 2, 4, 5, 7, 6]  # printed order back to O1..O4, v1..v4
     p = np.vstack((built.initial_pixels["p"], built.initial_pixels["p_v"]))[order]
@@ -202,20 +201,10 @@ def test_controller_rejects_bad_pixels():
 
 
 # --- the Section 6.7 preset --------------------------------------------------------------
-@pytest.fixture(scope="module")
-def ch6_runs(tmp_path_factory):
-    out = {}
-    for sign in (1, -1):
-        d = tmp_path_factory.mktemp(f"ch6_{'p' if sign > 0 else 'm'}")
-        s = run_scenario("ch6-calibration-error", out=d, replay=False, progress=False,
-                         quaternion_sign=sign)
-        out[sign] = (s, np.load(d / "signals.npz"))
-    return out
-
-
 @pytest.mark.parametrize("sign", [1, -1])
-def test_ch6_converges_with_both_signs(ch6_runs, sign):
-    s, log = ch6_runs[sign]
+def test_ch6_converges_with_both_signs(run_once, sign):
+    run = run_once("ch6-calibration-error", quaternion_sign=sign)
+    s, log = run.summary, run.log
     assert s["status"] == "converged"
     assert s["final_pixel_error_px"] < 1e-3  # a regulation preset
     assert s["converge_px"] == 1e-3
@@ -226,9 +215,9 @@ def test_ch6_converges_with_both_signs(ch6_runs, sign):
     assert s["quaternion_sign"] == sign
 
 
-def test_ch6_signs_start_opposite(ch6_runs):
-    qp = ch6_runs[1][1]["q_tilde"][0]
-    qm = ch6_runs[-1][1]["q_tilde"][0]
+def test_ch6_signs_start_opposite(run_once):
+    qp = run_once("ch6-calibration-error", quaternion_sign=1).log["q_tilde"][0]
+    qm = run_once("ch6-calibration-error", quaternion_sign=-1).log["q_tilde"][0]
     assert abs(qp[0] - qm[0]) < 1e-12
     assert np.abs(qp[1:] + qm[1:]).max() < 1e-12  # Figures 6-2 and 6-3
     q = quaternion_from_rotation(R0)
@@ -238,11 +227,10 @@ def test_ch6_signs_start_opposite(ch6_runs):
 
 # --- the arm scenario ----------------------------------------------------------------------
 @pytest.mark.parametrize("robot", ["ur5", "panda"])
-def test_arm_calibration_error(tmp_path, robot):
-    s = run_scenario("arm-calibration-error", robot=robot, out=tmp_path, replay=False,
-                     progress=False)
+def test_arm_calibration_error(run_once, robot):
+    s = run_once("arm-calibration-error", robot=robot).summary
     assert s["status"] == "converged"
-    assert s["final_pixel_error_px"] < 0.1
+    assert s["final_pixel_error_px"] < 0.01
     assert s["max_joint_limit_violation_rad"] == 0.0
     A_true, A_hat = np.array(s["A"]), np.array(s["A_hat"])
     # the controller really had a wrong calibration: focal lengths off by >= 10 %

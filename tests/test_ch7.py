@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-import armservo.scenarios.ch7  # noqa: F401  (registers the Chapter 7 scenarios)
 from armservo.control.uncalibrated import (
     N_PARAMETERS,
     CalibrationBounds,
@@ -35,10 +34,22 @@ from armservo.geometry.uncalibrated import (
     rotation_bar_from_vanishing_points,
     uncalibrated_homography,
 )
-from armservo.runner import run_scenario
-from armservo.scenarios.base import ScenarioOptions
-from armservo.scenarios.ch7 import CH7, build_arm_ch7, build_ch7, fit_printed_poses
+from armservo.scenarios import REGISTRY, laws, with_law
+from armservo.scenarios.model import ScenarioOptions
+from armservo.scenarios.presets import SECTION_7_5, fit_printed_poses
 from armservo.sim.loop import run_closed_loop
+
+S7 = SECTION_7_5
+CH7 = {"A": S7.A, "m_v": S7.other["m_v"], "bounds": S7.other["bounds"], "printed": S7.printed,
+       "R1": S7.poses["F"][0], "R2": S7.poses["F*"][0]}
+
+
+def build_ch7(duration: float, K_w=None, check_gains: bool = False):
+    """The Section 7.5 preset with other rotation gains, optionally checked by (7-26)."""
+    g = S7.gains
+    law = laws.uncalibrated(g["K_w"] if K_w is None else K_w, g["K_v"], g["Gamma_scale"], 100.0,
+                            CalibrationBounds(**S7.other["bounds"]), check_gains)
+    return with_law("ch7-uncalibrated", law).build(ScenarioOptions(duration=duration))
 
 # largest residuals measured against the printed pixels of Section 7.5 (px)
 MEASURED_RESIDUAL = {"p": 0.0061, "p_star": 0.0037, "p_v": 0.0047, "p_v_star": 0.0045}
@@ -131,10 +142,10 @@ def test_quaternion_near_identity_keeps_its_precision():
     np.testing.assert_allclose(q[1:], g * A @ qt[1:], rtol=1e-5, atol=1e-14)
 
 
-@pytest.fixture(scope="module")
-def preset(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ch7-uncalibrated")
-    return run_scenario("ch7-uncalibrated", out=out, replay=False, progress=False), out
+@pytest.fixture()
+def preset(run_once):
+    run = run_once("ch7-uncalibrated")
+    return run.summary, run.out
 
 
 def test_printed_pixels_reproduced(preset):
@@ -182,21 +193,20 @@ def test_printed_K_w_breaks_7_26_and_V1_rises_briefly(preset):
     summary, out = preset
     assert summary["gain_conditions_7_26"]["satisfied"] is False
     with pytest.raises(GainConditionError, match="k_w3"):
-        build_ch7(ScenarioOptions(duration=1.0), check_gains=True)
+        build_ch7(1.0, check_gains=True)
     log = np.load(out / "signals.npz")
     qv_dot_w = np.einsum("ij,ij->i", log["q_true"][:, 1:], log["twist"][:, 3:])  # (7-29)
     assert qv_dot_w.max() > 1e-4  # V1 of (7-28) increases (around t = 1.1-1.4 s)
 
 
 def test_gains_satisfying_7_26_make_V1_decrease():
-    built = build_ch7(ScenarioOptions(duration=3.0), K_w=(4.0, 2.0, 1000.0), check_gains=True)
-    r = run_closed_loop(built.plant, built.camera, built.points_world, built.controller, 3.0,
-                        1e-3, truth=built.truth, truth_shapes=built.truth_shapes, progress=False,
-                        directions_world=built.directions_world)
+    built = build_ch7(3.0, K_w=(4.0, 2.0, 1000.0), check_gains=True)
+    r = run_closed_loop(built.plant, built.camera, built.controller, 3.0, 1e-3, progress=False)
     assert r.status == "finished"
-    q, w = r.log["q_true"], r.log["twist"][:, 3:]
+    truth = built.truth(r.log)
+    q, w = truth["q_true"], r.log["twist"][:, 3:]
     assert np.einsum("ij,ij->i", q[:, 1:], w).max() < 0.0  # (7-33)
-    assert np.diff(r.log["V1"]).max() <= 1e-14
+    assert np.diff(truth["V1"]).max() <= 1e-14
 
 
 def test_gain_conditions_raise_when_broken():
@@ -220,14 +230,16 @@ def test_gain_conditions_raise_when_broken():
         TranslationGains((5.0, -5.0, 5.0), (np.ones(15), np.ones(13), np.ones(5)))
     with pytest.raises(CameraParameterError):
         CalibrationBounds((150.0, 100.0), (100.0, 150.0), 5.0, 120.0, 120.0)
+    arm = laws.uncalibrated((2.2, 1.5, 300.0), (0.001, 0.001, 0.5), (1e-3, 1e-3, 1e-3), 1e5,
+                            laws.arm_bounds(0.25), check_gains=True)
     with pytest.raises(GainConditionError, match="k_w3"):
-        build_arm_ch7(ScenarioOptions(robot="ur5", duration=1.0), K_w=(2.2, 1.5, 300.0))
+        with_law("arm-uncalibrated", arm).build(ScenarioOptions(robot="ur5", duration=1.0))
 
 
 def test_controller_is_given_no_A():
     params = inspect.signature(UncalibratedServo).parameters
     assert "A" not in params and "A_hat" not in params
-    built = build_ch7(ScenarioOptions(duration=1.0))
+    built = REGISTRY["ch7-uncalibrated"].build(ScenarioOptions(duration=1.0))
     assert not any(isinstance(v, np.ndarray) and v.shape == (3, 3)
                    for v in vars(built.controller).values())
 
@@ -256,7 +268,7 @@ def test_degenerate_input_raises():
     half_turn = A @ np.diag([-1.0, -1.0, 1.0]) @ np.linalg.inv(A)  # R = Rz(pi)
     with pytest.raises(DecompositionError, match="depth ratio"):
         uncalibrated_homography(ps, ps, half_turn)  # features contradict R_bar
-    built = build_ch7(ScenarioOptions(duration=1.0))
+    built = REGISTRY["ch7-uncalibrated"].build(ScenarioOptions(duration=1.0))
     ctrl = built.controller
     p = np.vstack((ps, pvs))
     with pytest.raises(InvalidMeasurementError):
@@ -267,29 +279,15 @@ def test_degenerate_input_raises():
         ctrl.update(p_nan, 0.0, 1e-3)
     with pytest.raises(DegenerateFeaturesError):
         UncalibratedServo(np.vstack((line, pvs)), 4, ctrl.bounds, (4.0, 2.0, 1000.0),
-                          ctrl.gains, ctrl.phi_hat0)
-
-
-@pytest.fixture(scope="module")
-def arm_runs(tmp_path_factory):
-    cache = {}
-
-    def run(robot):
-        if robot not in cache:
-            out = tmp_path_factory.mktemp(f"arm-uncalibrated-{robot}")
-            cache[robot] = run_scenario("arm-uncalibrated", robot=robot, out=out, replay=False,
-                                        progress=False)
-        return cache[robot]
-
-    return run
+                          ctrl.gains, ctrl.phi_hat)
 
 
 @pytest.mark.parametrize("robot", ["ur5", "panda"])
-def test_arm_converges_without_A(arm_runs, robot):
-    summary = arm_runs(robot)
+def test_arm_converges_without_A(run_once, robot):
+    summary = run_once("arm-uncalibrated", robot=robot).summary
     assert summary["robot"] == robot
     assert summary["status"] == "converged"
-    assert summary["final_pixel_error_px"] < 0.1  # measured 0.005 (ur5), 0.004 (panda)
+    assert summary["final_pixel_error_px"] < 0.01
     assert summary["max_joint_limit_violation_rad"] == 0.0
     assert summary["gain_conditions_7_26"]["satisfied"] is True
     assert summary["max_pixel_error_px"] > 100.0  # a real motion, not a nudge

@@ -20,22 +20,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from armservo.control.quaternion_tracking import ServoOutput
+from armservo._jit import kernel
+from armservo.control.base import ServoController, ServoOutput
 from armservo.errors import DecompositionError, GainConditionError, InvalidMeasurementError
-from armservo.geometry.camera import validate_intrinsics
+from armservo.geometry.camera import as_points, validate_intrinsics
 from armservo.geometry.homography import check_features
+from armservo.geometry.linalg3 import dot
+from armservo.geometry.projective import ReferenceHomography
 from armservo.geometry.vanishing import (
     QuaternionEstimator,
-    _basis4_list,
-    _homography_scale_list,
-    _matmul,
-    _normalized_list,
-    _rotation_from_homography_list,
+    VanishingRotation,
+    homography_scale,
     normalized_estimates,
-    point_homography,
 )
 
-__all__ = ["CalibrationErrorGains", "CalibrationErrorController"]
+__all__ = ["CalibrationErrorGains", "CalibrationErrorController", "translation_error_6_37",
+           "twist_6_33_6_36"]
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,22 @@ class CalibrationErrorGains:
             object.__setattr__(self, name, float(val))
 
 
-class CalibrationErrorController:
+@kernel
+def translation_error_6_37(ratio: float, m_i: np.ndarray, m_i_star: np.ndarray) -> np.ndarray:
+    """``e_hat = (z_i / z_i*) m_hat_i - m_hat_i*``, (6-37)."""
+    return ratio * m_i - m_i_star
+
+
+@kernel
+def twist_6_33_6_36(K_v: float, e_hat: np.ndarray, K_w: float, q_hat: np.ndarray) -> np.ndarray:
+    """``v_c = K_v e_hat`` (6-36) and ``w_c = -K_w q_v_hat`` (6-33)."""
+    out = np.empty(6)
+    out[:3] = K_v * e_hat
+    out[3:] = -K_w * q_hat[1:]
+    return out
+
+
+class CalibrationErrorController(ServoController):
     """Camera-in-hand regulation under calibration error, (6-33) and (6-36).
 
     Parameters
@@ -81,8 +96,10 @@ class CalibrationErrorController:
     Notes
     -----
     ``update`` receives the pixels of the N feature points followed by the M
-    vanishing points (the order of :func:`armservo.sim.loop.tick`).
+    vanishing points (the order of the simulation loop).
     """
+
+    _state_names = ("estimator",)
 
     def __init__(self, A_hat: np.ndarray, p_star: np.ndarray, p_v_star: np.ndarray,
                  gains: CalibrationErrorGains | None = None, quaternion_sign: int = 1,
@@ -90,25 +107,17 @@ class CalibrationErrorController:
         self.A_hat = validate_intrinsics(A_hat)
         self.A_hat_inv = np.linalg.inv(self.A_hat)
         self.p_star = check_features(p_star, "desired features")
-        self.p_v_star = check_features(p_v_star, "desired vanishing points")
         self.N = self.p_star.shape[0]
-        self.M = self.p_v_star.shape[0]
+        self.rotation = VanishingRotation(p_v_star, self.A_hat)  # (6-9)-(6-13)
+        self.M = self.rotation.p_v_star.shape[0]
         if not 0 <= int(feature) < self.N:
             raise InvalidMeasurementError(f"feature index {feature} outside 0..{self.N - 1}")
         self.i = int(feature)
         self.gains = gains if gains is not None else CalibrationErrorGains()
         self.estimator = QuaternionEstimator(quaternion_sign)
         self.m_star = normalized_estimates(self.A_hat_inv, self.p_star)  # (6-2)
-        self.m_v_star = normalized_estimates(self.A_hat_inv, self.p_v_star)  # (6-2)
-        Ah = self.A_hat
-        self._Ai = tuple(float(x) for x in (Ah[0, 2], Ah[1, 2], Ah[0, 1], Ah[0, 0], Ah[1, 1]))
-        # four points: exact homography B(m) B(m*)^-1 on lists (the hot path)
-        self._C = (np.linalg.inv(np.array(_basis4_list(self.m_star.tolist()))).tolist()
-                   if self.N == 4 else None)
-        self._Cv = (np.linalg.inv(np.array(_basis4_list(self.m_v_star.tolist()))).tolist()
-                    if self.M == 4 else None)
-        self._mi_star = self.m_star[self.i].tolist()
-        self.p_d = np.vstack((self.p_star, self.p_v_star))
+        self.features = ReferenceHomography(self.m_star, True, "desired features")
+        self.p_d = np.vstack((self.p_star, self.rotation.p_v_star))
 
     @property
     def quaternion_sign(self) -> int:
@@ -123,63 +132,33 @@ class CalibrationErrorController:
         """Extra logged signal: ``depth_ratio`` = z_i / z_i* (from (6-4), (6-6))."""
         return {"depth_ratio": ()}
 
-    def update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        """One control tick from the current pixels.
-
-        Parameters
-        ----------
-        p : numpy.ndarray, shape (N + M, 2)
-            Feature pixels followed by vanishing-point pixels.
-        t, dt : float
-            Unused (a static regulation law); kept for the loop's interface.
-
-        Returns
-        -------
-        ServoOutput
-            ``twist = (v_c, w_c)``, ``e = e_hat`` (6-37), ``q_tilde = q_hat`` (6-22),
-            (6-23), ``z_hat = nan`` (no depth estimate in this law), ``p_d`` the
-            desired features and vanishing points.
-
-        Raises
-        ------
-        GeometryError
-            Bad or degenerate pixels, or an inconsistent decomposition.
-        """
-        p = np.asarray(p, dtype=float)
-        if p.ndim != 2 or p.shape != (self.N + self.M, 2):
+    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        """``twist = (v_c, w_c)``, ``e = e_hat`` (6-37), ``q_tilde = q_hat`` (6-22), (6-23),
+        ``z_hat = nan`` (no depth estimate in this law), ``p_d`` the desired features and
+        vanishing points."""
+        p = as_points(p, 2, "pixels")
+        if p.shape != (self.N + self.M, 2):
             raise InvalidMeasurementError(
                 f"expected {self.N} feature + {self.M} vanishing pixels (N+M, 2), got {p.shape}")
-        flat = p.ravel().tolist()
-        if not math.isfinite(sum(flat)):
+        if not np.all(np.isfinite(p)):
             raise InvalidMeasurementError("pixels contain NaN or inf")
-        g = self.gains
-        N, M = self.N, self.M
-        # (6-1) and the homographies of (6-4): exact from four points, DLT from more
-        if self._C is not None:
-            m = _normalized_list(self._Ai, flat, 0, N)  # (6-1)
-            Mf = _matmul(_basis4_list(m), self._C)
-        else:
-            mf = normalized_estimates(self.A_hat_inv, check_features(p[:N], "current features"))
-            Mf = point_homography(self.m_star, mf).tolist()
-            m = mf.tolist()
-        if self._Cv is not None:
-            Hv = _matmul(_basis4_list(_normalized_list(self._Ai, flat, N, M)), self._Cv)
-        else:
-            mv = normalized_estimates(self.A_hat_inv,
-                                      check_features(p[N:], "current vanishing points"))
-            Hv = point_homography(self.m_v_star, mv).tolist()
-        R_hat = _rotation_from_homography_list(Hv)  # (6-9)-(6-13)
-        q0, q1, q2, q3 = self.estimator.update_list(R_hat)  # (6-22), (6-23)
-        lam = _homography_scale_list(Mf, R_hat)  # (6-6): lam Mf = R_hat + x_h n^T
-        mi_s = self._mi_star
-        h = Mf[2]
-        ratio = lam * (h[0] * mi_s[0] + h[1] * mi_s[1] + h[2] * mi_s[2])  # z_i/z_i* (6-4)
+        N, i, g = self.N, self.i, self.gains
+        m = normalized_estimates(self.A_hat_inv, p[:N])  # (6-1)
+        M_f = self.features(m, "current features")  # (6-4), any scale
+        R_hat = self.rotation(p[N:])  # (6-9)-(6-13)
+        q_hat = self.estimator.update(R_hat)  # (6-22), (6-23)
+        lam = homography_scale(M_f, R_hat)  # (6-6): lam M = R_hat + x_h n^T
+        ratio = lam * dot(M_f[2], self.m_star[i])  # z_i / z_i* (6-4)
         if not ratio > 0.0:
             raise DecompositionError(f"non-positive depth ratio z_i/z_i* = {ratio:.3g}")
-        mi = m[self.i]
-        e1, e2, e3 = ratio * mi[0] - mi_s[0], ratio * mi[1] - mi_s[1], ratio - mi_s[2]  # (6-37)
-        kv, kw = g.K_v, g.K_w
-        twist = np.array((kv * e1, kv * e2, kv * e3,  # (6-36)
-                          -kw * q1, -kw * q2, -kw * q3))  # (6-33)
-        return ServoOutput(twist, np.array((e1, e2, e3)), np.array((q0, q1, q2, q3)),
-                           math.nan, self.p_d, extra={"depth_ratio": ratio})
+        e_hat = translation_error_6_37(ratio, m[i], self.m_star[i])  # (6-37)
+        twist = twist_6_33_6_36(g.K_v, e_hat, g.K_w, q_hat)  # (6-36), (6-33)
+        return ServoOutput(twist, e_hat, q_hat, math.nan, self.p_d,
+                           extra={"depth_ratio": ratio})
+
+
+def lyapunov_6_44(q: np.ndarray, e: np.ndarray, sign: int) -> np.ndarray:
+    """``V = q_v^T q_v + (1 - sign q0)^2 + e^T e``, (6-44) and its counterpart for the
+    negative sign (end of Section 6.6), over a batch of true ``q`` and ``e`` (6-16)."""
+    qv = q[..., 1:]
+    return (qv * qv).sum(-1) + (1.0 - sign * q[..., 0]) ** 2 + (e * e).sum(-1)

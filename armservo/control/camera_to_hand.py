@@ -1,29 +1,39 @@
 """Quaternion-based adaptive tracking, camera-to-hand (Section 3.4).
 
 A fixed camera I watches a planar patch carried by the controlled object. The
-controller (3-37), (3-38) with the adaptive laws (3-39), (3-40) outputs the body
-twist ``(v_e, w_e)`` of the patch frame F, expressed in F. It uses the pixels, the
-calibration ``A``, the desired image sequence and the constant orientation ``R*`` of
-the reference patch frame F* relative to the camera, known a priori (Section 3.4.1).
+controller outputs the body twist ``(v_e, w_e)`` of the patch frame F, expressed in F.
+It uses the pixels, the calibration ``A``, the desired image sequence and the constant
+orientation ``R*`` of the reference patch frame F* relative to the camera, known a
+priori (Section 3.4.1)::
+
+    w_e = -K_w q~_v + R~ w_ed                                              (3-37)
+    v_e = -(1/alpha_i) R^T L_v^-1 (K_v e - z_hat p_ed_dot) - w_e^x s_hat  (3-38)
+    z_hat_dot = -gamma e^T p_ed_dot                                        (3-39)
+    s_hat_dot = -alpha_i Gamma w_e^x R^T L_v^T e                           (3-40)
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from armservo.control.desired import DesiredImageTrajectory
-from armservo.control.quaternion_tracking import ServoOutput, TrackingGains, interaction_Lv
-from armservo.errors import GainConditionError
-from armservo.geometry.homography import EuclideanReconstructor
-from armservo.geometry.rotations import (
-    error_quaternion,
-    quaternion_from_rotation,
-    rotation_from_quaternion,
+from armservo._jit import kernel
+from armservo.control.base import (
+    ServoController,
+    ServoOutput,
+    TrackingGains,
+    angular_velocity_3_19,
+    depth_update,
+    minimal_error_quaternion,
+    positive_gains,
 )
+from armservo.control.desired import DesiredImageTrajectory
+from armservo.control.quaternion_tracking import interaction_3_18, translation_error_3_6
+from armservo.geometry.homography import EuclideanReconstructor
+from armservo.geometry.linalg3 import cross, inverse3, mm, mv
+from armservo.geometry.rotations import quaternion_2_20
 
-__all__ = ["CameraToHandTracker", "desired_rotation_map"]
+__all__ = ["CameraToHandTracker", "desired_rotation_map", "linear_velocity_3_38",
+           "patch_point_update_3_40"]
 
 
 def desired_rotation_map(R_star: np.ndarray):
@@ -36,7 +46,24 @@ def desired_rotation_map(R_star: np.ndarray):
     return f
 
 
-class CameraToHandTracker:
+@kernel
+def linear_velocity_3_38(R: np.ndarray, L_v: np.ndarray, alpha_i: float, e: np.ndarray,
+                         p_ed_dot: np.ndarray, K_v: np.ndarray, z_hat: float,
+                         w_e: np.ndarray, s_hat: np.ndarray) -> np.ndarray:
+    """``v_e = -(1/alpha_i) R^T L_v^-1 (K_v e - z_hat p_ed_dot) - w_e^x s_hat``, (3-38)."""
+    return -mv(R.T, mv(inverse3(L_v), K_v * e - z_hat * p_ed_dot)) / alpha_i \
+        - cross(w_e, s_hat)
+
+
+@kernel
+def patch_point_update_3_40(s_hat: np.ndarray, alpha_i: float, Gamma: np.ndarray,
+                            w_e: np.ndarray, R: np.ndarray, L_v: np.ndarray, e: np.ndarray,
+                            dt: float) -> np.ndarray:
+    """One Euler step of ``s_hat_dot = -alpha_i Gamma w_e^x R^T L_v^T e``, (3-40)."""
+    return s_hat - alpha_i * Gamma * cross(w_e, mv(R.T, mv(L_v.T, e))) * dt
+
+
+class CameraToHandTracker(ServoController):
     """Adaptive camera-to-hand tracking controller (3-37)-(3-40).
 
     Parameters
@@ -45,13 +72,11 @@ class CameraToHandTracker:
         Built from ``A`` and the reference pixels ``p*`` of the patch at F*; it gives
         ``R_bar = R R*^T`` and ``alpha_i`` (3-29), (3-30).
     desired : DesiredImageTrajectory
-        Desired images of the patch seen by the fixed camera, reconstructed against
-        ``p*`` with ``rotation_map = desired_rotation_map(R*)``, so that its quaternion is
-        that of ``R_d^T R*`` and its ``w_cd`` is ``w_ed`` (3-34).
+        Reconstructed against ``p*`` with ``rotation_map = desired_rotation_map(R*)``: its
+        quaternion is that of ``R_d^T R*`` and its ``w_cd`` is ``w_ed`` (3-34).
     R_star : numpy.ndarray, shape (3, 3)
         Orientation of F* relative to the camera frame I, known a priori.
     gains : TrackingGains
-        ``K_w``, ``K_v`` and ``gamma`` of (3-37)-(3-39).
     Gamma : array_like, shape (3,)
         Diagonal of the adaptation gain of ``s_i-hat`` (3-40).
     z_star_hat0 : float
@@ -60,17 +85,16 @@ class CameraToHandTracker:
         Initial estimate of ``s_i``, the feature point in the patch frame, m.
     """
 
+    _state_names = ("z_hat", "s_hat", "rec")
+
     def __init__(self, reconstructor: EuclideanReconstructor, desired: DesiredImageTrajectory,
                  R_star: np.ndarray, gains: TrackingGains, Gamma, z_star_hat0: float,
                  s_hat0):
-        Gamma = np.broadcast_to(np.asarray(Gamma, dtype=float), (3,)).copy()
-        if not np.all(np.isfinite(Gamma)) or np.any(Gamma <= 0):
-            raise GainConditionError(f"Gamma must be positive, got {Gamma}")
+        self.Gamma = positive_gains(Gamma, 3, "Gamma")
         self.rec = reconstructor
         self.desired = desired
-        self.R_star = np.asarray(R_star, dtype=float)
+        self.R_star = np.ascontiguousarray(R_star, dtype=float)
         self.gains = gains
-        self.Gamma = Gamma
         self.A = reconstructor.A
         self.i = desired.feature
         self.z_hat0 = float(z_star_hat0)
@@ -79,49 +103,41 @@ class CameraToHandTracker:
         self.s_hat = self.s_hat0.copy()
 
     def log_shapes(self) -> dict[str, tuple[int, ...]]:
-        """Extra logged signals: the estimate ``s_i-hat``."""
+        """Extra logged signal: the estimate ``s_i-hat`` this tick used."""
         return {"s_hat": (3,)}
 
     def reset(self) -> None:
-        """Restore the initial estimates."""
+        """Restore the initial estimates and forget the decomposition history."""
         self.z_hat = self.z_hat0
-        self.s_hat = self.s_hat0.copy()
-        self.rec.previous_R = None
+        self.s_hat[:] = self.s_hat0
+        self.rec.reset()
 
-    def update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        """One tick: pixels of the patch in the fixed camera -> body twist of F.
-
-        Parameters
-        ----------
-        p : numpy.ndarray, shape (N, 2)
-        t, dt : float
-            Time and step, s.
-        """
-        g = self.gains
+    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        g, i = self.gains, self.i
         rec = self.rec.reconstruct(p)
         d = self.desired.sample(t)
-        R = rec.R @ self.R_star  # (3-30): R = R_bar R*
-        q = quaternion_from_rotation(R.T @ self.R_star)  # quaternion of R^T R*
-        q_d, w_ed = d.q_d, d.w_cd  # of R_d^T R*: the desired sequence's rotation_map
-        qt = error_quaternion(q, q_d)  # (3-33)
-        if qt[0] < 0.0:  # same rotation; the minimal error has q~0 >= 0
-            qt = -qt
-        R_tilde = rotation_from_quaternion(qt)  # (3-32): R~ = R^T R_d
-        w_e = -g.K_w * qt[1:] + R_tilde @ w_ed  # (3-37)
-        i = self.i
+        R = mm(rec.R, self.R_star)  # (3-30): R = R_bar R*
+        q = quaternion_2_20(mm(R.T, self.R_star))  # of R^T R*
+        qt = minimal_error_quaternion(q, d.q_d)  # (3-33); q_d of R_d^T R*
+        w_e = angular_velocity_3_19(g.K_w, qt, d.w_cd)  # (3-37), R~ = R^T R_d (3-32)
         alpha_i = float(rec.alpha[i])
-        p_e = np.array((p[i, 0], p[i, 1], -math.log(alpha_i)))  # (3-7)
-        e = p_e - d.p_ed  # (3-6)
-        Lv = interaction_Lv(self.A, rec.m[i])  # (3-18)
-        wx, wy, wz = w_e.tolist()
-        sx, sy, sz = self.s_hat.tolist()
-        w_cross_s = np.array((wy * sz - wz * sy, wz * sx - wx * sz, wx * sy - wy * sx))
-        v_e = -(R.T @ np.linalg.solve(Lv, g.K_v * e - self.z_hat * d.p_ed_dot)) / alpha_i \
-            - w_cross_s  # (3-38)
-        self.z_hat += -g.gamma * float(e @ d.p_ed_dot) * dt  # (3-39)
-        r = R.T @ (Lv.T @ e)  # R^T L_v^T e
-        rx, ry, rz = r.tolist()
-        w_cross_r = np.array((wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx))
-        self.s_hat += -alpha_i * self.Gamma * w_cross_r * dt  # (3-40)
-        return ServoOutput(np.concatenate((v_e, w_e)), e, qt, self.z_hat, d.p_d,
-                           {"s_hat": self.s_hat.copy()})
+        e = translation_error_3_6(np.asarray(p, dtype=float)[i], alpha_i, d.p_ed)  # (3-6)
+        L_v = interaction_3_18(self.A, rec.m[i])  # (3-18)
+        s_used, z_used = self.s_hat.copy(), self.z_hat
+        v_e = linear_velocity_3_38(R, L_v, alpha_i, e, d.p_ed_dot, g.K_v, z_used, w_e,
+                                   s_used)  # (3-38)
+        self.z_hat = depth_update(z_used, g.gamma, e, -d.p_ed_dot, dt)  # (3-39)
+        self.s_hat[:] = patch_point_update_3_40(s_used, alpha_i, self.Gamma, w_e, R, L_v, e,
+                                                dt)  # (3-40)
+        return ServoOutput(np.concatenate((v_e, w_e)), e, qt, z_used, d.p_d,
+                           {"s_hat": s_used})
+
+
+def lyapunov_3_45(q_tilde: np.ndarray, e: np.ndarray, z_tilde: np.ndarray,
+                  s_tilde: np.ndarray, z_star: float, gamma: float,
+                  Gamma: np.ndarray) -> np.ndarray:
+    """(3-45): (3-26) plus ``s~_i^T Gamma^-1 s~_i / 2``, over a batch."""
+    from armservo.control.quaternion_tracking import lyapunov_3_26
+
+    return lyapunov_3_26(q_tilde, e, z_tilde, z_star, gamma) \
+        + 0.5 * (s_tilde * s_tilde / np.asarray(Gamma)).sum(-1)

@@ -23,7 +23,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from armservo.control.quaternion_tracking import ServoOutput, TrackingGains
+from armservo._jit import kernel
+from armservo.control.base import (
+    ServoController,
+    ServoOutput,
+    TrackingGains,
+    angular_velocity_3_19,
+    depth_update,
+    minimal_error_quaternion,
+)
+from armservo.control.desired import continuous_quaternions, desired_rotation_3_14
 from armservo.control.spline import SmoothSignal
 from armservo.errors import InvalidMeasurementError, PointsBehindCameraError
 from armservo.geometry.catadioptric import (
@@ -31,11 +40,8 @@ from armservo.geometry.catadioptric import (
     SphereReconstructor,
     estimate_sphere_normal,
 )
-from armservo.geometry.rotations import (
-    error_quaternion,
-    quaternion_from_rotation,
-    rotation_from_quaternion,
-)
+from armservo.geometry.linalg3 import mv
+from armservo.geometry.rotations import quaternion_2_20
 
 __all__ = [
     "CatadioptricDesiredSample",
@@ -43,6 +49,9 @@ __all__ = [
     "CatadioptricTracker",
     "matrix_Lv",
     "matrix_Lvw",
+    "interaction_5_33",
+    "interaction_5_34",
+    "linear_velocity_5_37",
     "select_feature",
     "build_catadioptric_tracker",
 ]
@@ -50,16 +59,42 @@ __all__ = [
 _MIN_Z = 1e-6  # smallest z_i/L_i accepted for the feature of (5-24)
 
 
-def matrix_Lv(m1: float, m2: float) -> np.ndarray:
+@kernel
+def interaction_5_33(m1: float, m2: float) -> np.ndarray:
     """``L_v`` (and ``L_vd``) of (5-33) for ``m_e1 = x/z``, ``m_e2 = y/z``."""
-    return np.array([[1.0, 0.0, -m1], [0.0, 1.0, -m2], [0.0, 0.0, 1.0]])  # (5-33)
+    return np.array(((1.0, 0.0, -m1), (0.0, 1.0, -m2), (0.0, 0.0, 1.0)))
+
+
+@kernel
+def interaction_5_34(m1: float, m2: float) -> np.ndarray:
+    """``L_vw`` of (5-34) for ``m_e1 = x/z``, ``m_e2 = y/z``."""
+    return np.array(((m1 * m2, -1.0 - m1 * m1, m2),
+                     (1.0 + m2 * m2, -m1 * m2, -m1),
+                     (-m2, m1, 0.0)))
+
+
+def matrix_Lv(m1: float, m2: float) -> np.ndarray:
+    """``L_v`` of (5-33)."""
+    return interaction_5_33(float(m1), float(m2))
 
 
 def matrix_Lvw(m1: float, m2: float) -> np.ndarray:
-    """``L_vw`` of (5-34) for ``m_e1 = x/z``, ``m_e2 = y/z``."""
-    return np.array([[m1 * m2, -1.0 - m1 * m1, m2],  # (5-34)
-                     [1.0 + m2 * m2, -m1 * m2, -m1],
-                     [-m2, m1, 0.0]])
+    """``L_vw`` of (5-34)."""
+    return interaction_5_34(float(m1), float(m2))
+
+
+@kernel
+def linear_velocity_5_37(beta: float, m_e: np.ndarray, m_d: np.ndarray, e: np.ndarray,
+                         rho_dot: np.ndarray, w_c: np.ndarray, K_v: np.ndarray,
+                         z_hat: float) -> tuple[np.ndarray, np.ndarray]:
+    """``v_c = (1/beta_i) L_v^-1 (K_v e + z_hat W)``, ``W = L_vw w_c - beta_di L_vd rho_d_dot``,
+    (5-37) with ``1/beta_i`` (see the module docstring); ``beta_di = z_i*/z_di = 1/rho_d3``.
+    Returns ``(v_c, W)``; ``W`` is also the regressor of (5-38)."""
+    beta_d = 1.0 / m_d[2]
+    W = mv(interaction_5_34(m_e[0], m_e[1]), w_c) \
+        - beta_d * mv(interaction_5_33(m_d[0], m_d[1]), rho_dot)
+    L_inv = np.array(((1.0, 0.0, m_e[0]), (0.0, 1.0, m_e[1]), (0.0, 0.0, 1.0)))  # (5-33)^-1
+    return mv(L_inv, K_v * e + z_hat * W) / beta, W
 
 
 @dataclass
@@ -128,44 +163,30 @@ class CatadioptricDesiredTrajectory:
         if zs_star <= _MIN_Z:
             raise PointsBehindCameraError(f"feature {i + 1} has z_i* <= 0 in the reference view")
         self.times, self.images, self.feature, self.n_points = times, images, i, n
-        K = times.size
-        q = np.empty((K, 4))
-        rho = np.empty((K, 3))
-        for k in range(K):
-            rec = reconstructor.reconstruct(images[k])
+        recs = [reconstructor.reconstruct(im) for im in images]
+        rho = np.empty((times.size, 3))
+        for k, rec in enumerate(recs):
             s_di = rec.s[i]
             if s_di[2] <= _MIN_Z:
                 raise PointsBehindCameraError(
                     f"feature {i + 1} has z_di <= 0 in desired image {k}: (5-24) is undefined")
             rho[k] = s_di / (rec.alpha[i] * zs_star)  # m_bar_di / z_i*
-            qk = quaternion_from_rotation(rec.R)
-            if k > 0 and qk @ q[k - 1] < 0.0:
-                qk = -qk
-            q[k] = qk
+        q = continuous_quaternions([rec.R for rec in recs])
         self.q_samples, self.rho_samples = q, rho
         self._signal = SmoothSignal(
             times, np.concatenate([images[:, :, 0], images[:, :, 1], rho, q], axis=1))
 
     def sample(self, t: float) -> CatadioptricDesiredSample:
-        """Desired signals at time ``t``, s (the spline ends extrapolate)."""
+        """Desired signals at time ``t``, s (held outside the recorded span)."""
         y, yd = self._signal(t)
         n = self.n_points
         p_d = np.column_stack((y[:n], y[n:2 * n]))
-        rho, rho_dot = y[2 * n:2 * n + 3].copy(), yd[2 * n:2 * n + 3].copy()
-        qr, qdr = y[2 * n + 3:], yd[2 * n + 3:]
-        norm = math.sqrt(float(qr @ qr))
-        q_d = qr / norm
-        q_dot = (qdr - q_d * float(q_d @ qdr)) / norm
-        q0, q1, q2, q3 = q_d.tolist()
-        d0, d1, d2, d3 = q_dot.tolist()
-        # (3-14): w_cd = 2 (q0d qvd_dot - qvd q0d_dot) - 2 qvd^x qvd_dot
-        w_cd = np.array((2.0 * (q0 * d1 - q1 * d0) - 2.0 * (q2 * d3 - q3 * d2),
-                         2.0 * (q0 * d2 - q2 * d0) - 2.0 * (q3 * d1 - q1 * d3),
-                         2.0 * (q0 * d3 - q3 * d0) - 2.0 * (q1 * d2 - q2 * d1)))
-        return CatadioptricDesiredSample(p_d, rho, rho_dot, q_d, w_cd)
+        q_d, w_cd = desired_rotation_3_14(y[2 * n + 3:], yd[2 * n + 3:])
+        return CatadioptricDesiredSample(p_d, y[2 * n:2 * n + 3], yd[2 * n:2 * n + 3], q_d,
+                                         w_cd)
 
 
-class CatadioptricTracker:
+class CatadioptricTracker(ServoController):
     """Adaptive tracking controller (5-35), (5-37) with the update law (5-38).
 
     Parameters
@@ -179,6 +200,8 @@ class CatadioptricTracker:
         Initial estimate of the unknown depth ``z_i*``, m.
     """
 
+    _state_names = ("z_hat", "rec")
+
     def __init__(self, reconstructor: SphereReconstructor,
                  desired: CatadioptricDesiredTrajectory, gains: TrackingGains,
                  z_star_hat0: float):
@@ -191,83 +214,40 @@ class CatadioptricTracker:
         self.z_hat = float(z_star_hat0)
         self.z_hat0 = float(z_star_hat0)
         self._zs_star = float(reconstructor.s_ref[self.i, 2])  # z_i*/L_i*
-        self._q = np.empty(4)
-        self._qt = np.empty(4)
 
     def reset(self) -> None:
         """Restore the initial depth estimate and forget the decomposition history."""
         self.z_hat = self.z_hat0
-        self.rec.previous_R = None
+        self.rec.reset()
 
     def log_shapes(self) -> dict[str, tuple[int, ...]]:
         """Extra signals logged every tick."""
         n = self.desired.n_points
         return {"beta": (), "m_e": (3,), "off_axis_deg": (n,)}
 
-    def update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        """One control tick from the current pixels.
-
-        Parameters
-        ----------
-        p : numpy.ndarray, shape (N, 2)
-            Current pixels.
-        t : float
-            Time at which the desired trajectory is sampled, s.
-        dt : float
-            Step of the adaptive law's integration, s.
-
-        Returns
-        -------
-        ServoOutput
-
-        Raises
-        ------
-        PointsBehindCameraError
-            If the feature of (5-24) reaches ``z_i <= 0``.
-        GeometryError
-            Bad pixels or no physical homography decomposition.
-        """
-        g = self.gains
+    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        g, i = self.gains, self.i
         rec = self.rec.reconstruct(p)
         d = self.desired.sample(t)
-        q = quaternion_from_rotation(rec.R, out=self._q)
-        qt = error_quaternion(q, d.q_d, out=self._qt)  # (5-22)
-        if qt[0] < 0.0:  # same rotation; the minimal error has q~0 >= 0
-            np.negative(qt, out=qt)
-        R_tilde = rotation_from_quaternion(qt)  # (5-21): R~ = R Rd^T
-        kw0, kw1, kw2 = g.K_w.tolist()
-        wd = (R_tilde @ d.w_cd).tolist()
-        w = (-kw0 * qt[1] + wd[0], -kw1 * qt[2] + wd[1], -kw2 * qt[3] + wd[2])  # (5-35)
-        i = self.i
-        sx, sy, sz = rec.s[i].tolist()
-        if sz <= _MIN_Z:
+        qt = minimal_error_quaternion(quaternion_2_20(rec.R), d.q_d)  # (5-22)
+        w_c = angular_velocity_3_19(g.K_w, qt, d.w_cd)  # (5-35), R~ = R R_d^T (5-21)
+        s_i = rec.s[i]
+        if s_i[2] <= _MIN_Z:
             raise PointsBehindCameraError(
-                f"feature {i + 1} reached z_i <= 0 (z/L = {sz:.3g}): (5-24) is undefined")
-        m1, m2 = sx / sz, sy / sz  # (5-25)
-        beta = float(rec.alpha[i]) * self._zs_star / sz  # beta_i = z_i*/z_i
-        r0, r1, r2 = d.rho_d.tolist()  # m_bar_di / z_i*
-        rd0, rd1, rd2 = d.rho_d_dot.tolist()
-        md1, md2 = r0 / r2, r1 / r2  # (5-26)
-        beta_d = 1.0 / r2  # beta_di = z_i*/z_di
-        e = (m1 - md1, m2 - md2, -math.log(beta) - math.log(r2))  # (5-24): ln(z_i/z_di)
-        w0, w1, w2 = w
-        # (5-34) L_vw w_c, and (5-33) L_vd d/dt(m_dsi / beta_di)
-        Lw = (m1 * m2 * w0 - (1.0 + m1 * m1) * w1 + m2 * w2,
-              (1.0 + m2 * m2) * w0 - m1 * m2 * w1 - m1 * w2,
-              -m2 * w0 + m1 * w1)
-        Ld = (rd0 - md1 * rd2, rd1 - md2 * rd2, rd2)
-        W = (Lw[0] - beta_d * Ld[0], Lw[1] - beta_d * Ld[1], Lw[2] - beta_d * Ld[2])
-        kv0, kv1, kv2 = g.K_v.tolist()
-        zh = self.z_hat
-        b0, b1, b2 = kv0 * e[0] + zh * W[0], kv1 * e[1] + zh * W[1], kv2 * e[2] + zh * W[2]
-        # (5-37) with 1/beta_i (see the module docstring); L_v^-1 = [[1,0,m1],[0,1,m2],[0,0,1]]
-        ib = 1.0 / beta
-        v = (ib * (b0 + m1 * b2), ib * (b1 + m2 * b2), ib * b2)
-        self.z_hat += g.gamma * (e[0] * W[0] + e[1] * W[1] + e[2] * W[2]) * dt  # (5-38)
+                f"feature {i + 1} reached z_i <= 0 (z/L = {s_i[2]:.3g}): (5-24) is undefined")
+        m_e = np.array((s_i[0] / s_i[2], s_i[1] / s_i[2], math.log(s_i[2])))  # (5-25)
+        beta = float(rec.alpha[i]) * self._zs_star / s_i[2]  # beta_i = z_i*/z_i
+        rho = d.rho_d  # m_bar_di / z_i*
+        m_d = np.array((rho[0] / rho[2], rho[1] / rho[2], rho[2]))  # (5-26); rho_3 = z_di/z_i*
+        e = np.array((m_e[0] - m_d[0], m_e[1] - m_d[1],
+                      -math.log(beta) - math.log(rho[2])))  # (5-24): ln(z_i/z_di)
+        z_used = self.z_hat
+        v_c, W = linear_velocity_5_37(beta, m_e, m_d, e, d.rho_d_dot, w_c, g.K_v,
+                                      z_used)  # (5-37)
+        self.z_hat = depth_update(z_used, g.gamma, e, W, dt)  # (5-38)
         off = np.degrees(np.arccos(np.clip(rec.s[:, 2], -1.0, 1.0)))
-        return ServoOutput(np.array((*v, *w)), np.array(e), qt.copy(), self.z_hat, d.p_d,
-                           extra={"beta": beta, "m_e": np.array((m1, m2, math.log(sz))),
-                                  "off_axis_deg": off})
+        return ServoOutput(np.concatenate((v_c, w_c)), e, qt, z_used, d.p_d,
+                           extra={"beta": beta, "m_e": m_e, "off_axis_deg": off})
 
 
 def select_feature(camera: CatadioptricCamera, views: list[np.ndarray]) -> int:

@@ -31,19 +31,44 @@ import math
 
 import numpy as np
 
+from armservo._jit import kernel
+from armservo.control.base import (
+    ServoController,
+    ServoOutput,
+    TrackingGains,
+    angular_velocity_3_19,
+    depth_update,
+    minimal_error_quaternion,
+)
 from armservo.control.desired import DesiredImageTrajectory
-from armservo.control.quaternion_tracking import ServoOutput, TrackingGains
 from armservo.errors import ConfigError, InvalidMeasurementError
 from armservo.geometry.daisy_chain import DaisyChainReconstructor, quaternion_441_from_rotation
-from armservo.geometry.rotations import error_quaternion, rotation_from_quaternion
+from armservo.geometry.linalg3 import cross, mv
 
-__all__ = ["DaisyChainTracker", "translation_error", "interaction_Lv_prime"]
+__all__ = ["DaisyChainTracker", "translation_error", "interaction_4_51",
+           "interaction_Lv_prime", "linear_velocity_4_54"]
+
+
+@kernel
+def interaction_4_51(m_prime: np.ndarray) -> np.ndarray:
+    """``L_v' = [[1, 0, -x'/z'], [0, 1, -y'/z'], [0, 0, 1]]``, (4-51)."""
+    return np.array(((1.0, 0.0, -m_prime[0]), (0.0, 1.0, -m_prime[1]), (0.0, 0.0, 1.0)))
 
 
 def interaction_Lv_prime(m_prime: np.ndarray) -> np.ndarray:
-    """``L_v'`` of (4-51): ``[[1, 0, -x'/z'], [0, 1, -y'/z'], [0, 0, 1]]``."""
-    x, y = float(m_prime[0]), float(m_prime[1])
-    return np.array([[1.0, 0.0, -x], [0.0, 1.0, -y], [0.0, 0.0, 1.0]])
+    """``L_v'`` of (4-51)."""
+    return interaction_4_51(np.asarray(m_prime, dtype=float))
+
+
+@kernel
+def linear_velocity_4_54(z_ratio: float, R_prime: np.ndarray, m_prime: np.ndarray,
+                         e: np.ndarray, m_ed_dot: np.ndarray, K_v: np.ndarray, z_hat: float,
+                         w_c: np.ndarray, s_i: np.ndarray) -> np.ndarray:
+    """``v_c = -(z_i'/z_ri*) R'^T L_v'^-1 (K_v e - z_hat m_ed_dot) - w_c^x s_i``, (4-54).
+
+    ``L_v'^-1 = [[1, 0, x'], [0, 1, y'], [0, 0, 1]]`` (4-51)."""
+    L_inv = np.array(((1.0, 0.0, m_prime[0]), (0.0, 1.0, m_prime[1]), (0.0, 0.0, 1.0)))
+    return -z_ratio * mv(R_prime.T, mv(L_inv, K_v * e - z_hat * m_ed_dot)) - cross(w_c, s_i)
 
 
 def translation_error(m_prime_i: np.ndarray, ln_z_ratio: float, m_rd_i: np.ndarray,
@@ -70,7 +95,7 @@ def translation_error(m_prime_i: np.ndarray, ln_z_ratio: float, m_rd_i: np.ndarr
     return m_e - m_ed, m_e, m_ed  # (4-46)
 
 
-class DaisyChainTracker:
+class DaisyChainTracker(ServoController):
     """Adaptive daisy-chaining tracker (4-52), (4-54), (4-55).
 
     Parameters
@@ -97,6 +122,8 @@ class DaisyChainTracker:
         the literal sampled law.
     """
 
+    _state_names = ("z_hat", "chain")
+
     def __init__(self, chain: DaisyChainReconstructor, desired: DesiredImageTrajectory,
                  s_i: np.ndarray, gains: TrackingGains, z_star_hat0: float,
                  feedforward_lead: float = 0.5):
@@ -122,12 +149,7 @@ class DaisyChainTracker:
         self.z_hat_used = self.z_hat0  # the estimate the last tick used (for V checks)
         self.last = None  # last DaisyChainReconstruction (for diagnostics)
         self.last_p_d: np.ndarray | None = None  # last p_d (for checks)
-        A2i = chain.A2_inv
-        self._a2 = (float(A2i[0, 0]), float(A2i[0, 1]), float(A2i[0, 2]),
-                    float(A2i[1, 1]), float(A2i[1, 2]))
         self._p_d = np.empty((2 * self.n, 2))
-        self._q = np.empty(4)
-        self._qt = np.empty(4)
 
     def log_shapes(self) -> dict[str, tuple[int, ...]]:
         """Extra logged signals: desired pixels in I_R and ``w_cd``."""
@@ -137,10 +159,6 @@ class DaisyChainTracker:
         """Restore the initial estimate and forget the decomposition history."""
         self.z_hat = self.z_hat_used = self.z_hat0
         self.chain.reset()
-
-    def _normalize2(self, u: float, v: float) -> tuple[float, float]:
-        a, b, c, d, e = self._a2  # A2^-1 is upper triangular
-        return a * u + b * v + c, d * v + e
 
     def desired_pixels_in_I(self, rec, p_rd: np.ndarray, alpha_rd_i: float,
                             out: np.ndarray) -> np.ndarray:
@@ -175,70 +193,37 @@ class DaisyChainTracker:
         out[:, :] = pix[:, :2]
         return out
 
-    def update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        """One control tick from the pixels of camera I.
-
-        Parameters
-        ----------
-        p : numpy.ndarray, shape (2N, 2)
-            Pixels of pi (rows 0..N-1) then of pi* (rows N..2N-1) in camera I.
-        t : float
-            Time, s, at which the desired video is sampled.
-        dt : float
-            Step of the adaptive law's integration, s.
-
-        Returns
-        -------
-        ServoOutput
-            ``twist = (v_c, w_c)``, the body twist of F in F; ``e`` (4-46); ``q_tilde``
-            (4-44); ``z_hat``; ``p_d`` (see the module docstring).
-
-        Raises
-        ------
-        GeometryError
-            Bad or degenerate pixels, or no physical decomposition.
-        """
+    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
         n = self.n
         p = np.asarray(p, dtype=float)
         if p.ndim != 2 or p.shape[0] != 2 * n or p.shape[1] != 2:
             raise InvalidMeasurementError(
                 f"expected the pixels of pi and pi* stacked, shape ({2 * n}, 2); got {p.shape}")
-        g = self.gains
+        g, i = self.gains, self.i
         rec = self.chain.reconstruct(p[:n], p[n:])  # (4-35)-(4-40)
         self.last = rec
         d = self.desired.sample(t)  # desired signals at the measurement time
         f = self.desired.sample(t + self.feedforward_lead * dt) if self.feedforward_lead \
             else d  # feedforward at the middle of the hold
-        q = quaternion_441_from_rotation(rec.R_prime, out=self._q)  # (4-41)
-        qt = error_quaternion(q, d.q_d, out=self._qt)  # (4-44)
-        if qt[0] < 0.0:  # same rotation; the minimal error has q~0 >= 0
-            np.negative(qt, out=qt)
-        R_tilde = rotation_from_quaternion(qt)  # (4-43): R~ = R'^T R_rd
-        w_c = -g.K_w * qt[1:] + R_tilde @ f.w_cd  # (4-52)
-        i = self.i
+        q = quaternion_441_from_rotation(rec.R_prime)  # (4-41)
+        qt = minimal_error_quaternion(q, d.q_d)  # (4-44)
+        w_c = angular_velocity_3_19(g.K_w, qt, f.w_cd)  # (4-52), R~ = R'^T R_rd (4-43)
         ln_ratio = rec.log_z_prime_over_z_r_star(i)  # ln(z_i'/z_ri*) (Section 4.5)
-        u, v = float(d.p_ed[0]), float(d.p_ed[1])
-        x_d, y_d = self._normalize2(u, v)  # m_rdi = A2^-1 p_rdi (4-32)
-        a, b, _, dd, _ = self._a2
-        ud, vd = float(f.p_ed_dot[0]), float(f.p_ed_dot[1])
-        m_ed_dot = np.array((a * ud + b * vd, dd * vd, float(f.p_ed_dot[2])))
-        e, _, _ = translation_error(rec.m_prime[i], ln_ratio, (x_d, y_d),
+        A2_inv = self.chain.A2_inv
+        m_rd_i = A2_inv @ np.array((d.p_ed[0], d.p_ed[1], 1.0))  # (4-32)
+        m_ed_dot = A2_inv @ np.array((f.p_ed_dot[0], f.p_ed_dot[1], 0.0))  # rate of (4-47)
+        m_ed_dot[2] = f.p_ed_dot[2]
+        e, _, _ = translation_error(rec.m_prime[i], ln_ratio, m_rd_i,
                                     float(d.p_ed[2]))  # (4-46), (4-47)
         z_used = self.z_hat
-        r = g.K_v * e - z_used * m_ed_dot
-        xp, yp = float(rec.m_prime[i, 0]), float(rec.m_prime[i, 1])
-        r0, r1, r2 = r.tolist()
-        Linv_r = np.array((r0 + xp * r2, r1 + yp * r2, r2))  # L_v'^-1 r
-        wx, wy, wz = w_c.tolist()
-        sx, sy, sz = self.s_i.tolist()
-        w_cross_s = np.array((wy * sz - wz * sy, wz * sx - wx * sz, wx * sy - wy * sx))
-        v_c = -math.exp(ln_ratio) * (rec.R_prime.T @ Linv_r) - w_cross_s  # (4-54)
+        v_c = linear_velocity_4_54(math.exp(ln_ratio), rec.R_prime, rec.m_prime[i], e,
+                                   m_ed_dot, g.K_v, z_used, w_c, self.s_i)  # (4-54)
         self.z_hat_used = z_used
-        self.z_hat = z_used - g.gamma * float(e @ m_ed_dot) * dt  # (4-55)
+        self.z_hat = depth_update(z_used, g.gamma, e, -m_ed_dot, dt)  # (4-55)
         p_d = self._p_d
         self.desired_pixels_in_I(rec, d.p_d, math.exp(-float(d.p_ed[2])), p_d[:n])
         p_d[n:] = p[n:]  # pi* is not controlled: its desired pixels are its pixels
         self.last_p_d = p_d.copy()
-        return ServoOutput(np.concatenate((v_c, w_c)), e, qt.copy(), self.z_hat, self.last_p_d,
+        return ServoOutput(np.concatenate((v_c, w_c)), e, qt, z_used, self.last_p_d,
                            {"p_rd": d.p_d, "w_cd": f.w_cd,
                             "z_prime_ratio": math.exp(ln_ratio)})

@@ -14,12 +14,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armservo._jit import kernel
 from armservo.control.spline import SmoothSignal
 from armservo.errors import InvalidMeasurementError
 from armservo.geometry.homography import EuclideanReconstructor, check_features
-from armservo.geometry.rotations import quaternion_from_rotation
+from armservo.geometry.rotations import angular_velocity_3_14, quaternion_from_rotation
 
-__all__ = ["DesiredSample", "DesiredImageTrajectory"]
+__all__ = ["DesiredSample", "DesiredImageTrajectory", "continuous_quaternions",
+           "desired_rotation_3_14"]
 
 
 @dataclass
@@ -43,6 +45,29 @@ class DesiredSample:
     p_ed_dot: np.ndarray
     q_d: np.ndarray
     w_cd: np.ndarray
+
+
+def continuous_quaternions(rotations) -> np.ndarray:
+    """The quaternions (2-20) of a sequence of rotations, signs chosen continuous."""
+    q = np.array([quaternion_from_rotation(R) for R in rotations])
+    for k in range(1, len(q)):
+        if q[k] @ q[k - 1] < 0.0:
+            q[k] = -q[k]
+    return q
+
+
+@kernel
+def desired_rotation_3_14(q: np.ndarray, q_rate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``q_d`` and ``w_cd`` from a fitted quaternion channel and its rate.
+
+    The fit is normalized, its rate projected on the tangent space of the unit sphere,
+    then (3-14): ``w_cd = 2 (q0d qvd_dot - qvd q0d_dot) - 2 qvd^x qvd_dot``.
+    """
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    q_d = q / n
+    q_dot = (q_rate - q_d * (q_d[0] * q_rate[0] + q_d[1] * q_rate[1] + q_d[2] * q_rate[2]
+                             + q_d[3] * q_rate[3])) / n
+    return q_d, angular_velocity_3_14(q_d, q_dot)
 
 
 class DesiredImageTrajectory:
@@ -71,35 +96,21 @@ class DesiredImageTrajectory:
         images = np.asarray(images, dtype=float)
         if images.ndim != 3 or images.shape[0] != times.size or images.shape[2] != 2:
             raise InvalidMeasurementError(
-                f"desired images must be (K, N, 2) with K = len(times); got {images.shape}"
-            )
-        if times.size > 1 and not np.all(np.diff(times) > 0):
-            raise InvalidMeasurementError("desired image times must increase strictly")
+                f"desired images must be (K, N, 2) with K = len(times); got {images.shape}")
         n = images.shape[1]
         if not 0 <= feature < n:
             raise InvalidMeasurementError(f"feature index {feature} out of range 0..{n - 1}")
-        self.times = times
-        self.images = images
-        self.feature = feature
-        self.n_points = n
-        K = times.size
-        q = np.empty((K, 4))
-        lna = np.empty(K)
-        self.R_d = np.empty((K, 3, 3))
-        self.alpha_d = np.empty((K, n))
-        for k in range(K):
-            rec = reconstructor.reconstruct(check_features(images[k], f"desired image {k}"))
-            self.R_d[k] = rec.R
-            self.alpha_d[k] = rec.alpha
-            qk = quaternion_from_rotation(rec.R if rotation_map is None else rotation_map(rec.R))
-            if k > 0 and qk @ q[k - 1] < 0.0:  # keep q_d continuous in sign
-                qk = -qk
-            q[k] = qk
-            lna[k] = -math.log(rec.alpha[feature])
-        self.q_samples = q
+        self.times, self.images, self.feature, self.n_points = times, images, feature, n
+        recs = [reconstructor.reconstruct(check_features(im, f"desired image {k}"))
+                for k, im in enumerate(images)]
+        self.R_d = np.array([r.R for r in recs])
+        self.alpha_d = np.array([r.alpha for r in recs])
+        rot = (lambda R: R) if rotation_map is None else rotation_map
+        self.q_samples = continuous_quaternions([rot(R) for R in self.R_d])
+        lna = -np.log(self.alpha_d[:, feature])
         # stacked channels: u (N), v (N), -ln alpha_i (1), q (4)
         self._signal = SmoothSignal(times, np.concatenate(
-            [images[:, :, 0], images[:, :, 1], lna[:, None], q], axis=1))
+            [images[:, :, 0], images[:, :, 1], lna[:, None], self.q_samples], axis=1))
 
     @property
     def duration(self) -> float:
@@ -107,31 +118,11 @@ class DesiredImageTrajectory:
         return float(self.times[-1] - self.times[0])
 
     def sample(self, t: float) -> DesiredSample:
-        """Desired signals at time ``t`` (clamped to the recorded span for the spline ends).
-
-        Parameters
-        ----------
-        t : float
-            Time, s.
-        """
+        """Desired signals at time ``t`` (held outside the recorded span)."""
         y, yd = self._signal(t)
         n, i = self.n_points, self.feature
         p_d = np.column_stack((y[:n], y[n:2 * n]))
-        yl, ydl = y.tolist(), yd.tolist()
-        p_ed = np.array((yl[i], yl[n + i], yl[2 * n]))
-        p_ed_dot = np.array((ydl[i], ydl[n + i], ydl[2 * n]))
-        # normalize the fitted quaternion and project its rate on the tangent space
-        q0, q1, q2, q3 = yl[2 * n + 1:]
-        r0, r1, r2, r3 = ydl[2 * n + 1:]
-        inv = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-        q0, q1, q2, q3 = q0 * inv, q1 * inv, q2 * inv, q3 * inv
-        c = q0 * r0 + q1 * r1 + q2 * r2 + q3 * r3
-        d0, d1, d2, d3 = (r0 - q0 * c) * inv, (r1 - q1 * c) * inv, (r2 - q2 * c) * inv, \
-            (r3 - q3 * c) * inv
-        # (3-14): w_cd = 2 (q0d qvd_dot - qvd q0d_dot) - 2 qvd^x qvd_dot
-        w_cd = np.array((
-            2.0 * (q0 * d1 - q1 * d0) - 2.0 * (q2 * d3 - q3 * d2),
-            2.0 * (q0 * d2 - q2 * d0) - 2.0 * (q3 * d1 - q1 * d3),
-            2.0 * (q0 * d3 - q3 * d0) - 2.0 * (q1 * d2 - q2 * d1),
-        ))
-        return DesiredSample(p_d, p_ed, p_ed_dot, np.array((q0, q1, q2, q3)), w_cd)
+        p_ed = np.array((y[i], y[n + i], y[2 * n]))
+        p_ed_dot = np.array((yd[i], yd[n + i], yd[2 * n]))
+        q_d, w_cd = desired_rotation_3_14(y[2 * n + 1:], yd[2 * n + 1:])
+        return DesiredSample(p_d, p_ed, p_ed_dot, q_d, w_cd)

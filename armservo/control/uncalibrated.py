@@ -24,8 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from armservo.control.quaternion_tracking import ServoOutput
+from armservo._jit import kernel
+from armservo.control.base import ServoController, ServoOutput, positive_gains
 from armservo.errors import CameraParameterError, GainConditionError, InvalidMeasurementError
+from armservo.geometry.camera import as_points
 from armservo.geometry.uncalibrated import UncalibratedReconstructor
 
 __all__ = [
@@ -42,6 +44,8 @@ __all__ = [
     "true_parameters_symbols",
     "open_loop_terms",
     "gamma_from_pixel_degrees",
+    "rotation_law_7_25",
+    "translation_law_7_35",
     "UncalibratedServo",
 ]
 
@@ -303,15 +307,40 @@ class TranslationGains:
         object.__setattr__(self, "Gamma", tuple(gam))
 
 
+# --- the laws, compiled from the same regressor functions ----------------------------------
+_Y1, _Y2, _Y3 = (kernel(f) for f in (regressor_row1, regressor_row2, regressor_row3))
+
+
+@kernel
+def rotation_law_7_25(K_w: np.ndarray, q_bar: np.ndarray) -> np.ndarray:
+    """``w_c = -K_w q_bar_v``, (7-25)."""
+    return -K_w * q_bar[1:]
+
+
+@kernel
+def translation_law_7_35(p_i: np.ndarray, alpha: float, w: np.ndarray, e: np.ndarray,
+                         K_v: np.ndarray, phi1: np.ndarray, phi2: np.ndarray,
+                         phi3: np.ndarray):
+    """``v_ck = (K_vk e_k + Y_k phi_hat_k) / alpha_i``, (7-35), rows 3, 2, 1 in turn (``Y2``
+    needs ``v_c3``, ``Y1`` needs ``v_c2`` and ``v_c3``). Returns ``(v_c, Y1, Y2, Y3)``."""
+    u, v = p_i[0], p_i[1]
+    Y3 = np.array(_Y3(u, v, w[0], w[1], w[2]))
+    vc3 = (K_v[2] * e[2] + Y3 @ phi3) / alpha
+    Y2 = np.array(_Y2(u, v, alpha, w[0], w[1], w[2], vc3))
+    vc2 = (K_v[1] * e[1] + Y2 @ phi2) / alpha
+    Y1 = np.array(_Y1(u, v, alpha, w[0], w[1], w[2], vc2, vc3))
+    vc1 = (K_v[0] * e[0] + Y1 @ phi1) / alpha
+    return np.array((vc1, vc2, vc3)), Y1, Y2, Y3
+
+
 # --- the controller ------------------------------------------------------------------
-class UncalibratedServo:
+class UncalibratedServo(ServoController):
     """Robust rotation (7-25) and adaptive translation (7-35), (7-36) regulation.
 
     Parameters
     ----------
     p_star : numpy.ndarray, shape (N + M, 2)
-        Desired image: the N feature pixels ``p_i*`` then the M vanishing points
-        ``p_vj*``.
+        Desired image: the N feature pixels ``p_i*`` then the M vanishing points.
     n_features : int
         N (>= 4; M >= 4 as well).
     bounds : CalibrationBounds
@@ -339,6 +368,8 @@ class UncalibratedServo:
         The estimates used by the last control tick (before its update).
     """
 
+    _state_names = ("_phi", "phi_hat_tick")
+
     def __init__(self, p_star: np.ndarray, n_features: int, bounds: CalibrationBounds,
                  K_w, translation: TranslationGains, phi_hat0, feature: int = 0,
                  damping: dict | None = None, check_gains: bool = True):
@@ -355,86 +386,69 @@ class UncalibratedServo:
             if check_gains:
                 raise
             self.gain_check_error = str(err)
-        kw = np.broadcast_to(np.asarray(K_w, dtype=float), (3,))
-        if not np.all(np.isfinite(kw)) or np.any(kw <= 0.0):
-            raise GainConditionError(f"K_w must be positive, got {kw}")
-        self.K_w = kw.copy()
+        self.K_w = positive_gains(K_w, 3, "K_w")
         self.gains = translation
         phi0 = [np.asarray(x, dtype=float) for x in phi_hat0]
         if [x.shape for x in phi0] != [(n,) for n in N_PARAMETERS] or not all(
                 np.all(np.isfinite(x)) for x in phi0):
             raise InvalidMeasurementError(f"phi_hat0 must be finite arrays of {N_PARAMETERS}")
-        self.phi_hat0 = phi0
+        self.phi_hat0 = np.concatenate(phi0)
         self.p_star = self.rec.p_star
-        self._u_star, self._v_star = self.p_star[self.i].tolist()
-        self._kw = self.K_w.tolist()
-        self._kv = self.gains.K_v.tolist()
-        self._gam = [g.tolist() for g in self.gains.Gamma]
-        self.reset()
+        self._cuts = np.cumsum(N_PARAMETERS)[:2]
+        self._phi = self.phi_hat0.copy()
+        self.phi_hat_tick = self.phi_hat0.copy()
+        self.last = None
+
+    @property
+    def phi_hat(self) -> list[np.ndarray]:
+        """The estimates after the last update, as three arrays."""
+        return [x.copy() for x in np.split(self._phi, self._cuts)]
 
     def reset(self) -> None:
         """Restore the initial parameter estimates."""
-        self._phi = [x.tolist() for x in self.phi_hat0]
-        self.phi_hat = [x.copy() for x in self.phi_hat0]
-        self.phi_hat_tick = np.concatenate(self.phi_hat0)
+        self._phi[:] = self.phi_hat0
+        self.phi_hat_tick[:] = self.phi_hat0
         self.last = None
 
     def log_shapes(self) -> dict[str, tuple[int, ...]]:
         """Shapes of the signals put in ``ServoOutput.extra``."""
         return {"phi_hat": (sum(N_PARAMETERS),), "alpha": (self.n,), "q_bar": (4,)}
 
-    def update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        """One control tick from the current pixels.
-
-        Parameters
-        ----------
-        p : numpy.ndarray, shape (N + M, 2)
-            Feature pixels then vanishing-point pixels.
-        t : float
-            Time, s (unused: regulation).
-        dt : float
-            Step of the update law (7-36), s.
-
-        Returns
-        -------
-        ServoOutput
-            ``twist`` = camera body twist ``(v_c, w_c)``; ``e`` (7-21); ``q_tilde`` =
-            the measurable quaternion ``q_bar`` (its ``||q_bar_v|| = ||q_v||``, (7-18));
-            ``z_hat`` = NaN (no depth estimate here: ``z_i*`` is inside ``phi``);
-            ``p_d = p*``; ``extra`` = ``phi_hat`` (used at this tick), ``alpha``, ``q_bar``.
-        """
+    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        """``twist`` = ``(v_c, w_c)``; ``e`` (7-21); ``q_tilde`` = ``q_bar`` (its
+        ``||q_bar_v|| = ||q_v||``, (7-18)); ``z_hat`` = NaN (``z_i*`` is inside ``phi``);
+        ``p_d = p*``; ``extra``: ``phi_hat`` used this tick, ``alpha``, ``q_bar``."""
+        p = as_points(p, 2, "pixels")
         meas = self.rec.measure(p)
         self.last = meas
-        qb = meas.q_bar
-        kw1, kw2, kw3 = self._kw
-        _, qb1, qb2, qb3 = qb.tolist()
-        w1, w2, w3 = -kw1 * qb1, -kw2 * qb2, -kw3 * qb3  # (7-25)
         i = self.i
         alpha = float(meas.alpha[i])
-        u, v = p[i].tolist()
-        e1, e2, e3 = u - self._u_star, v - self._v_star, -math.log(alpha)  # (7-21), (7-22)
-        kv1, kv2, kv3 = self._kv
-        ph1, ph2, ph3 = self._phi
-        used = np.array(ph1 + ph2 + ph3)
-        Y3 = regressor_row3(u, v, w1, w2, w3)
-        vc3 = (kv3 * e3 + sum(y * f for y, f in zip(Y3, ph3, strict=True))) / alpha  # (7-35)
-        Y2 = regressor_row2(u, v, alpha, w1, w2, w3, vc3)
-        vc2 = (kv2 * e2 + sum(y * f for y, f in zip(Y2, ph2, strict=True))) / alpha
-        Y1 = regressor_row1(u, v, alpha, w1, w2, w3, vc2, vc3)
-        vc1 = (kv1 * e1 + sum(y * f for y, f in zip(Y1, ph1, strict=True))) / alpha
-        g1, g2, g3 = self._gam
-        s1, s2, s3 = dt * e1, dt * e2, dt * e3
-        # (7-36): phi_hat_dot = Gamma Y^T e (explicit Euler)
-        self._phi = [[f + g * y * s1 for f, g, y in zip(ph1, g1, Y1, strict=True)],
-                     [f + g * y * s2 for f, g, y in zip(ph2, g2, Y2, strict=True)],
-                     [f + g * y * s3 for f, g, y in zip(ph3, g3, Y3, strict=True)]]
-        self.phi_hat_tick = used
-        twist = np.array((vc1, vc2, vc3, w1, w2, w3))
-        if not math.isfinite(vc1 + vc2 + vc3):
-            raise InvalidMeasurementError("non-finite translation command (7-35)")
-        return ServoOutput(twist, np.array((e1, e2, e3)), qb, math.nan, self.p_star,
-                           {"phi_hat": used, "alpha": meas.alpha, "q_bar": qb})
+        w_c = rotation_law_7_25(self.K_w, meas.q_bar)  # (7-25)
+        e = np.concatenate((p[i] - self.p_star[i], [-math.log(alpha)]))  # (7-21), (7-22)
+        phi = np.split(self._phi, self._cuts)
+        v_c, Y1, Y2, Y3 = translation_law_7_35(p[i], alpha, w_c, e, self.gains.K_v,
+                                               *phi)  # (7-35)
+        used = self._phi.copy()
+        Y = np.concatenate((Y1, Y2, Y3))
+        e_k = np.repeat(e, N_PARAMETERS)  # e_k multiplies the entries of row k
+        self._phi += np.concatenate(self.gains.Gamma) * Y * e_k * dt  # (7-36): Gamma Y^T e
+        self.phi_hat_tick[:] = used
+        return ServoOutput(np.concatenate((v_c, w_c)), e, meas.q_bar, math.nan, self.p_star,
+                           {"phi_hat": used, "alpha": meas.alpha, "q_bar": meas.q_bar})
 
     def current_phi_hat(self) -> list[np.ndarray]:
         """The estimates after the last update, as three arrays."""
-        return [np.array(x) for x in self._phi]
+        return self.phi_hat
+
+
+def lyapunov_7_28(q: np.ndarray) -> np.ndarray:
+    """``V1 = q_v^T q_v + (1 - q0)^2``, (7-28), over a batch."""
+    qv = q[..., 1:]
+    return (qv * qv).sum(-1) + (1.0 - q[..., 0]) ** 2
+
+
+def lyapunov_7_38(e: np.ndarray, phi_tilde: np.ndarray, A: np.ndarray, z_star: float,
+                  Gamma: np.ndarray) -> np.ndarray:
+    """``V2 = (z_i*/2) (e1^2/a11 + e2^2/a22 + e3^2) + phi~^T Gamma^-1 phi~ / 2``, (7-38)."""
+    w = np.array([1.0 / A[0, 0], 1.0 / A[1, 1], 1.0])
+    return 0.5 * z_star * (e * e * w).sum(-1) + 0.5 * (phi_tilde ** 2 / Gamma).sum(-1)

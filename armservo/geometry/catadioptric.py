@@ -549,6 +549,14 @@ class SphereReconstructor:
         """Forget the previous rotation (the continuity prior)."""
         self.previous_R = None
 
+    def state(self) -> tuple:
+        """What a reconstruction may change: the continuity prior and the normal."""
+        return (None if self.previous_R is None else self.previous_R.copy(), self.normal)
+
+    def restore(self, state: tuple) -> None:
+        """Undo the reconstructions since :meth:`state`."""
+        self.previous_R, self.normal = state
+
     def reconstruct(self, p: np.ndarray, check: bool = True) -> SphereReconstruction:
         """Reconstruction of the view with pixels ``p`` (N, 2).
 

@@ -426,6 +426,14 @@ class DaisyChainReconstructor:
         self.previous_R_r = None
         self.previous_R_bar = None
 
+    def state(self) -> tuple:
+        """What a reconstruction may change: the continuity priors."""
+        return self.previous_R_r, self.previous_R_bar
+
+    def restore(self, state: tuple) -> None:
+        """Undo the reconstructions since :meth:`state`."""
+        self.previous_R_r, self.previous_R_bar = state
+
     def _check(self, p: np.ndarray, name: str) -> np.ndarray:
         if self.n_points == 4 and isinstance(p, np.ndarray) and p.shape == (4, 2):
             # four points: collinear or coincident ones are caught by the exact

@@ -535,6 +535,15 @@ class EuclideanReconstructor:
         """Forget the previous rotation (the continuity prior)."""
         self.previous_R = None
 
+    def state(self) -> tuple:
+        """What a reconstruction may change: the continuity prior and the normal."""
+        return (None if self.previous_R is None else self.previous_R.copy(), self._normal)
+
+    def restore(self, state: tuple) -> None:
+        """Undo the reconstructions since :meth:`state`."""
+        self.previous_R, normal = state
+        self.normal = normal
+
     def normalize(self, p: np.ndarray) -> np.ndarray:
         """``m = A^-1 p`` of pixels (N, 2), rows ``(x, y, 1)``."""
         return normalize_2_6(self.A_inv, np.ascontiguousarray(p[:, :2], dtype=float))

@@ -363,6 +363,14 @@ class QuaternionEstimator:
         """Forget the sign: the next update chooses it again from ``sign``."""
         self.u[:] = 0.0
 
+    def state(self) -> np.ndarray:
+        """The signed ``u_hat`` (zeros: not chosen)."""
+        return self.u.copy()
+
+    def restore(self, state: np.ndarray) -> None:
+        """Undo the updates since :meth:`state`."""
+        self.u[:] = state
+
     def update(self, R_hat: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The estimate ``(q0_hat, q_v_hat)`` of this ``R_hat``, (6-22), (6-23).
 

@@ -34,6 +34,13 @@ class SignalLog:
             self.data[name][k] = v
         self.n += 1
 
+    def add(self, name: str, values: np.ndarray) -> None:
+        """Add a signal computed after the run (one row per stored tick)."""
+        values = np.asarray(values, dtype=float)
+        full = np.full((self.capacity, *values.shape[1:]), np.nan)
+        full[: self.n] = values[: self.n]
+        self.data[name] = full
+
     def __getitem__(self, name: str) -> np.ndarray:
         return self.data[name][: self.n]
 

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from armservo.errors import DegenerateFeaturesError, InvalidMeasurementError
+from armservo.errors import ConfigError, DegenerateFeaturesError, InvalidMeasurementError
 
-__all__ = ["PlanarPatch", "square_patch", "pose_inverse", "points_in_frame"]
+__all__ = ["PlanarPatch", "square_patch", "pose_inverse", "points_in_frame", "look_at"]
 
 
 @dataclass(frozen=True)
@@ -64,3 +64,25 @@ def points_in_frame(T_frame_world: pin.SE3, points_world: np.ndarray,
     res = np.matmul(points_world, R.T, out=out)
     res += x
     return res
+
+
+def look_at(eye, target, up=(0.0, 0.0, 1.0), roll: float = 0.0) -> pin.SE3:
+    """``T_world_camera`` of a camera at ``eye`` whose optical axis (z) points at
+    ``target``, its image up along ``up`` (x = z x up, y = z x x), turned by ``roll``
+    (rad) about the optical axis.
+
+    Raises
+    ------
+    ConfigError
+        If the optical axis is parallel to ``up``.
+    """
+    eye, target, up = (np.asarray(a, dtype=float) for a in (eye, target, up))
+    z = target - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, up)
+    if np.linalg.norm(x) < 1e-9:
+        raise ConfigError("look_at: the optical axis is parallel to 'up'; give another up")
+    x /= np.linalg.norm(x)
+    R = np.column_stack((x, np.cross(z, x), z))
+    c, s = np.cos(roll), np.sin(roll)
+    return pin.SE3(R @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), eye)

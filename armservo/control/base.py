@@ -1,0 +1,218 @@
+"""What every controller shares: the protocol, its output, its gains, and the pieces of
+the laws that recur from chapter to chapter.
+
+- :func:`minimal_error_quaternion`: the error quaternion (3-5) with its sign rule;
+- :func:`angular_velocity_3_19`: ``w = -K_w q~_v + R~ w_d``, the rotation law of (3-19),
+  (3-37), (4-52) and (5-35);
+- :func:`depth_update`: ``z_hat += gamma e^T W dt``, the adaptive laws (3-22), (3-39),
+  (4-55) and (5-38) with their regressors ``W``.
+
+A controller's state changes only when an update succeeds: :class:`ServoController`
+restores it when a sample is rejected.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from armservo._jit import kernel
+from armservo.errors import GainConditionError, InvalidMeasurementError
+from armservo.geometry.linalg3 import dot, mv
+from armservo.geometry.rotations import error_quaternion_3_5, rotation_2_15
+
+__all__ = ["ServoOutput", "Controller", "ServoController", "TrackingGains", "positive_gains",
+           "minimal_error_quaternion", "angular_velocity_3_19", "depth_update",
+           "check_time"]
+
+
+@dataclass
+class ServoOutput:
+    """What a controller computed at one tick. The fields mean the same in every chapter.
+
+    Attributes
+    ----------
+    twist : numpy.ndarray, shape (6,)
+        ``(v, w)``, the commanded body twist of the controlled frame (the camera, or the
+        patch in the camera-to-hand and daisy-chain settings), expressed in that frame.
+    e : numpy.ndarray, shape (3,)
+        The law's translation error, in its own units (pixels and a log depth ratio in
+        Chapters 3 and 7, normalized coordinates in Chapters 4-6).
+    q_tilde : numpy.ndarray, shape (4,)
+        The rotation error quaternion ``(q~0, q~v)`` (in regulation the quaternion of the
+        rotation to the goal, or its measurable estimate in Chapters 6 and 7).
+    z_hat : float
+        The depth estimate this tick used (NaN for a law without one).
+    p_d : numpy.ndarray, shape (N, 2)
+        Desired pixels of every measured row at this instant.
+    extra : dict
+        Chapter-specific signals (shapes from the controller's ``log_shapes()``).
+    """
+
+    twist: np.ndarray
+    e: np.ndarray
+    q_tilde: np.ndarray
+    z_hat: float
+    p_d: np.ndarray
+    extra: dict = field(default_factory=dict)
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What the loop needs of a controller: pixels in, a body twist out."""
+
+    def update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        """One tick from the pixels ``p`` measured at time ``t``; ``dt`` is the step of the
+        adaptive laws."""
+
+    def reset(self) -> None:
+        """Restore the initial estimates and forget the decomposition history."""
+
+    def log_shapes(self) -> dict[str, tuple[int, ...]]:
+        """Shapes of the signals put in ``ServoOutput.extra``."""
+
+
+def check_time(t: float, dt: float) -> tuple[float, float]:
+    """``t`` finite and ``dt`` finite and positive, as floats.
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Otherwise.
+    """
+    try:
+        t, dt = float(t), float(dt)
+    except (TypeError, ValueError) as exc:
+        raise InvalidMeasurementError(f"t and dt must be numbers: {exc}") from exc
+    if not math.isfinite(t):
+        raise InvalidMeasurementError(f"time t must be finite, got {t}")
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise InvalidMeasurementError(f"step dt must be finite and positive, got {dt}")
+    return t, dt
+
+
+class ServoController:
+    """Base of the controllers: an ``update`` that leaves every state as it was when the
+    sample is rejected.
+
+    Subclasses implement ``_update(p, t, dt)`` and list their mutable state in
+    ``_state_names`` (attributes holding floats or arrays, or objects with ``state()``
+    and ``restore(s)``).
+    """
+
+    _state_names: tuple[str, ...] = ()
+
+    def _snapshot(self) -> list:
+        out = []
+        for name in self._state_names:
+            v = getattr(self, name)
+            out.append(v.state() if hasattr(v, "state") else
+                       (v.copy() if isinstance(v, np.ndarray) else v))
+        return out
+
+    def _restore(self, snap: list) -> None:
+        for name, s in zip(self._state_names, snap, strict=True):
+            v = getattr(self, name)
+            if hasattr(v, "restore"):
+                v.restore(s)
+            elif isinstance(v, np.ndarray):
+                v[...] = s
+            else:
+                setattr(self, name, s)
+
+    def update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        """One control tick from the current pixels (see :class:`Controller`).
+
+        Raises
+        ------
+        GeometryError
+            Bad pixels, ``t`` or ``dt``; the controller's state is then unchanged.
+        """
+        t, dt = check_time(t, dt)
+        snap = self._snapshot()
+        try:
+            out = self._update(p, t, dt)
+            if not np.all(np.isfinite(out.twist)):
+                raise InvalidMeasurementError(f"non-finite twist {out.twist}")
+            return out
+        except BaseException:
+            self._restore(snap)
+            raise
+
+    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        raise NotImplementedError
+
+    def log_shapes(self) -> dict[str, tuple[int, ...]]:
+        """No extra signals by default."""
+        return {}
+
+
+def positive_gains(x, n: int, name: str) -> np.ndarray:
+    """A gain vector of ``n`` positive finite numbers (a scalar is broadcast).
+
+    Raises
+    ------
+    GainConditionError
+        Otherwise.
+    """
+    try:
+        v = np.broadcast_to(np.asarray(x, dtype=float), (n,)).copy()
+    except (TypeError, ValueError) as exc:
+        raise GainConditionError(f"{name} must be {n} positive numbers, got {x!r}") from exc
+    if not np.all(np.isfinite(v)) or np.any(v <= 0.0):
+        raise GainConditionError(f"{name} must be positive, got {v}")
+    return v
+
+
+@dataclass(frozen=True)
+class TrackingGains:
+    """Gains of the quaternion tracking laws: (3-19)/(3-21)/(3-22) and their
+    counterparts (3-37)-(3-39), (4-52)-(4-55), (5-35)-(5-38).
+
+    Attributes
+    ----------
+    K_w, K_v : numpy.ndarray, shape (3,)
+        Diagonals of the positive definite gain matrices.
+    gamma : float
+        Adaptation gain of the depth estimate (0 freezes it).
+    """
+
+    K_w: np.ndarray = field(default_factory=lambda: np.full(3, 3.0))
+    K_v: np.ndarray = field(default_factory=lambda: np.full(3, 15.0))
+    gamma: float = 2e-4
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "K_w", positive_gains(self.K_w, 3, "K_w"))
+        object.__setattr__(self, "K_v", positive_gains(self.K_v, 3, "K_v"))
+        if not (isinstance(self.gamma, int | float) and math.isfinite(self.gamma)
+                and self.gamma >= 0):
+            raise GainConditionError(f"gamma must be non-negative, got {self.gamma}")
+        object.__setattr__(self, "gamma", float(self.gamma))
+
+
+# --- the recurring pieces of the laws ----------------------------------------------------
+@kernel
+def minimal_error_quaternion(q: np.ndarray, q_d: np.ndarray) -> np.ndarray:
+    """``q~`` of (3-5) with ``q~0 >= 0``: ``q~`` and ``-q~`` are the same rotation, and the
+    laws' Lyapunov functions (3-26) take the one with the smaller ``(1 - q~0)^2``."""
+    qt = error_quaternion_3_5(q, q_d)
+    if qt[0] < 0.0:
+        qt = -qt
+    return qt
+
+
+@kernel
+def angular_velocity_3_19(K_w: np.ndarray, q_tilde: np.ndarray, w_d: np.ndarray) -> np.ndarray:
+    """``w = -K_w q~_v + R~ w_d`` with ``R~ = R(q~)`` by (2-15): (3-19), and the same form
+    in (3-37), (4-52) and (5-35)."""
+    return -K_w * q_tilde[1:] + mv(rotation_2_15(q_tilde), w_d)
+
+
+@kernel
+def depth_update(z_hat: float, gamma: float, e: np.ndarray, W: np.ndarray, dt: float) -> float:
+    """One explicit Euler step of ``z_hat_dot = gamma e^T W``: (3-22), (3-39), (4-55) and
+    (5-38), each with its own regressor ``W``."""
+    return z_hat + gamma * dot(e, W) * dt

@@ -1,0 +1,223 @@
+"""The one teaching step and the one build step of every scenario.
+
+Teaching: the controlled frame moves along the desired motion (exactly when free-flying;
+through the QP resolver when on an arm) while the teaching camera films the desired
+image sequence; the reference image is taken at the reference pose; the start pose is
+reached (by IK from home on an arm) and its image is the first measurement. Every step
+is checked before anything runs: a :class:`~armservo.errors.FeasibilityError` names the
+phase, the time, the quantity and a remedy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from armservo.errors import ArmservoError, ConfigError, FeasibilityError
+from armservo.robot import VelocityResolver
+from armservo.robot.ik import follow_poses, reach_pose
+from armservo.scenarios.model import (
+    BuiltScenario,
+    Rig,
+    Scenario,
+    ScenarioOptions,
+    SceneDescription,
+    Teaching,
+    View,
+)
+from armservo.sim.loop import measure
+from armservo.sim.plants import ArmBody, FreeBody, ServoPlant
+
+__all__ = ["teach", "build", "image_of", "IK_TOLERANCE", "MARGIN"]
+
+IK_TOLERANCE = (1e-4, 1e-3)  # m, rad: how far an arm may stray from a taught pose
+MARGIN = 0.02  # of the smaller image side: the desired features keep this from the border
+
+_REMEDY = ("a smaller --motion-scale (e.g. 0.5), a wider camera, or another home "
+           "configuration in the robot config")
+
+
+def image_of(rig: Rig, view: View, T_body: pin.SE3, t: float = 0.0,
+             measured: bool = False) -> np.ndarray:
+    """What ``view`` sees with the controlled frame at ``T_body``.
+
+    ``measured``: every measurement row (body points, world points, directions);
+    otherwise the controlled feature set (world points and directions for a camera on
+    the body, the body points for a camera elsewhere).
+    """
+    T_wc = view.mount.pose(t, T_body)
+    body = None if rig.body_points is None else \
+        rig.body_points @ T_body.rotation.T + T_body.translation
+    if measured:
+        pts = [x for x in (body, rig.world_points) if x is not None]
+        return measure(view.camera, T_wc, np.vstack(pts), rig.directions)
+    if view.mount.on_body is not None or rig.body_points is None:
+        return measure(view.camera, T_wc, rig.world_points, rig.directions)
+    return measure(view.camera, T_wc, body)
+
+
+def _check_image(view: View, p: np.ndarray, phase: str, t: float | None, what: str,
+                 margin: float) -> None:
+    cam = view.camera
+    m = cam.margin(p)
+    need = margin * min(cam.resolution)
+    if not m >= need:
+        raise FeasibilityError(
+            phase, t, f"{what}: a feature {'outside the image' if m < 0 else 'at'} "
+            f"{abs(m):.1f} px {'beyond' if m < 0 else 'from'} the border of the "
+            f"{cam.resolution[0]}x{cam.resolution[1]} image (margin {need:.1f} px)", _REMEDY)
+
+
+def _image_checked(rig: Rig, view: View, T: pin.SE3, t: float, phase: str, what: str,
+                   margin: float, measured: bool = False) -> np.ndarray:
+    try:
+        p = image_of(rig, view, T, t, measured)
+    except ArmservoError as err:
+        raise FeasibilityError(phase, t, f"{what}: {type(err).__name__}: {err}",
+                               _REMEDY) from err
+    _check_image(view, p, phase, t, what, margin)
+    return p
+
+
+def _check_following(run, phase: str, dt: float) -> None:
+    k, et, er = run.worst()
+    if et > IK_TOLERANCE[0] or er > IK_TOLERANCE[1]:
+        raise FeasibilityError(
+            phase, k * dt, f"the arm strays {1e3 * et:.2f} mm and {math.degrees(er):.3f} deg "
+            f"from the path (limit {1e3 * IK_TOLERANCE[0]:.1f} mm, "
+            f"{math.degrees(IK_TOLERANCE[1]):.3f} deg), {int(run.active_bounds[k])} joint "
+            "bound(s) active", _REMEDY)
+
+
+def teach(rig: Rig, duration: float, dt: float) -> Teaching:
+    """Record the desired image sequence, the reference image and the start.
+
+    Raises
+    ------
+    FeasibilityError
+        A desired image leaves the image margin, the arm cannot follow the taught path
+        or reach the start, or the target is not in view.
+    """
+    margin = MARGIN if rig.arm is not None else 0.0
+    p_star = _image_checked(rig, rig.teacher, rig.reference, 0.0, "target placement",
+                            "the reference image", margin)
+    # the desired motion, at every tick: ground truth, and the frames of the images
+    span = rig.motion.span if np.isfinite(rig.motion.span) else 0.0
+    n_path = int(round(span / dt)) if rig.regulation else \
+        int(round((max(duration, span) + 0.5) / dt))
+    rel = rig.motion.poses(n_path, dt)
+    q_end, q0 = None, None
+    if rig.arm is None:
+        poses = [rig.desired_start * T for T in rel]
+    else:
+        arm = rig.arm
+        q_d0, et, er = reach_pose(arm.robot, arm.frame_id, arm.q_home, rig.desired_start)
+        if et > IK_TOLERANCE[0] or er > IK_TOLERANCE[1]:
+            raise FeasibilityError("teaching", 0.0, f"the desired start is {1e3 * et:.2f} mm "
+                                   f"and {math.degrees(er):.3f} deg out of reach", _REMEDY)
+        n_move = min(n_path, int(round(span / dt)) + 1)
+        run = follow_poses(arm.robot, arm.frame_id, q_d0,
+                           [rig.desired_start * T for T in rel[:n_move + 1]], dt,
+                           VelocityResolver(arm.robot, arm.frame_id, dt))
+        _check_following(run, "teaching", dt)
+        poses = run.poses + [run.poses[-1]] * (n_path + 1 - len(run.poses))
+        q_end = run.q[-1]
+    step = max(1, int(round(1.0 / (rig.frame_rate * dt))))
+    idx = [len(poses) - 1] if rig.regulation else list(range(0, len(poses), step))
+    times = np.array([0.0]) if rig.regulation else np.array(idx) * dt
+    images = np.array([_image_checked(rig, rig.teacher, poses[k], k * dt, "teaching",
+                                      "a desired image", margin) for k in idx])
+    # the start
+    T0 = rig.start
+    if rig.arm is not None:
+        arm = rig.arm
+        q0, et, er = reach_pose(arm.robot, arm.frame_id, arm.q_home, rig.start)
+        if et > IK_TOLERANCE[0] or er > IK_TOLERANCE[1]:
+            raise FeasibilityError("start", None, f"the start pose is {1e3 * et:.2f} mm and "
+                                   f"{math.degrees(er):.3f} deg out of reach", _REMEDY)
+        arm.robot.forward(q0)
+        T0 = arm.robot.frame_pose(arm.frame_id)
+    p0 = _image_checked(rig, rig.view, T0, 0.0, "start", "the first image", margin,
+                        measured=True)
+    vec = np.array([pin.SE3ToXYZQUAT(T) for T in poses])
+    desired = vec[-1:] if rig.regulation else vec
+    return Teaching(rig, times, images, p_star, p0, desired, vec[idx], q0, dt,
+                    {"q_teach_end": q_end})
+
+
+def _validated(options: ScenarioOptions, scenario: Scenario) -> tuple[float, float]:
+    duration = scenario.default_duration if options.duration is None else options.duration
+    if not (math.isfinite(duration) and duration >= 0.0):
+        raise ConfigError(f"duration must be a finite number >= 0, got {duration}")
+    dt = options.dt
+    if not (math.isfinite(dt) and 0.0 < dt <= 0.1):
+        raise ConfigError(f"dt must be in (0, 0.1] s, got {dt}")
+    s = options.motion_scale
+    if not (math.isfinite(s) and s > 0.0):
+        raise ConfigError(f"motion_scale must be positive, got {s}")
+    if scenario.kind == "free-flying":
+        if options.robot is not None:
+            raise ConfigError(f"{scenario.name} is free-flying: --robot does not apply")
+        if s != 1.0:
+            raise ConfigError(f"{scenario.name} reproduces printed poses: --motion-scale "
+                              "applies to the arm scenarios only")
+    return float(duration), float(dt)
+
+
+def build(scenario: Scenario, options: ScenarioOptions) -> BuiltScenario:
+    """Teach a scenario's rig and build its controller and plant.
+
+    Raises
+    ------
+    ConfigError
+        Invalid options.
+    FeasibilityError
+        See :func:`teach`.
+    """
+    duration, dt = _validated(options, scenario)
+    rig, info = scenario.rig(options)
+    teaching = teach(rig, duration, dt)
+    controller = scenario.law.controller(teaching, options)
+    if rig.arm is None:
+        body = FreeBody(rig.start)
+        robot, robot_name = None, "free-flying"
+    else:
+        robot = rig.arm.robot
+        body = ArmBody(robot, rig.arm.frame_id, teaching.q0,
+                       VelocityResolver(robot, rig.arm.frame_id, dt, solver=options.solver))
+        robot_name = robot.config.name
+    plant = ServoPlant(body, rig.view.mount, rig.world_points, rig.body_points, rig.directions)
+    nf = (0 if rig.body_points is None else len(rig.body_points)) + \
+        (0 if rig.world_points is None else len(rig.world_points))
+    if "initial_pixels" in info:
+        initial = info["initial_pixels"](teaching)
+    else:
+        order = info.get("printed_order", slice(None))
+        initial = {"p": teaching.p0[:nf][order].tolist(),
+                   "p_star": teaching.p_star[:nf][order].tolist(),
+                   "p_d": teaching.images[0][:nf][order].tolist()}
+        if rig.directions is not None:
+            initial.update(p_v=teaching.p0[nf:][order].tolist(),
+                           p_v_star=teaching.images[0][nf:][order].tolist())
+    extra = {**info.get("summary", {}), **scenario.law.summary(teaching, controller)}
+    if "printed_pixels" in extra:  # largest distance per list to the printed pixels
+        extra["printed_pixel_residual_px"] = {
+            k: float(np.max(np.linalg.norm(np.array(initial[k]) - np.array(v), axis=1)))
+            for k, v in extra["printed_pixels"].items() if k in initial}
+    if rig.arm is not None:
+        extra.update(solver=options.solver, motion_scale=options.motion_scale)
+    fixed = None if rig.camera_on_body else rig.view.mount.pose(0.0, rig.start)
+    teacher = None if rig.teaching_view is None else \
+        (rig.teaching_view.camera, rig.teaching_view.mount.pose(0.0, rig.start))
+    scene = SceneDescription(
+        robot=robot, camera=rig.view.camera,
+        controlled="camera" if rig.camera_on_body else "patch",
+        world_points=rig.world_points, body_points=rig.body_points,
+        target_pose=info.get("target_pose", rig.start),
+        reference_pose=rig.reference, desired_poses=teaching.frame_poses,
+        desired_times=teaching.times, fixed_camera_pose=fixed, teaching_camera=teacher)
+    return BuiltScenario(scenario.name, plant, rig.view.camera, controller, duration, dt,
+                         teaching, scenario.law, robot_name, rig.converge_px, initial, extra,
+                         scene, info.get("pixel_groups"), nf)

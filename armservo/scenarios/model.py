@@ -1,0 +1,328 @@
+"""The scenario model: a rig and a law, declared as data; one builder turns them into a run.
+
+- A :class:`Rig` says where everything is: the controlled frame (free-flying or a frame
+  of an arm) with its reference, desired-start and start poses, the desired motion, the
+  camera and its mount, the feature points and directions, and the frame rate.
+- A :class:`Law` says how to control it: the controller built from what the teaching
+  phase recorded, the Lyapunov function and true errors computed after the run from the
+  logged ground truth, and the summary extras.
+- :func:`armservo.scenarios.builder.build` runs one teaching step and one build step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from armservo.control.base import Controller
+from armservo.sim.plants import CameraMount, Plant
+
+__all__ = ["ScenarioOptions", "ArmSpec", "View", "Motion", "Rig", "Teaching", "Law",
+           "SceneDescription", "BuiltScenario", "Scenario"]
+
+
+@dataclass(frozen=True)
+class ScenarioOptions:
+    """User choices for a run.
+
+    Attributes
+    ----------
+    robot : str or None
+        Shipped robot name or a TOML path (arm scenarios; default ``ur5``).
+    duration : float or None
+        Seconds; the scenario's default when None.
+    dt : float
+        Control period, s.
+    solver : str
+        QP solver of the resolver.
+    quaternion_sign : int
+        Sign choice of Chapter 6's quaternion estimate (+1 or -1).
+    motion_scale : float
+        Scales the teaching motion and the start offset of the arm scenarios.
+    """
+
+    robot: str | None = None
+    duration: float | None = None
+    dt: float = 1e-3
+    solver: str = "daqp"
+    quaternion_sign: int = 1
+    motion_scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    """The controlled frame on an arm: the robot, the frame, the home configuration."""
+
+    robot: object
+    frame_id: int
+    q_home: np.ndarray
+
+
+@dataclass(frozen=True)
+class View:
+    """A camera and where it is."""
+
+    camera: object
+    mount: CameraMount
+
+
+@dataclass(frozen=True)
+class Motion:
+    """The desired motion of the controlled frame, relative to its desired start.
+
+    Exactly one of ``twist`` (a body twist ``t -> (v, w)``, integrated exactly on SE(3))
+    and ``displacement`` (``t -> delta`` in se(3), the pose ``exp6(delta)`` in the frame
+    ``axes``) is given. After ``span`` seconds the frame rests.
+    """
+
+    twist: Callable[[float], np.ndarray] | None = None
+    displacement: Callable[[float], np.ndarray] | None = None
+    span: float = float("inf")
+    axes: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    def poses(self, n: int, dt: float) -> list[pin.SE3]:
+        """Relative poses at ``k dt``, ``k = 0..n``, held after ``span``."""
+        n_move = n if not np.isfinite(self.span) else min(n, int(round(self.span / dt)))
+        out = [pin.SE3.Identity()]
+        if self.twist is not None:
+            T = pin.SE3.Identity()
+            for k in range(n_move):
+                T = T * pin.exp6(pin.Motion(np.asarray(self.twist(k * dt), float) * dt))
+                out.append(T)
+        else:
+            X = pin.SE3(self.axes, np.zeros(3))
+            for k in range(1, n_move + 1):
+                out.append(X * pin.exp6(pin.Motion(self.displacement(k * dt))) * X.inverse())
+        out += [out[-1]] * (n - n_move)
+        return out
+
+
+@dataclass(frozen=True)
+class Rig:
+    """The physical set-up of a scenario, already placed in the world.
+
+    Attributes
+    ----------
+    reference, desired_start, start : pinocchio.SE3
+        World poses of the controlled frame: the reference F* (the reference image is
+        taken there; in Chapter 4 the pose of the reference patch pi*, whose points are
+        the controlled patch's), the start of the desired motion F_d(0), and the start of
+        the run F(0) (an arm reaches both by IK from home).
+    motion : Motion
+        The desired motion from ``desired_start``.
+    view : View
+        The camera that measures every tick.
+    world_points, body_points, directions : numpy.ndarray or None
+        Feature points fixed in the world, carried by the controlled frame (in its
+        axes), and world directions of vanishing points. Measurement rows: body points,
+        world points, directions.
+    teaching_view : View or None
+        The camera that filmed the desired images (default ``view``). It sees the world
+        points and directions when ``view`` rides on the body, else the body points.
+    arm : ArmSpec or None
+        The arm that carries the controlled frame (None: free-flying).
+    frame_rate : float
+        Rate of the desired images, frames/s.
+    regulation : bool
+        One desired image, at the end of the motion.
+    converge_px : float
+        Final pixel error under which the run counts as converged.
+    """
+
+    reference: pin.SE3
+    desired_start: pin.SE3
+    start: pin.SE3
+    motion: Motion
+    view: View
+    world_points: np.ndarray | None = None
+    body_points: np.ndarray | None = None
+    directions: np.ndarray | None = None
+    teaching_view: View | None = None
+    arm: ArmSpec | None = None
+    frame_rate: float = 30.0
+    regulation: bool = False
+    converge_px: float = 0.1
+
+    @property
+    def camera_on_body(self) -> bool:
+        """The measuring camera rides on the controlled frame (camera-in-hand)."""
+        return self.view.mount.on_body is not None
+
+    @property
+    def teacher(self) -> View:
+        """The camera of the desired images."""
+        return self.teaching_view or self.view
+
+
+@dataclass
+class Teaching:
+    """What the teaching phase recorded: the controller's inputs and the ground truth.
+
+    Attributes
+    ----------
+    rig : Rig
+    times, images : numpy.ndarray
+        The desired image sequence, (K,) and (K, rows, 2): what the teaching camera saw
+        of the controlled feature set along the desired motion.
+    p_star : numpy.ndarray, shape (rows, 2)
+        The same set seen at the reference pose.
+    p0 : numpy.ndarray
+        The first measurement at the start pose (every measurement row).
+    desired_poses : numpy.ndarray, shape (n + 1, 7)
+        Ground truth (checks only): the controlled frame's desired pose at every tick.
+    frame_poses : numpy.ndarray, shape (K, 7)
+        The same at the frame times (for the viewer).
+    q0 : numpy.ndarray or None
+        The arm's start configuration.
+    dt : float
+    """
+
+    rig: Rig
+    times: np.ndarray
+    images: np.ndarray
+    p_star: np.ndarray
+    p0: np.ndarray
+    desired_poses: np.ndarray
+    frame_poses: np.ndarray
+    q0: np.ndarray | None
+    dt: float
+    info: dict = field(default_factory=dict)
+
+    def desired_pose(self, k: int) -> pin.SE3:
+        """The desired pose of tick ``k`` (held after the end)."""
+        return pin.XYZQUATToSE3(self.desired_poses[min(k, len(self.desired_poses) - 1)])
+
+
+@dataclass(frozen=True)
+class Law:
+    """How a rig is controlled, and how the run is checked.
+
+    Attributes
+    ----------
+    controller : callable
+        ``(teaching, options) -> Controller``, from measurable signals only.
+    truth : callable
+        ``(teaching, controller, log) -> dict of arrays``: ``V`` and the true errors,
+        computed after the run from the logged states and estimates of each tick.
+    summary : callable
+        ``(teaching, controller) -> dict`` of summary extras.
+    """
+
+    controller: Callable[..., Controller]
+    truth: Callable[..., dict]
+    summary: Callable[..., dict] = lambda teaching, controller: {}
+
+
+@dataclass
+class SceneDescription:
+    """What the viewer draws.
+
+    Attributes
+    ----------
+    robot : Robot or None
+    camera : camera model of the measuring camera
+    controlled : str
+        ``"camera"`` or ``"patch"``.
+    world_points, body_points : numpy.ndarray or None
+    target_pose : pinocchio.SE3
+        Pose of the world target (camera-in-hand) or of the patch at the start.
+    reference_pose : pinocchio.SE3
+        The controlled frame's reference pose.
+    desired_poses, desired_times : numpy.ndarray
+        Desired poses of the controlled frame (K, 7) and their times.
+    fixed_camera_pose : pinocchio.SE3 or None
+        The measuring camera when it is not on the body (at t = 0).
+    teaching_camera : tuple or None
+        ``(camera, pose)`` of a separate camera that filmed the desired images.
+    """
+
+    robot: object | None
+    camera: object
+    controlled: str
+    world_points: np.ndarray | None
+    body_points: np.ndarray | None
+    target_pose: pin.SE3
+    reference_pose: pin.SE3
+    desired_poses: np.ndarray
+    desired_times: np.ndarray
+    fixed_camera_pose: pin.SE3 | None = None
+    teaching_camera: tuple | None = None
+
+
+@dataclass
+class BuiltScenario:
+    """Everything the runner needs for one run.
+
+    Attributes
+    ----------
+    name : str
+    plant : Plant
+    camera : PinholeCamera or CatadioptricCamera
+    controller : Controller
+    duration, dt : float
+    teaching : Teaching
+    law : Law
+    robot_name : str
+        ``"free-flying"`` or the robot's name.
+    converge_px : float
+    initial_pixels : dict
+        Lists of [u, v] (the dissertation's printed order for the presets).
+    extra_summary : dict
+    scene : SceneDescription
+    pixel_groups : dict or None
+        Names of row ranges ``(start, stop)`` plotted apart.
+    feature_rows : int
+        Rows of ``p`` that are feature points (vanishing points follow).
+    """
+
+    name: str
+    plant: Plant
+    camera: object
+    controller: Controller
+    duration: float
+    dt: float
+    teaching: Teaching
+    law: Law
+    robot_name: str
+    converge_px: float
+    initial_pixels: dict
+    extra_summary: dict
+    scene: SceneDescription
+    pixel_groups: dict | None = None
+    feature_rows: int = 0
+
+    def truth(self, log) -> dict:
+        """Ground-truth signals of a run's log (checks only)."""
+        return self.law.truth(self.teaching, self.controller, log)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named scenario: a rig factory and a law.
+
+    Attributes
+    ----------
+    name, description : str
+    kind : str
+        ``"free-flying"`` or ``"arm"``.
+    default_duration : float
+    rig : callable
+        ``options -> (Rig, info dict)``.
+    law : Law
+    """
+
+    name: str
+    description: str
+    kind: str
+    default_duration: float
+    rig: Callable[[ScenarioOptions], tuple]
+    law: Law
+
+    def build(self, options: ScenarioOptions) -> BuiltScenario:
+        """Teach and build (see :func:`armservo.scenarios.builder.build`)."""
+        from armservo.scenarios.builder import build
+
+        return build(self, options)
