@@ -37,15 +37,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     summary = run_scenario(args.scenario, robot=args.robot, duration=args.duration,
                            out=args.out, headless=args.headless, progress=not args.quiet,
                            replay=not args.no_replay, dt=args.dt, solver=args.solver,
-                           quaternion_sign=args.quaternion_sign, verbose=True)
+                           quaternion_sign=args.quaternion_sign,
+                           motion_scale=args.motion_scale, verbose=True)
     if args.json:
         print(json.dumps(summary))
-    if not args.headless:
+    if not args.headless and "files" in summary and "replay" in summary["files"]:
         try:
             input("Viewer closed at exit; press Enter to quit. ")
         except EOFError:
             pass
-    return 0 if not summary["status"].startswith("stopped") else 3
+    return 3 if summary["status"].startswith(("stopped", "infeasible")) else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -65,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--solver", default="daqp", help="QP solver of the resolver")
     r.add_argument("--quaternion-sign", type=int, choices=(1, -1), default=1,
                    help="Chapter 6 sign choice of the quaternion estimate")
+    r.add_argument("--motion-scale", type=float, default=1.0,
+                   help="scale of the taught motion and the start offset (arm scenarios)")
     r.add_argument("--no-replay", action="store_true", help="skip the replay HTML")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print the summary as JSON")

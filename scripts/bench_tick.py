@@ -18,7 +18,7 @@ import numpy as np
 
 from armservo.robot import VelocityResolver
 from armservo.scenarios import REGISTRY, ScenarioOptions
-from armservo.sim.loop import tick
+from armservo.sim.loop import measure
 
 
 def _stats(samples: list[float]) -> tuple[float, float]:
@@ -40,13 +40,14 @@ def bench_tick(name: str, robot: str, ticks: int, solver: str) -> list[float]:
     """Time the whole closed-loop tick of an arm scenario."""
     built = REGISTRY[name].build(ScenarioOptions(robot=robot, duration=ticks * 1e-3 + 1,
                                                  solver=solver))
-    N = built.points_world.shape[0]
-    pts_c = np.empty((N, 3))
+    plant, camera, controller = built.plant, built.camera, built.controller
     out = []
     dt = 1e-3
     for k in range(ticks):
         t0 = time.perf_counter()
-        tick(built.plant, built.camera, built.points_world, built.controller, k * dt, dt, pts_c)
+        T_wc, X, D = plant.sense(k * dt)  # kinematics
+        p = measure(camera, T_wc, X, D)  # projection
+        plant.apply(controller.update(p, k * dt, dt).twist, dt)  # controller, QP, integrate
         out.append(time.perf_counter() - t0)
     return out
 
@@ -59,7 +60,7 @@ def main() -> None:
     args = ap.parse_args()
 
     built = REGISTRY["arm-tracking"].build(ScenarioOptions(robot=args.robot, duration=1.0))
-    robot = built.plant.robot
+    robot = built.plant.body.robot
     rng = np.random.default_rng(0)
     twists = rng.normal(size=(args.ticks, 6)) * 0.05
     q = built.plant.q.copy()

@@ -33,6 +33,39 @@ def test_arm_scenarios_converge_within_joint_limits(run_once, name, robot):
     assert np.all(run.log["qd"][-1] == 0.0)  # the last row: the final state, at rest
 
 
+ARMS = ["ur3", "ur10", "xarm7", "z1", "kinova", "bravo7"]  # ur5 and panda: above
+
+
+@pytest.mark.parametrize("robot", ARMS)
+@pytest.mark.parametrize("name", ["arm-tracking", "arm-regulation"])
+def test_every_shipped_arm_runs_from_its_config(run_once, name, robot):
+    run = run_once(name, robot=robot, duration=8.0)
+    summary = run.summary
+    assert summary["status"] == "converged", summary["status"]
+    assert summary["final_pixel_error_px"] < 0.1
+    assert summary["max_joint_limit_violation_rad"] == 0.0
+    assert summary["max_pixel_error_px"] > 10.0
+
+
+@pytest.mark.parametrize("robot", ["kinova", "bravo7"])
+def test_continuous_joints_stay_on_their_circle(run_once, robot):
+    from armservo.robot import load_robot
+
+    model = load_robot(robot).model
+    q = run_once("arm-tracking", robot=robot, duration=8.0).log["q"]
+    pairs = [(j.idx_q, j.idx_q + 1) for j in model.joints[1:] if j.nq == 2 and j.nv == 1]
+    assert len(pairs) == 3
+    for a, b in pairs:
+        assert np.abs(np.hypot(q[:, a], q[:, b]) - 1.0).max() < 1e-12
+
+
+def test_an_arm_with_fewer_than_six_joints_is_refused(tmp_path):
+    from armservo.errors import UnderactuatedRobotError
+
+    with pytest.raises(UnderactuatedRobotError, match="6"):
+        run_scenario("arm-tracking", robot="so101", out=tmp_path, replay=False, progress=False)
+
+
 def _config(tmp_path: Path, name: str, **replace) -> Path:
     text = UR5_TOML.read_text().replace('name = "ur5"', f'name = "{name}"', 1)
     for old, new in replace.items():
@@ -85,7 +118,8 @@ def test_features_leaving_the_image_stop_the_arm_and_keep_the_record(tmp_path):
 
 
 def test_a_robot_that_is_not_shipped_works_from_a_config_file_alone(tmp_path):
-    urdf = example_robot_data_share() / "example-robot-data/robots/ur_description/urdf/ur3_robot.urdf"
+    share = example_robot_data_share() / "example-robot-data/robots"
+    urdf = share / "ur_description/urdf/ur3_robot.urdf"
     toml = _config(tmp_path, "my-ur3", **{'source = "example-robot-data"': 'source = "urdf"',
                                           'name = "ur5"': f'urdf = "{urdf}"'})
     summary = run_scenario("arm-regulation", robot=str(toml), out=tmp_path / "run",
@@ -114,7 +148,8 @@ def test_saturated_joints_are_flagged_when_they_make_V_increase(tmp_path):
 
 
 def test_a_pinhole_law_refuses_a_catadioptric_config(tmp_path):
-    toml = _config(tmp_path, "ur5-mirror", **{'model = "pinhole"': 'model = "catadioptric"\nxi = 0.8'})
+    toml = _config(tmp_path, "ur5-mirror",
+                   **{'model = "pinhole"': 'model = "catadioptric"\nxi = 0.8'})
     with pytest.raises(ConfigError, match="pinhole"):
         run_scenario("arm-tracking", robot=str(toml), duration=0.1, out=tmp_path / "run",
                      replay=False, progress=False)

@@ -16,6 +16,7 @@ from armservo.errors import (
     InvalidMeasurementError,
     PointsBehindCameraError,
 )
+from armservo.geometry.camera import PinholeCamera
 from armservo.geometry.catadioptric import (
     CatadioptricCamera,
     SphereReconstructor,
@@ -26,12 +27,11 @@ from armservo.geometry.catadioptric import (
 )
 from armservo.geometry.homography import decompose_homography
 from armservo.geometry.rotations import rot_x, rot_y, rot_z
-from armservo.geometry.camera import PinholeCamera
 from armservo.robot import load_robot
 from armservo.scenarios import REGISTRY, ScenarioOptions
 from armservo.scenarios.arms import catadioptric_from_config
-from armservo.scenarios.model import Motion
 from armservo.scenarios.presets import CHAPTER_5, twist_5
+from armservo.sim.motion import Motion
 from armservo.sim.scene import points_in_frame
 
 

@@ -20,16 +20,16 @@ from armservo.errors import (
     PointsBehindCameraError,
 )
 from armservo.geometry import vanishing as V
-from armservo.geometry.rotations import quaternion_from_rotation, rotation_from_quaternion
 from armservo.geometry.projective import projective_basis
+from armservo.geometry.rotations import quaternion_from_rotation, rotation_from_quaternion
 from armservo.scenarios.presets import SECTION_6_7, printed_rotation
 
 S = SECTION_6_7
 A = S.A
 A_HAT = S.other["A_hat"]
-R1 = printed_rotation(*S.poses["F"][0])
-R2 = printed_rotation(*S.poses["F*"][0])
-CH6 = {"m_v": S.other["m_v"], "x_f1": S.poses["F"][1], "x_f2": S.poses["F*"][1]}
+R1 = printed_rotation(*S.poses["F"]["angles"])
+R2 = printed_rotation(*S.poses["F*"]["angles"])
+CH6 = {"m_v": S.other["m_v"], "x_f1": S.poses["F"]["x"], "x_f2": S.poses["F*"]["x"]}
 R0 = R1 @ R2.T  # F* relative to F at t = 0
 A_T = V.calibration_error_matrix(A_HAT, A)
 

@@ -1,6 +1,8 @@
 """Chapter 7 reproduced: the in-house regressor, the printed pixels, convergence, V, gains."""
 
+import importlib.util
 import inspect
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,12 +38,12 @@ from armservo.geometry.uncalibrated import (
 )
 from armservo.scenarios import REGISTRY, laws, with_law
 from armservo.scenarios.model import ScenarioOptions
-from armservo.scenarios.presets import SECTION_7_5, fit_printed_poses
+from armservo.scenarios.presets import SECTION_7_5
 from armservo.sim.loop import run_closed_loop
 
 S7 = SECTION_7_5
 CH7 = {"A": S7.A, "m_v": S7.other["m_v"], "bounds": S7.other["bounds"], "printed": S7.printed,
-       "R1": S7.poses["F"][0], "R2": S7.poses["F*"][0]}
+       "R1": S7.poses["F"]["angles"], "R2": S7.poses["F*"]["angles"]}
 
 
 def build_ch7(duration: float, K_w=None, check_gains: bool = False):
@@ -157,7 +159,11 @@ def test_printed_pixels_reproduced(preset):
 
 
 def test_pose_fit_is_the_stored_one_and_needs_the_vanishing_points():
-    fit = fit_printed_poses()
+    path = Path(__file__).resolve().parents[1] / "scripts" / "fit_printed_poses.py"
+    spec = importlib.util.spec_from_file_location("fit_printed_poses", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    fit = mod.fit_printed_poses()
     np.testing.assert_allclose(fit["R1"], CH7["R1"], atol=1e-5)
     np.testing.assert_allclose(fit["R2"], CH7["R2"], atol=1e-5)
     for key, bound in MEASURED_RESIDUAL.items():
@@ -231,7 +237,7 @@ def test_gain_conditions_raise_when_broken():
     with pytest.raises(CameraParameterError):
         CalibrationBounds((150.0, 100.0), (100.0, 150.0), 5.0, 120.0, 120.0)
     arm = laws.uncalibrated((2.2, 1.5, 300.0), (0.001, 0.001, 0.5), (1e-3, 1e-3, 1e-3), 1e5,
-                            laws.arm_bounds(0.25), check_gains=True)
+                            0.25, check_gains=True)
     with pytest.raises(GainConditionError, match="k_w3"):
         with_law("arm-uncalibrated", arm).build(ScenarioOptions(robot="ur5", duration=1.0))
 

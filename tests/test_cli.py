@@ -109,3 +109,14 @@ def test_a_runs_replay_draws_the_arm_and_the_target_in_chromium(arm_replay):
     distinct = len(np.unique((img * 255).astype(np.uint8).reshape(-1, 3), axis=0))
     assert distinct > 200
     assert float(img.std()) > 0.02
+
+
+def test_an_infeasible_request_exits_3_with_its_phase_and_a_summary(tmp_path):
+    r = _armservo("run", "arm-tracking", "--robot", "ur5", "--motion-scale", "20", "--headless",
+                  "--no-replay", "--quiet", "--out", str(tmp_path))
+    assert r.returncode == 3, r.stderr
+    assert "Traceback" not in r.stderr
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["status"].startswith("infeasible: FeasibilityError")
+    assert s["phase"] in ("target placement", "teaching", "start") and s["remedy"]
+    assert "infeasible" in r.stdout

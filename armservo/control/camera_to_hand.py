@@ -26,9 +26,9 @@ from armservo.control.base import (
     minimal_error_quaternion,
     positive_gains,
 )
-from armservo.control.desired import DesiredImageTrajectory
+from armservo.control.desired import DesiredImageTrajectory, sample_views
 from armservo.control.quaternion_tracking import interaction_3_18, translation_error_3_6
-from armservo.geometry.homography import EuclideanReconstructor
+from armservo.geometry.homography import EuclideanReconstructor, estimate_reference_normal
 from armservo.geometry.linalg3 import cross, inverse3, mm, mv
 from armservo.geometry.rotations import quaternion_2_20
 
@@ -101,6 +101,19 @@ class CameraToHandTracker(ServoController):
         self.s_hat0 = np.asarray(s_hat0, dtype=float).copy()
         self.z_hat = self.z_hat0
         self.s_hat = self.s_hat0.copy()
+
+    @classmethod
+    def from_images(cls, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
+                    images: np.ndarray, p0: np.ndarray, R_star: np.ndarray,
+                    gains: TrackingGains, Gamma, z_star_hat0: float,
+                    s_hat0) -> CameraToHandTracker:
+        """The controller from measurable signals and the a-priori ``R*`` (the normal is
+        the one shared by ``p0`` and the desired images)."""
+        normal = estimate_reference_normal(A, p_star, [p0, *sample_views(images)])
+        desired = DesiredImageTrajectory(times, images, EuclideanReconstructor(A, p_star, normal),
+                                         0, rotation_map=desired_rotation_map(R_star))
+        return cls(EuclideanReconstructor(A, p_star, normal), desired, R_star, gains, Gamma,
+                   z_star_hat0, s_hat0)
 
     def log_shapes(self) -> dict[str, tuple[int, ...]]:
         """Extra logged signal: the estimate ``s_i-hat`` this tick used."""

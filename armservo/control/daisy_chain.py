@@ -42,7 +42,12 @@ from armservo.control.base import (
 )
 from armservo.control.desired import DesiredImageTrajectory
 from armservo.errors import ConfigError, InvalidMeasurementError
-from armservo.geometry.daisy_chain import DaisyChainReconstructor, quaternion_441_from_rotation
+from armservo.geometry.daisy_chain import (
+    DaisyChainReconstructor,
+    depths_from_known_patch,
+    desired_rotation_map_441,
+    quaternion_441_from_rotation,
+)
 from armservo.geometry.linalg3 import cross, mv
 
 __all__ = ["DaisyChainTracker", "translation_error", "interaction_4_51",
@@ -150,6 +155,21 @@ class DaisyChainTracker(ServoController):
         self.last = None  # last DaisyChainReconstruction (for diagnostics)
         self.last_p_d: np.ndarray | None = None  # last p_d (for checks)
         self._p_d = np.empty((2 * self.n, 2))
+
+    @classmethod
+    def from_images(cls, A1: np.ndarray, A2: np.ndarray, p_r_star: np.ndarray,
+                    R_r_star: np.ndarray, times: np.ndarray, images: np.ndarray,
+                    s: np.ndarray, gains: TrackingGains,
+                    z_star_hat0: float | None = None) -> DaisyChainTracker:
+        """The controller from measurable signals, the known ``R_r*`` and the feature
+        geometry ``s`` (feature 0 is the one of (4-54)). ``z_star_hat0`` None: from the
+        reference image ``p_r*`` and ``s`` (:func:`depths_from_known_patch`)."""
+        if z_star_hat0 is None:
+            z_star_hat0 = float(depths_from_known_patch(A2, p_r_star, s)[0])
+        chain = DaisyChainReconstructor(A1, A2, p_r_star, R_r_star)
+        desired = DesiredImageTrajectory(times, images, chain.desired_reconstructor(), 0,
+                                         rotation_map=desired_rotation_map_441(R_r_star))
+        return cls(chain, desired, s[0], gains, z_star_hat0)
 
     def log_shapes(self) -> dict[str, tuple[int, ...]]:
         """Extra logged signals: desired pixels in I_R and ``w_cd``."""

@@ -21,7 +21,13 @@ from armservo.geometry.homography import EuclideanReconstructor, check_features
 from armservo.geometry.rotations import angular_velocity_3_14, quaternion_from_rotation
 
 __all__ = ["DesiredSample", "DesiredImageTrajectory", "continuous_quaternions",
-           "desired_rotation_3_14"]
+           "desired_rotation_3_14", "sample_views"]
+
+
+def sample_views(images: np.ndarray, k: int = 12) -> list[np.ndarray]:
+    """``k`` images spread over a desired sequence (views for the normal estimate)."""
+    idx = np.linspace(0, len(images) - 1, min(len(images), k)).astype(int)
+    return [images[j] for j in idx]
 
 
 @dataclass

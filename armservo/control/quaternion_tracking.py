@@ -24,8 +24,8 @@ from armservo.control.base import (
     depth_update,
     minimal_error_quaternion,
 )
-from armservo.control.desired import DesiredImageTrajectory
-from armservo.geometry.homography import EuclideanReconstructor
+from armservo.control.desired import DesiredImageTrajectory, sample_views
+from armservo.geometry.homography import EuclideanReconstructor, estimate_reference_normal
 from armservo.geometry.linalg3 import cross, inverse3, mm, mv
 from armservo.geometry.rotations import quaternion_2_20
 
@@ -90,6 +90,17 @@ class CameraInHandTracker(ServoController):
         self.A = reconstructor.A
         self.z_hat0 = float(z_star_hat0)
         self.z_hat = self.z_hat0
+
+    @classmethod
+    def from_images(cls, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
+                    images: np.ndarray, p0: np.ndarray, gains: TrackingGains,
+                    z_star_hat0: float) -> CameraInHandTracker:
+        """The tracker from measurable signals only: the normal ``n*`` is the one shared by
+        the first image ``p0`` and the desired images (:func:`estimate_reference_normal`).
+        """
+        normal = estimate_reference_normal(A, p_star, [p0, *sample_views(images)])
+        desired = DesiredImageTrajectory(times, images, EuclideanReconstructor(A, p_star, normal))
+        return cls(EuclideanReconstructor(A, p_star, normal), desired, gains, z_star_hat0)
 
     def reset(self) -> None:
         """Restore the initial depth estimate and forget the decomposition history."""

@@ -82,6 +82,15 @@ class CalibrationBounds:
                 raise CameraParameterError(f"bound (7-3) {name} must be positive, got {x}")
             object.__setattr__(self, name, x)
 
+    @classmethod
+    def from_nominal(cls, A: np.ndarray, resolution, focal_margin: float) -> CalibrationBounds:
+        """Bounds a designer knows from a nominal ``A`` and the image: focal lengths within
+        ``1 -+ focal_margin``, the principal point in the image, ``|a12|`` below 1 % of the
+        focal length plus a pixel."""
+        f1, f2, m = float(A[0, 0]), float(A[1, 1]), float(focal_margin)
+        return cls((f1 * (1 - m), f1 * (1 + m)), (f2 * (1 - m), f2 * (1 + m)), 0.01 * f1 + 1.0,
+                   float(resolution[0]), float(resolution[1]))
+
     def contains(self, A: np.ndarray) -> bool:
         """Whether ``A`` satisfies (7-2) and (7-3) (for checks and tests only)."""
         A = np.asarray(A, float)

@@ -146,7 +146,7 @@ _register("arm-uncalibrated", "arm", 10.0,
                                        regulation=True),
           # (7-26) with the bounds needs k_w3 > ~1100-1400 on the shipped arms
           laws.uncalibrated((2.2, 1.5, 1600.0), (0.001, 0.001, 0.5), (1e-3, 1e-3, 1e-3), 1e5,
-                            laws.arm_bounds(0.25), check_gains=True), """
+                            0.25, check_gains=True), """
     Chapter 7 regulation on a robot arm: the wrist camera projects with the robot
     config's A, the controller is given none (only bounds on its elements) and uses four
     vanishing points; gains satisfy (7-26).""")

@@ -23,14 +23,15 @@ import pinocchio as pin
 from armservo.errors import ConfigError
 from armservo.geometry.camera import PinholeCamera
 from armservo.geometry.catadioptric import CatadioptricCamera
-from armservo.geometry.rotations import rot_x, rot_z
+from armservo.geometry.rotations import rot_x
 from armservo.robot import load_robot
-from armservo.scenarios.model import ArmSpec, Motion, Rig, ScenarioOptions, View
+from armservo.scenarios.model import ArmSpec, Rig, ScenarioOptions, View
+from armservo.sim.motion import Motion, drone_path, smooth_displacement
 from armservo.sim.plants import CameraMount
 from armservo.sim.scene import look_at, square_patch
 
-__all__ = ["Workspace", "IN_HAND", "EYE_TO_HAND", "DAISY", "smooth_displacement",
-           "pinhole_from_config", "catadioptric_from_config", "daisy_initial_pixels", "camera_in_hand_rig",
+__all__ = ["Workspace", "IN_HAND", "EYE_TO_HAND", "DAISY", "pinhole_from_config",
+           "catadioptric_from_config", "daisy_initial_pixels", "camera_in_hand_rig",
            "eye_to_hand_rig", "daisy_chain_rig", "add_patch_frame"]
 
 
@@ -76,18 +77,6 @@ DAISY = Workspace(distance=1.0, patch_fraction=0.05, units="metric", move_time=4
                   end=(0.04, -0.03, 0.02, 0.10, -0.08, 0.25),
                   mid=(0.03, 0.04, -0.02, -0.08, 0.10, -0.15),
                   start=(-0.04, 0.03, 0.02, 0.08, 0.06, -0.20))
-
-
-def smooth_displacement(end: np.ndarray, mid: np.ndarray, move_time: float):
-    """``delta(t) = end (1 - cos(pi s)) / 2 + mid sin^2(pi s)``, ``s = t / move_time``
-    clipped to [0, 1]: at rest at both ends, ``end`` at the end."""
-    end, mid = np.asarray(end, float), np.asarray(mid, float)
-
-    def delta(t: float) -> np.ndarray:
-        s = min(max(t / move_time, 0.0), 1.0)
-        return end * 0.5 * (1.0 - math.cos(math.pi * s)) + mid * math.sin(math.pi * s) ** 2
-
-    return delta
 
 
 def pinhole_from_config(robot) -> PinholeCamera:
@@ -219,20 +208,6 @@ class DaisyCameras:
     ref_eye: tuple = (0.0, -1.0, 0.7)  # I_R from the home patch, in its frame
     ref_target_weight: float = 0.7  # I_R aims at this blend of the home patch and pi*
     half_side: float = 0.05  # the patch is Section 4.7's shape scaled to this
-
-
-def drone_path(T0: pin.SE3, speed: float, yaw: float, roll: float):
-    """A slow scripted path of camera I: translations ``speed [sin 3t, sin 2t, sin t]``
-    integrated, and small yaw and roll oscillations."""
-    R0, x0 = T0.rotation.copy(), T0.translation.copy()
-
-    def pose(t: float) -> pin.SE3:
-        c = speed * np.array(((1.0 - math.cos(3 * t)) / 3.0, (1.0 - math.cos(2 * t)) / 2.0,
-                              1.0 - math.cos(t)))
-        R = R0 @ rot_z(yaw * math.sin(0.5 * t)) @ rot_x(roll * math.sin(0.7 * t))
-        return pin.SE3(R, x0 + R0 @ c)
-
-    return pose
 
 
 def daisy_initial_pixels(teaching) -> dict:

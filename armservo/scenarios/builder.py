@@ -23,12 +23,12 @@ from armservo.scenarios.model import (
     Rig,
     Scenario,
     ScenarioOptions,
-    SceneDescription,
     Teaching,
     View,
 )
 from armservo.sim.loop import measure
 from armservo.sim.plants import ArmBody, FreeBody, ServoPlant
+from armservo.sim.scene import SceneDescription
 
 __all__ = ["teach", "build", "image_of", "IK_TOLERANCE", "MARGIN"]
 

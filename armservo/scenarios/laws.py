@@ -19,14 +19,9 @@ from armservo.control.calibration_error import (
     CalibrationErrorGains,
     lyapunov_6_44,
 )
-from armservo.control.camera_to_hand import (
-    CameraToHandTracker,
-    desired_rotation_map,
-    lyapunov_3_45,
-)
+from armservo.control.camera_to_hand import CameraToHandTracker, lyapunov_3_45
 from armservo.control.catadioptric import build_catadioptric_tracker
 from armservo.control.daisy_chain import DaisyChainTracker
-from armservo.control.desired import DesiredImageTrajectory
 from armservo.control.quaternion_tracking import CameraInHandTracker, lyapunov_3_26
 from armservo.control.uncalibrated import (
     CalibrationBounds,
@@ -37,12 +32,6 @@ from armservo.control.uncalibrated import (
     lyapunov_7_38,
     true_parameters,
 )
-from armservo.geometry.daisy_chain import (
-    DaisyChainReconstructor,
-    depths_from_known_patch,
-    desired_rotation_map_441,
-)
-from armservo.geometry.homography import EuclideanReconstructor, estimate_reference_normal
 from armservo.geometry.vanishing import calibration_error_matrix
 from armservo.scenarios.model import Law
 from armservo.sim.truth import Poses, continuous, error_quaternions, project_pinhole, quaternions
@@ -57,56 +46,51 @@ def _desired(teach, n: int) -> Poses:
     return Poses(teach.desired_poses[k])
 
 
-def _in_hand(teach, log, i: int):
-    """Camera poses, desired and reference camera poses, and feature ``i`` in each."""
-    rig = teach.rig
-    mount = rig.view.mount.on_body
-    cam = Poses(log["camera_pose"])
-    des = _desired(teach, len(cam)).compose(mount)
-    ref = Poses.of(rig.reference * mount)
-    P = rig.world_points[i]
-    return cam, des, ref, cam.points(P), des.points(P), float(ref.points(P)[0, 2])
-
-
 def _pixel_error(A, m, md) -> np.ndarray:
     """``[u - u_d, v - v_d, ln(z / z_d)]`` (3-6), (3-7) of the true points."""
     return np.column_stack((project_pinhole(A, m) - project_pinhole(A, md),
                             np.log(m[:, 2] / md[:, 2])))
 
 
-def _views(teach, k: int = 12) -> list:
-    idx = np.linspace(0, len(teach.images) - 1, min(len(teach.images), k)).astype(int)
-    return [teach.images[j] for j in idx]
+def _normalized_error(m, md) -> np.ndarray:
+    """``[x/z - x_d/z_d, y/z - y_d/z_d, ln(z / z_d)]`` (4-46), (5-24) of the true points."""
+    return np.column_stack((m[:, :2] / m[:, 2:] - md[:, :2] / md[:, 2:],
+                            np.log(m[:, 2] / md[:, 2])))
 
 
-# --- Section 3.3: camera in hand ------------------------------------------------------------
-def _tracker(teach, options, gains: TrackingGains, z_hat0: float):
-    A = teach.rig.view.camera.A
-    normal = estimate_reference_normal(A, teach.p_star, [teach.p0, *_views(teach)])
-    desired = DesiredImageTrajectory(teach.times, teach.images,
-                                     EuclideanReconstructor(A, teach.p_star, normal))
-    return CameraInHandTracker(EuclideanReconstructor(A, teach.p_star, normal), desired, gains,
-                               z_hat0)
-
-
-def _truth_3_26(teach, ctrl, log, gamma: float) -> dict:
-    cam, des, ref, m, md, z_star = _in_hand(teach, log, ctrl.i)
+def _truth_in_hand(teach, ctrl, log, gamma: float, pixels: bool) -> dict:
+    """V of (3-26) (``pixels``) or (5-42): the camera, the desired and the reference
+    camera, and the controlled feature seen from each."""
+    rig = teach.rig
+    mount = rig.view.mount.on_body
+    cam = Poses(log["camera_pose"])
+    des = _desired(teach, len(cam)).compose(mount)
+    ref = Poses.of(rig.reference * mount)
+    P = rig.world_points[ctrl.i]
+    m, md, z_star = cam.points(P), des.points(P), float(ref.points(P)[0, 2])
     qt = error_quaternions(quaternions(cam.rotation_of(ref)), quaternions(des.rotation_of(ref)))
-    e = _pixel_error(teach.rig.view.camera.A, m, md)
+    e = _pixel_error(rig.view.camera.A, m, md) if pixels else _normalized_error(m, md)
     return {"V": lyapunov_3_26(qt, e, z_star - log["z_hat"], z_star, gamma),
             "q_tilde_true": qt, "e_true": e}
 
 
 def _summary_z(teach, ctrl) -> dict:
-    i, rig = ctrl.i, teach.rig
+    rig = teach.rig
     T = rig.reference * rig.view.mount.on_body
-    return {"z_star_hat0": ctrl.z_hat0, "z_star_true": float(T.actInv(rig.world_points[i])[2])}
+    return {"z_star_hat0": ctrl.z_hat0,
+            "z_star_true": float(T.actInv(rig.world_points[ctrl.i])[2])}
+
+
+# --- Section 3.3: camera in hand ------------------------------------------------------------
+def _tracker(teach, options, gains: TrackingGains, z_hat0: float):
+    return CameraInHandTracker.from_images(teach.rig.view.camera.A, teach.p_star, teach.times,
+                                           teach.images, teach.p0, gains, z_hat0)
 
 
 def camera_in_hand(gains: TrackingGains, z_hat0: float) -> Law:
     """Section 3.3: (3-19), (3-21), (3-22), checked by V of (3-26)."""
     return Law(partial(_tracker, gains=gains, z_hat0=z_hat0),
-               partial(_truth_3_26, gamma=gains.gamma), _summary_z)
+               partial(_truth_in_hand, gamma=gains.gamma, pixels=True), _summary_z)
 
 
 # --- Section 3.4: camera to hand -------------------------------------------------------------
@@ -116,15 +100,11 @@ def _fixed_camera(teach) -> pin.SE3:
 
 def _camera_to_hand(teach, options, gains, Gamma, z_hat0, s_hat0):
     rig = teach.rig
-    A = rig.view.camera.A
     R_star = (_fixed_camera(teach).inverse() * rig.reference).rotation  # known a priori
-    normal = estimate_reference_normal(A, teach.p_star, [teach.p0, *_views(teach)])
-    desired = DesiredImageTrajectory(teach.times, teach.images,
-                                     EuclideanReconstructor(A, teach.p_star, normal), 0,
-                                     rotation_map=desired_rotation_map(R_star))
     s0 = s_hat0(rig.body_points[0]) if callable(s_hat0) else s_hat0
-    return CameraToHandTracker(EuclideanReconstructor(A, teach.p_star, normal), desired,
-                               R_star, gains, Gamma, z_hat0, s0)
+    return CameraToHandTracker.from_images(rig.view.camera.A, teach.p_star, teach.times,
+                                           teach.images, teach.p0, R_star, gains, Gamma,
+                                           z_hat0, s0)
 
 
 def _truth_3_45(teach, ctrl, log, gamma, Gamma) -> dict:
@@ -133,9 +113,8 @@ def _truth_3_45(teach, ctrl, log, gamma, Gamma) -> dict:
     n = len(patch)
     cam = Poses.of(_fixed_camera(teach), n)
     des = _desired(teach, n)
-    R_star = ctrl.R_star
-    q = quaternions(np.einsum("kji,jl->kil", cam.rotation_of(patch), R_star))  # R^T R*
-    q_d = quaternions(np.einsum("kji,jl->kil", cam.rotation_of(des), R_star))
+    q = quaternions(np.einsum("kji,jl->kil", cam.rotation_of(patch), ctrl.R_star))  # R^T R*
+    q_d = quaternions(np.einsum("kji,jl->kil", cam.rotation_of(des), ctrl.R_star))
     qt = error_quaternions(q, q_d)
     s_i = rig.body_points[i]
     e = _pixel_error(rig.view.camera.A, cam.points_from(patch, s_i), cam.points_from(des, s_i))
@@ -166,20 +145,15 @@ def _reference_camera(teach) -> pin.SE3:
 
 def _daisy(teach, options, gains, z_hat0):
     rig = teach.rig
-    A1, A2 = rig.view.camera.A, rig.teacher.camera.A
-    T_R = _reference_camera(teach)
-    R_r_star = (T_R.inverse() * rig.reference).rotation  # F* to I_R: known a priori
-    p_r_star = teach.p_star  # pi* in I_R (the same points as pi at F*)
-    s = rig.body_points
-    z0 = float(depths_from_known_patch(A2, p_r_star, s)[0]) if z_hat0 is None else z_hat0
-    chain = DaisyChainReconstructor(A1, A2, p_r_star, R_r_star)
-    desired = DesiredImageTrajectory(teach.times, teach.images, chain.desired_reconstructor(),
-                                     0, rotation_map=desired_rotation_map_441(R_r_star))
-    return DaisyChainTracker(chain, desired, s[0], gains, z0)
+    R_r_star = (_reference_camera(teach).inverse() * rig.reference).rotation  # known a priori
+    # p* is pi* in I_R (the points of pi at F*)
+    return DaisyChainTracker.from_images(rig.view.camera.A, rig.teacher.camera.A, teach.p_star,
+                                         R_r_star, teach.times, teach.images, rig.body_points,
+                                         gains, z_hat0)
 
 
 def _truth_4_59(teach, ctrl, log, gamma) -> dict:
-    rig, i, n = teach.rig, ctrl.i, ctrl.n
+    rig, i = teach.rig, ctrl.i
     patch = Poses(log["body_pose"])
     ref = Poses.of(_reference_camera(teach), len(patch))
     des = _desired(teach, len(patch))
@@ -188,15 +162,12 @@ def _truth_4_59(teach, ctrl, log, gamma) -> dict:
     q_d = quaternions(ref.rotation_of(des).transpose(0, 2, 1))
     qt = error_quaternions(q, q_d)  # (4-44)
     s_i = rig.body_points[i]
-    m, d = ref.points_from(patch, s_i), ref.points_from(des, s_i)
-    e = np.column_stack((m[:, :2] / m[:, 2:] - d[:, :2] / d[:, 2:],
-                         np.log(m[:, 2] / d[:, 2])))  # (4-46)
+    e = _normalized_error(ref.points_from(patch, s_i), ref.points_from(des, s_i))  # (4-46)
     z_star = float(ref.points(rig.world_points[i])[0, 2])  # z_ri*
     cam = Poses(log["camera_pose"])
-    A1 = rig.view.camera.A
     err = np.zeros(len(patch))
-    for j in range(n):  # p_d of pi against its ground truth
-        px = project_pinhole(A1, cam.points_from(des, rig.body_points[j]))
+    for j, s_j in enumerate(rig.body_points):  # p_d of pi against its ground truth
+        px = project_pinhole(rig.view.camera.A, cam.points_from(des, s_j))
         err = np.maximum(err, np.linalg.norm(px - log["p_d"][:, j], axis=1))
     return {"V": lyapunov_3_26(qt, e, z_star - log["z_hat"], z_star, gamma),
             "q_tilde_true": qt, "e_true": e, "p_d_true_error": err}
@@ -221,18 +192,8 @@ def _catadioptric(teach, options, gains, z_hat0):
                                       teach.images, teach.p0, gains, z_hat0)
 
 
-def _truth_5_42(teach, ctrl, log, gamma) -> dict:
-    cam, des, ref, m, md, z_star = _in_hand(teach, log, ctrl.i)
-    qt = error_quaternions(quaternions(cam.rotation_of(ref)), quaternions(des.rotation_of(ref)))
-    e = np.column_stack((m[:, :2] / m[:, 2:] - md[:, :2] / md[:, 2:],
-                         np.log(m[:, 2] / md[:, 2])))  # (5-24)
-    return {"V": lyapunov_3_26(qt, e, z_star - log["z_hat"], z_star, gamma),
-            "q_tilde_true": qt, "e_true": e}
-
-
 def _summary_5(teach, ctrl) -> dict:
-    cam = teach.rig.view.camera
-    start = teach.rig.start
+    cam, start = teach.rig.view.camera, teach.rig.start
     m0 = (teach.rig.world_points - start.translation) @ start.rotation
     return {**_summary_z(teach, ctrl), "feature": ctrl.i + 1, "camera_model": "catadioptric",
             "xi": cam.xi, "initial_off_axis_deg": np.degrees(cam.angle_off_axis(m0)).tolist()}
@@ -241,7 +202,7 @@ def _summary_5(teach, ctrl) -> dict:
 def catadioptric(gains: TrackingGains, z_hat0: float) -> Law:
     """Chapter 5: (5-35), (5-37), (5-38), checked by V of (5-42)."""
     return Law(partial(_catadioptric, gains=gains, z_hat0=z_hat0),
-               partial(_truth_5_42, gamma=gains.gamma), _summary_5)
+               partial(_truth_in_hand, gamma=gains.gamma, pixels=False), _summary_5)
 
 
 # --- Chapter 6: calibration error ---------------------------------------------------------------
@@ -294,7 +255,8 @@ def _z_star_goal(teach) -> float:
 def _ch7(teach, options, K_w, K_v, gamma, bounds, check_gains):
     rig = teach.rig
     A = rig.view.camera.A  # the simulated camera's: initialization phi/2 only (Section 7.5)
-    b = bounds(A, rig.view.camera.resolution) if callable(bounds) else bounds
+    b = bounds if isinstance(bounds, CalibrationBounds) else \
+        CalibrationBounds.from_nominal(A, rig.view.camera.resolution, bounds)
     phi = true_parameters(A, _z_star_goal(teach))
     return UncalibratedServo(teach.images[0], len(rig.world_points), b, K_w,
                              TranslationGains(np.asarray(K_v, float), gamma),
@@ -337,20 +299,9 @@ def _summary_7(teach, ctrl) -> dict:
 def uncalibrated(K_w, K_v, Gamma_scale, Gamma_base: float, bounds, check_gains: bool) -> Law:
     """Chapter 7: (7-25), (7-35), (7-36), checked by V1 + V2 of (7-28), (7-38).
 
-    ``bounds``: a :class:`CalibrationBounds` or ``(A, resolution) -> CalibrationBounds``.
+    ``bounds``: a :class:`CalibrationBounds`, or a focal margin for
+    :meth:`CalibrationBounds.from_nominal` of the camera's ``A``.
     """
     gamma = gamma_from_pixel_degrees(*Gamma_scale, base=Gamma_base)
     return Law(partial(_ch7, K_w=np.asarray(K_w, float), K_v=K_v, gamma=gamma, bounds=bounds,
                        check_gains=check_gains), _truth_7_38, _summary_7)
-
-
-def arm_bounds(focal_margin: float):
-    """Bounds (7-2), (7-3) from the nominal ``A`` and the image: focal lengths within
-    ``1 -+ focal_margin``, the principal point in the image, ``|a12|`` below 1 % of the
-    focal length plus a pixel."""
-    def bounds(A, resolution) -> CalibrationBounds:
-        f1, f2, m = float(A[0, 0]), float(A[1, 1]), float(focal_margin)
-        return CalibrationBounds((f1 * (1 - m), f1 * (1 + m)), (f2 * (1 - m), f2 * (1 + m)),
-                                 0.01 * f1 + 1.0, float(resolution[0]), float(resolution[1]))
-
-    return bounds

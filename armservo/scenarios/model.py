@@ -18,10 +18,12 @@ import numpy as np
 import pinocchio as pin
 
 from armservo.control.base import Controller
+from armservo.sim.motion import Motion
 from armservo.sim.plants import CameraMount, Plant
+from armservo.sim.scene import SceneDescription
 
-__all__ = ["ScenarioOptions", "ArmSpec", "View", "Motion", "Rig", "Teaching", "Law",
-           "SceneDescription", "BuiltScenario", "Scenario"]
+__all__ = ["ScenarioOptions", "ArmSpec", "View", "Rig", "Teaching", "Law", "BuiltScenario",
+           "Scenario"]
 
 
 @dataclass(frozen=True)
@@ -67,37 +69,6 @@ class View:
 
     camera: object
     mount: CameraMount
-
-
-@dataclass(frozen=True)
-class Motion:
-    """The desired motion of the controlled frame, relative to its desired start.
-
-    Exactly one of ``twist`` (a body twist ``t -> (v, w)``, integrated exactly on SE(3))
-    and ``displacement`` (``t -> delta`` in se(3), the pose ``exp6(delta)`` in the frame
-    ``axes``) is given. After ``span`` seconds the frame rests.
-    """
-
-    twist: Callable[[float], np.ndarray] | None = None
-    displacement: Callable[[float], np.ndarray] | None = None
-    span: float = float("inf")
-    axes: np.ndarray = field(default_factory=lambda: np.eye(3))
-
-    def poses(self, n: int, dt: float) -> list[pin.SE3]:
-        """Relative poses at ``k dt``, ``k = 0..n``, held after ``span``."""
-        n_move = n if not np.isfinite(self.span) else min(n, int(round(self.span / dt)))
-        out = [pin.SE3.Identity()]
-        if self.twist is not None:
-            T = pin.SE3.Identity()
-            for k in range(n_move):
-                T = T * pin.exp6(pin.Motion(np.asarray(self.twist(k * dt), float) * dt))
-                out.append(T)
-        else:
-            X = pin.SE3(self.axes, np.zeros(3))
-            for k in range(1, n_move + 1):
-                out.append(X * pin.exp6(pin.Motion(self.displacement(k * dt))) * X.inverse())
-        out += [out[-1]] * (n - n_move)
-        return out
 
 
 @dataclass(frozen=True)
@@ -214,42 +185,6 @@ class Law:
     controller: Callable[..., Controller]
     truth: Callable[..., dict]
     summary: Callable[..., dict] = lambda teaching, controller: {}
-
-
-@dataclass
-class SceneDescription:
-    """What the viewer draws.
-
-    Attributes
-    ----------
-    robot : Robot or None
-    camera : camera model of the measuring camera
-    controlled : str
-        ``"camera"`` or ``"patch"``.
-    world_points, body_points : numpy.ndarray or None
-    target_pose : pinocchio.SE3
-        Pose of the world target (camera-in-hand) or of the patch at the start.
-    reference_pose : pinocchio.SE3
-        The controlled frame's reference pose.
-    desired_poses, desired_times : numpy.ndarray
-        Desired poses of the controlled frame (K, 7) and their times.
-    fixed_camera_pose : pinocchio.SE3 or None
-        The measuring camera when it is not on the body (at t = 0).
-    teaching_camera : tuple or None
-        ``(camera, pose)`` of a separate camera that filmed the desired images.
-    """
-
-    robot: object | None
-    camera: object
-    controlled: str
-    world_points: np.ndarray | None
-    body_points: np.ndarray | None
-    target_pose: pin.SE3
-    reference_pose: pin.SE3
-    desired_poses: np.ndarray
-    desired_times: np.ndarray
-    fixed_camera_pose: pin.SE3 | None = None
-    teaching_camera: tuple | None = None
 
 
 @dataclass

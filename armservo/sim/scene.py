@@ -13,7 +13,8 @@ import pinocchio as pin
 
 from armservo.errors import ConfigError, DegenerateFeaturesError, InvalidMeasurementError
 
-__all__ = ["PlanarPatch", "square_patch", "pose_inverse", "points_in_frame", "look_at"]
+__all__ = ["PlanarPatch", "square_patch", "pose_inverse", "points_in_frame", "look_at",
+           "SceneDescription"]
 
 
 @dataclass(frozen=True)
@@ -86,3 +87,39 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0), roll: float = 0.0) -> pin.SE3:
     R = np.column_stack((x, np.cross(z, x), z))
     c, s = np.cos(roll), np.sin(roll)
     return pin.SE3(R @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), eye)
+
+
+@dataclass
+class SceneDescription:
+    """What the viewer draws.
+
+    Attributes
+    ----------
+    robot : Robot or None
+    camera : camera model of the measuring camera
+    controlled : str
+        ``"camera"`` or ``"patch"``.
+    world_points, body_points : numpy.ndarray or None
+    target_pose : pinocchio.SE3
+        Pose of the world target (camera-in-hand) or of the patch at the start.
+    reference_pose : pinocchio.SE3
+        The controlled frame's reference pose.
+    desired_poses, desired_times : numpy.ndarray
+        Desired poses of the controlled frame (K, 7) and their times.
+    fixed_camera_pose : pinocchio.SE3 or None
+        The measuring camera when it is not on the body (at t = 0).
+    teaching_camera : tuple or None
+        ``(camera, pose)`` of a separate camera that filmed the desired images.
+    """
+
+    robot: object | None
+    camera: object
+    controlled: str
+    world_points: np.ndarray | None
+    body_points: np.ndarray | None
+    target_pose: pin.SE3
+    reference_pose: pin.SE3
+    desired_poses: np.ndarray
+    desired_times: np.ndarray
+    fixed_camera_pose: pin.SE3 | None = None
+    teaching_camera: tuple | None = None

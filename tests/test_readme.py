@@ -1,0 +1,29 @@
+"""The README's worked robot example runs as written."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from armservo.robot import example_robot_data_share, load_robot
+from armservo.runner import run_scenario
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_the_worked_urdf_example_loads_and_converges(tmp_path):
+    text = README.read_text()
+    section = text[text.index("Worked example: a UR3"):]
+    toml = re.search(r"```toml\n(.*?)```", section, re.S).group(1)
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    path = tmp_path / "my_ur3.toml"
+    path.write_text(toml.replace("<share>", str(example_robot_data_share())))
+    robot = load_robot(path)
+    robot.forward(robot.q_home)
+    assert robot.camera_pose().rotation[2, 2] < -0.999  # looking straight down
+    sigma = np.linalg.svd(robot.body_jacobian(robot.camera_frame_id), compute_uv=False)
+    assert sigma.min() > 0.1
+    exec(code.replace('"my_ur3.toml"', repr(str(path))), {})  # the check snippet runs
+    s = run_scenario("arm-tracking", robot=str(path), out=tmp_path / "run",
+                     replay=False, progress=False)
+    assert s["status"] == "converged" and s["final_pixel_error_px"] < 0.01
