@@ -21,8 +21,8 @@ from armservo.errors import (
 from armservo.geometry.linalg3 import all_finite
 from armservo.status import BEHIND, NONFINITE, OK, OUT_OF_VIEW
 
-__all__ = ["validate_intrinsics", "intrinsics_from_angles", "PinholeCamera", "project_2_6",
-           "normalize_2_6", "in_image_kernel", "as_points"]
+__all__ = ["validate_intrinsics", "validate_resolution", "intrinsics_from_angles",
+           "PinholeCamera", "project_2_6", "normalize_2_6", "in_image_kernel", "as_points"]
 
 
 def validate_intrinsics(A: np.ndarray) -> np.ndarray:
@@ -47,6 +47,25 @@ def validate_intrinsics(A: np.ndarray) -> np.ndarray:
     if A[2, 2] != 1.0:
         raise CameraParameterError(f"A[2, 2] must be 1 (2-7), got {A[2, 2]}")
     return np.ascontiguousarray(A)
+
+
+def validate_resolution(resolution) -> tuple[int, int]:
+    """``(width, height)`` as two positive ints.
+
+    Raises
+    ------
+    CameraParameterError
+        Otherwise.
+    """
+    try:
+        w, h = int(resolution[0]), int(resolution[1])
+        n = len(resolution)
+    except (TypeError, ValueError, IndexError) as exc:
+        raise CameraParameterError(f"resolution must be (width, height), got "
+                                   f"{resolution!r}") from exc
+    if w <= 0 or h <= 0 or n != 2:
+        raise CameraParameterError(f"resolution must be positive, got {resolution}")
+    return w, h
 
 
 def intrinsics_from_angles(alpha: float, beta: float, phi: float, u0: float,
@@ -161,14 +180,7 @@ class PinholeCamera:
 
     def __init__(self, A: np.ndarray, resolution: Sequence[int], min_depth: float = 1e-6):
         self.A = validate_intrinsics(A)
-        try:
-            w, h = int(resolution[0]), int(resolution[1])
-        except (TypeError, ValueError, IndexError) as exc:
-            raise CameraParameterError(f"resolution must be (width, height), got "
-                                       f"{resolution!r}") from exc
-        if w <= 0 or h <= 0 or len(resolution) != 2:
-            raise CameraParameterError(f"resolution must be positive, got {resolution}")
-        self.resolution = (w, h)
+        self.resolution = validate_resolution(resolution)
         self.min_depth = float(min_depth)
         self.A_inv = np.linalg.inv(self.A)
 

@@ -45,11 +45,18 @@ from armservo.errors import (
     InvalidMeasurementError,
     PointsBehindCameraError,
 )
-from armservo.geometry.camera import as_points, in_image_kernel, normalize_2_6, validate_intrinsics
+from armservo.geometry.camera import (
+    as_points,
+    in_image_kernel,
+    normalize_2_6,
+    validate_intrinsics,
+    validate_resolution,
+)
 from armservo.geometry.homography import (
     decompose_homography,
     plane_basis,
     select_solution,
+    shared_normal,
 )
 from armservo.geometry.linalg3 import all_finite, dot
 from armservo.geometry.projective import (
@@ -178,14 +185,7 @@ class CatadioptricCamera:
                  rim_angle: float | None = None, min_denominator: float = 1e-9):
         self.A = validate_intrinsics(A)
         self.xi = validate_xi(xi)
-        try:
-            w, h = int(resolution[0]), int(resolution[1])
-        except (TypeError, ValueError, IndexError) as exc:
-            raise CameraParameterError(f"resolution must be (width, height), got "
-                                       f"{resolution!r}") from exc
-        if w <= 0 or h <= 0 or len(resolution) != 2:
-            raise CameraParameterError(f"resolution must be positive, got {resolution}")
-        self.resolution = (w, h)
+        self.resolution = validate_resolution(resolution)
         self.max_angle = math.acos(-self.xi)  # model limit (open bound)
         if rim_angle is None:
             rim_angle = min(DEFAULT_RIM_ANGLE, self.max_angle - math.radians(1.0))
@@ -482,16 +482,7 @@ def estimate_sphere_normal(camera: CatadioptricCamera, p_ref: np.ndarray,
         if min(np.linalg.norm(c.t) for c in cands) < min_translation:
             continue
         sets.append([c.n for c in cands])
-    if len(sets) < 2:
-        st.raise_for(st.AMBIGUOUS, "plane normal",
-                     "the plane normal is ambiguous: fewer than two views with translation; "
-                     "give a normal prior")
-    best, best_score = None, -np.inf
-    for n in sets[0]:
-        score = sum(max(float(n @ m) for m in others) for others in sets[1:])
-        if score > best_score:
-            best, best_score = n, score
-    return np.asarray(best) / np.linalg.norm(best)
+    return shared_normal(sets)
 
 
 @dataclass

@@ -45,6 +45,7 @@ __all__ = [
     "select_solution",
     "depth_ratios",
     "estimate_reference_normal",
+    "shared_normal",
     "plane_basis",
     "Reconstruction",
     "EuclideanReconstructor",
@@ -446,6 +447,17 @@ def estimate_reference_normal(A: np.ndarray, p_ref: np.ndarray, images: list[np.
         if min(np.linalg.norm(s.t) for s in cands) < min_translation:
             continue
         sets.append([s.n for s in cands])
+    return shared_normal(sets)
+
+
+def shared_normal(sets: list[list[np.ndarray]]) -> np.ndarray:
+    """The candidate normal of the first view closest to one candidate of every other view.
+
+    Raises
+    ------
+    DecompositionError
+        Fewer than two views.
+    """
     if len(sets) < 2:
         st.raise_for(st.AMBIGUOUS, "plane normal",
                      "the plane normal is ambiguous: fewer than two views with translation; "
