@@ -151,9 +151,7 @@ class DaisyChainTracker(ServoController):
         self.n = chain.n_points
         self.z_hat0 = float(z_star_hat0)
         self.z_hat = self.z_hat0
-        self.z_hat_used = self.z_hat0  # the estimate the last tick used (for V checks)
         self.last = None  # last DaisyChainReconstruction (for diagnostics)
-        self.last_p_d: np.ndarray | None = None  # last p_d (for checks)
         self._p_d = np.empty((2 * self.n, 2))
 
     @classmethod
@@ -177,7 +175,7 @@ class DaisyChainTracker(ServoController):
 
     def reset(self) -> None:
         """Restore the initial estimate and forget the decomposition history."""
-        self.z_hat = self.z_hat_used = self.z_hat0
+        self.z_hat = self.z_hat0
         self.chain.reset()
 
     def desired_pixels_in_I(self, rec, p_rd: np.ndarray, alpha_rd_i: float,
@@ -238,12 +236,10 @@ class DaisyChainTracker(ServoController):
         z_used = self.z_hat
         v_c = linear_velocity_4_54(math.exp(ln_ratio), rec.R_prime, rec.m_prime[i], e,
                                    m_ed_dot, g.K_v, z_used, w_c, self.s_i)  # (4-54)
-        self.z_hat_used = z_used
         self.z_hat = depth_update(z_used, g.gamma, e, -m_ed_dot, dt)  # (4-55)
         p_d = self._p_d
         self.desired_pixels_in_I(rec, d.p_d, math.exp(-float(d.p_ed[2])), p_d[:n])
         p_d[n:] = p[n:]  # pi* is not controlled: its desired pixels are its pixels
-        self.last_p_d = p_d.copy()
-        return ServoOutput(np.concatenate((v_c, w_c)), e, qt, z_used, self.last_p_d,
+        return ServoOutput(np.concatenate((v_c, w_c)), e, qt, z_used, p_d.copy(),
                            {"p_rd": d.p_d, "w_cd": f.w_cd,
                             "z_prime_ratio": math.exp(ln_ratio)})

@@ -445,10 +445,6 @@ class UncalibratedServo(ServoController):
         return ServoOutput(np.concatenate((v_c, w_c)), e, meas.q_bar, math.nan, self.p_star,
                            {"phi_hat": used, "alpha": meas.alpha, "q_bar": meas.q_bar})
 
-    def current_phi_hat(self) -> list[np.ndarray]:
-        """The estimates after the last update, as three arrays."""
-        return self.phi_hat
-
 
 def lyapunov_7_28(q: np.ndarray) -> np.ndarray:
     """``V1 = q_v^T q_v + (1 - q0)^2``, (7-28), over a batch."""

@@ -43,7 +43,6 @@ __all__ = [
     "quaternion_to_scipy",
     "quaternion_from_scipy",
     "project_to_so3",
-    "cross3",
 ]
 
 _I3 = np.eye(3)
@@ -197,11 +196,6 @@ def project_to_so3(M: np.ndarray) -> np.ndarray:
     D = np.eye(3)
     D[2, 2] = np.sign(np.linalg.det(U @ Vt))
     return U @ D @ Vt
-
-
-def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of two 3-vectors."""
-    return cross(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
 
 
 # --- boundaries to Pinocchio and scipy ------------------------------------------

@@ -141,7 +141,7 @@ _register("ch7-uncalibrated", "free-flying", 15.0, lambda o: P.rig_7_5(),
     Section 7.5: regulation with an uncalibrated camera (the controller knows no A):
     rotation from four vanishing points, robust rotation law (7-25), adaptive translation
     law (7-35), (7-36), printed gains, phi_hat(0) = phi/2 (free-flying).""")
-_register("arm-uncalibrated", "arm", 10.0,
+_register("arm-uncalibrated", "arm", 12.0,
           lambda o: camera_in_hand_rig(o, directions_home=_DIRECTIONS * [0.4, 0.4, 1.0],
                                        regulation=True),
           # (7-26) with the bounds needs k_w3 > ~1100-1400 on the shipped arms

@@ -162,10 +162,6 @@ class Teaching:
     dt: float
     info: dict = field(default_factory=dict)
 
-    def desired_pose(self, k: int) -> pin.SE3:
-        """The desired pose of tick ``k`` (held after the end)."""
-        return pin.XYZQUATToSE3(self.desired_poses[min(k, len(self.desired_poses) - 1)])
-
 
 @dataclass(frozen=True)
 class Law:

@@ -13,7 +13,7 @@ import pinocchio as pin
 
 from armservo.errors import ConfigError, DegenerateFeaturesError, InvalidMeasurementError
 
-__all__ = ["PlanarPatch", "square_patch", "pose_inverse", "points_in_frame", "look_at",
+__all__ = ["PlanarPatch", "square_patch", "points_in_frame", "look_at",
            "SceneDescription"]
 
 
@@ -51,10 +51,6 @@ def square_patch(half_side: float, name: str = "target") -> PlanarPatch:
     s = float(half_side)
     return PlanarPatch(np.array([[s, s, 0.0], [s, -s, 0.0], [-s, s, 0.0], [-s, -s, 0.0]]), name)
 
-
-def pose_inverse(T: pin.SE3) -> pin.SE3:
-    """Inverse of a rigid transform."""
-    return T.inverse()
 
 
 def points_in_frame(T_frame_world: pin.SE3, points_world: np.ndarray,
