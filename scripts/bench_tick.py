@@ -1,94 +1,273 @@
-"""Benchmark of the control tick on the UR5: the QP resolver alone and the whole tick.
+"""Benchmark of the control tick against the C calls it cannot avoid (the floor).
 
-The whole tick is: forward kinematics and camera pose, synthetic projection,
-homography, decomposition, controller (3-19)/(3-21)/(3-22), QP, integration.
-Baselines run in the same process: the same QP through ``qpsolvers.solve_qp`` (which
-sets the problem up on every call), and the whole tick with that resolver.
+In one process, after a warm-up, interleaved round by round (so that a slow moment of
+the machine hits every measurement alike), on the UR5 and the Panda:
 
-    python scripts/bench_tick.py [--robot ur5] [--ticks 3000] [--json]
+- the whole compiled arm tick of ``arm-tracking`` (kinematics, projection, the
+  reconstruction, the controller (3-19)/(3-21)/(3-22), the QP set-up, daqp, the
+  post-step, ``pinocchio.integrate``, the clamp and the log row);
+- the free-flying tick of ``ch3-tracking``;
+- the resolver (``VelocityResolver.solve``, kinematics included);
+- the floor, each call timed alone: the kinematics (joint Jacobians, the frame's pose
+  and Jacobian), ``daqp.solve`` on the same QP, a 4-point homography
+  (``cv2.getPerspectiveTransform``) and ``pinocchio.integrate``;
+- ``pink.solve_ik`` and ``mink.solve_ik`` on the same twists and limits (benchmark
+  extras: ``pip install -e ".[bench]"``), each with its target update.
+
+Medians and 99th percentiles in microseconds, and the ratios of the targets. Also the
+wall time of 10 s of ``ch3-tracking`` at 1 kHz (the closed loop, without replay and
+plots; its build reported beside) and of a cached ``armservo run`` start.
+
+    python scripts/bench_tick.py [--samples 6000] [--rounds 20] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
+import pinocchio as pin
 
-from armservo.robot import VelocityResolver
+from armservo.robot import VelocityResolver, load_robot
 from armservo.scenarios import REGISTRY, ScenarioOptions
-from armservo.sim.loop import measure
+from armservo.sim.log import SignalLog
+from armservo.sim.loop import CompiledTick, log_shapes, run_closed_loop
+
+DT = 1e-3
 
 
-def _stats(samples: list[float]) -> tuple[float, float]:
-    a = np.asarray(samples) * 1e6
+def _stats(samples) -> tuple[float, float]:
+    a = np.asarray(samples, dtype=float) * 1e6
     return float(np.median(a)), float(np.percentile(a, 99))
 
 
-def bench_resolver(resolver: VelocityResolver, q: np.ndarray, twists: np.ndarray) -> list[float]:
-    """Time ``resolver.solve`` (Jacobian included) over a set of twists."""
-    out = []
-    for tw in twists:
+def _timed(fn, args_list, out: list) -> None:
+    clock = time.perf_counter
+    for args in args_list:
+        t0 = clock()
+        fn(*args)
+        out.append(clock() - t0)
+
+
+class TickBench:
+    """A scenario's compiled tick, run block by block (one timing per tick)."""
+
+    def __init__(self, name: str, robot: str | None, ticks: int):
+        opts = ScenarioOptions(robot=robot, duration=ticks * DT + 1.0)
+        self.built = REGISTRY[name].build(opts)
+        b = self.built
+        self.n = int(round(b.duration / DT))
+        self.log = SignalLog(self.n + 1, log_shapes(b.plant, b.controller))
+        self.fast = CompiledTick(b.plant, b.camera, b.controller, self.log)
+        self.k = 0
+
+    def block(self, count: int, out: list) -> None:
+        timer = np.empty(count)
+        k, status = self.fast.run(self.k, self.k + count, self.n, DT, timer)
+        if status != 0:
+            raise RuntimeError(f"the benchmark run failed at tick {k} (status {status})")
+        self.k = k
+        out.extend(timer.tolist())
+
+
+class ResolverBench:
+    """The resolver, the floor, pink and mink on the same states and twists."""
+
+    def __init__(self, robot_name: str, samples: int, with_libs: bool):
+        import cv2
+        import daqp
+
+        self.robot = robot = load_robot(robot_name)
+        self.fid = fid = robot.camera_frame_id
+        rng = np.random.default_rng(0)
+        b = robot.bounded_q_idx
+        self.states = []
+        for _ in range(samples):  # random states about home, inside the limits
+            q = pin.integrate(robot.model, robot.q_home, rng.normal(size=robot.nv) * 0.2)
+            q[b] = np.clip(q[b], robot.q_min[b] + 1e-3, robot.q_max[b] - 1e-3)
+            self.states.append(q)
+        self.twists = [rng.normal(size=6) * 0.05 for _ in range(samples)]
+        self.res = VelocityResolver(robot, fid, DT, solver="daqp")
+        # the QP of each state, for the floor's daqp
+        self.qps = []
+        for q, tw in zip(self.states, self.twists, strict=True):
+            self.res.solve(q, tw)
+            self.qps.append((self.res.H.copy(), self.res.f.copy(), self.res.A0, self.res.ub.copy(),
+                             self.res.lb.copy(), self.res.sense))
+        self.daqp = daqp.solve
+        src = np.float32([[0, 0], [1, 0], [1, 1], [0, 1]])
+        self.hom = [(src, (src * 200 + rng.uniform(0, 50, (4, 2))).astype(np.float32))
+                    for _ in range(samples)]
+        self.cv2 = cv2
+        self.v = [rng.normal(size=robot.nv) * 1e-3 for _ in range(samples)]
+        self.pink = self._pink() if with_libs else None
+        self.mink = self._mink() if with_libs else None
+
+    def _fk(self, q):
+        m, d, fid = self.robot.model, self.robot.data, self.fid
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacement(m, d, fid)
+        return pin.getFrameJacobian(m, d, fid, pin.LOCAL)
+
+    def _pink(self):
+        import pink
+        from pink.tasks import FrameTask
+
+        robot = self.robot
+        conf = pink.Configuration(robot.model, robot.model.createData(), robot.q_home)
+        task = FrameTask("armservo_camera", position_cost=1.0, orientation_cost=1.0)
+
+        def step(q, twist):
+            conf.update(q)
+            T = conf.get_transform_frame_to_world("armservo_camera")
+            task.set_target(T * pin.exp6(pin.Motion(twist * DT)))
+            return pink.solve_ik(conf, [task], DT, solver="daqp", damping=1e-9)
+
+        return step
+
+    def _mink(self):
+        import mink
+
+        from armservo.robot.mjcf import mujoco_model
+
+        robot = self.robot
+        model, site = mujoco_model(robot)
+        conf = mink.Configuration(model)
+        task = mink.FrameTask(site, "site", position_cost=1.0, orientation_cost=1.0)
+        vmax = {model.joint(j).name: float(robot.v_max[j]) for j in range(model.njnt)}
+        limits = [mink.ConfigurationLimit(model), mink.VelocityLimit(model, vmax)]
+
+        def step(q, twist):
+            conf.update(q)
+            T = conf.get_transform_frame_to_world(site, "site")
+            task.set_target(T @ mink.SE3.exp(twist * DT))
+            return mink.solve_ik(conf, [task], DT, "daqp", damping=1e-9, limits=limits)
+
+        return step
+
+    def round(self, sl: slice, acc: dict) -> None:
+        pairs = list(zip(self.states[sl], self.twists[sl], strict=True))
+        _timed(self.res.solve, pairs, acc["resolver"])
+        _timed(self._fk, [(q,) for q, _ in pairs], acc["floor_fk"])
+        _timed(self.daqp, self.qps[sl], acc["floor_qp"])
+        _timed(self.cv2.getPerspectiveTransform, self.hom[sl], acc["floor_homography"])
+        _timed(pin.integrate, [(self.robot.model, q, v) for q, v in
+                               zip(self.states[sl], self.v[sl], strict=True)],
+               acc["floor_integrate"])
+        if self.pink is not None:
+            _timed(self.pink, pairs, acc["pink"])
+        if self.mink is not None:
+            _timed(self.mink, pairs, acc["mink"])
+
+
+def wall_10s_ch3() -> tuple[float, float]:
+    """Seconds of the closed loop for 10 s of ch3-tracking, and of its build."""
+    t0 = time.perf_counter()
+    b = REGISTRY["ch3-tracking"].build(ScenarioOptions(duration=10.0))
+    t1 = time.perf_counter()
+    r = run_closed_loop(b.plant, b.camera, b.controller, 10.0, DT, progress=False)
+    t2 = time.perf_counter()
+    assert r.status == "finished"
+    return t2 - t1, t1 - t0
+
+
+def cached_start() -> float:
+    """Wall time of ``armservo run ch3-tracking --headless --no-replay`` (kernels cached)."""
+    with tempfile.TemporaryDirectory() as d:
+        cmd = [sys.executable, "-m", "armservo.cli", "run", "ch3-tracking", "--headless",
+               "--no-replay", "--quiet", "--out", d]
+        subprocess.run(cmd, check=True, capture_output=True)  # compile if needed
         t0 = time.perf_counter()
-        resolver.solve(q, tw)
-        out.append(time.perf_counter() - t0)
+        subprocess.run(cmd, check=True, capture_output=True)
+        return time.perf_counter() - t0
+
+
+def bench(robot: str, samples: int, rounds: int, with_libs: bool) -> dict:
+    """Every measurement on one robot, interleaved over ``rounds``."""
+    arm = TickBench("arm-tracking", robot, samples + 500)
+    free = TickBench("ch3-tracking", None, samples + 500)
+    rb = ResolverBench(robot, samples, with_libs)
+    keys = ["tick", "free", "resolver", "floor_fk", "floor_qp", "floor_homography",
+            "floor_integrate", "pink", "mink"]
+    acc: dict = {k: [] for k in keys}
+    warm = {k: [] for k in keys}
+    arm.block(300, warm["tick"])  # warm-up
+    free.block(300, warm["free"])
+    rb.round(slice(0, 50), warm)
+    per = samples // rounds
+    for r in range(rounds):
+        arm.block(per, acc["tick"])
+        free.block(per, acc["free"])
+        rb.round(slice(r * per, (r + 1) * per), acc)
+    med = {k: _stats(v) for k, v in acc.items() if v}
+    floor_tick = sum(med[k][0] for k in ("floor_fk", "floor_qp", "floor_homography",
+                                         "floor_integrate"))
+    floor_res = med["floor_fk"][0] + med["floor_qp"][0]
+    out = {"robot": robot, "samples": per * rounds,
+           "tick_median_us": med["tick"][0], "tick_p99_us": med["tick"][1],
+           "free_flying_tick_median_us": med["free"][0], "free_flying_tick_p99_us": med["free"][1],
+           "resolver_median_us": med["resolver"][0], "resolver_p99_us": med["resolver"][1],
+           "floor_fk_us": med["floor_fk"][0], "floor_qp_us": med["floor_qp"][0],
+           "floor_homography_us": med["floor_homography"][0],
+           "floor_integrate_us": med["floor_integrate"][0],
+           "floor_tick_us": floor_tick, "floor_resolver_us": floor_res,
+           "tick_over_floor": med["tick"][0] / floor_tick,
+           "resolver_over_floor": med["resolver"][0] / floor_res}
+    if "pink" in med:
+        out.update(pink_median_us=med["pink"][0], pink_p99_us=med["pink"][1],
+                   pink_over_resolver=med["pink"][0] / med["resolver"][0])
+    if "mink" in med:
+        out.update(mink_median_us=med["mink"][0], mink_p99_us=med["mink"][1],
+                   mink_over_resolver=med["mink"][0] / med["resolver"][0])
     return out
 
 
-def bench_tick(name: str, robot: str, ticks: int, solver: str) -> list[float]:
-    """Time the whole closed-loop tick of an arm scenario."""
-    built = REGISTRY[name].build(ScenarioOptions(robot=robot, duration=ticks * 1e-3 + 1,
-                                                 solver=solver))
-    plant, camera, controller = built.plant, built.camera, built.controller
-    out = []
-    dt = 1e-3
-    for k in range(ticks):
-        t0 = time.perf_counter()
-        T_wc, X, D = plant.sense(k * dt)  # kinematics
-        p = measure(camera, T_wc, X, D)  # projection
-        plant.apply(controller.update(p, k * dt, dt).twist, dt)  # controller, QP, integrate
-        out.append(time.perf_counter() - t0)
-    return out
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--robot", default="ur5")
-    ap.add_argument("--ticks", type=int, default=3000)
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print a table (or ``--json``)."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--robots", nargs="+", default=["ur5", "panda"])
+    ap.add_argument("--samples", type=int, default=6000)
+    ap.add_argument("--rounds", type=int, default=20)
+    ap.add_argument("--no-libs", action="store_true", help="skip pink and mink")
+    ap.add_argument("--no-wall", action="store_true", help="skip the wall-time runs")
     ap.add_argument("--json", action="store_true")
-    args = ap.parse_args()
-
-    built = REGISTRY["arm-tracking"].build(ScenarioOptions(robot=args.robot, duration=1.0))
-    robot = built.plant.body.robot
-    rng = np.random.default_rng(0)
-    twists = rng.normal(size=(args.ticks, 6)) * 0.05
-    q = built.plant.q.copy()
-    fast = VelocityResolver(robot, robot.camera_frame_id, 1e-3, solver="daqp")
-    generic = VelocityResolver(robot, robot.camera_frame_id, 1e-3, solver="qpsolvers:daqp")
-    bench_resolver(fast, q, twists[:200])  # warm up
-    res = {
-        "resolver": _stats(bench_resolver(fast, q, twists)),
-        "resolver_baseline_qpsolvers_daqp": _stats(bench_resolver(generic, q, twists)),
-        "tick": _stats(bench_tick("arm-tracking", args.robot, args.ticks, "daqp")),
-        "tick_baseline_qpsolvers_daqp": _stats(
-            bench_tick("arm-tracking", args.robot, args.ticks, "qpsolvers:daqp")),
-    }
-    out = {"robot": args.robot, "ticks": args.ticks,
-           "resolver_median_us": res["resolver"][0], "resolver_p99_us": res["resolver"][1],
-           "tick_median_us": res["tick"][0], "tick_p99_us": res["tick"][1],
-           "baseline_resolver_median_us": res["resolver_baseline_qpsolvers_daqp"][0],
-           "baseline_resolver_p99_us": res["resolver_baseline_qpsolvers_daqp"][1],
-           "baseline_tick_median_us": res["tick_baseline_qpsolvers_daqp"][0],
-           "baseline_tick_p99_us": res["tick_baseline_qpsolvers_daqp"][1]}
+    args = ap.parse_args(argv)
+    result = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
+                          "python": platform.python_version()},
+              "robots": {r: bench(r, args.samples, args.rounds, not args.no_libs)
+                         for r in args.robots}}
+    first = result["robots"][args.robots[0]]
+    result.update({k: first[k] for k in first if k not in ("robot", "samples")})
+    if not args.no_wall:
+        loop, build = wall_10s_ch3()
+        result.update(wall_10s_ch3_s=loop, wall_10s_ch3_build_s=build,
+                      cached_start_s=cached_start())
     if args.json:
-        print(json.dumps(out))
-        return
-    print(f"{'':40s} {'median us':>10s} {'p99 us':>10s}")
-    print(f"robot: {args.robot}, {args.ticks} samples each")
-    for k, (med, p99) in res.items():
-        print(f"{k:40s} {med:10.1f} {p99:10.1f}")
+        print(json.dumps(result, indent=1))
+        return 0
+    for name, r in result["robots"].items():
+        print(f"{name}: {r['samples']} samples, median / p99 us")
+        for key in ("tick", "free_flying_tick", "resolver", "pink", "mink"):
+            if f"{key}_median_us" in r:
+                print(f"  {key:18s} {r[f'{key}_median_us']:8.2f} {r.get(f'{key}_p99_us', 0):8.2f}")
+        print(f"  floor tick {r['floor_tick_us']:.2f} us, resolver floor "
+              f"{r['floor_resolver_us']:.2f} us; tick/floor {r['tick_over_floor']:.2f}, "
+              f"resolver/floor {r['resolver_over_floor']:.2f}, pink/resolver "
+              f"{r.get('pink_over_resolver', float('nan')):.1f}, mink/resolver "
+              f"{r.get('mink_over_resolver', float('nan')):.1f}")
+    if "wall_10s_ch3_s" in result:
+        print(f"10 s of ch3-tracking: {result['wall_10s_ch3_s']:.3f} s (build "
+              f"{result['wall_10s_ch3_build_s']:.2f} s); cached start "
+              f"{result['cached_start_s']:.2f} s")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

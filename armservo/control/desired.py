@@ -15,13 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from armservo._jit import kernel
-from armservo.control.spline import SmoothSignal
+from armservo.control.spline import SmoothSignal, sample_cubic
 from armservo.errors import InvalidMeasurementError
 from armservo.geometry.homography import EuclideanReconstructor, check_features
 from armservo.geometry.rotations import angular_velocity_3_14, quaternion_from_rotation
 
 __all__ = ["DesiredSample", "DesiredImageTrajectory", "continuous_quaternions",
-           "desired_rotation_3_14", "sample_views"]
+           "desired_rotation_3_14", "desired_3_7", "sample_views"]
 
 
 def sample_views(images: np.ndarray, k: int = 12) -> list[np.ndarray]:
@@ -76,6 +76,20 @@ def desired_rotation_3_14(q: np.ndarray, q_rate: np.ndarray) -> tuple[np.ndarray
     return q_d, angular_velocity_3_14(q_d, q_dot)
 
 
+@kernel
+def desired_3_7(times: np.ndarray, coef: np.ndarray, h: float, t: float, n: int, i: int):
+    """The desired signals at ``t`` from the fitted channels ``u (n), v (n), -ln alpha_i,
+    q (4)``: ``p_d`` (n, 2), ``p_ed = [u_di, v_di, -ln alpha_di]`` (3-7) and its rate, and
+    ``q_d``, ``w_cd`` (3-14)."""
+    y, yd = sample_cubic(times, coef, h, t)
+    p_d = np.empty((n, 2))
+    p_d[:, 0], p_d[:, 1] = y[:n], y[n:2 * n]
+    p_ed = np.array((y[i], y[n + i], y[2 * n]))
+    p_ed_dot = np.array((yd[i], yd[n + i], yd[2 * n]))
+    q_d, w_cd = desired_rotation_3_14(y[2 * n + 1:], yd[2 * n + 1:])
+    return p_d, p_ed, p_ed_dot, q_d, w_cd
+
+
 class DesiredImageTrajectory:
     """Smooth desired signals fitted to a recorded desired image sequence.
 
@@ -125,10 +139,8 @@ class DesiredImageTrajectory:
 
     def sample(self, t: float) -> DesiredSample:
         """Desired signals at time ``t`` (held outside the recorded span)."""
-        y, yd = self._signal(t)
-        n, i = self.n_points, self.feature
-        p_d = np.column_stack((y[:n], y[n:2 * n]))
-        p_ed = np.array((y[i], y[n + i], y[2 * n]))
-        p_ed_dot = np.array((yd[i], yd[n + i], yd[2 * n]))
-        q_d, w_cd = desired_rotation_3_14(y[2 * n + 1:], yd[2 * n + 1:])
-        return DesiredSample(p_d, p_ed, p_ed_dot, q_d, w_cd)
+        if not math.isfinite(t):
+            raise InvalidMeasurementError(f"time must be finite, got {t}")
+        sig = self._signal
+        return DesiredSample(*desired_3_7(sig.times, sig.coef, sig.h, float(t), self.n_points,
+                                          self.feature))

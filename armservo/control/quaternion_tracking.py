@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 
+from armservo import status as st
 from armservo._jit import kernel
 from armservo.control.base import (
     ServoController,
@@ -24,13 +25,21 @@ from armservo.control.base import (
     depth_update,
     minimal_error_quaternion,
 )
-from armservo.control.desired import DesiredImageTrajectory, sample_views
-from armservo.geometry.homography import EuclideanReconstructor, estimate_reference_normal
-from armservo.geometry.linalg3 import cross, inverse3, mm, mv
+from armservo.control.desired import DesiredImageTrajectory, desired_3_7, sample_views
+from armservo.errors import ConfigError
+from armservo.geometry.camera import as_points, normalize_2_6
+from armservo.geometry.homography import (
+    EuclideanReconstructor,
+    estimate_reference_normal,
+    features_status,
+    reconstruct_2_4,
+)
+from armservo.geometry.linalg3 import all_finite, cross, inverse3, mm, mv
 from armservo.geometry.rotations import quaternion_2_20
 
 __all__ = ["TrackingGains", "ServoOutput", "CameraInHandTracker", "interaction_3_18",
-           "interaction_Lv", "translation_error_3_6", "linear_velocity_3_21"]
+           "interaction_Lv", "translation_error_3_6", "linear_velocity_3_21", "step_3_3",
+           "lyapunov_3_26"]
 
 
 @kernel
@@ -63,33 +72,101 @@ def linear_velocity_3_21(L_v: np.ndarray, m_i: np.ndarray, alpha_i: float, e: np
     return mv(inverse3(L_v), K_v * e + z_hat * W) / alpha_i, W
 
 
+@kernel
+def step_3_3(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_ref: np.ndarray,
+             times: np.ndarray, coef: np.ndarray, par: np.ndarray, state: np.ndarray,
+             out: np.ndarray) -> int:
+    """One tick of Section 3.3 from the pixels ``p``: the reconstruction (2-4) on the known
+    normal, the desired signals (3-7), (3-14), then (3-19), (3-21), (3-22).
+
+    ``geo`` (6, 3, 3): ``A, A^-1``, the reference homography data ``T_ref, C_ref``, the
+    plane basis ``(a1, a2, n*)`` and the previous ``R``; ``par``: ``h, gamma, i, K_w (3),
+    K_v (3)``; ``state``: ``z_hat``, whether a previous ``R`` exists. ``out``: the twist
+    (6), ``e`` (3), ``q~`` (4), the ``z_hat`` used (1), ``p_d`` (2N). The state changes
+    only when the tick succeeds. Returns a status.
+    """
+    n = p.shape[0]
+    if n > 4:  # four points: the projective basis of the homography checks them
+        status = features_status(p)[0]
+        if status != st.OK:
+            return status
+    A = geo[0]
+    m = normalize_2_6(geo[1], p)
+    status, R, _, _, alpha, _ = reconstruct_2_4(m, m_ref, geo[2], geo[3], geo[4], True, geo[5],
+                                                state[1] > 0.0)
+    if status != st.OK:
+        return status
+    h, gamma, i = par[0], par[1], int(par[2])
+    K_w, K_v = par[3:6], par[6:9]
+    p_d, p_ed, p_ed_dot, q_d, w_cd = desired_3_7(times, coef, h, t, n, i)
+    qt = minimal_error_quaternion(quaternion_2_20(R), q_d)  # (3-5)
+    w_c = angular_velocity_3_19(K_w, qt, w_cd)  # (3-19)
+    e = translation_error_3_6(p[i], alpha[i], p_ed)  # (3-6)
+    L_v = interaction_3_18(A, m[i])  # (3-18)
+    z_hat = state[0]
+    v_c, W = linear_velocity_3_21(L_v, m[i], alpha[i], e, p_ed_dot, w_c, K_v, z_hat)  # (3-21)
+    z_next = depth_update(z_hat, gamma, e, W, dt)  # (3-22)
+    if not (all_finite(v_c) and all_finite(w_c) and np.isfinite(z_next)):
+        return st.NONFINITE
+    out[0:3], out[3:6], out[6:9], out[9:13], out[13] = v_c, w_c, e, qt, z_hat
+    out[14:14 + 2 * n] = p_d.ravel()
+    state[0], state[1] = z_next, 1.0
+    geo[5] = R
+    return st.OK
+
+
 class CameraInHandTracker(ServoController):
     """Adaptive tracking controller (3-19), (3-21) with the update law (3-22).
 
-    Regulation is the case of a desired trajectory with one image.
+    Regulation is the case of a desired trajectory with one image. Each tick is one
+    compiled :func:`step_3_3`.
 
     Parameters
     ----------
     reconstructor : EuclideanReconstructor
-        Built from ``A`` and the reference pixels ``p*``.
+        Built from ``A`` and the reference pixels ``p*``, with the normal ``n*`` known.
     desired : DesiredImageTrajectory
         The fitted desired image sequence.
     gains : TrackingGains
     z_star_hat0 : float
         Initial estimate of the unknown depth ``z_i*`` of the controlled feature, m.
-    """
 
-    _state_names = ("z_hat", "rec")
+    Raises
+    ------
+    ConfigError
+        If the reconstructor does not know the normal.
+    """
 
     def __init__(self, reconstructor: EuclideanReconstructor, desired: DesiredImageTrajectory,
                  gains: TrackingGains, z_star_hat0: float):
+        if reconstructor.normal is None:
+            raise ConfigError("the tracker needs the plane normal n* (estimate_reference_normal)")
         self.rec = reconstructor
         self.desired = desired
         self.gains = gains
         self.i = desired.feature
         self.A = reconstructor.A
         self.z_hat0 = float(z_star_hat0)
-        self.z_hat = self.z_hat0
+        m_ref, T_ref, C_ref, basis = reconstructor.kernel_data
+        self.geo = np.stack((self.A, reconstructor.A_inv, T_ref, C_ref, basis, np.eye(3)))
+        sig = desired._signal
+        self.kernel_args = (self.geo, m_ref, sig.times, sig.coef,
+                            np.concatenate(([sig.h, gains.gamma, self.i], gains.K_w, gains.K_v)),
+                            np.array([self.z_hat0, 0.0]),
+                            np.zeros(14 + 2 * desired.n_points))
+        self.state = self.kernel_args[5]
+        self.out = self.kernel_args[6]
+
+    kernel = staticmethod(step_3_3)
+
+    @property
+    def z_hat(self) -> float:
+        """The current depth estimate ``z_i*-hat``."""
+        return float(self.state[0])
+
+    @z_hat.setter
+    def z_hat(self, value: float) -> None:
+        self.state[0] = float(value)
 
     @classmethod
     def from_images(cls, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
@@ -104,23 +181,21 @@ class CameraInHandTracker(ServoController):
 
     def reset(self) -> None:
         """Restore the initial depth estimate and forget the decomposition history."""
-        self.z_hat = self.z_hat0
+        self.state[:] = (self.z_hat0, 0.0)
         self.rec.reset()
 
     def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        g, i = self.gains, self.i
-        rec = self.rec.reconstruct(p)
-        d = self.desired.sample(t)
-        qt = minimal_error_quaternion(quaternion_2_20(rec.R), d.q_d)  # (3-5)
-        w_c = angular_velocity_3_19(g.K_w, qt, d.w_cd)  # (3-19)
-        alpha_i = float(rec.alpha[i])
-        e = translation_error_3_6(np.asarray(p, dtype=float)[i], alpha_i, d.p_ed)  # (3-6)
-        L_v = interaction_3_18(self.A, rec.m[i])  # (3-18)
-        v_c, W = linear_velocity_3_21(L_v, rec.m[i], alpha_i, e, d.p_ed_dot, w_c, g.K_v,
-                                      self.z_hat)  # (3-21)
-        z_used = self.z_hat
-        self.z_hat = depth_update(self.z_hat, g.gamma, e, W, dt)  # (3-22)
-        return ServoOutput(np.concatenate((v_c, w_c)), e, qt, z_used, d.p_d)
+        p = as_points(p, 2, "pixels")
+        if p.shape[0] != self.desired.n_points:
+            st.raise_for(st.NONFINITE, "pixels", f"expected {self.desired.n_points} feature "
+                         f"points, got {p.shape[0]}")
+        status = step_3_3(p, t, dt, *self.kernel_args)
+        if status != st.OK:
+            self.rec.reconstruct(p)  # the typed error with its detail
+            st.raise_for(status, "tracker (3-21)")
+        o, n = self.out, self.desired.n_points
+        return ServoOutput(o[0:6].copy(), o[6:9].copy(), o[9:13].copy(), float(o[13]),
+                           o[14:14 + 2 * n].reshape(n, 2).copy())
 
 
 def lyapunov_3_26(q_tilde: np.ndarray, e: np.ndarray, z_tilde: np.ndarray, z_star: float,

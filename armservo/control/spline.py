@@ -10,12 +10,59 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from armservo._jit import kernel
 from armservo.errors import InvalidMeasurementError
 
-__all__ = ["SmoothSignal", "sample_cubic"]
+__all__ = ["SmoothSignal", "sample_cubic", "fit_cubic"]
+
+
+@kernel
+def fit_cubic(x: np.ndarray, Y: np.ndarray, not_a_knot: bool) -> np.ndarray:
+    """The C2 cubic spline through ``(x_k, Y_k)``, per piece ``[d, c, b, a]`` of
+    ``a + b s + c s^2 + d s^3`` (``s = t - x_k``), shape (K - 1, 4, C).
+
+    The second derivatives ``M`` solve ``h_(i-1) M_(i-1) + 2 (h_(i-1) + h_i) M_i + h_i M_(i+1)
+    = 6 (d_i - d_(i-1))`` (``d_i`` the slopes of the chords), with ``M`` at the ends zero
+    (natural) or the third derivative continuous at the second and the last-but-one knots
+    (not-a-knot, for K >= 4), eliminated into the first and last rows; a tridiagonal solve.
+    """
+    K, C = Y.shape
+    h = x[1:] - x[:-1]
+    d = (Y[1:] - Y[:-1]) / h.reshape(K - 1, 1)
+    M = np.zeros((K, C))
+    n = K - 2  # interior knots 1 .. K-2
+    if n > 0:
+        lo, di, up = np.zeros(n), np.zeros(n), np.zeros(n)
+        r = np.zeros((n, C))
+        for j in range(n):
+            i = j + 1
+            lo[j], di[j], up[j] = h[i - 1], 2.0 * (h[i - 1] + h[i]), h[i]
+            r[j] = 6.0 * (d[i] - d[i - 1])
+        if not_a_knot:  # M_0 = ((h0 + h1) M_1 - h0 M_2) / h1, and its mirror at the end
+            h0, h1 = h[0], h[1]
+            di[0] += h0 * (h0 + h1) / h1
+            up[0] -= h0 * h0 / h1
+            g0, g1 = h[K - 2], h[K - 3]
+            di[n - 1] += g0 * (g0 + g1) / g1
+            lo[n - 1] -= g0 * g0 / g1
+        for j in range(1, n):  # Thomas algorithm
+            f = lo[j] / di[j - 1]
+            di[j] -= f * up[j - 1]
+            r[j] -= f * r[j - 1]
+        M[n] = r[n - 1] / di[n - 1]
+        for j in range(n - 2, -1, -1):
+            M[j + 1] = (r[j] - up[j] * M[j + 2]) / di[j]
+        if not_a_knot:
+            M[0] = ((h[0] + h[1]) * M[1] - h[0] * M[2]) / h[1]
+            M[K - 1] = ((h[K - 2] + h[K - 3]) * M[K - 2] - h[K - 2] * M[K - 3]) / h[K - 3]
+    coef = np.empty((K - 1, 4, C))
+    for i in range(K - 1):
+        coef[i, 0] = (M[i + 1] - M[i]) / (6.0 * h[i])
+        coef[i, 1] = 0.5 * M[i]
+        coef[i, 2] = d[i] - h[i] * (2.0 * M[i] + M[i + 1]) / 6.0
+        coef[i, 3] = Y[i]
+    return coef
 
 
 @kernel
@@ -86,17 +133,14 @@ class SmoothSignal:
             self.coef = np.zeros((1, 4, Y.shape[1]))
             self.coef[0, 3] = Y[0]
         else:
-            bc = "not-a-knot" if K >= 4 else "natural"
-            spline = CubicSpline(times, Y, axis=0, bc_type=bc)
             self.times = times
-            self.coef = np.ascontiguousarray(spline.c.transpose(1, 0, 2))  # (K-1, 4, C)
+            self.coef = fit_cubic(times, np.ascontiguousarray(Y), K >= 4)  # (K-1, 4, C)
         steps = np.diff(self.times)
         # uniform frame rate: the piece is found by arithmetic, not a search
         self.h = float(steps.mean()) if np.ptp(steps) < 1e-9 * steps.mean() else 0.0
-        self.constant = K == 1
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """``(y(t), y_dot(t))``; held outside the sampled span."""
-        if self.constant:
-            t = -math.inf
-        return sample_cubic(self.times, self.coef, self.h, t)
+        if not math.isfinite(t):
+            raise InvalidMeasurementError(f"time must be finite, got {t}")
+        return sample_cubic(self.times, self.coef, self.h, float(t))

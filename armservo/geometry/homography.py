@@ -17,7 +17,17 @@ from armservo import status as st
 from armservo._jit import kernel
 from armservo.errors import InsufficientFeaturesError, InvalidMeasurementError
 from armservo.geometry.camera import as_points, normalize_2_6
-from armservo.geometry.linalg3 import all_finite, cross, dot, is_singular, mm, mv
+from armservo.geometry.linalg3 import (
+    all_finite,
+    cross,
+    dot,
+    is_singular,
+    mm,
+    mv,
+    outer,
+    rows_dot,
+    rows_mv,
+)
 from armservo.geometry.projective import (
     COLLINEAR_TOL,
     hartley_transform,
@@ -86,7 +96,7 @@ def features_status(p: np.ndarray) -> tuple[int, int, int]:
         return st.NONFINITE, -1, -1
     x = np.ones((n, 3))
     x[:, :2] = p
-    x = x @ hartley_transform(x).T
+    x = rows_mv(hartley_transform(x), x)
     for i in range(n):
         for j in range(i + 1, n):
             if math.hypot(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]) <= COLLINEAR_TOL:
@@ -158,11 +168,11 @@ def scale_euclidean_2_4(H_raw: np.ndarray, m_ref: np.ndarray) -> tuple[int, np.n
     ``R + t n^T`` has), sign giving positive depths ``(H m_i*)_z`` of every point."""
     if not all_finite(H_raw):
         return st.NONFINITE, H_raw
-    w = np.linalg.eigvalsh(H_raw.T @ H_raw)  # ascending
+    w = np.linalg.eigvalsh(mm(H_raw.T, H_raw))  # ascending
     if not w[1] > 1e-300 or is_singular(H_raw):
         return st.SINGULAR, H_raw
     H = H_raw / math.sqrt(w[1])
-    z = m_ref @ H[2]
+    z = rows_dot(m_ref, H[2])
     if z.max() < 0.0:
         H = -H
     elif not z.min() > 0.0:
@@ -191,7 +201,7 @@ def decompose_2_4(H: np.ndarray, m_ref: np.ndarray):
     t = np.zeros((4, 3))
     n = np.zeros((4, 3))
     visible = np.zeros(4, dtype=np.bool_)
-    w, V = np.linalg.eigh(H.T @ H)  # ascending: s3^2 <= 1 <= s1^2
+    w, V = np.linalg.eigh(mm(H.T, H))  # ascending: s3^2 <= 1 <= s1^2
     s1, s3 = max(w[2], 1.0), min(w[0], 1.0)
     if s1 - s3 <= PURE_ROTATION_TOL:
         return 0, R, t, n, visible
@@ -208,7 +218,7 @@ def decompose_2_4(H: np.ndarray, m_ref: np.ndarray):
         W[:, 0], W[:, 1], W[:, 2] = Hv2, Hu, cross(Hv2, Hu)
         Rk = mm(W, U.T)
         tk = mv(H - Rk, nk)
-        side = m_ref @ nk
+        side = rows_dot(m_ref, nk)
         R[2 * k], t[2 * k], n[2 * k], visible[2 * k] = Rk, tk, nk, side.min() > 0.0
         R[2 * k + 1], t[2 * k + 1], n[2 * k + 1] = Rk, -tk, -nk
         visible[2 * k + 1] = side.max() < 0.0
@@ -234,24 +244,26 @@ def known_normal_2_4(H_raw: np.ndarray, n: np.ndarray, a1: np.ndarray, a2: np.nd
     """
     g, k = mv(H_raw, a1), mv(H_raw, a2)
     lg, lk = math.sqrt(dot(g, g)), math.sqrt(dot(k, k))
-    I3 = np.eye(3)
     if not (lg > 0.0 and lk > 0.0 and math.isfinite(lg + lk)):
-        return st.INCONSISTENT, H_raw, I3, np.zeros(3)
+        return st.INCONSISTENT, H_raw, H_raw, g
     if abs(lg - lk) > tol * lg or abs(dot(g, k)) > tol * lg * lk:
-        return st.INCONSISTENT, H_raw, I3, np.zeros(3)
-    z = m_ref @ H_raw[2]
+        return st.INCONSISTENT, H_raw, H_raw, g
+    z_min, z_max = np.inf, -np.inf
+    for i in range(m_ref.shape[0]):  # depths (H m_i*)_z
+        z = dot(H_raw[2], m_ref[i])
+        z_min, z_max = min(z_min, z), max(z_max, z)
     lam = math.sqrt(lg * lk)
-    if z.max() < 0.0:
+    if z_max < 0.0:
         lam = -lam
-    elif not z.min() > 0.0:
-        return st.NEGATIVE_DEPTH, H_raw, I3, np.zeros(3)
+    elif not z_min > 0.0:
+        return st.NEGATIVE_DEPTH, H_raw, H_raw, g
     b1 = g / lg
     b2 = k - dot(b1, k) * b1
     b2 = b2 / math.sqrt(dot(b2, b2))
     if lam < 0.0:
         b1, b2 = -b1, -b2
     b3 = cross(b1, b2)
-    R = np.outer(b1, a1) + np.outer(b2, a2) + np.outer(b3, n)  # R a_k = b_k, R n = b3
+    R = outer(b1, a1) + outer(b2, a2) + outer(b3, n)  # R a_k = b_k, R n = b3
     H = H_raw / lam
     return st.OK, H, R, mv(H, n) - b3
 
@@ -299,6 +311,64 @@ def depth_ratios_2_4(H: np.ndarray, m_ref: np.ndarray, m: np.ndarray) -> np.ndar
         Hm = mv(H, m_ref[i])
         out[i] = dot(m[i], Hm) / dot(Hm, Hm)
     return out
+
+
+@kernel
+def so3_projection(M: np.ndarray) -> np.ndarray:
+    """The rotation nearest to ``M`` in the Frobenius norm (SVD projection)."""
+    U, _, Vt = np.linalg.svd(M)
+    D = np.eye(3)
+    if np.linalg.det(U @ Vt) < 0.0:
+        D[2, 2] = -1.0
+    return U @ D @ Vt
+
+
+@kernel
+def reconstruct_2_4(m: np.ndarray, m_ref: np.ndarray, T_ref: np.ndarray, C_ref: np.ndarray,
+                    basis: np.ndarray, has_normal: bool, previous_R: np.ndarray,
+                    has_previous: bool):
+    """``R``, ``x_f/d*``, ``n*``, ``alpha`` and ``H`` of a view against the reference (2-4).
+
+    The homography of ``m`` (normalized coordinates) to ``m_ref`` (its reference part
+    precomputed by :func:`~armservo.geometry.projective.reference_basis`); with the
+    normal known (``basis`` rows ``a1, a2, n*``) the closed form of
+    :func:`known_normal_2_4`; otherwise, or when ``H`` does not fit it, the decomposition
+    :func:`decompose_2_4` and :func:`select_candidate`. A pure rotation keeps the normal.
+
+    Returns
+    -------
+    status : int
+    R : (3, 3), t : (3,), n : (3,), alpha : (N,), H : (3, 3)
+    """
+    N = m.shape[0]
+    I3, z3, za = np.eye(3), np.zeros(3), np.zeros(N)
+    status, H_raw = homography_to_reference(m_ref, T_ref, C_ref, m, True)
+    if status != st.OK:
+        return status, I3, z3, z3, za, I3
+    if has_normal:
+        status, H, R, t = known_normal_2_4(H_raw, basis[2], basis[0], basis[1], m_ref)
+        if status == st.OK:
+            alpha = depth_ratios_2_4(H, m_ref, m)
+            if not alpha.min() > 0.0:
+                return st.NEGATIVE_DEPTH, I3, z3, z3, za, I3
+            return st.OK, R, t, basis[2].copy(), alpha, H
+    status, H = scale_euclidean_2_4(H_raw, m_ref)
+    if status != st.OK:
+        return status, I3, z3, z3, za, I3
+    count, Rs, ts, ns, vis = decompose_2_4(H, m_ref)
+    if count == 0:  # pure rotation: x_f = 0, the normal is unobservable
+        n = basis[2].copy() if has_normal else np.full(3, np.nan)
+        R, t = so3_projection(H), z3
+    else:
+        status, k = select_candidate(ns, Rs, vis, basis[2], has_normal, previous_R,
+                                     has_previous)
+        if status != st.OK:
+            return status, I3, z3, z3, za, I3
+        R, t, n = Rs[k], ts[k], ns[k]
+    alpha = depth_ratios_2_4(H, m_ref, m)
+    if not alpha.min() > 0.0:
+        return st.NEGATIVE_DEPTH, I3, z3, z3, za, I3
+    return st.OK, R, t, n, alpha, H
 
 
 # --- Python API ----------------------------------------------------------------------
@@ -576,12 +646,12 @@ class EuclideanReconstructor:
         return H
 
     def reconstruct(self, p: np.ndarray, check: bool = True) -> Reconstruction:
-        """Reconstruction of the view with pixels ``p`` (N, 2).
+        """Reconstruction of the view with pixels ``p`` (N, 2), (2-4).
 
         Raises
         ------
         GeometryError
-            Bad or degenerate input, or an ambiguous decomposition.
+            On bad or degenerate input, or an ambiguous decomposition.
         """
         if check:
             p = check_features(p, "current features")
@@ -589,37 +659,19 @@ class EuclideanReconstructor:
                 raise InvalidMeasurementError(
                     f"expected {self.p_ref.shape[0]} feature points, got {p.shape[0]}")
         m = self.normalize(p)
-        H_raw = self.raw_homography(m)
-        if self._normal is not None:
-            b = self._basis
-            status, H, R, t = known_normal_2_4(H_raw, b[2], b[0], b[1], self.m_ref)
-            if status == st.OK:
-                self.previous_R = R
-                return Reconstruction(R, t, self._normal, self._alpha(H, m), H, m)
-        status, H = scale_euclidean_2_4(H_raw, self.m_ref)
-        st.raise_for(status, "homography")
-        R, t, n = self._select(H)
-        return Reconstruction(R, t, n, self._alpha(H, m), H, m)
+        has_prev = self.previous_R is not None
+        status, R, t, n, alpha, H = reconstruct_2_4(
+            m, self.m_ref, self._T_ref, self._C_ref, self._basis, self._normal is not None,
+            self.previous_R if has_prev else self._basis, has_prev)
+        st.raise_for(status, "reconstruction",
+                     "the homography maps some reference points behind the camera"
+                     if status == st.NEGATIVE_DEPTH else "")
+        if self._normal is None and np.all(np.isfinite(n)):
+            self.normal = n
+        self.previous_R = R
+        return Reconstruction(R, t, n, alpha, H, m)
 
-    def _alpha(self, H: np.ndarray, m: np.ndarray) -> np.ndarray:
-        a = depth_ratios_2_4(H, self.m_ref, m)
-        if not a.min() > 0.0:
-            st.raise_for(st.NEGATIVE_DEPTH, "depth ratios")
-        return a
-
-    def _select(self, H: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        count, R, t, n, vis = decompose_2_4(H, self.m_ref)
-        if count == 0:  # pure rotation: x_f = 0, the normal is unobservable
-            Rr = project_to_so3(H)
-            self.previous_R = Rr
-            nn = self._normal if self._normal is not None else np.full(3, np.nan)
-            return Rr, np.zeros(3), nn
-        prior = self._normal if self._normal is not None else np.zeros(3)
-        prev = self.previous_R if self.previous_R is not None else np.eye(3)
-        status, k = select_candidate(n, R, vis, prior, self._normal is not None, prev,
-                                     self.previous_R is not None)
-        st.raise_for(status, "decomposition")
-        if self._normal is None:
-            self.normal = n[k]
-        self.previous_R = R[k]
-        return R[k], t[k], n[k]
+    @property
+    def kernel_data(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(m_ref, T_ref, C_ref, basis)`` for :func:`reconstruct_2_4`."""
+        return self.m_ref, self._T_ref, self._C_ref, self._basis

@@ -11,8 +11,9 @@ import numpy as np
 
 from armservo._jit import kernel
 
-__all__ = ["SINGULAR_TOL", "dot", "mv", "mm", "cross", "skew", "det3", "adjugate",
-           "relative_volume", "is_singular", "inverse3", "unit", "all_finite"]
+__all__ = ["SINGULAR_TOL", "dot", "mv", "mm", "outer", "rows_mv", "rows_dot", "cross", "skew",
+           "det3", "adjugate", "relative_volume", "is_singular", "inverse3", "unit",
+           "all_finite"]
 
 SINGULAR_TOL = 1e-12
 """A 3x3 matrix ``M`` counts as singular when ``|det M| <= SINGULAR_TOL |m1| |m2| |m3|``
@@ -42,6 +43,35 @@ def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
         for c in range(3):
             C[r, c] = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
     return C
+
+
+@kernel
+def outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a b^T`` of two 3-vectors (numba's ``np.outer`` is slow on 3 elements)."""
+    C = np.empty((3, 3))
+    for r in range(3):
+        for c in range(3):
+            C[r, c] = a[r] * b[c]
+    return C
+
+
+@kernel
+def rows_mv(M: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """``M x_i`` for every row ``x_i`` of ``X`` (N, 3): ``X @ M.T`` without BLAS."""
+    out = np.empty((X.shape[0], 3))
+    for i in range(X.shape[0]):
+        for r in range(3):
+            out[i, r] = M[r, 0] * X[i, 0] + M[r, 1] * X[i, 1] + M[r, 2] * X[i, 2]
+    return out
+
+
+@kernel
+def rows_dot(X: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``x_i . v`` for every row of ``X`` (N, 3): ``X @ v`` without BLAS."""
+    out = np.empty(X.shape[0])
+    for i in range(X.shape[0]):
+        out[i] = X[i, 0] * v[0] + X[i, 1] * v[1] + X[i, 2] * v[2]
+    return out
 
 
 @kernel

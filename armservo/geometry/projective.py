@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from armservo._jit import kernel
-from armservo.geometry.linalg3 import adjugate, all_finite, det3
+from armservo.geometry.linalg3 import adjugate, all_finite, det3, dot, mm, mv, rows_mv
 from armservo.status import DEGENERATE, NONFINITE, OK
 
 __all__ = ["COLLINEAR_TOL", "RANK_TOL", "projective_basis", "hartley_transform", "dlt",
@@ -50,12 +50,13 @@ def projective_basis(x: np.ndarray) -> tuple[int, np.ndarray]:
     B = np.zeros((3, 3))
     if not all_finite(x[:4]):
         return NONFINITE, B
-    n = np.array((math.sqrt(x[0] @ x[0]), math.sqrt(x[1] @ x[1]), math.sqrt(x[2] @ x[2])))
+    n = np.array((math.sqrt(dot(x[0], x[0])), math.sqrt(dot(x[1], x[1])),
+                  math.sqrt(dot(x[2], x[2]))))
     d = det3(X)
     if not abs(d) > COLLINEAR_TOL * n[0] * n[1] * n[2]:
         return DEGENERATE, B
-    l = adjugate(X) @ x[3] / d  # Cramer's rule
-    n4 = math.sqrt(x[3] @ x[3])
+    l = mv(adjugate(X), x[3]) / d  # Cramer's rule
+    n4 = math.sqrt(dot(x[3], x[3]))
     for k in range(3):
         if not abs(l[k]) * n[k] > COLLINEAR_TOL * n4:
             return DEGENERATE, B
@@ -129,7 +130,7 @@ def point_homography(x_ref: np.ndarray, x_cur: np.ndarray,
     T_ref, T_cur = np.eye(3), np.eye(3)
     if affine:
         T_ref, T_cur = hartley_transform(x_ref), hartley_transform(x_cur)
-    a, b = x_ref @ T_ref.T, x_cur @ T_cur.T
+    a, b = rows_mv(T_ref, x_ref), rows_mv(T_cur, x_cur)
     if x_ref.shape[0] == 4:
         s1, B_ref = projective_basis(a)
         s2, B_cur = projective_basis(b)
@@ -137,12 +138,12 @@ def point_homography(x_ref: np.ndarray, x_cur: np.ndarray,
             return s1, B_ref
         if s2 != OK:
             return s2, B_cur
-        Hn = B_cur @ adjugate(B_ref)  # B(x) B(x*)^-1 up to scale
+        Hn = mm(B_cur, adjugate(B_ref))  # B(x) B(x*)^-1 up to scale
     else:
         s, Hn = dlt(a, b)
         if s != OK:
             return s, Hn
-    return OK, adjugate(T_cur) @ Hn @ T_ref  # T_cur^-1 Hn T_ref up to scale
+    return OK, mm(mm(adjugate(T_cur), Hn), T_ref)  # T_cur^-1 Hn T_ref up to scale
 
 
 @kernel
@@ -160,10 +161,10 @@ def reference_basis(x_ref: np.ndarray, affine: bool) -> tuple[int, np.ndarray, n
     T_ref = hartley_transform(x_ref) if affine else np.eye(3)
     C = np.eye(3)
     if x_ref.shape[0] == 4:
-        s, B = projective_basis(x_ref @ T_ref.T)
+        s, B = projective_basis(rows_mv(T_ref, x_ref))
         if s != OK:
             return s, T_ref, C
-        C = adjugate(B) @ T_ref
+        C = mm(adjugate(B), T_ref)
     elif not all_finite(x_ref):
         return NONFINITE, T_ref, C
     return OK, T_ref, C
@@ -175,16 +176,16 @@ def homography_to_reference(x_ref: np.ndarray, T_ref: np.ndarray, C_ref: np.ndar
     """:func:`point_homography` with the reference's part precomputed by
     :func:`reference_basis` (the per-tick path of a fixed reference image)."""
     T_cur = hartley_transform(x_cur) if affine else np.eye(3)
-    b = x_cur @ T_cur.T
+    b = rows_mv(T_cur, x_cur)
     if x_ref.shape[0] == 4:
         s, B_cur = projective_basis(b)
         if s != OK:
             return s, B_cur
-        return OK, adjugate(T_cur) @ B_cur @ C_ref
-    s, Hn = dlt(x_ref @ T_ref.T, b)
+        return OK, mm(mm(adjugate(T_cur), B_cur), C_ref)
+    s, Hn = dlt(rows_mv(T_ref, x_ref), b)
     if s != OK:
         return s, Hn
-    return OK, adjugate(T_cur) @ Hn @ T_ref
+    return OK, mm(mm(adjugate(T_cur), Hn), T_ref)
 
 
 class ReferenceHomography:

@@ -21,7 +21,7 @@ import numpy as np
 
 from armservo._jit import kernel
 from armservo.errors import InvalidMeasurementError
-from armservo.geometry.linalg3 import cross, skew
+from armservo.geometry.linalg3 import cross, dot, outer, skew
 
 __all__ = [
     "skew",
@@ -71,7 +71,7 @@ def rot_z(angle: float) -> np.ndarray:
 def rotation_2_15(q: np.ndarray) -> np.ndarray:
     """``R(q) = (q0^2 - qv.qv) I + 2 qv qv^T - 2 q0 [qv]x`` of a unit quaternion, (2-15)."""
     q0, qv = q[0], q[1:]
-    return (q0 * q0 - qv @ qv) * np.eye(3) + 2.0 * np.outer(qv, qv) - 2.0 * q0 * skew(qv)
+    return (q0 * q0 - dot(qv, qv)) * np.eye(3) + 2.0 * outer(qv, qv) - 2.0 * q0 * skew(qv)
 
 
 @kernel
@@ -107,7 +107,7 @@ def error_quaternion_3_5(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """``q~`` of ``R~ = R Rd^T``, (3-5): ``q~0 = q0 q0d + qv.qvd``,
     ``q~v = q0d qv - q0 qvd + qv x qvd``."""
     out = np.empty(4)
-    out[0] = q[0] * qd[0] + q[1:] @ qd[1:]
+    out[0] = q[0] * qd[0] + dot(q[1:], qd[1:])
     out[1:] = qd[0] * q[1:] - q[0] * qd[1:] + cross(q[1:], qd[1:])
     return out
 
@@ -116,7 +116,7 @@ def error_quaternion_3_5(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
 def quaternion_rate_3_12(q: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``q_dot = 1/2 [-qv^T; q0 I + [qv]x] w`` for the body angular velocity ``w``, (3-12)."""
     out = np.empty(4)
-    out[0] = -0.5 * (q[1:] @ w)
+    out[0] = -0.5 * dot(q[1:], w)
     out[1:] = 0.5 * (q[0] * w + cross(q[1:], w))
     return out
 

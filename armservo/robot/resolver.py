@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from armservo._jit import kernel
 from armservo.errors import ConfigError, InfeasibleQPError, ResolverError
 from armservo.robot.model import Robot
 
@@ -42,6 +43,65 @@ OSQP_DEFAULTS: dict[str, Any] = {
     "verbose": False,
 }
 _GENERIC_PREFIX = "qpsolvers:"
+
+
+@kernel
+def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, lim: np.ndarray,
+             idx: np.ndarray, w: np.ndarray, damping: float, k: float, H: np.ndarray,
+             fb: np.ndarray) -> bool:
+    """The QP of one tick: ``H = (W J)^T (W J) + damping I``, ``f = -(W J)^T W twist``,
+    ``lb = max(-v_max, k (q_min - q))``, ``ub = min(v_max, k (q_max - q))``.
+
+    ``lim`` (3, nv): ``k q_min``, ``k q_max`` (infinite for unbounded joints) and
+    ``v_max``; ``idx`` (2, nb): the q and v indices of the bounded joints; ``fb`` (3, nv)
+    receives ``f, lb, ub``. Returns whether the bounds are feasible (``lb <= ub``).
+    """
+    nv = J.shape[1]
+    WJ = J * w.reshape(6, 1)
+    Wt = w * twist
+    for a in range(nv):
+        for b in range(a, nv):
+            s = 0.0
+            for r in range(6):
+                s += WJ[r, a] * WJ[r, b]
+            H[a, b] = s
+            H[b, a] = s
+        H[a, a] += damping
+        s = 0.0
+        for r in range(6):
+            s += WJ[r, a] * Wt[r]
+        fb[0, a] = -s
+    kq = np.zeros(nv)
+    for j in range(idx.shape[1]):
+        kq[idx[1, j]] = k * q[idx[0, j]]
+    ok = True
+    for a in range(nv):
+        fb[1, a] = max(-lim[2, a], lim[0, a] - kq[a])
+        fb[2, a] = min(lim[2, a], lim[1, a] - kq[a])
+        ok = ok and fb[1, a] <= fb[2, a]  # False for NaN as well
+    return ok
+
+
+@kernel
+def qp_post(x: np.ndarray, fb: np.ndarray, J: np.ndarray, twist: np.ndarray, qd: np.ndarray,
+            achieved: np.ndarray, tol: float) -> tuple[float, int]:
+    """After the solver: ``qd`` = ``x`` clipped into ``[lb, ub]`` (a tolerance never breaks a
+    bound), the twist it achieves ``J qd``, the twist error and the number of active
+    bounds (within ``tol``)."""
+    nv = x.shape[0]
+    active = 0
+    for a in range(nv):
+        qd[a] = min(max(x[a], fb[1, a]), fb[2, a])
+        if qd[a] <= fb[1, a] + tol or qd[a] >= fb[2, a] - tol:
+            active += 1
+    err = 0.0
+    for r in range(6):
+        s = 0.0
+        for a in range(nv):
+            s += J[r, a] * qd[a]
+        achieved[r] = s
+        err += (s - twist[r]) ** 2
+    return math.sqrt(err), active
 
 
 def available_solvers() -> list[str]:
@@ -206,45 +266,29 @@ class VelocityResolver:
         nv = robot.nv
         self.nv = nv
         self._qshape = (robot.nq,)
-        self._unit_weights = bool(np.all(w == 1.0))
-        self._WJ = np.zeros((6, nv))  # W J (weighted case only)
-        self._wcol = w[:, None].copy()
-        self._negw = -w
-        self._nt = np.zeros(6)  # -W twist
-        self._err = np.zeros(6)
-        self._H = np.zeros((nv, nv))
-        self._dampI = self.damping * np.eye(nv)
-        self._f = np.zeros(nv)
+        self.H = np.zeros((nv, nv))
+        self.fb = np.zeros((3, nv))  # f, lb, ub
+        self.f, self.lb, self.ub = self.fb[0], self.fb[1], self.fb[2]
         # Velocity bounds, k = gain / dt:
         #   lb = max(k q_min - k q, -v_max),  ub = min(k q_max - k q, v_max)
-        # on the joints with position limits; the others get k q_min = -inf, k q_max = +inf
-        # (and q = 0 in qv), hence only the velocity limit.
+        # on the joints with position limits; the others get k q_min = -inf, k q_max = +inf,
+        # hence only the velocity limit.
         k = self.position_limit_gain / self.dt
         bq, bv = robot.bounded_q_idx, robot.bounded_v_idx
-        self._bq, self._bv = bq, bv
-        self._identity_map = (
-            robot.nq == nv
-            and bq.size == nv
-            and bool(np.all(bq == np.arange(nv)))
-            and bool(np.all(bv == bq))
-        )
-        self._qv = np.zeros(nv)  # q of the bounded joints at their v index, else 0
-        self._k = k
-        self._kqmin = np.full(nv, -np.inf)
-        self._kqmax = np.full(nv, np.inf)
-        self._kqmin[bv] = k * robot.q_min[bq]
-        self._kqmax[bv] = k * robot.q_max[bq]
-        self._vmax = robot.v_max.copy()
-        self._nvmax = -robot.v_max
-        self._kq = np.zeros(nv)
-        self._gap = np.zeros(nv)
+        self.k = k
+        self.lim = np.vstack((np.full(nv, -np.inf), np.full(nv, np.inf), robot.v_max))
+        self.lim[0, bv] = k * robot.q_min[bq]
+        self.lim[1, bv] = k * robot.q_max[bq]
+        self.idx = np.vstack((bq, bv)).astype(np.int64)
+        self._qd = np.zeros(nv)
+        self._achieved = np.zeros(6)
 
         if solver == "daqp":
             import daqp
 
             self._daqp = daqp.solve
-            self._A0 = np.zeros((0, nv))
-            self._sense = np.zeros(nv, dtype=np.int32)
+            self.A0 = np.zeros((0, nv))
+            self.sense = np.zeros(nv, dtype=np.int32)
             self._solve_qp = self._solve_daqp
         elif solver == "osqp":
             self._setup_osqp()
@@ -286,10 +330,10 @@ class VelocityResolver:
     def _solve_daqp(self, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
         if self.solver_options:
             x, _, flag, _ = self._daqp(
-                self._H, self._f, self._A0, ub, lb, self._sense, **self.solver_options
+                self.H, self.f, self.A0, ub, lb, self.sense, **self.solver_options
             )
         else:
-            x, _, flag, _ = self._daqp(self._H, self._f, self._A0, ub, lb, self._sense)
+            x, _, flag, _ = self._daqp(self.H, self.f, self.A0, ub, lb, self.sense)
         if flag < 1:
             cls = InfeasibleQPError if flag == -1 else ResolverError
             raise cls(f"daqp failed with exit flag {flag}")
@@ -297,10 +341,10 @@ class VelocityResolver:
 
     def _solve_osqp(self, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
         # a NaN would poison OSQP's warm start for every later call: refuse it here
-        if not (math.isfinite(self._f.dot(self._f)) and math.isfinite(self._H.sum())):
+        if not (math.isfinite(self.f.dot(self.f)) and math.isfinite(self.H.sum())):
             raise ResolverError("non-finite QP data (twist or Jacobian)")
-        np.copyto(self._Px, self._H[self._triu_rows, self._triu_cols])
-        self._osqp.update(Px=self._Px, q=self._f, l=lb, u=ub)
+        np.copyto(self._Px, self.H[self._triu_rows, self._triu_cols])
+        self._osqp.update(Px=self._Px, q=self.f, l=lb, u=ub)
         res = self._osqp.solve(raise_error=False)
         status = res.info.status_val
         if status not in self._osqp_ok:
@@ -317,31 +361,13 @@ class VelocityResolver:
 
     def _solve_generic(self, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
         x = self._qpsolvers(
-            self._H, self._f, lb=lb, ub=ub, solver=self._generic_name, **self.solver_options
+            self.H, self.f, lb=lb, ub=ub, solver=self._generic_name, **self.solver_options
         )
         if x is None:
             raise ResolverError(f"qpsolvers solver {self._generic_name!r} found no solution")
         return np.array(x, dtype=float)
 
     # --- bounds ------------------------------------------------------------------------
-    def _compute_bounds(self, q: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> None:
-        """Write the bounds into lb, ub; raise InfeasibleQPError if lb > ub."""
-        if self._identity_map:
-            qv = q
-        else:
-            qv = self._qv
-            qv[self._bv] = q[self._bq]
-        kq = np.multiply(qv, self._k, out=self._kq)
-        np.subtract(self._kqmin, kq, out=lb)
-        np.maximum(lb, self._nvmax, out=lb)
-        np.subtract(self._kqmax, kq, out=ub)
-        np.minimum(ub, self._vmax, out=ub)
-        gap = np.subtract(ub, lb, out=self._gap)
-        # min() of a list is much cheaper than a numpy reduction here; a NaN (non-finite
-        # q) may slip past it but is caught by the finiteness check at the end of solve
-        if min(gap.tolist()) < 0.0:
-            self._raise_infeasible(q)
-
     @staticmethod
     def _check_finite(q: np.ndarray, twist: np.ndarray) -> None:
         if not np.isfinite(q).all():
@@ -352,7 +378,7 @@ class VelocityResolver:
     def _raise_infeasible(self, q: np.ndarray) -> None:
         if not np.isfinite(q).all():
             raise ResolverError(f"q is not finite: {q}")
-        bad = np.flatnonzero(~(self._gap >= 0.0))
+        bad = np.flatnonzero(~(self.fb[2] - self.fb[1] >= 0.0))
         names = [self.robot.v_names[i] for i in bad]
         raise InfeasibleQPError(
             f"velocity bounds are infeasible (lb > ub) for joints {names}: q is outside its"
@@ -380,11 +406,10 @@ class VelocityResolver:
             step can recover (joint names in the message).
         """
         q = self._as_q(q)
-        lb, ub = np.empty(self.nv), np.empty(self.nv)
-        self._compute_bounds(q, lb, ub)
-        if not np.isfinite(q).all():
-            raise ResolverError(f"q is not finite: {q}")
-        return lb, ub
+        if not qp_setup(np.zeros((6, self.nv)), np.zeros(6), q, self.lim, self.idx,
+                        self.weights, self.damping, self.k, self.H, self.fb):
+            self._raise_infeasible(q)
+        return self.lb.copy(), self.ub.copy()
 
     # --- main ----------------------------------------------------------------------------
     def _as_q(self, q: np.ndarray) -> np.ndarray:
@@ -437,53 +462,28 @@ class VelocityResolver:
             if twist.shape != (6,):
                 raise ResolverError(f"twist must have shape (6,), got {twist.shape}")
 
-        if out is None:
-            lb, ub = np.empty(self.nv), np.empty(self.nv)
-        else:
-            lb, ub = out.lb, out.ub
-        self._compute_bounds(q, lb, ub)
-
         robot = self.robot
         if forward:
             robot.forward(q)
         J = robot.body_jacobian(self.frame_id)
-
-        # H = (WJ)^T (WJ) + damping I,  f = -(WJ)^T (W twist)
-        if self._unit_weights:
-            WJ = J
-            np.negative(twist, out=self._nt)
-        else:
-            WJ = self._WJ
-            np.multiply(J, self._wcol, out=WJ)
-            np.multiply(twist, self._negw, out=self._nt)
-        H = self._H
-        np.dot(WJ.T, WJ, out=H)
-        np.add(H, self._dampI, out=H)
-        np.dot(self._nt, WJ, out=self._f)
-
+        if not qp_setup(J, twist, q, self.lim, self.idx, self.weights, self.damping, self.k,
+                        self.H, self.fb):
+            self._raise_infeasible(q)
         try:
-            x = self._solve_qp(lb, ub)  # a fresh array we own
+            x = self._solve_qp(self.lb, self.ub)
         except ResolverError:
             self._check_finite(q, twist)  # a clearer message if that is the cause
             raise
-        # clip: the solver's tolerance must never break a bound
-        np.maximum(x, lb, out=x)
-        np.minimum(x, ub, out=x)
-
-        if out is None:
-            achieved = J @ x
-        else:
-            np.copyto(out.qd, x)
-            x = out.qd
-            achieved = np.dot(J, x, out=out.achieved_twist)
-        e = self._err
-        np.subtract(achieved, twist, out=e)
-        err = math.sqrt(e.dot(e))
+        qd, achieved = (self._qd, self._achieved) if out is None else (out.qd, out.achieved_twist)
+        err, _ = qp_post(np.asarray(x, dtype=float), self.fb, J, twist, qd, achieved,
+                         ACTIVE_TOLERANCE)
         if not math.isfinite(err):
             self._check_finite(q, twist)
-            raise ResolverError(f"non-finite result: qd = {x}")
+            raise ResolverError(f"non-finite result: qd = {qd}")
         if out is None:
-            return ResolverResult(x, achieved, err, lb, ub)
+            return ResolverResult(qd.copy(), achieved.copy(), err, self.lb.copy(),
+                                  self.ub.copy())
+        out.lb[:], out.ub[:] = self.lb, self.ub
         out.twist_error = err
         out._al = out._au = None
         return out

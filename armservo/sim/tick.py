@@ -1,0 +1,168 @@
+"""The compiled tick of the closed loop (the fast path of :func:`armservo.sim.loop.run`).
+
+One tick is: the kinematics (Pinocchio, or the free body's pose), :func:`sense` (the
+camera pose, the pixels of every feature with their checks, the state logged), the
+controller's own compiled step, :func:`command` (its outputs logged, the QP of the
+resolver set up), the QP solver, :func:`apply` (the step's command, clipped into the
+bounds and logged) and the integration (``pinocchio.integrate`` then :func:`clamp`, or
+:func:`se3_integrate` for a free body). Everything the kernels need is preallocated;
+they write the log rows themselves.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from armservo import status as st
+from armservo._jit import kernel
+from armservo.geometry.camera import project_2_6
+from armservo.geometry.linalg3 import mm, mv, skew
+from armservo.geometry.rotations import quaternion_2_20
+from armservo.robot.resolver import qp_post, qp_setup
+
+__all__ = ["SIGNALS", "xyzquat", "sense", "command", "apply", "idle", "clamp",
+           "limit_violation", "se3_integrate"]
+
+# the signals the kernels write, in the order of the offsets they are given
+SIGNALS = ["t", "p", "p_d", "e", "q_tilde", "twist", "z_hat", "camera_pose", "body_pose", "q",
+           "joint_limit_violation", "qd", "achieved_twist", "active_bounds"]
+_T, _P, _PD, _E, _QT, _TW, _Z, _CAM, _BODY, _Q, _VIOL, _QD, _ACH, _ACT = range(14)
+
+
+@kernel
+def xyzquat(M: np.ndarray) -> np.ndarray:
+    """``[x, y, z, qx, qy, qz, qw]`` (pinocchio's order, Hamilton) of a 4x4 pose."""
+    q = quaternion_2_20(np.ascontiguousarray(M[:3, :3]))  # (2-15) of R is Hamilton of R^T
+    return np.array((M[0, 3], M[1, 3], M[2, 3], -q[1], -q[2], -q[3], q[0]))
+
+
+@kernel
+def limit_violation(q: np.ndarray, q_lim: np.ndarray, bq: np.ndarray) -> float:
+    """How far the bounded joints ``bq`` of ``q`` are outside ``q_lim`` (2, nq); inf for NaN."""
+    worst = 0.0
+    for j in bq:
+        x = q[j]
+        if not (q_lim[0, j] <= x <= q_lim[1, j]):
+            worst = max(worst, q_lim[0, j] - x, x - q_lim[1, j]) if x == x else math.inf
+    return worst
+
+
+@kernel
+def clamp(q_next: np.ndarray, q: np.ndarray, q_lim: np.ndarray, bq: np.ndarray) -> None:
+    """``q = q_next`` with its bounded joints clamped into their limits."""
+    q[:] = q_next
+    for j in bq:
+        q[j] = min(max(q[j], q_lim[0, j]), q_lim[1, j])
+
+
+@kernel
+def se3_integrate(M: np.ndarray, twist: np.ndarray, dt: float) -> None:
+    """``M <- M exp6(twist dt)`` in place: a body twist held over one step, exactly on SE(3)."""
+    v, w = twist[:3] * dt, twist[3:] * dt
+    th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    W = skew(w)
+    W2 = mm(W, W)
+    if th < 1e-6:  # Taylor expansions of the coefficients
+        a, b, c = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0, 1.0 / 6.0 - th * th / 120.0
+    else:
+        a, b, c = math.sin(th) / th, (1.0 - math.cos(th)) / (th * th), \
+            (th - math.sin(th)) / (th * th * th)
+    R = np.eye(3) + a * W + b * W2  # Rodrigues
+    p = mv(np.eye(3) + b * W + c * W2, v)  # the left Jacobian of SO(3)
+    M[:3, 3] += mv(M[:3, :3], p)
+    M[:3, :3] = mm(M[:3, :3], R)
+
+
+@kernel
+def sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray,
+          M_cam: np.ndarray, pts: np.ndarray, A: np.ndarray, cam: np.ndarray, p: np.ndarray,
+          q: np.ndarray, q_lim: np.ndarray, bq: np.ndarray) -> int:
+    """The measurement of tick ``k``: the camera pose, the pixels (checked) and the state.
+
+    ``lay``: the column offsets of :data:`SIGNALS`, then the numbers of body points, world
+    points and directions (rows of ``pts``, body points in the body frame), then 1 when
+    ``M_cam`` is the camera's placement on the body (else its world pose). ``cam``:
+    width, height, smallest depth. ``p`` receives the pixels.
+    """
+    nb, nw, nd, on_body = lay[14], lay[15], lay[16], lay[17]
+    Mc = mm4(M_body, M_cam) if on_body else M_cam
+    R, x = Mc[:3, :3], Mc[:3, 3]
+    X = np.empty((nb + nw, 3))
+    for j in range(nb):  # the body's points, to the world
+        X[j] = mv(M_body[:3, :3], pts[j]) + M_body[:3, 3]
+    for j in range(nw):
+        X[nb + j] = pts[nb + j]
+    Xc = np.empty((nb + nw + nd, 3))
+    for j in range(nb + nw):  # R^T (X - x)
+        Xc[j] = mv(R.T, X[j] - x)
+    for j in range(nd):  # directions: the rotation only
+        Xc[nb + nw + j] = mv(R.T, pts[nb + nw + j])
+    status, pix = project_2_6(A, Xc, cam[0], cam[1], cam[2], True)
+    row = buf[k]
+    row[lay[_T]] = t
+    row[lay[_CAM]:lay[_CAM] + 12] = Mc[:3].ravel()  # [R | x], read back as x, quaternion
+    row[lay[_BODY]:lay[_BODY] + 12] = M_body[:3].ravel()
+    if lay[_Q] >= 0:
+        row[lay[_Q]:lay[_Q] + q.shape[0]] = q
+        row[lay[_VIOL]] = limit_violation(q, q_lim, bq)
+    if status != st.OK:
+        return status
+    p[:] = pix
+    row[lay[_P]:lay[_P] + 2 * p.shape[0]] = pix.ravel()
+    return st.OK
+
+
+@kernel
+def mm4(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A B`` of two 4x4 poses."""
+    C = np.zeros((4, 4))
+    C[:3, :3] = mm(A[:3, :3], B[:3, :3])
+    C[:3, 3] = mv(A[:3, :3], B[:3, 3]) + A[:3, 3]
+    C[3, 3] = 1.0
+    return C
+
+
+@kernel
+def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, rows: int,
+            J: np.ndarray, q: np.ndarray, lim: np.ndarray, idx: np.ndarray, w: np.ndarray,
+            damping: float, gain: float, H: np.ndarray, fb: np.ndarray) -> bool:
+    """The controller's outputs of tick ``k`` logged (``out``: twist, e, q~, z_hat, p_d of
+    ``rows`` rows), and the QP of the resolver set up (:func:`qp_setup`; an empty ``J``
+    for a free body). Returns whether the QP's bounds are feasible."""
+    row = buf[k]
+    row[lay[_TW]:lay[_TW] + 6] = out[0:6]
+    row[lay[_E]:lay[_E] + 3] = out[6:9]
+    row[lay[_QT]:lay[_QT] + 4] = out[9:13]
+    row[lay[_Z]] = out[13]
+    row[lay[_PD]:lay[_PD] + 2 * rows] = out[14:14 + 2 * rows]
+    if J.shape[1] == 0:
+        return True
+    return qp_setup(J, out[0:6], q, lim, idx, w, damping, gain, H, fb)
+
+
+@kernel
+def apply(buf: np.ndarray, k: int, lay: np.ndarray, x: np.ndarray, fb: np.ndarray,
+          J: np.ndarray, twist: np.ndarray, qd: np.ndarray, achieved: np.ndarray, dt: float,
+          v: np.ndarray, tol: float) -> float:
+    """The command of tick ``k``: ``qd`` clipped into the bounds (:func:`qp_post`), logged
+    with the achieved twist and the active bounds; ``v = qd dt`` for the integrator.
+    Returns the twist error."""
+    err, active = qp_post(x, fb, J, twist, qd, achieved, tol)
+    row = buf[k]
+    row[lay[_QD]:lay[_QD] + qd.shape[0]] = qd
+    row[lay[_ACH]:lay[_ACH] + 6] = achieved
+    row[lay[_ACT]] = active
+    v[:] = qd * dt
+    return err
+
+
+@kernel
+def idle(buf: np.ndarray, k: int, lay: np.ndarray, nv: int) -> None:
+    """The last tick applies nothing: a zero command."""
+    row = buf[k]
+    if lay[_QD] >= 0:
+        row[lay[_QD]:lay[_QD] + nv] = 0.0
+        row[lay[_ACH]:lay[_ACH] + 6] = 0.0
+        row[lay[_ACT]] = 0.0
