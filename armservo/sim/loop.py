@@ -24,6 +24,7 @@ import pinocchio as pin
 from tqdm import tqdm
 
 from armservo import status as st
+from armservo.control.quaternion_tracking import step_3_3
 from armservo.errors import ArmservoError, InfeasibleQPError, ResolverError
 from armservo.robot.resolver import ACTIVE_TOLERANCE
 from armservo.sim import tick as K
@@ -104,90 +105,123 @@ class CompiledTick:
         counts = [0 if x is None else len(x) for x in (plant.body_points, plant.world_points,
                                                        plant.directions)]
         self.pts = np.ascontiguousarray(np.vstack(parts))
-        self.rows = counts[0] + counts[1] + counts[2]
         self.lay = np.concatenate((log.offsets(K.SIGNALS),
                                    [*counts, int(mount.on_body is not None)])).astype(np.int64)
-        self.A = camera.A
-        self.cam = np.array([*camera.resolution, camera.min_depth], dtype=float)
-        self.p = np.empty((self.rows, 2))
+        self.cam = np.vstack((camera.A, [*camera.resolution, camera.min_depth]))
+        self.p = np.empty((sum(counts), 2))
         self.path = mount.path if mount.on_body is None else None
         self.M_cam = (mount.on_body if mount.on_body is not None else
                       mount.path(0.0)).homogeneous.copy()
         self.arm = isinstance(body, ArmBody)
+        self.J0 = np.zeros((6, 0))
+        self.fused = controller.kernel is step_3_3
         if self.arm:
             robot, res = body.robot, body.resolver
             self.robot, self.res = robot, res
             self.q = body.q
-            self.q_lim = np.vstack((robot.q_min, robot.q_max))
-            self.bq = robot.bounded_q_idx.astype(np.int64)
+            bounded = np.zeros(robot.nq)
+            bounded[robot.bounded_q_idx] = 1.0
+            self.q_lim = np.vstack((robot.q_min, robot.q_max, bounded))
             self.qd, self.achieved, self.v = body.qd, np.zeros(6), np.zeros(robot.nv)
+            self.wdg = np.concatenate((res.weights, [res.damping, res.k, 0.0,
+                                                     ACTIVE_TOLERANCE]))
+            self.qp = (res.lim, res.idx, self.wdg, res.H, res.fb)
         else:
             self.M_body = body.T.homogeneous.copy()
-            self.q, self.q_lim, self.bq = np.zeros(0), np.zeros((2, 0)), np.zeros(0, np.int64)
-        self.J0 = np.zeros((6, 0))
+            self.q, self.q_lim = np.zeros(0), np.zeros((3, 0))
+            self.wdg = np.zeros(10)
+            self.qp = (np.zeros((3, 0)), np.zeros((2, 0), np.int64), self.wdg,
+                       np.zeros((0, 0)), np.zeros((3, 0)))
 
     def sync(self) -> None:
         """Bring the plant's Python state up to the kernels' (before a Python tick)."""
         if not self.arm:
             self.plant.body.T = pin.SE3(self.M_body)
 
+    def _measure_and_command(self, k: int, t: float, dt: float, M_body, M_cam, J) -> int:
+        """The generic path: sense, the controller's own kernel, command (three calls)."""
+        log, c = self.log, self.controller
+        s = K.sense(log.buffer, k, t, self.lay, M_body, M_cam, self.pts, self.cam, self.p,
+                    self.q, self.q_lim)
+        if s != st.OK:
+            return s
+        s = c.kernel(self.p, t, dt, *c.kernel_args)
+        if s != st.OK:
+            return s
+        if not K.command(log.buffer, k, self.lay, c.out, J, self.q, *self.qp):
+            return st.DEGENERATE
+        return st.OK
+
     def run(self, k0: int, k1: int, n: int, dt: float,
             timer: np.ndarray | None = None) -> tuple[int, int]:
         """Ticks ``k0 .. k1 - 1``; returns ``(k, status)`` of the first that failed, or
         ``(k1, OK)``. ``timer`` (length ``k1 - k0``) receives each tick's duration, s."""
-        log, lay, pts, A, cam, p = self.log, self.lay, self.pts, self.A, self.cam, self.p
-        buf, q, q_lim, bq, rows = log.buffer, self.q, self.q_lim, self.bq, self.rows
-        kern, kargs, out = self.controller.kernel, self.controller.kernel_args, \
-            self.controller.out
-        M_cam, path, arm = self.M_cam, self.path, self.arm
-        if arm:
-            robot, res = self.robot, self.res
-            model, data, fid = robot.model, robot.data, res.frame_id
-            lim, idx, w, damping, gain, H, fb = res.lim, res.idx, res.weights, res.damping, \
-                res.k, res.H, res.fb
-            qd, achieved, v = self.qd, self.achieved, self.v
-            daqp = getattr(res, "_daqp", None) if not res.solver_options else None
-            J = self.J0
-        else:
-            M_body, J = self.M_body, self.J0
-        clock = perf_counter
+        self.wdg[8] = dt
+        if self.arm:
+            return self._run_arm(k0, k1, n, dt, timer)
+        return self._run_free(k0, k1, n, dt, timer)
+
+    def _run_free(self, k0, k1, n, dt, timer):
+        log, M_body, M_cam, path = self.log, self.M_body, self.M_cam, self.path
+        out, clock = self.controller.out, perf_counter
         for k in range(k0, k1):
             t0 = clock()
             t = k * dt
-            if arm:  # kinematics, the controlled frame's pose and Jacobian
-                pin.computeJointJacobians(model, data, q)
-                M_body = pin.updateFramePlacement(model, data, fid).homogeneous
-                J = pin.getFrameJacobian(model, data, fid, pin.LOCAL)
             if path is not None:
                 M_cam = path(t).homogeneous
-            s = K.sense(buf, k, t, lay, M_body, M_cam, pts, A, cam, p, q, q_lim, bq)
+            s = self._measure_and_command(k, t, dt, M_body, M_cam, self.J0)
             if s != st.OK:
                 return k, s
-            s = kern(p, t, dt, *kargs)
+            if k < n:
+                K.se3_integrate(M_body, out[0:6], dt)
+            log.n = k + 1
+            if timer is not None:
+                timer[k - k0] = clock() - t0
+        return k1, st.OK
+
+    def _run_arm(self, k0, k1, n, dt, timer):
+        log, lay, pts, cam, p, q, q_lim = self.log, self.lay, self.pts, self.cam, self.p, \
+            self.q, self.q_lim
+        buf, res, M_cam, path = log.buffer, self.res, self.M_cam, self.path
+        model, data, fid = self.robot.model, self.robot.data, res.frame_id
+        lim, idx, wdg, H, fb = self.qp
+        f, lb, ub, A0, sense = fb[0], fb[1], fb[2], getattr(res, "A0", None), \
+            getattr(res, "sense", None)
+        qd, achieved, v = self.qd, self.achieved, self.v
+        daqp = getattr(res, "_daqp", None) if not res.solver_options else None
+        ctrl = self.controller
+        out, kargs = ctrl.out, ctrl.kernel_args
+        geo, m_ref, times, coef, par, state = kargs[:6]
+        fused, J0, clock = self.fused, self.J0, perf_counter
+        LOCAL = pin.LOCAL
+        for k in range(k0, k1):
+            t0 = clock()
+            pin.computeJointJacobians(model, data, q)  # kinematics
+            M_body = pin.updateFramePlacement(model, data, fid).homogeneous
+            J = pin.getFrameJacobian(model, data, fid, LOCAL) if k < n else J0
+            if path is not None:
+                M_cam = path(k * dt).homogeneous
+            if fused:
+                s = K.tick_3_3(buf, k, lay, M_body, M_cam, pts, cam, p, q, q_lim, geo, m_ref,
+                               times, coef, par, state, out, J, lim, idx, wdg, H, fb)
+            else:
+                s = self._measure_and_command(k, k * dt, dt, M_body, M_cam, J)
             if s != st.OK:
                 return k, s
-            last = k == n
-            if not K.command(buf, k, lay, out, rows, self.J0 if last else J, q,
-                             lim if arm else q_lim, idx if arm else q_lim.astype(np.int64),
-                             w if arm else cam, damping if arm else 0.0,
-                             gain if arm else 0.0, H if arm else q_lim, fb if arm else q_lim):
-                return k, st.DEGENERATE
-            if last:
-                K.idle(buf, k, lay, q.shape[0] if arm else 0)
-            elif arm:
+            if k < n:
                 if daqp is not None:
-                    x, _, flag, _ = daqp(H, fb[0], res.A0, fb[2], fb[1], res.sense)
+                    x, _, flag, _ = daqp(H, f, A0, ub, lb, sense)
                     if flag < 1:
                         return k, st.DEGENERATE
                 else:
                     try:
-                        x = res._solve_qp(fb[1], fb[2])
+                        x = res._solve_qp(lb, ub)
                     except ResolverError:
                         return k, st.DEGENERATE
-                K.apply(buf, k, lay, x, fb, J, out[0:6], qd, achieved, dt, v, ACTIVE_TOLERANCE)
-                K.clamp(pin.integrate(model, q, v), q, q_lim, bq)
+                K.apply(buf, k, lay, x, fb, J, out, qd, achieved, v, wdg)
+                K.clamp(pin.integrate(model, q, v), q, q_lim)
             else:
-                K.se3_integrate(M_body, out[0:6], dt)
+                K.idle(buf, k, lay, q.shape[0])
             log.n = k + 1
             if timer is not None:
                 timer[k - k0] = clock() - t0

@@ -17,13 +17,14 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo.control.quaternion_tracking import step_3_3
 from armservo.geometry.camera import project_2_6
 from armservo.geometry.linalg3 import mm, mv, skew
 from armservo.geometry.rotations import quaternion_2_20
 from armservo.robot.resolver import qp_post, qp_setup
 
 __all__ = ["SIGNALS", "xyzquat", "sense", "command", "apply", "idle", "clamp",
-           "limit_violation", "se3_integrate"]
+           "limit_violation", "se3_integrate", "tick_3_3"]
 
 # the signals the kernels write, in the order of the offsets they are given
 SIGNALS = ["t", "p", "p_d", "e", "q_tilde", "twist", "z_hat", "camera_pose", "body_pose", "q",
@@ -39,22 +40,23 @@ def xyzquat(M: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def limit_violation(q: np.ndarray, q_lim: np.ndarray, bq: np.ndarray) -> float:
-    """How far the bounded joints ``bq`` of ``q`` are outside ``q_lim`` (2, nq); inf for NaN."""
+def limit_violation(q: np.ndarray, q_lim: np.ndarray) -> float:
+    """How far ``q`` is outside its limits ``q_lim`` (3, nq: lower, upper, 1 for a bounded
+    joint); 0 inside, inf for NaN."""
     worst = 0.0
-    for j in bq:
+    for j in range(q.shape[0]):
         x = q[j]
-        if not (q_lim[0, j] <= x <= q_lim[1, j]):
+        if q_lim[2, j] > 0.0 and not (q_lim[0, j] <= x <= q_lim[1, j]):
             worst = max(worst, q_lim[0, j] - x, x - q_lim[1, j]) if x == x else math.inf
     return worst
 
 
 @kernel
-def clamp(q_next: np.ndarray, q: np.ndarray, q_lim: np.ndarray, bq: np.ndarray) -> None:
-    """``q = q_next`` with its bounded joints clamped into their limits."""
-    q[:] = q_next
-    for j in bq:
-        q[j] = min(max(q[j], q_lim[0, j]), q_lim[1, j])
+def clamp(q_next: np.ndarray, q: np.ndarray, q_lim: np.ndarray) -> None:
+    """``q = q_next`` with its bounded joints clamped into their limits ``q_lim`` (3, nq)."""
+    for j in range(q.shape[0]):
+        x = q_next[j]
+        q[j] = min(max(x, q_lim[0, j]), q_lim[1, j]) if q_lim[2, j] > 0.0 else x
 
 
 @kernel
@@ -77,14 +79,14 @@ def se3_integrate(M: np.ndarray, twist: np.ndarray, dt: float) -> None:
 
 @kernel
 def sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray,
-          M_cam: np.ndarray, pts: np.ndarray, A: np.ndarray, cam: np.ndarray, p: np.ndarray,
-          q: np.ndarray, q_lim: np.ndarray, bq: np.ndarray) -> int:
+          M_cam: np.ndarray, pts: np.ndarray, cam: np.ndarray, p: np.ndarray,
+          q: np.ndarray, q_lim: np.ndarray) -> int:
     """The measurement of tick ``k``: the camera pose, the pixels (checked) and the state.
 
     ``lay``: the column offsets of :data:`SIGNALS`, then the numbers of body points, world
     points and directions (rows of ``pts``, body points in the body frame), then 1 when
-    ``M_cam`` is the camera's placement on the body (else its world pose). ``cam``:
-    width, height, smallest depth. ``p`` receives the pixels.
+    ``M_cam`` is the camera's placement on the body (else its world pose). ``cam`` (4, 3):
+    ``A``, then width, height and smallest depth. ``p`` receives the pixels.
     """
     nb, nw, nd, on_body = lay[14], lay[15], lay[16], lay[17]
     Mc = mm4(M_body, M_cam) if on_body else M_cam
@@ -99,14 +101,14 @@ def sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray
         Xc[j] = mv(R.T, X[j] - x)
     for j in range(nd):  # directions: the rotation only
         Xc[nb + nw + j] = mv(R.T, pts[nb + nw + j])
-    status, pix = project_2_6(A, Xc, cam[0], cam[1], cam[2], True)
+    status, pix = project_2_6(cam[:3], Xc, cam[3, 0], cam[3, 1], cam[3, 2], True)
     row = buf[k]
     row[lay[_T]] = t
     row[lay[_CAM]:lay[_CAM] + 12] = Mc[:3].ravel()  # [R | x], read back as x, quaternion
     row[lay[_BODY]:lay[_BODY] + 12] = M_body[:3].ravel()
     if lay[_Q] >= 0:
         row[lay[_Q]:lay[_Q] + q.shape[0]] = q
-        row[lay[_VIOL]] = limit_violation(q, q_lim, bq)
+        row[lay[_VIOL]] = limit_violation(q, q_lim)
     if status != st.OK:
         return status
     p[:] = pix
@@ -125,12 +127,14 @@ def mm4(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, rows: int,
-            J: np.ndarray, q: np.ndarray, lim: np.ndarray, idx: np.ndarray, w: np.ndarray,
-            damping: float, gain: float, H: np.ndarray, fb: np.ndarray) -> bool:
+def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.ndarray,
+            q: np.ndarray, lim: np.ndarray, idx: np.ndarray, wdg: np.ndarray, H: np.ndarray,
+            fb: np.ndarray) -> bool:
     """The controller's outputs of tick ``k`` logged (``out``: twist, e, q~, z_hat, p_d of
-    ``rows`` rows), and the QP of the resolver set up (:func:`qp_setup`; an empty ``J``
-    for a free body). Returns whether the QP's bounds are feasible."""
+    every row), and the QP of the resolver set up (:func:`qp_setup`; ``wdg``: the weights,
+    the damping, the position gain, dt, the active tolerance; an empty ``J`` for a free
+    body or the last tick). Returns whether the QP's bounds are feasible."""
+    rows = lay[14] + lay[15] + lay[16]
     row = buf[k]
     row[lay[_TW]:lay[_TW] + 6] = out[0:6]
     row[lay[_E]:lay[_E] + 3] = out[6:9]
@@ -139,17 +143,18 @@ def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, rows: int
     row[lay[_PD]:lay[_PD] + 2 * rows] = out[14:14 + 2 * rows]
     if J.shape[1] == 0:
         return True
-    return qp_setup(J, out[0:6], q, lim, idx, w, damping, gain, H, fb)
+    return qp_setup(J, out[0:6], q, lim, idx, wdg[:6], wdg[6], wdg[7], H, fb)
 
 
 @kernel
 def apply(buf: np.ndarray, k: int, lay: np.ndarray, x: np.ndarray, fb: np.ndarray,
-          J: np.ndarray, twist: np.ndarray, qd: np.ndarray, achieved: np.ndarray, dt: float,
-          v: np.ndarray, tol: float) -> float:
+          J: np.ndarray, out: np.ndarray, qd: np.ndarray, achieved: np.ndarray,
+          v: np.ndarray, wdg: np.ndarray) -> float:
     """The command of tick ``k``: ``qd`` clipped into the bounds (:func:`qp_post`), logged
     with the achieved twist and the active bounds; ``v = qd dt`` for the integrator.
     Returns the twist error."""
-    err, active = qp_post(x, fb, J, twist, qd, achieved, tol)
+    dt = wdg[8]
+    err, active = qp_post(x, fb, J, out[0:6], qd, achieved, wdg[9])
     row = buf[k]
     row[lay[_QD]:lay[_QD] + qd.shape[0]] = qd
     row[lay[_ACH]:lay[_ACH] + 6] = achieved
@@ -166,3 +171,25 @@ def idle(buf: np.ndarray, k: int, lay: np.ndarray, nv: int) -> None:
         row[lay[_QD]:lay[_QD] + nv] = 0.0
         row[lay[_ACH]:lay[_ACH] + 6] = 0.0
         row[lay[_ACT]] = 0.0
+
+
+@kernel
+def tick_3_3(buf: np.ndarray, k: int, lay: np.ndarray, M_body: np.ndarray, M_cam: np.ndarray,
+             pts: np.ndarray, cam: np.ndarray, p: np.ndarray, q: np.ndarray,
+             q_lim: np.ndarray, geo: np.ndarray, m_ref: np.ndarray, times: np.ndarray,
+             coef: np.ndarray, par: np.ndarray, state: np.ndarray, out: np.ndarray,
+             J: np.ndarray, lim: np.ndarray, idx: np.ndarray, wdg: np.ndarray, H: np.ndarray,
+             fb: np.ndarray) -> int:
+    """:func:`sense`, the Section 3.3 law :func:`~armservo.control.quaternion_tracking.
+    step_3_3` and :func:`command` in one call (the hot path of ``arm-tracking``)."""
+    dt = wdg[8]
+    t = k * dt
+    status = sense(buf, k, t, lay, M_body, M_cam, pts, cam, p, q, q_lim)
+    if status != st.OK:
+        return status
+    status = step_3_3(p, t, dt, geo, m_ref, times, coef, par, state, out)
+    if status != st.OK:
+        return status
+    if not command(buf, k, lay, out, J, q, lim, idx, wdg, H, fb):
+        return st.DEGENERATE
+    return st.OK
