@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["kernel", "JIT_ENABLED"]
+__all__ = ["kernel", "entry_point", "JIT_ENABLED"]
 
 JIT_ENABLED = os.environ.get("ARMSERVO_NO_JIT", "") not in ("1", "true", "yes")
 
@@ -32,7 +32,22 @@ if JIT_ENABLED:
             return lambda f: _njit(**opts)(f)
         return _njit(**opts)(fn)
 
+    def entry_point(fn, *args):
+        """``fn`` compiled for the types of ``args``, called without numba's type dispatch
+        (about 25 ns an argument). Nothing is checked on a call: use it only where every
+        call passes arguments of those exact types, dimensions and layouts (C-contiguous
+        float64 buffers owned by the caller)."""
+        from numba import typeof
+
+        types = tuple(typeof(a) for a in args)
+        fn.compile(types)  # from the disk cache when it can
+        return fn.overloads[types].entry_point
+
 else:  # pragma: no cover - exercised with ARMSERVO_NO_JIT=1
+
+    def entry_point(fn, *args):
+        """``fn`` itself (``ARMSERVO_NO_JIT=1``)."""
+        return fn
 
     def kernel(fn=None, **options):
         """No-op stand-in for :func:`numba.njit` (``ARMSERVO_NO_JIT=1``)."""

@@ -35,7 +35,7 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from armservo.robot import VelocityResolver, load_robot
+from armservo.robot import ResolverResult, VelocityResolver, load_robot
 from armservo.scenarios import REGISTRY, ScenarioOptions
 from armservo.sim.log import SignalLog
 from armservo.sim.loop import CompiledTick, log_shapes, run_closed_loop
@@ -95,6 +95,7 @@ class ResolverBench:
             self.states.append(q)
         self.twists = [rng.normal(size=6) * 0.05 for _ in range(samples)]
         self.res = VelocityResolver(robot, fid, DT, solver="daqp")
+        self.out = ResolverResult.empty(robot.nv)  # the 1 kHz loop's way: no allocation
         # the QP of each state, for the floor's daqp
         self.qps = []
         for q, tw in zip(self.states, self.twists, strict=True):
@@ -154,7 +155,8 @@ class ResolverBench:
 
     def round(self, sl: slice, acc: dict) -> None:
         pairs = list(zip(self.states[sl], self.twists[sl], strict=True))
-        _timed(self.res.solve, pairs, acc["resolver"])
+        out = self.out
+        _timed(self.res.solve, [(q, tw, True, out) for q, tw in pairs], acc["resolver"])
         _timed(self._fk, [(q,) for q, _ in pairs], acc["floor_fk"])
         _timed(self.daqp, self.qps[sl], acc["floor_qp"])
         _timed(self.cv2.getPerspectiveTransform, self.hom[sl], acc["floor_homography"])

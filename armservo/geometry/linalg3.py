@@ -1,4 +1,6 @@
-"""3-vectors and 3x3 matrices: the small kernels every geometry module shares.
+"""3-vectors and 3x3 matrices, and small dense products: the kernels every module shares.
+
+Numba's ``@`` calls BLAS, whose call costs more than the arithmetic at these sizes.
 
 One tolerance decides singularity everywhere: :data:`SINGULAR_TOL`.
 """
@@ -13,7 +15,7 @@ from armservo._jit import kernel
 
 __all__ = ["SINGULAR_TOL", "dot", "mv", "mm", "outer", "rows_mv", "rows_dot", "cross", "skew",
            "det3", "adjugate", "relative_volume", "is_singular", "inverse3", "unit",
-           "all_finite"]
+           "all_finite", "matvec"]
 
 SINGULAR_TOL = 1e-12
 """A 3x3 matrix ``M`` counts as singular when ``|det M| <= SINGULAR_TOL |m1| |m2| |m3|``
@@ -140,3 +142,14 @@ def all_finite(x: np.ndarray) -> bool:
         if not math.isfinite(v):
             return False
     return True
+
+
+@kernel
+def matvec(A: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``y = A x`` of a small matrix, in place; returns ``y``."""
+    for r in range(A.shape[0]):
+        s = 0.0
+        for c in range(A.shape[1]):
+            s += A[r, c] * x[c]
+        y[r] = s
+    return y

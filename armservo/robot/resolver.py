@@ -24,9 +24,11 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
-from armservo._jit import kernel
+from armservo._jit import entry_point, kernel
 from armservo.errors import ConfigError, InfeasibleQPError, ResolverError
+from armservo.geometry.linalg3 import matvec
 from armservo.robot.model import Robot
 
 __all__ = ["ACTIVE_TOLERANCE", "ResolverResult", "VelocityResolver", "available_solvers"]
@@ -43,65 +45,85 @@ OSQP_DEFAULTS: dict[str, Any] = {
     "verbose": False,
 }
 _GENERIC_PREFIX = "qpsolvers:"
+_ND, _F8, _S6 = np.ndarray, np.dtype(np.float64), (6,)
+_joint_jacobians, _frame_jacobian, _LOCAL = (pin.computeJointJacobians, pin.getFrameJacobian,
+                                             pin.LOCAL)
+
+
+# The resolver's packed workspace ``P`` (nv + 6, nv): rows ``0 .. nv-1`` hold H, then
+# f, lb, ub, then the limits k q_min, k q_max (infinite on unbounded joints) and v_max.
+# ``wd``: the weights W (6), damping, k = gain / dt, dt and the active tolerance.
+# A result buffer ``R`` (3 nv + 8): qd, lb, ub, the achieved twist (6), the twist error
+# and the number of active bounds.
 
 
 @kernel
-def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, lim: np.ndarray,
-             idx: np.ndarray, w: np.ndarray, damping: float, k: float, H: np.ndarray,
-             fb: np.ndarray) -> bool:
-    """The QP of one tick: ``H = (W J)^T (W J) + damping I``, ``f = -(W J)^T W twist``,
-    ``lb = max(-v_max, k (q_min - q))``, ``ub = min(v_max, k (q_max - q))``.
-
-    ``lim`` (3, nv): ``k q_min``, ``k q_max`` (infinite for unbounded joints) and
-    ``v_max``; ``idx`` (2, nb): the q and v indices of the bounded joints; ``fb`` (3, nv)
-    receives ``f, lb, ub``. Returns whether the bounds are feasible (``lb <= ub``).
-    """
+def normal_equations(J: np.ndarray, w: np.ndarray, twist: np.ndarray, damping: float,
+                     H: np.ndarray, f: np.ndarray) -> None:
+    """The cost ``|W (J qd - twist)|^2 + damping |qd|^2`` as ``qd^T H qd / 2 + f^T qd``
+    (halved): ``H = J^T W^2 J + damping I`` and ``f = -J^T W^2 twist``, in place."""
     nv = J.shape[1]
-    WJ = J * w.reshape(6, 1)
-    Wt = w * twist
+    w2 = w * w
     for a in range(nv):
         for b in range(a, nv):
             s = 0.0
             for r in range(6):
-                s += WJ[r, a] * WJ[r, b]
-            H[a, b] = s
-            H[b, a] = s
+                s += J[r, a] * w2[r] * J[r, b]
+            H[a, b] = H[b, a] = s
         H[a, a] += damping
         s = 0.0
         for r in range(6):
-            s += WJ[r, a] * Wt[r]
-        fb[0, a] = -s
-    kq = np.zeros(nv)
+            s += J[r, a] * w2[r] * twist[r]
+        f[a] = -s
+
+
+@kernel
+def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, idx: np.ndarray,
+             wd: np.ndarray, P: np.ndarray) -> bool:
+    """The QP of one tick into ``P``.
+
+    ``idx`` (2, nb): the q and v indices of the bounded joints. Returns whether the bounds
+    are feasible (``lb <= ub``; False for NaN as well).
+    """
+    nv = J.shape[1]
+    H, f, lb, ub = P[:nv], P[nv], P[nv + 1], P[nv + 2]
+    k_q_min, k_q_max, v_max = P[nv + 3], P[nv + 4], P[nv + 5]
+    k = wd[7]
+    normal_equations(J, wd[:6], twist, wd[6], H, f)
+    lb[:] = -v_max  # lb = max(-v_max, k q_min - k q)
+    ub[:] = v_max  # ub = min(v_max, k q_max - k q)
     for j in range(idx.shape[1]):
-        kq[idx[1, j]] = k * q[idx[0, j]]
+        i, a = idx[0, j], idx[1, j]
+        lb[a] = max(lb[a], k_q_min[a] - k * q[i])
+        ub[a] = min(ub[a], k_q_max[a] - k * q[i])
     ok = True
     for a in range(nv):
-        fb[1, a] = max(-lim[2, a], lim[0, a] - kq[a])
-        fb[2, a] = min(lim[2, a], lim[1, a] - kq[a])
-        ok = ok and fb[1, a] <= fb[2, a]  # False for NaN as well
+        ok = ok and lb[a] <= ub[a]
     return ok
 
 
 @kernel
-def qp_post(x: np.ndarray, fb: np.ndarray, J: np.ndarray, twist: np.ndarray, qd: np.ndarray,
-            achieved: np.ndarray, tol: float) -> tuple[float, int]:
-    """After the solver: ``qd`` = ``x`` clipped into ``[lb, ub]`` (a tolerance never breaks a
-    bound), the twist it achieves ``J qd``, the twist error and the number of active
-    bounds (within ``tol``)."""
+def qp_post(x: np.ndarray, J: np.ndarray, twist: np.ndarray, P: np.ndarray, wd: np.ndarray,
+            R: np.ndarray) -> float:
+    """After the solver, into ``R``: ``qd`` = ``x`` clipped into ``[lb, ub]`` (a tolerance
+    never breaks a bound), the bounds, the achieved twist ``J qd``, the twist error
+    ``|J qd - twist|`` (returned) and the number of bounds active within ``wd[9]``."""
     nv = x.shape[0]
+    lb, ub, tol = P[nv + 1], P[nv + 2], wd[9]
+    qd, achieved = R[:nv], R[3 * nv:3 * nv + 6]
     active = 0
     for a in range(nv):
-        qd[a] = min(max(x[a], fb[1, a]), fb[2, a])
-        if qd[a] <= fb[1, a] + tol or qd[a] >= fb[2, a] - tol:
-            active += 1
+        qd[a] = min(max(x[a], lb[a]), ub[a])
+        active += qd[a] <= lb[a] + tol or qd[a] >= ub[a] - tol
+    R[nv:2 * nv] = lb
+    R[2 * nv:3 * nv] = ub
+    matvec(J, qd, achieved)  # J qd
     err = 0.0
     for r in range(6):
-        s = 0.0
-        for a in range(nv):
-            s += J[r, a] * qd[a]
-        achieved[r] = s
-        err += (s - twist[r]) ** 2
-    return math.sqrt(err), active
+        err += (achieved[r] - twist[r]) ** 2
+    R[3 * nv + 6] = math.sqrt(err)
+    R[3 * nv + 7] = active
+    return R[3 * nv + 6]
 
 
 def available_solvers() -> list[str]:
@@ -123,7 +145,7 @@ def available_solvers() -> list[str]:
 
 
 class ResolverResult:
-    """Result of one :meth:`VelocityResolver.solve`.
+    """Result of one :meth:`VelocityResolver.solve`: views of one buffer ``R``.
 
     Attributes
     ----------
@@ -134,29 +156,23 @@ class ResolverResult:
     twist_error : float
         ``|achieved_twist - desired twist|`` (unweighted).
     active_lower, active_upper : numpy.ndarray
-        Boolean, length nv: ``qd`` within ``ACTIVE_TOLERANCE`` of ``lb`` / ``ub``
-        (computed on first access).
+        Boolean, length nv: ``qd`` within ``ACTIVE_TOLERANCE`` of ``lb`` / ``ub``.
     lb, ub : numpy.ndarray
         The velocity bounds of this tick, length nv.
+    n_active : int
+        The number of active bounds.
     """
 
-    __slots__ = ("qd", "achieved_twist", "twist_error", "lb", "ub", "_al", "_au")
+    __slots__ = ("R", "qd", "lb", "ub", "achieved_twist")
 
-    def __init__(
-        self,
-        qd: np.ndarray,
-        achieved_twist: np.ndarray,
-        twist_error: float,
-        lb: np.ndarray,
-        ub: np.ndarray,
-    ) -> None:
-        self.qd = qd
-        self.achieved_twist = achieved_twist
-        self.twist_error = twist_error
-        self.lb = lb
-        self.ub = ub
-        self._al: np.ndarray | None = None
-        self._au: np.ndarray | None = None
+    def __init__(self, R: np.ndarray) -> None:
+        R = np.ascontiguousarray(R, dtype=float)
+        if R.ndim != 1 or R.shape[0] < 8 or (R.shape[0] - 8) % 3:
+            raise ResolverError(f"a result buffer has length 3 nv + 8, got shape {R.shape}")
+        nv = (R.shape[0] - 8) // 3
+        self.R = R
+        self.qd, self.lb, self.ub = R[:nv], R[nv:2 * nv], R[2 * nv:3 * nv]
+        self.achieved_twist = R[3 * nv:3 * nv + 6]
 
     @classmethod
     def empty(cls, nv: int) -> ResolverResult:
@@ -171,21 +187,27 @@ class ResolverResult:
         -------
         ResolverResult
         """
-        return cls(np.zeros(nv), np.zeros(6), 0.0, np.zeros(nv), np.zeros(nv))
+        return cls(np.zeros(3 * nv + 8))
+
+    @property
+    def twist_error(self) -> float:
+        """``|J qd - twist|``."""
+        return float(self.R[-2])
+
+    @property
+    def n_active(self) -> int:
+        """The number of active bounds."""
+        return int(self.R[-1])
 
     @property
     def active_lower(self) -> np.ndarray:
         """Boolean array: the lower bound is active (``qd <= lb + ACTIVE_TOLERANCE``)."""
-        if self._al is None:
-            self._al = self.qd <= self.lb + ACTIVE_TOLERANCE
-        return self._al
+        return self.qd <= self.lb + ACTIVE_TOLERANCE
 
     @property
     def active_upper(self) -> np.ndarray:
         """Boolean array: the upper bound is active (``qd >= ub - ACTIVE_TOLERANCE``)."""
-        if self._au is None:
-            self._au = self.qd >= self.ub - ACTIVE_TOLERANCE
-        return self._au
+        return self.qd >= self.ub - ACTIVE_TOLERANCE
 
     def __repr__(self) -> str:
         return (
@@ -266,22 +288,29 @@ class VelocityResolver:
         nv = robot.nv
         self.nv = nv
         self._qshape = (robot.nq,)
-        self.H = np.zeros((nv, nv))
-        self.fb = np.zeros((3, nv))  # f, lb, ub
-        self.f, self.lb, self.ub = self.fb[0], self.fb[1], self.fb[2]
-        # Velocity bounds, k = gain / dt:
-        #   lb = max(k q_min - k q, -v_max),  ub = min(k q_max - k q, v_max)
-        # on the joints with position limits; the others get k q_min = -inf, k q_max = +inf,
-        # hence only the velocity limit.
+        self._model, self._data = robot.model, robot.data
+        # k = gain / dt; unbounded joints get k q_min = -inf, k q_max = +inf
         k = self.position_limit_gain / self.dt
-        bq, bv = robot.bounded_q_idx, robot.bounded_v_idx
         self.k = k
-        self.lim = np.vstack((np.full(nv, -np.inf), np.full(nv, np.inf), robot.v_max))
+        bq, bv = robot.bounded_q_idx, robot.bounded_v_idx
+        self.P = np.zeros((nv + 6, nv))  # H, f, lb, ub, k q_min, k q_max, v_max
+        self.H = self.P[:nv]
+        self.f, self.lb, self.ub = self.P[nv], self.P[nv + 1], self.P[nv + 2]
+        self.lim = self.P[nv + 3:]
+        self.lim[0], self.lim[1], self.lim[2] = -np.inf, np.inf, robot.v_max
         self.lim[0, bv] = k * robot.q_min[bq]
         self.lim[1, bv] = k * robot.q_max[bq]
         self.idx = np.vstack((bq, bv)).astype(np.int64)
-        self._qd = np.zeros(nv)
-        self._achieved = np.zeros(6)
+        self.wd = np.concatenate((w, [self.damping, k, self.dt, ACTIVE_TOLERANCE]))
+        self._R = np.zeros(3 * nv + 8)
+        self._plain_daqp = solver == "daqp" and not self.solver_options  # called inline
+        # the kernels without numba's dispatch: solve() passes only these types
+        J0, x0 = np.zeros((6, nv)), np.zeros(nv)
+        self._setup = entry_point(qp_setup, J0, np.zeros(6), np.zeros(robot.nq), self.idx,
+                                  self.wd, self.P)
+        self._post = entry_point(qp_post, x0, J0, np.zeros(6), self.P, self.wd, self._R)
+        self._hot = (robot.model, robot.data, self.frame_id, self._setup, self._post, self.idx,
+                     self.wd, self.P, self._R)
 
         if solver == "daqp":
             import daqp
@@ -289,6 +318,7 @@ class VelocityResolver:
             self._daqp = daqp.solve
             self.A0 = np.zeros((0, nv))
             self.sense = np.zeros(nv, dtype=np.int32)
+            self._daqp_args = (self.H, self.f, self.A0, self.ub, self.lb, self.sense)
             self._solve_qp = self._solve_daqp
         elif solver == "osqp":
             self._setup_osqp()
@@ -328,12 +358,8 @@ class VelocityResolver:
         )
 
     def _solve_daqp(self, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
-        if self.solver_options:
-            x, _, flag, _ = self._daqp(
-                self.H, self.f, self.A0, ub, lb, self.sense, **self.solver_options
-            )
-        else:
-            x, _, flag, _ = self._daqp(self.H, self.f, self.A0, ub, lb, self.sense)
+        x, _, flag, _ = self._daqp(self.H, self.f, self.A0, ub, lb, self.sense,
+                                   **self.solver_options)
         if flag < 1:
             cls = InfeasibleQPError if flag == -1 else ResolverError
             raise cls(f"daqp failed with exit flag {flag}")
@@ -378,7 +404,7 @@ class VelocityResolver:
     def _raise_infeasible(self, q: np.ndarray) -> None:
         if not np.isfinite(q).all():
             raise ResolverError(f"q is not finite: {q}")
-        bad = np.flatnonzero(~(self.fb[2] - self.fb[1] >= 0.0))
+        bad = np.flatnonzero(~(self.ub - self.lb >= 0.0))
         names = [self.robot.v_names[i] for i in bad]
         raise InfeasibleQPError(
             f"velocity bounds are infeasible (lb > ub) for joints {names}: q is outside its"
@@ -406,12 +432,18 @@ class VelocityResolver:
             step can recover (joint names in the message).
         """
         q = self._as_q(q)
-        if not qp_setup(np.zeros((6, self.nv)), np.zeros(6), q, self.lim, self.idx,
-                        self.weights, self.damping, self.k, self.H, self.fb):
+        if not qp_setup(np.zeros((6, self.nv)), np.zeros(6), q, self.idx, self.wd, self.P):
             self._raise_infeasible(q)
         return self.lb.copy(), self.ub.copy()
 
     # --- main ----------------------------------------------------------------------------
+    def _coerce(self, q: np.ndarray, twist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q = np.ascontiguousarray(self._as_q(q))
+        twist = np.ascontiguousarray(twist, dtype=float)
+        if twist.shape != _S6:
+            raise ResolverError(f"twist must have shape (6,), got {twist.shape}")
+        return q, twist
+
     def _as_q(self, q: np.ndarray) -> np.ndarray:
         q = np.asarray(q, dtype=float)
         if q.shape != self._qshape:
@@ -435,9 +467,10 @@ class VelocityResolver:
         twist : numpy.ndarray
             Desired body twist (v, w) of ``frame_id``, expressed in that frame, length 6.
         forward : bool
-            If True (default), call ``robot.forward(q)`` first. Pass False when
-            ``robot.forward(q)`` was already called at this same ``q`` this tick (it is
-            then not checked).
+            If True (default), compute the joint Jacobians at ``q`` first
+            (``pinocchio.computeJointJacobians``; the other frames' placements are not
+            updated). Pass False when ``robot.forward(q)`` was already called at this same
+            ``q`` this tick (it is then not checked).
         out : ResolverResult, optional
             Result to overwrite in place (e.g. from ``ResolverResult.empty(nv)``) instead
             of allocating new arrays; the lean choice for a 1 kHz loop.
@@ -455,35 +488,31 @@ class VelocityResolver:
             If ``q`` is outside its position limits by more than one step can recover
             (``lb > ub``), or the solver reports infeasibility.
         """
-        if type(q) is not np.ndarray or q.shape != self._qshape or q.dtype != np.float64:
-            q = self._as_q(q)
-        if type(twist) is not np.ndarray or twist.shape != (6,) or twist.dtype != np.float64:
-            twist = np.asarray(twist, dtype=float)
-            if twist.shape != (6,):
-                raise ResolverError(f"twist must have shape (6,), got {twist.shape}")
-
-        robot = self.robot
+        if (type(q) is not _ND or type(twist) is not _ND or q.dtype is not _F8
+                or twist.dtype is not _F8 or q.shape != self._qshape or twist.shape != _S6
+                or not (q.flags.carray and twist.flags.carray)):
+            q, twist = self._coerce(q, twist)
+        model, data, fid, setup, post, idx, wd, P, R = self._hot
         if forward:
-            robot.forward(q)
-        J = robot.body_jacobian(self.frame_id)
-        if not qp_setup(J, twist, q, self.lim, self.idx, self.weights, self.damping, self.k,
-                        self.H, self.fb):
+            _joint_jacobians(model, data, q)
+        J = _frame_jacobian(model, data, fid, _LOCAL)
+        if not setup(J, twist, q, idx, wd, P):
             self._raise_infeasible(q)
-        try:
-            x = self._solve_qp(self.lb, self.ub)
-        except ResolverError:
-            self._check_finite(q, twist)  # a clearer message if that is the cause
-            raise
-        qd, achieved = (self._qd, self._achieved) if out is None else (out.qd, out.achieved_twist)
-        err, _ = qp_post(np.asarray(x, dtype=float), self.fb, J, twist, qd, achieved,
-                         ACTIVE_TOLERANCE)
-        if not math.isfinite(err):
+        if self._plain_daqp:
+            x, _, flag, _ = self._daqp(*self._daqp_args)
+            if flag < 1:
+                self._check_finite(q, twist)
+                cls = InfeasibleQPError if flag == -1 else ResolverError
+                raise cls(f"daqp failed with exit flag {flag}")
+        else:
+            try:
+                x = self._solve_qp(self.lb, self.ub)
+            except ResolverError:
+                self._check_finite(q, twist)  # a clearer message if that is the cause
+                raise
+        if out is not None:
+            R = out.R
+        if not math.isfinite(post(x, J, twist, P, wd, R)):
             self._check_finite(q, twist)
-            raise ResolverError(f"non-finite result: qd = {qd}")
-        if out is None:
-            return ResolverResult(qd.copy(), achieved.copy(), err, self.lb.copy(),
-                                  self.ub.copy())
-        out.lb[:], out.ub[:] = self.lb, self.ub
-        out.twist_error = err
-        out._al = out._au = None
-        return out
+            raise ResolverError(f"non-finite result: qd = {R[:self.nv]}")
+        return ResolverResult(R.copy()) if out is None else out

@@ -24,9 +24,9 @@ import pinocchio as pin
 from tqdm import tqdm
 
 from armservo import status as st
+from armservo._jit import entry_point
 from armservo.control.quaternion_tracking import step_3_3
 from armservo.errors import ArmservoError, InfeasibleQPError, ResolverError
-from armservo.robot.resolver import ACTIVE_TOLERANCE
 from armservo.sim import tick as K
 from armservo.sim.log import SignalLog
 from armservo.sim.plants import ArmBody, FreeBody, ServoPlant
@@ -115,6 +115,7 @@ class CompiledTick:
         self.arm = isinstance(body, ArmBody)
         self.J0 = np.zeros((6, 0))
         self.fused = controller.kernel is step_3_3
+        self._ep = None
         if self.arm:
             robot, res = body.robot, body.resolver
             self.robot, self.res = robot, res
@@ -122,16 +123,15 @@ class CompiledTick:
             bounded = np.zeros(robot.nq)
             bounded[robot.bounded_q_idx] = 1.0
             self.q_lim = np.vstack((robot.q_min, robot.q_max, bounded))
-            self.qd, self.achieved, self.v = body.qd, np.zeros(6), np.zeros(robot.nv)
-            self.wdg = np.concatenate((res.weights, [res.damping, res.k, 0.0,
-                                                     ACTIVE_TOLERANCE]))
-            self.qp = (res.lim, res.idx, self.wdg, res.H, res.fb)
+            self.qd, self.v = body.qd, np.zeros(robot.nv)
+            self.R = np.zeros(3 * robot.nv + 8)
+            self.wd = res.wd.copy()
+            self.qp = (res.idx, self.wd, res.P)
         else:
             self.M_body = body.T.homogeneous.copy()
             self.q, self.q_lim = np.zeros(0), np.zeros((3, 0))
-            self.wdg = np.zeros(10)
-            self.qp = (np.zeros((3, 0)), np.zeros((2, 0), np.int64), self.wdg,
-                       np.zeros((0, 0)), np.zeros((3, 0)))
+            self.wd = np.zeros(10)
+            self.qp = (np.zeros((2, 0), np.int64), self.wd, np.zeros((6, 0)))
 
     def sync(self) -> None:
         """Bring the plant's Python state up to the kernels' (before a Python tick)."""
@@ -156,7 +156,7 @@ class CompiledTick:
             timer: np.ndarray | None = None) -> tuple[int, int]:
         """Ticks ``k0 .. k1 - 1``; returns ``(k, status)`` of the first that failed, or
         ``(k1, OK)``. ``timer`` (length ``k1 - k0``) receives each tick's duration, s."""
-        self.wdg[8] = dt
+        self.wd[8] = dt
         if self.arm:
             return self._run_arm(k0, k1, n, dt, timer)
         return self._run_free(k0, k1, n, dt, timer)
@@ -179,21 +179,40 @@ class CompiledTick:
                 timer[k - k0] = clock() - t0
         return k1, st.OK
 
+    def _entry_points(self):
+        """The arm tick's kernels bound to the types of this run's buffers (no numba type
+        dispatch per call): every array passed is owned here or fresh from Pinocchio and
+        daqp, C-contiguous float64."""
+        if self._ep is None:
+            nv, c = self.robot.nv, self.controller
+            J, M, x = np.zeros((6, nv)), np.eye(4), np.zeros(nv)
+            buf, lay, q = self.log.buffer, self.lay, self.q
+            idx, wd, P = self.qp
+            tick = entry_point(K.tick_3_3, buf, 0, lay, M, self.M_cam, self.pts, self.cam,
+                               self.p, q, self.q_lim, *c.kernel_args[:6], c.out, J, idx,
+                               wd, P) if self.fused else None
+            self._ep = (tick,
+                        entry_point(K.apply, buf, 0, lay, x, J, c.out, P, wd, self.R,
+                                    self.qd, self.v),
+                        entry_point(K.clamp, np.zeros(q.shape[0]), q, self.q_lim))
+        return self._ep
+
     def _run_arm(self, k0, k1, n, dt, timer):
         log, lay, pts, cam, p, q, q_lim = self.log, self.lay, self.pts, self.cam, self.p, \
             self.q, self.q_lim
         buf, res, M_cam, path = log.buffer, self.res, self.M_cam, self.path
         model, data, fid = self.robot.model, self.robot.data, res.frame_id
-        lim, idx, wdg, H, fb = self.qp
-        f, lb, ub, A0, sense = fb[0], fb[1], fb[2], getattr(res, "A0", None), \
+        idx, wd, P = self.qp
+        H, f, lb, ub, A0, sense = res.H, res.f, res.lb, res.ub, getattr(res, "A0", None), \
             getattr(res, "sense", None)
-        qd, achieved, v = self.qd, self.achieved, self.v
+        qd, R, v = self.qd, self.R, self.v
         daqp = getattr(res, "_daqp", None) if not res.solver_options else None
         ctrl = self.controller
         out, kargs = ctrl.out, ctrl.kernel_args
         geo, m_ref, times, coef, par, state = kargs[:6]
         fused, J0, clock = self.fused, self.J0, perf_counter
         LOCAL = pin.LOCAL
+        tick, apply, clamp = self._entry_points()
         for k in range(k0, k1):
             t0 = clock()
             pin.computeJointJacobians(model, data, q)  # kinematics
@@ -202,8 +221,8 @@ class CompiledTick:
             if path is not None:
                 M_cam = path(k * dt).homogeneous
             if fused:
-                s = K.tick_3_3(buf, k, lay, M_body, M_cam, pts, cam, p, q, q_lim, geo, m_ref,
-                               times, coef, par, state, out, J, lim, idx, wdg, H, fb)
+                s = tick(buf, k, lay, M_body, M_cam, pts, cam, p, q, q_lim, geo, m_ref,
+                         times, coef, par, state, out, J, idx, wd, P)
             else:
                 s = self._measure_and_command(k, k * dt, dt, M_body, M_cam, J)
             if s != st.OK:
@@ -218,8 +237,8 @@ class CompiledTick:
                         x = res._solve_qp(lb, ub)
                     except ResolverError:
                         return k, st.DEGENERATE
-                K.apply(buf, k, lay, x, fb, J, out, qd, achieved, v, wdg)
-                K.clamp(pin.integrate(model, q, v), q, q_lim)
+                apply(buf, k, lay, x, J, out, P, wd, R, qd, v)
+                clamp(pin.integrate(model, q, v), q, q_lim)
             else:
                 K.idle(buf, k, lay, q.shape[0])
             log.n = k + 1

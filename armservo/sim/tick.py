@@ -128,12 +128,11 @@ def mm4(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 @kernel
 def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.ndarray,
-            q: np.ndarray, lim: np.ndarray, idx: np.ndarray, wdg: np.ndarray, H: np.ndarray,
-            fb: np.ndarray) -> bool:
+            q: np.ndarray, idx: np.ndarray, wd: np.ndarray, P: np.ndarray) -> bool:
     """The controller's outputs of tick ``k`` logged (``out``: twist, e, q~, z_hat, p_d of
-    every row), and the QP of the resolver set up (:func:`qp_setup`; ``wdg``: the weights,
-    the damping, the position gain, dt, the active tolerance; an empty ``J`` for a free
-    body or the last tick). Returns whether the QP's bounds are feasible."""
+    every row), and the resolver's QP set up in ``P`` (:func:`qp_setup`; ``wd``: the
+    weights, the damping, the position gain, dt, the active tolerance; an empty ``J`` for
+    a free body or the last tick). Returns whether the QP's bounds are feasible."""
     rows = lay[14] + lay[15] + lay[16]
     row = buf[k]
     row[lay[_TW]:lay[_TW] + 6] = out[0:6]
@@ -143,23 +142,24 @@ def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.nda
     row[lay[_PD]:lay[_PD] + 2 * rows] = out[14:14 + 2 * rows]
     if J.shape[1] == 0:
         return True
-    return qp_setup(J, out[0:6], q, lim, idx, wdg[:6], wdg[6], wdg[7], H, fb)
+    return qp_setup(J, out[0:6], q, idx, wd, P)
 
 
 @kernel
-def apply(buf: np.ndarray, k: int, lay: np.ndarray, x: np.ndarray, fb: np.ndarray,
-          J: np.ndarray, out: np.ndarray, qd: np.ndarray, achieved: np.ndarray,
-          v: np.ndarray, wdg: np.ndarray) -> float:
-    """The command of tick ``k``: ``qd`` clipped into the bounds (:func:`qp_post`), logged
-    with the achieved twist and the active bounds; ``v = qd dt`` for the integrator.
-    Returns the twist error."""
-    dt = wdg[8]
-    err, active = qp_post(x, fb, J, out[0:6], qd, achieved, wdg[9])
+def apply(buf: np.ndarray, k: int, lay: np.ndarray, x: np.ndarray, J: np.ndarray,
+          out: np.ndarray, P: np.ndarray, wd: np.ndarray, R: np.ndarray, qd: np.ndarray,
+          v: np.ndarray) -> float:
+    """The command of tick ``k``: ``qd`` clipped into the bounds (:func:`qp_post`, into
+    ``R`` and ``qd``), logged with the achieved twist and the active bounds; ``v = qd dt``
+    for the integrator. Returns the twist error."""
+    nv = qd.shape[0]
+    err = qp_post(x, J, out[0:6], P, wd, R)
+    qd[:] = R[:nv]
     row = buf[k]
-    row[lay[_QD]:lay[_QD] + qd.shape[0]] = qd
-    row[lay[_ACH]:lay[_ACH] + 6] = achieved
-    row[lay[_ACT]] = active
-    v[:] = qd * dt
+    row[lay[_QD]:lay[_QD] + nv] = qd
+    row[lay[_ACH]:lay[_ACH] + 6] = R[3 * nv:3 * nv + 6]
+    row[lay[_ACT]] = R[3 * nv + 7]
+    v[:] = qd * wd[8]
     return err
 
 
@@ -178,11 +178,10 @@ def tick_3_3(buf: np.ndarray, k: int, lay: np.ndarray, M_body: np.ndarray, M_cam
              pts: np.ndarray, cam: np.ndarray, p: np.ndarray, q: np.ndarray,
              q_lim: np.ndarray, geo: np.ndarray, m_ref: np.ndarray, times: np.ndarray,
              coef: np.ndarray, par: np.ndarray, state: np.ndarray, out: np.ndarray,
-             J: np.ndarray, lim: np.ndarray, idx: np.ndarray, wdg: np.ndarray, H: np.ndarray,
-             fb: np.ndarray) -> int:
+             J: np.ndarray, idx: np.ndarray, wd: np.ndarray, P: np.ndarray) -> int:
     """:func:`sense`, the Section 3.3 law :func:`~armservo.control.quaternion_tracking.
     step_3_3` and :func:`command` in one call (the hot path of ``arm-tracking``)."""
-    dt = wdg[8]
+    dt = wd[8]
     t = k * dt
     status = sense(buf, k, t, lay, M_body, M_cam, pts, cam, p, q, q_lim)
     if status != st.OK:
@@ -190,6 +189,6 @@ def tick_3_3(buf: np.ndarray, k: int, lay: np.ndarray, M_body: np.ndarray, M_cam
     status = step_3_3(p, t, dt, geo, m_ref, times, coef, par, state, out)
     if status != st.OK:
         return status
-    if not command(buf, k, lay, out, J, q, lim, idx, wdg, H, fb):
+    if not command(buf, k, lay, out, J, q, idx, wd, P):
         return st.DEGENERATE
     return st.OK
