@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from armservo._jit import CompileWatch
 from armservo.errors import FeasibilityError, UnknownScenarioError
 from armservo.scenarios import REGISTRY, ScenarioOptions
 from armservo.sim.loop import RunResult, run_closed_loop
@@ -117,27 +119,38 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
             f"unknown scenario {name!r}; known: {', '.join(sorted(REGISTRY))}")
     options = _options(robot, duration, dt, solver, quaternion_sign, motion_scale)
     out = Path(out) if out is not None else Path("runs") / name
-    try:
-        built = REGISTRY[name].build(options)
-    except FeasibilityError as err:
-        out.mkdir(parents=True, exist_ok=True)
-        summary = {"scenario": name, "robot": robot or ("ur5" if REGISTRY[name].kind == "arm"
-                                                        else "free-flying"),
-                   "status": f"infeasible: FeasibilityError: {err}", "phase": err.phase,
-                   "time_s": err.time, "quantity": err.quantity, "remedy": err.remedy,
-                   "motion_scale": motion_scale, "files": {"summary": "summary.json"}}
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
-        if verbose:
-            print(f"{name}: {summary['status']}")
-            print(f"results: {out.resolve()}")
-        return summary
-    return run_built(built, out=out, headless=headless, progress=progress, replay=replay,
-                     verbose=verbose)
+    say = (lambda msg: print(msg, file=sys.stderr, flush=True)) if verbose else None
+    with CompileWatch(say) as compiling:
+        try:
+            built = REGISTRY[name].build(options)
+        except FeasibilityError as err:
+            return _infeasible(name, robot, motion_scale, out, err, verbose)
+        summary = run_built(built, out=out, headless=headless, progress=progress,
+                            replay=replay, verbose=verbose, compiling=compiling)
+    return summary
+
+
+def _infeasible(name: str, robot: str | None, motion_scale: float, out: Path,
+                err: FeasibilityError, verbose: bool) -> dict:
+    """The folder of a scenario that cannot run on this robot and camera."""
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {"scenario": name, "robot": robot or ("ur5" if REGISTRY[name].kind == "arm"
+                                                    else "free-flying"),
+               "status": f"infeasible: FeasibilityError: {err}", "phase": err.phase,
+               "time_s": err.time, "quantity": err.quantity, "remedy": err.remedy,
+               "motion_scale": motion_scale, "files": {"summary": "summary.json"}}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if verbose:
+        print(f"{name}: {summary['status']}")
+        print(f"results: {out.resolve()}")
+    return summary
 
 
 def run_built(built, out: str | Path | None = None, headless: bool = True,
-              progress: bool = True, replay: bool = True, verbose: bool = False) -> dict:
-    """Run an already built scenario and write its folder (see :func:`run_scenario`)."""
+              progress: bool = True, replay: bool = True, verbose: bool = False,
+              compiling: CompileWatch | None = None) -> dict:
+    """Run an already built scenario and write its folder (see :func:`run_scenario`;
+    ``compiling``: the watch whose compile seconds the summary reports)."""
     out = Path(out) if out is not None else Path("runs") / built.name
     out.mkdir(parents=True, exist_ok=True)
     viewer = None
@@ -168,6 +181,11 @@ def run_built(built, out: str | Path | None = None, headless: bool = True,
         finally:
             viewer.close()
     summary["files"] = files
+    if compiling is not None:
+        summary["compile_s"] = round(compiling.seconds, 3)  # 0 once the kernels are cached
+        if verbose and compiling.count:
+            print(f"compiled {compiling.count} kernels in {compiling.seconds:.1f} s",
+                  file=sys.stderr)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     if verbose:
         print(f"{built.name}: {summary['status']}; final pixel error "

@@ -18,7 +18,11 @@ Medians and 99th percentiles in microseconds, and the ratios of the targets. Als
 wall time of 10 s of ``ch3-tracking`` at 1 kHz (the closed loop, without replay and
 plots; its build reported beside) and of a cached ``armservo run`` start.
 
-    python scripts/bench_tick.py [--samples 6000] [--rounds 20] [--json]
+    python scripts/bench_tick.py [--samples 6000] [--rounds 20] [--json] [--save F]
+    python scripts/bench_tick.py --load F --readme README.md   # the README's table
+
+``--readme`` rewrites the table between the ``<!-- bench:start -->`` and
+``<!-- bench:end -->`` markers of the README from the results, with the machine.
 """
 
 from __future__ import annotations
@@ -231,6 +235,67 @@ def bench(robot: str, samples: int, rounds: int, with_libs: bool) -> dict:
     return out
 
 
+def machine() -> dict:
+    """The machine and the versions the numbers were measured with."""
+    from importlib.metadata import version
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {"cpu": cpu, "cpus": os.cpu_count(), "platform": platform.platform(),
+            "python": platform.python_version(), "date": time.strftime("%Y-%m-%d"),
+            **{k: version(k) for k in ("numpy", "numba", "pin", "daqp")}}
+
+
+def readme_table(result: dict) -> str:
+    """The README's benchmark section body from a result."""
+    m = result["machine"]
+    lines = [f"Measured with `scripts/bench_tick.py` on {m['date']}: {m['cpu']}, {m['cpus']}"
+             f" cores, Python {m['python']}, numba {m['numba']}, Pinocchio {m['pin']}, daqp"
+             f" {m['daqp']}. Medians / p99 in us.", "",
+             "| | " + " | ".join(result["robots"]) + " |",
+             "|---|" + "---|" * len(result["robots"])]
+    rows = [("whole arm tick (`arm-tracking`)", "tick_median_us", "tick_p99_us"),
+            ("free-flying tick (`ch3-tracking`)", "free_flying_tick_median_us",
+             "free_flying_tick_p99_us"),
+            ("resolver (`VelocityResolver.solve`, kinematics included)",
+             "resolver_median_us", "resolver_p99_us"),
+            ("`pink.solve_ik`, same twist and limits", "pink_median_us", "pink_p99_us"),
+            ("`mink.solve_ik`, same twist and limits", "mink_median_us", "mink_p99_us"),
+            ("floor of the tick: FK + Jacobian, daqp, 4-point homography, integrate",
+             "floor_tick_us", None),
+            ("floor of the resolver: FK + Jacobian, daqp", "floor_resolver_us", None)]
+    R = result["robots"].values()
+    for label, med, p99 in rows:
+        if all(med in r for r in R):
+            cells = [f"{r[med]:.1f}" + (f" / {r[p99]:.1f}" if p99 else "") for r in R]
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    for label, key in (("tick / floor (target <= 2.5)", "tick_over_floor"),
+                       ("resolver / floor (target <= 1.5)", "resolver_over_floor"),
+                       ("pink / resolver (target >= 8)", "pink_over_resolver"),
+                       ("mink / resolver", "mink_over_resolver")):
+        if all(key in r for r in R):
+            lines.append(f"| {label} | " + " | ".join(f"{r[key]:.2f}" for r in R) + " |")
+    if "wall_10s_ch3_s" in result:
+        lines += ["", f"10 s of `ch3-tracking` at 1 kHz (no replay, no plots): "
+                  f"{result['wall_10s_ch3_s']:.3f} s wall (target <= 0.2 s); a cached "
+                  f"`armservo run ch3-tracking --headless --no-replay`: "
+                  f"{result['cached_start_s']:.2f} s wall (target <= 3 s)."]
+    return "\n".join(lines)
+
+
+def write_readme(path: str, result: dict) -> None:
+    """Replace the table between the README's bench markers."""
+    text = open(path).read()
+    a, b = "<!-- bench:start -->", "<!-- bench:end -->"
+    i, j = text.index(a) + len(a), text.index(b)
+    with open(path, "w") as f:
+        f.write(text[:i] + "\n" + readme_table(result) + "\n" + text[j:])
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark and print a table (or ``--json``)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -240,17 +305,28 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-libs", action="store_true", help="skip pink and mink")
     ap.add_argument("--no-wall", action="store_true", help="skip the wall-time runs")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--save", help="also write the JSON result to this file")
+    ap.add_argument("--load", help="take the result from this JSON file instead of measuring")
+    ap.add_argument("--readme", help="rewrite the benchmark table of this README")
     args = ap.parse_args(argv)
-    result = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                          "python": platform.python_version()},
-              "robots": {r: bench(r, args.samples, args.rounds, not args.no_libs)
-                         for r in args.robots}}
-    first = result["robots"][args.robots[0]]
-    result.update({k: first[k] for k in first if k not in ("robot", "samples")})
-    if not args.no_wall:
-        loop, build = wall_10s_ch3()
-        result.update(wall_10s_ch3_s=loop, wall_10s_ch3_build_s=build,
-                      cached_start_s=cached_start())
+    if args.load:
+        with open(args.load) as f:
+            result = json.load(f)
+    else:
+        result = {"machine": machine(),
+                  "robots": {r: bench(r, args.samples, args.rounds, not args.no_libs)
+                             for r in args.robots}}
+        first = result["robots"][args.robots[0]]
+        result.update({k: first[k] for k in first if k not in ("robot", "samples")})
+        if not args.no_wall:
+            loop, build = wall_10s_ch3()
+            result.update(wall_10s_ch3_s=loop, wall_10s_ch3_build_s=build,
+                          cached_start_s=cached_start())
+    if args.save:
+        with open(args.save, "w") as f:
+            json.dump(result, f, indent=1)
+    if args.readme:
+        write_readme(args.readme, result)
     if args.json:
         print(json.dumps(result, indent=1))
         return 0

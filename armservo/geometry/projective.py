@@ -86,7 +86,8 @@ def dlt(x_ref: np.ndarray, x_cur: np.ndarray) -> tuple[int, np.ndarray]:
     """``H`` with ``x_cur x (H x_ref) = 0`` for every row, in the least-squares sense.
 
     Three equations per pair (two independent), ``M h = 0`` with ``h`` the rows of
-    ``H``; ``h`` is the eigenvector of the smallest eigenvalue of ``M^T M``.
+    ``H``; ``h`` is the right singular vector of the smallest singular value of ``M``
+    (not an eigenvector of ``M^T M``, which squares the condition number).
 
     Returns
     -------
@@ -107,10 +108,10 @@ def dlt(x_ref: np.ndarray, x_cur: np.ndarray) -> tuple[int, np.ndarray]:
         M[3 * i + 1, 6:9] = -a[0] * r
         M[3 * i + 2, 0:3] = -a[1] * r
         M[3 * i + 2, 3:6] = a[0] * r
-    w, V = np.linalg.eigh(M.T @ M)  # ascending
-    if not w[1] > RANK_TOL * RANK_TOL * w[8]:
+    _, sv, Vt = np.linalg.svd(M, False)  # descending
+    if not sv[7] > RANK_TOL * sv[0]:
         return DEGENERATE, np.zeros((3, 3))
-    return OK, V[:, 0].copy().reshape(3, 3)
+    return OK, Vt[8].copy().reshape(3, 3)
 
 
 @kernel

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio
 
+from armservo.robot.limits import clamp
 from armservo.robot.model import Robot
 
 __all__ = ["integrate"]
@@ -43,13 +44,7 @@ def integrate(
     numpy.ndarray
         The new configuration (``out`` if given).
     """
-    q_next = pinocchio.integrate(robot.model, q, qd * dt)
-    idx = robot.bounded_q_idx
-    if idx.size == robot.nq:  # every joint bounded: one clamp, no fancy indexing
-        np.clip(q_next, robot.q_min, robot.q_max, out=q_next)
-    elif idx.size:
-        q_next[idx] = np.clip(q_next[idx], robot.q_min[idx], robot.q_max[idx])
-    if out is None:
-        return q_next
-    np.copyto(out, q_next)
+    q_next = pinocchio.integrate(robot.model, q, np.asarray(qd, dtype=float) * dt)
+    out = q_next if out is None else out
+    clamp(q_next, out, robot.q_lim)
     return out

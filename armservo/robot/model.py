@@ -21,6 +21,7 @@ from armservo.robot.config import (
     frame_type,
     load_robot_config,
 )
+from armservo.robot.limits import limit_violation
 
 __all__ = ["CAMERA_FRAME_NAME", "LIMIT_INFINITY", "UNIT_NORM_TOL", "Robot", "find_frame",
            "load_robot"]
@@ -258,10 +259,9 @@ class Robot:
                 v_idx.append(jm.idx_v)
         self.bounded_q_idx = np.array(q_idx, dtype=np.intp)
         self.bounded_v_idx = np.array(v_idx, dtype=np.intp)
-        self._bq_min = self.q_min[self.bounded_q_idx]
-        self._bq_max = self.q_max[self.bounded_q_idx]
-        self._bq_min_list = self._bq_min.tolist()
-        self._bq_max_list = self._bq_max.tolist()
+        bounded = np.zeros(self.nq)
+        bounded[self.bounded_q_idx] = 1.0
+        self.q_lim = np.vstack((self.q_min, self.q_max, bounded))  # see robot.limits
         # joint name of each velocity index, for messages
         self.v_names: list[str] = [""] * self.nv
         for j in range(1, model.njoints):
@@ -598,14 +598,7 @@ class Robot:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.nq,):
             raise ValueError(f"q must have shape ({self.nq},), got {q.shape}")
-        if self.bounded_q_idx.size == 0:
-            return 0.0
-        worst = 0.0
-        for x, lo, hi in zip(q[self.bounded_q_idx].tolist(), self._bq_min_list,
-                             self._bq_max_list, strict=True):
-            if not lo - worst <= x <= hi + worst:  # also true for NaN
-                worst = max(lo - x, x - hi) if x == x else math.inf
-        return float(worst)
+        return float(limit_violation(np.ascontiguousarray(q), self.q_lim))
 
     def __repr__(self) -> str:
         return (

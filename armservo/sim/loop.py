@@ -120,9 +120,7 @@ class CompiledTick:
             robot, res = body.robot, body.resolver
             self.robot, self.res = robot, res
             self.q = body.q
-            bounded = np.zeros(robot.nq)
-            bounded[robot.bounded_q_idx] = 1.0
-            self.q_lim = np.vstack((robot.q_min, robot.q_max, bounded))
+            self.q_lim = robot.q_lim
             self.qd, self.v = body.qd, np.zeros(robot.nv)
             self.R = np.zeros(3 * robot.nv + 8)
             self.wd = res.wd.copy()

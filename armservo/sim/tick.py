@@ -21,6 +21,7 @@ from armservo.control.quaternion_tracking import step_3_3
 from armservo.geometry.camera import project_2_6
 from armservo.geometry.linalg3 import mm, mv, skew
 from armservo.geometry.rotations import quaternion_2_20
+from armservo.robot.limits import clamp, limit_violation
 from armservo.robot.resolver import qp_post, qp_setup
 
 __all__ = ["SIGNALS", "xyzquat", "sense", "command", "apply", "idle", "clamp",
@@ -40,37 +41,20 @@ def xyzquat(M: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def limit_violation(q: np.ndarray, q_lim: np.ndarray) -> float:
-    """How far ``q`` is outside its limits ``q_lim`` (3, nq: lower, upper, 1 for a bounded
-    joint); 0 inside, inf for NaN."""
-    worst = 0.0
-    for j in range(q.shape[0]):
-        x = q[j]
-        if q_lim[2, j] > 0.0 and not (q_lim[0, j] <= x <= q_lim[1, j]):
-            worst = max(worst, q_lim[0, j] - x, x - q_lim[1, j]) if x == x else math.inf
-    return worst
-
-
-@kernel
-def clamp(q_next: np.ndarray, q: np.ndarray, q_lim: np.ndarray) -> None:
-    """``q = q_next`` with its bounded joints clamped into their limits ``q_lim`` (3, nq)."""
-    for j in range(q.shape[0]):
-        x = q_next[j]
-        q[j] = min(max(x, q_lim[0, j]), q_lim[1, j]) if q_lim[2, j] > 0.0 else x
-
-
-@kernel
 def se3_integrate(M: np.ndarray, twist: np.ndarray, dt: float) -> None:
     """``M <- M exp6(twist dt)`` in place: a body twist held over one step, exactly on SE(3)."""
     v, w = twist[:3] * dt, twist[3:] * dt
     th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     W = skew(w)
     W2 = mm(W, W)
-    if th < 1e-6:  # Taylor expansions of the coefficients
-        a, b, c = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0, 1.0 / 6.0 - th * th / 120.0
-    else:
-        a, b, c = math.sin(th) / th, (1.0 - math.cos(th)) / (th * th), \
-            (th - math.sin(th)) / (th * th * th)
+    t2 = th * th
+    if th < 1e-2:  # series of a, b, c: exact to double precision here
+        a = 1.0 - t2 / 6.0 * (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0))
+        b = 0.5 - t2 / 24.0 * (1.0 - t2 / 30.0 * (1.0 - t2 / 56.0))
+        c = 1.0 / 6.0 - t2 / 120.0 * (1.0 - t2 / 42.0 * (1.0 - t2 / 72.0))
+    else:  # sin(th)/th, (1 - cos th)/th^2 = 2 sin^2(th/2)/th^2, (th - sin th)/th^3
+        a, b = math.sin(th) / th, 2.0 * (math.sin(0.5 * th) / th) ** 2
+        c = (th - math.sin(th)) / (t2 * th)
     R = np.eye(3) + a * W + b * W2  # Rodrigues
     p = mv(np.eye(3) + b * W + c * W2, v)  # the left Jacobian of SO(3)
     M[:3, 3] += mv(M[:3, :3], p)

@@ -1,0 +1,47 @@
+"""Compiled kernels: compile time watched and announced once, disk cache reused."""
+
+import json
+import subprocess
+import sys
+
+import numba
+import numpy as np
+
+from armservo._jit import CompileWatch, cache_location
+
+
+def test_the_watch_announces_once_and_times_only_real_compiles():
+    said = []
+
+    @numba.njit  # a fresh function: a real compile, no cache
+    def f(x):
+        return x * 2.0
+
+    @numba.njit
+    def g(x):
+        return f(x) + 1.0  # compiles f inside g: one outermost compile
+
+    with CompileWatch(said.append) as w:
+        assert g(1.0) == 3.0
+        n, secs = w.count, w.seconds
+        assert g(2.0) == 5.0  # compiled already: nothing new
+    assert n == 1 and w.count == 1 and w.seconds == secs > 0.0
+    assert len(said) == 1 and "compiling" in said[0] and cache_location() in said[0]
+    with CompileWatch(said.append) as w2:
+        f(np.zeros(3))  # a new signature of f
+    assert w2.count == 1 and len(said) == 2
+
+
+def test_a_cached_run_compiles_nothing_and_says_nothing(tmp_path):
+    cmd = [sys.executable, "-m", "armservo.cli", "run", "ch3-tracking", "--headless",
+           "--no-replay", "--quiet", "--duration", "0.05"]
+    first = subprocess.run([*cmd, "--out", str(tmp_path / "a")], capture_output=True,
+                           text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    s1 = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert s1["compile_s"] >= 0.0
+    assert first.stderr.count("compiling armservo's kernels") == (1 if s1["compile_s"] else 0)
+    second = subprocess.run([*cmd, "--out", str(tmp_path / "b")], capture_output=True,
+                            text=True, timeout=600)
+    s2 = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert s2["compile_s"] == 0.0 and "compiling" not in second.stderr
