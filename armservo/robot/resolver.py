@@ -50,9 +50,10 @@ _joint_jacobians, _frame_jacobian, _LOCAL = (pin.computeJointJacobians, pin.getF
                                              pin.LOCAL)
 
 
-# The resolver's packed workspace ``P`` (nv + 6, nv): rows ``0 .. nv-1`` hold H, then
-# f, lb, ub, then the limits k q_min, k q_max (infinite on unbounded joints) and v_max.
-# ``wd``: the weights W (6), damping, k = gain / dt, dt and the active tolerance.
+# The resolver's packed workspace ``P`` (nv + 12, nv): rows ``0 .. nv-1`` hold H, then
+# f, lb, ub, then the limits k q_min, k q_max (infinite on unbounded joints) and v_max,
+# then the tick's J (6 rows). ``wd`` (16): the weights W (6), damping, k = gain / dt, dt,
+# the active tolerance, then the tick's desired twist (6).
 # A result buffer ``R`` (3 nv + 8): qd, lb, ub, the achieved twist (6), the twist error
 # and the number of active bounds.
 
@@ -80,12 +81,15 @@ def normal_equations(J: np.ndarray, w: np.ndarray, twist: np.ndarray, damping: f
 @kernel
 def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, idx: np.ndarray,
              wd: np.ndarray, P: np.ndarray) -> bool:
-    """The QP of one tick into ``P``.
+    """The QP of one tick into ``P`` (and the tick's ``J`` and ``twist`` kept for
+    :func:`qp_post`).
 
     ``idx`` (2, nb): the q and v indices of the bounded joints. Returns whether the bounds
     are feasible (``lb <= ub``; False for NaN as well).
     """
     nv = J.shape[1]
+    P[nv + 6:nv + 12] = J
+    wd[10:16] = twist
     H, f, lb, ub = P[:nv], P[nv], P[nv + 1], P[nv + 2]
     k_q_min, k_q_max, v_max = P[nv + 3], P[nv + 4], P[nv + 5]
     k = wd[7]
@@ -103,13 +107,12 @@ def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, idx: np.ndarray,
 
 
 @kernel
-def qp_post(x: np.ndarray, J: np.ndarray, twist: np.ndarray, P: np.ndarray, wd: np.ndarray,
-            R: np.ndarray) -> float:
+def qp_post(x: np.ndarray, P: np.ndarray, wd: np.ndarray, R: np.ndarray) -> float:
     """After the solver, into ``R``: ``qd`` = ``x`` clipped into ``[lb, ub]`` (a tolerance
     never breaks a bound), the bounds, the achieved twist ``J qd``, the twist error
     ``|J qd - twist|`` (returned) and the number of bounds active within ``wd[9]``."""
     nv = x.shape[0]
-    lb, ub, tol = P[nv + 1], P[nv + 2], wd[9]
+    lb, ub, J, tol, twist = P[nv + 1], P[nv + 2], P[nv + 6:nv + 12], wd[9], wd[10:16]
     qd, achieved = R[:nv], R[3 * nv:3 * nv + 6]
     active = 0
     for a in range(nv):
@@ -293,22 +296,22 @@ class VelocityResolver:
         k = self.position_limit_gain / self.dt
         self.k = k
         bq, bv = robot.bounded_q_idx, robot.bounded_v_idx
-        self.P = np.zeros((nv + 6, nv))  # H, f, lb, ub, k q_min, k q_max, v_max
+        self.P = np.zeros((nv + 12, nv))  # H, f, lb, ub, k q_min, k q_max, v_max, J
         self.H = self.P[:nv]
         self.f, self.lb, self.ub = self.P[nv], self.P[nv + 1], self.P[nv + 2]
-        self.lim = self.P[nv + 3:]
+        self.lim = self.P[nv + 3:nv + 6]
         self.lim[0], self.lim[1], self.lim[2] = -np.inf, np.inf, robot.v_max
         self.lim[0, bv] = k * robot.q_min[bq]
         self.lim[1, bv] = k * robot.q_max[bq]
         self.idx = np.vstack((bq, bv)).astype(np.int64)
-        self.wd = np.concatenate((w, [self.damping, k, self.dt, ACTIVE_TOLERANCE]))
+        self.wd = np.concatenate((w, [self.damping, k, self.dt, ACTIVE_TOLERANCE], np.zeros(6)))
         self._R = np.zeros(3 * nv + 8)
         self._plain_daqp = solver == "daqp" and not self.solver_options  # called inline
         # the kernels without numba's dispatch: solve() passes only these types
         J0, x0 = np.zeros((6, nv)), np.zeros(nv)
         self._setup = entry_point(qp_setup, J0, np.zeros(6), np.zeros(robot.nq), self.idx,
                                   self.wd, self.P)
-        self._post = entry_point(qp_post, x0, J0, np.zeros(6), self.P, self.wd, self._R)
+        self._post = entry_point(qp_post, x0, self.P, self.wd, self._R)
         self._hot = (robot.model, robot.data, self.frame_id, self._setup, self._post, self.idx,
                      self.wd, self.P, self._R)
 
@@ -512,7 +515,7 @@ class VelocityResolver:
                 raise
         if out is not None:
             R = out.R
-        if not math.isfinite(post(x, J, twist, P, wd, R)):
+        if not math.isfinite(post(x, P, wd, R)):
             self._check_finite(q, twist)
             raise ResolverError(f"non-finite result: qd = {R[:self.nv]}")
         return ResolverResult(R.copy()) if out is None else out

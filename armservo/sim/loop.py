@@ -128,8 +128,8 @@ class CompiledTick:
         else:
             self.M_body = body.T.homogeneous.copy()
             self.q, self.q_lim = np.zeros(0), np.zeros((3, 0))
-            self.wd = np.zeros(10)
-            self.qp = (np.zeros((2, 0), np.int64), self.wd, np.zeros((6, 0)))
+            self.wd = np.zeros(16)
+            self.qp = (np.zeros((2, 0), np.int64), self.wd, np.zeros((12, 0)))
 
     def sync(self) -> None:
         """Bring the plant's Python state up to the kernels' (before a Python tick)."""
@@ -190,8 +190,7 @@ class CompiledTick:
                                self.p, q, self.q_lim, *c.kernel_args[:6], c.out, J, idx,
                                wd, P) if self.fused else None
             self._ep = (tick,
-                        entry_point(K.apply, buf, 0, lay, x, J, c.out, P, wd, self.R,
-                                    self.qd, self.v),
+                        entry_point(K.apply, buf, 0, lay, x, P, wd, self.R, self.qd, self.v),
                         entry_point(K.clamp, np.zeros(q.shape[0]), q, self.q_lim))
         return self._ep
 
@@ -235,7 +234,7 @@ class CompiledTick:
                         x = res._solve_qp(lb, ub)
                     except ResolverError:
                         return k, st.DEGENERATE
-                apply(buf, k, lay, x, J, out, P, wd, R, qd, v)
+                apply(buf, k, lay, x, P, wd, R, qd, v)
                 clamp(pin.integrate(model, q, v), q, q_lim)
             else:
                 K.idle(buf, k, lay, q.shape[0])

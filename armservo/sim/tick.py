@@ -130,14 +130,13 @@ def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.nda
 
 
 @kernel
-def apply(buf: np.ndarray, k: int, lay: np.ndarray, x: np.ndarray, J: np.ndarray,
-          out: np.ndarray, P: np.ndarray, wd: np.ndarray, R: np.ndarray, qd: np.ndarray,
-          v: np.ndarray) -> float:
+def apply(buf: np.ndarray, k: int, lay: np.ndarray, x: np.ndarray, P: np.ndarray,
+          wd: np.ndarray, R: np.ndarray, qd: np.ndarray, v: np.ndarray) -> float:
     """The command of tick ``k``: ``qd`` clipped into the bounds (:func:`qp_post`, into
     ``R`` and ``qd``), logged with the achieved twist and the active bounds; ``v = qd dt``
     for the integrator. Returns the twist error."""
     nv = qd.shape[0]
-    err = qp_post(x, J, out[0:6], P, wd, R)
+    err = qp_post(x, P, wd, R)
     qd[:] = R[:nv]
     row = buf[k]
     row[lay[_QD]:lay[_QD] + nv] = qd
