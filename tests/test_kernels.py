@@ -574,23 +574,22 @@ def case_qp_setup(rng):
     nv, J, w, twist, damping = qp_data(rng)
     nq = nv + int(rng.integers(2))  # q indices shifted by a free joint's extra coordinate
     a = np.flatnonzero(rng.random(nv) < 0.7)  # the bounded joints
-    idx = np.ascontiguousarray(np.array([a + nq - nv, a]), dtype=np.int64)
     k = rng.uniform(1, 100)
     q = rng.uniform(-2, 2, nq)
     q_min, q_max = rng.uniform(-2.5, -0.5, nv), rng.uniform(0.5, 2.5, nv)
     v_max = rng.uniform(0.1, 3, nv)
-    P = np.zeros((nv + 12, nv))
-    P[nv + 3], P[nv + 4], P[nv + 5] = -np.inf, np.inf, v_max
-    P[nv + 3, a], P[nv + 4, a] = k * q_min[a], k * q_max[a]
+    P = np.zeros((nv + 13, nv))
+    P[nv + 3], P[nv + 4], P[nv + 5], P[nv + 6] = -np.inf, np.inf, v_max, -1.0
+    P[nv + 3, a], P[nv + 4, a], P[nv + 6, a] = k * q_min[a], k * q_max[a], a + nq - nv
     wd = np.r_[w, damping, k, 1e-3, 1e-9, np.zeros(6)]
-    ok = qp_setup(J, twist, q, idx, wd, P)
+    ok = qp_setup(J, twist, q, wd, P)
     W2 = np.diag(w ** 2)
     lb, ub = -v_max.copy(), v_max.copy()
     lb[a] = np.maximum(lb[a], k * (q_min[a] - q[a + nq - nv]))
     ub[a] = np.minimum(ub[a], k * (q_max[a] - q[a + nq - nv]))
     want = np.r_[(J.T @ W2 @ J + damping * np.eye(nv)).ravel(), -J.T @ W2 @ twist, lb, ub,
                  J.ravel(), twist, np.all(lb <= ub)]  # J and twist kept for qp_post
-    return np.r_[P[:nv + 3].ravel(), P[nv + 6:].ravel(), wd[10:], ok], want
+    return np.r_[P[:nv + 3].ravel(), P[nv + 7:].ravel(), wd[10:], ok], want
 
 
 def case_qp_post(rng):
@@ -600,8 +599,8 @@ def case_qp_post(rng):
     on_lb, on_ub = rng.random(nv) < 0.2, rng.random(nv) < 0.2  # some exactly on a bound
     x[on_lb], x[on_ub] = lb[on_lb], ub[on_ub]
     tol = 1e-9
-    P = np.zeros((nv + 12, nv))
-    P[nv + 1], P[nv + 2], P[nv + 6:] = lb, ub, J
+    P = np.zeros((nv + 13, nv))
+    P[nv + 1], P[nv + 2], P[nv + 7:] = lb, ub, J
     R = np.zeros(3 * nv + 8)
     err = qp_post(x, P, np.r_[np.ones(6), 0.0, 1.0, 1e-3, tol, twist], R)
     qd = np.clip(x, lb, ub)

@@ -227,6 +227,20 @@ def test_bad_inputs(ur5: Robot) -> None:
     # lists are accepted
     out = res.solve(list(q), [0.01] * 6)
     assert out.twist_error < 1e-6
+    # strided views, other dtypes and read-only arrays give the same numbers
+    res = VelocityResolver(ur5, ur5.ee_frame_id, DT)
+    twist = np.array([0.05, -0.02, 0.01, 0.1, 0.0, -0.05])
+    want = res.solve(q, twist).qd.copy()
+    Q, T = np.zeros((6, 3)), np.zeros((6, 2))
+    Q[:, 1], T[:, 0] = q, twist
+    ro = q.copy()
+    ro.flags.writeable = False
+    for qq, tw in ((Q[:, 1], T[:, 0]), (q.astype(np.float32).astype(float), twist),
+                   (ro, twist.astype(np.float32)), (q[::-1][::-1], twist[::-1][::-1])):
+        np.testing.assert_allclose(res.solve(qq, tw).qd, want, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(res.solve(Q[:, 1], T[:, 0]).qd, want)
+    with pytest.raises(ResolverError, match="result buffer"):
+        ResolverResult(np.zeros(7))
 
 
 @pytest.mark.parametrize(

@@ -50,10 +50,11 @@ _joint_jacobians, _frame_jacobian, _LOCAL = (pin.computeJointJacobians, pin.getF
                                              pin.LOCAL)
 
 
-# The resolver's packed workspace ``P`` (nv + 12, nv): rows ``0 .. nv-1`` hold H, then
-# f, lb, ub, then the limits k q_min, k q_max (infinite on unbounded joints) and v_max,
-# then the tick's J (6 rows). ``wd`` (16): the weights W (6), damping, k = gain / dt, dt,
-# the active tolerance, then the tick's desired twist (6).
+# The resolver's packed workspace ``P`` (nv + 13, nv): rows ``0 .. nv-1`` hold H, then
+# f, lb, ub, then the limits k q_min, k q_max and v_max, the q index of each velocity's
+# joint when it has position limits (else -1), then the tick's J (6 rows).
+# ``wd`` (16): the weights W (6), damping, k = gain / dt, dt, the active tolerance, then
+# the tick's desired twist (6).
 # A result buffer ``R`` (3 nv + 8): qd, lb, ub, the achieved twist (6), the twist error
 # and the number of active bounds.
 
@@ -79,29 +80,27 @@ def normal_equations(J: np.ndarray, w: np.ndarray, twist: np.ndarray, damping: f
 
 
 @kernel
-def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, idx: np.ndarray,
-             wd: np.ndarray, P: np.ndarray) -> bool:
+def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, wd: np.ndarray,
+             P: np.ndarray) -> bool:
     """The QP of one tick into ``P`` (and the tick's ``J`` and ``twist`` kept for
     :func:`qp_post`).
 
-    ``idx`` (2, nb): the q and v indices of the bounded joints. Returns whether the bounds
-    are feasible (``lb <= ub``; False for NaN as well).
+    Returns whether the bounds are feasible (``lb <= ub``; False for NaN as well).
     """
     nv = J.shape[1]
-    P[nv + 6:nv + 12] = J
+    P[nv + 7:nv + 13] = J
     wd[10:16] = twist
     H, f, lb, ub = P[:nv], P[nv], P[nv + 1], P[nv + 2]
-    k_q_min, k_q_max, v_max = P[nv + 3], P[nv + 4], P[nv + 5]
+    k_q_min, k_q_max, v_max, q_index = P[nv + 3], P[nv + 4], P[nv + 5], P[nv + 6]
     k = wd[7]
     normal_equations(J, wd[:6], twist, wd[6], H, f)
-    lb[:] = -v_max  # lb = max(-v_max, k q_min - k q)
-    ub[:] = v_max  # ub = min(v_max, k q_max - k q)
-    for j in range(idx.shape[1]):
-        i, a = idx[0, j], idx[1, j]
-        lb[a] = max(lb[a], k_q_min[a] - k * q[i])
-        ub[a] = min(ub[a], k_q_max[a] - k * q[i])
     ok = True
     for a in range(nv):
+        lb[a], ub[a] = -v_max[a], v_max[a]
+        i = int(q_index[a])
+        if i >= 0:
+            lb[a] = max(lb[a], k_q_min[a] - k * q[i])  # lb = max(-v_max, k q_min - k q)
+            ub[a] = min(ub[a], k_q_max[a] - k * q[i])  # ub = min(v_max, k q_max - k q)
         ok = ok and lb[a] <= ub[a]
     return ok
 
@@ -112,7 +111,7 @@ def qp_post(x: np.ndarray, P: np.ndarray, wd: np.ndarray, R: np.ndarray) -> floa
     never breaks a bound), the bounds, the achieved twist ``J qd``, the twist error
     ``|J qd - twist|`` (returned) and the number of bounds active within ``wd[9]``."""
     nv = x.shape[0]
-    lb, ub, J, tol, twist = P[nv + 1], P[nv + 2], P[nv + 6:nv + 12], wd[9], wd[10:16]
+    lb, ub, J, tol, twist = P[nv + 1], P[nv + 2], P[nv + 7:nv + 13], wd[9], wd[10:16]
     qd, achieved = R[:nv], R[3 * nv:3 * nv + 6]
     active = 0
     for a in range(nv):
@@ -296,24 +295,26 @@ class VelocityResolver:
         k = self.position_limit_gain / self.dt
         self.k = k
         bq, bv = robot.bounded_q_idx, robot.bounded_v_idx
-        self.P = np.zeros((nv + 12, nv))  # H, f, lb, ub, k q_min, k q_max, v_max, J
+        self.P = np.zeros((nv + 13, nv))  # H, f, lb, ub, k q_min, k q_max, v_max, q index, J
         self.H = self.P[:nv]
         self.f, self.lb, self.ub = self.P[nv], self.P[nv + 1], self.P[nv + 2]
         self.lim = self.P[nv + 3:nv + 6]
         self.lim[0], self.lim[1], self.lim[2] = -np.inf, np.inf, robot.v_max
         self.lim[0, bv] = k * robot.q_min[bq]
         self.lim[1, bv] = k * robot.q_max[bq]
-        self.idx = np.vstack((bq, bv)).astype(np.int64)
+        self.P[nv + 6] = -1.0
+        self.P[nv + 6, bv] = bq
         self.wd = np.concatenate((w, [self.damping, k, self.dt, ACTIVE_TOLERANCE], np.zeros(6)))
         self._R = np.zeros(3 * nv + 8)
         self._plain_daqp = solver == "daqp" and not self.solver_options  # called inline
         # the kernels without numba's dispatch: solve() passes only these types
         J0, x0 = np.zeros((6, nv)), np.zeros(nv)
-        self._setup = entry_point(qp_setup, J0, np.zeros(6), np.zeros(robot.nq), self.idx,
+        any_layout = np.zeros(2 * max(6, robot.nq))[::2]  # q, twist: any strides
+        self._setup = entry_point(qp_setup, J0, any_layout[:6], any_layout[:robot.nq],
                                   self.wd, self.P)
         self._post = entry_point(qp_post, x0, self.P, self.wd, self._R)
-        self._hot = (robot.model, robot.data, self.frame_id, self._setup, self._post, self.idx,
-                     self.wd, self.P, self._R)
+        self._hot = (robot.model, robot.data, self.frame_id, self._setup, self._post, self.wd,
+                     self.P, self._R)
 
         if solver == "daqp":
             import daqp
@@ -435,14 +436,14 @@ class VelocityResolver:
             step can recover (joint names in the message).
         """
         q = self._as_q(q)
-        if not qp_setup(np.zeros((6, self.nv)), np.zeros(6), q, self.idx, self.wd, self.P):
+        if not qp_setup(np.zeros((6, self.nv)), np.zeros(6), q, self.wd, self.P):
             self._raise_infeasible(q)
         return self.lb.copy(), self.ub.copy()
 
     # --- main ----------------------------------------------------------------------------
     def _coerce(self, q: np.ndarray, twist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        q = np.ascontiguousarray(self._as_q(q))
-        twist = np.ascontiguousarray(twist, dtype=float)
+        q = self._as_q(q)
+        twist = np.asarray(twist, dtype=float)
         if twist.shape != _S6:
             raise ResolverError(f"twist must have shape (6,), got {twist.shape}")
         return q, twist
@@ -492,14 +493,13 @@ class VelocityResolver:
             (``lb > ub``), or the solver reports infeasibility.
         """
         if (type(q) is not _ND or type(twist) is not _ND or q.dtype is not _F8
-                or twist.dtype is not _F8 or q.shape != self._qshape or twist.shape != _S6
-                or not (q.flags.carray and twist.flags.carray)):
+                or twist.dtype is not _F8 or q.shape != self._qshape or twist.shape != _S6):
             q, twist = self._coerce(q, twist)
-        model, data, fid, setup, post, idx, wd, P, R = self._hot
+        model, data, fid, setup, post, wd, P, R = self._hot
         if forward:
             _joint_jacobians(model, data, q)
         J = _frame_jacobian(model, data, fid, _LOCAL)
-        if not setup(J, twist, q, idx, wd, P):
+        if not setup(J, twist, q, wd, P):
             self._raise_infeasible(q)
         if self._plain_daqp:
             x, _, flag, _ = self._daqp(*self._daqp_args)

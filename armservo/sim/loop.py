@@ -124,12 +124,12 @@ class CompiledTick:
             self.qd, self.v = body.qd, np.zeros(robot.nv)
             self.R = np.zeros(3 * robot.nv + 8)
             self.wd = res.wd.copy()
-            self.qp = (res.idx, self.wd, res.P)
+            self.qp = (self.wd, res.P)
         else:
             self.M_body = body.T.homogeneous.copy()
             self.q, self.q_lim = np.zeros(0), np.zeros((3, 0))
             self.wd = np.zeros(16)
-            self.qp = (np.zeros((2, 0), np.int64), self.wd, np.zeros((12, 0)))
+            self.qp = (self.wd, np.zeros((13, 0)))
 
     def sync(self) -> None:
         """Bring the plant's Python state up to the kernels' (before a Python tick)."""
@@ -185,10 +185,10 @@ class CompiledTick:
             nv, c = self.robot.nv, self.controller
             J, M, x = np.zeros((6, nv)), np.eye(4), np.zeros(nv)
             buf, lay, q = self.log.buffer, self.lay, self.q
-            idx, wd, P = self.qp
+            wd, P = self.qp
             tick = entry_point(K.tick_3_3, buf, 0, lay, M, self.M_cam, self.pts, self.cam,
-                               self.p, q, self.q_lim, *c.kernel_args[:6], c.out, J, idx,
-                               wd, P) if self.fused else None
+                               self.p, q, self.q_lim, *c.kernel_args[:6], c.out, J, wd,
+                               P) if self.fused else None
             self._ep = (tick,
                         entry_point(K.apply, buf, 0, lay, x, P, wd, self.R, self.qd, self.v),
                         entry_point(K.clamp, np.zeros(q.shape[0]), q, self.q_lim))
@@ -199,7 +199,7 @@ class CompiledTick:
             self.q, self.q_lim
         buf, res, M_cam, path = log.buffer, self.res, self.M_cam, self.path
         model, data, fid = self.robot.model, self.robot.data, res.frame_id
-        idx, wd, P = self.qp
+        wd, P = self.qp
         H, f, lb, ub, A0, sense = res.H, res.f, res.lb, res.ub, getattr(res, "A0", None), \
             getattr(res, "sense", None)
         qd, R, v = self.qd, self.R, self.v
@@ -219,7 +219,7 @@ class CompiledTick:
                 M_cam = path(k * dt).homogeneous
             if fused:
                 s = tick(buf, k, lay, M_body, M_cam, pts, cam, p, q, q_lim, geo, m_ref,
-                         times, coef, par, state, out, J, idx, wd, P)
+                         times, coef, par, state, out, J, wd, P)
             else:
                 s = self._measure_and_command(k, k * dt, dt, M_body, M_cam, J)
             if s != st.OK:

@@ -112,7 +112,7 @@ def mm4(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 @kernel
 def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.ndarray,
-            q: np.ndarray, idx: np.ndarray, wd: np.ndarray, P: np.ndarray) -> bool:
+            q: np.ndarray, wd: np.ndarray, P: np.ndarray) -> bool:
     """The controller's outputs of tick ``k`` logged (``out``: twist, e, q~, z_hat, p_d of
     every row), and the resolver's QP set up in ``P`` (:func:`qp_setup`; ``wd``: the
     weights, the damping, the position gain, dt, the active tolerance; an empty ``J`` for
@@ -126,7 +126,7 @@ def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.nda
     row[lay[_PD]:lay[_PD] + 2 * rows] = out[14:14 + 2 * rows]
     if J.shape[1] == 0:
         return True
-    return qp_setup(J, out[0:6], q, idx, wd, P)
+    return qp_setup(J, out[0:6], q, wd, P)
 
 
 @kernel
@@ -161,7 +161,7 @@ def tick_3_3(buf: np.ndarray, k: int, lay: np.ndarray, M_body: np.ndarray, M_cam
              pts: np.ndarray, cam: np.ndarray, p: np.ndarray, q: np.ndarray,
              q_lim: np.ndarray, geo: np.ndarray, m_ref: np.ndarray, times: np.ndarray,
              coef: np.ndarray, par: np.ndarray, state: np.ndarray, out: np.ndarray,
-             J: np.ndarray, idx: np.ndarray, wd: np.ndarray, P: np.ndarray) -> int:
+             J: np.ndarray, wd: np.ndarray, P: np.ndarray) -> int:
     """:func:`sense`, the Section 3.3 law :func:`~armservo.control.quaternion_tracking.
     step_3_3` and :func:`command` in one call (the hot path of ``arm-tracking``)."""
     dt = wd[8]
@@ -172,6 +172,6 @@ def tick_3_3(buf: np.ndarray, k: int, lay: np.ndarray, M_body: np.ndarray, M_cam
     status = step_3_3(p, t, dt, geo, m_ref, times, coef, par, state, out)
     if status != st.OK:
         return status
-    if not command(buf, k, lay, out, J, q, idx, wd, P):
+    if not command(buf, k, lay, out, J, q, wd, P):
         return st.DEGENERATE
     return st.OK
