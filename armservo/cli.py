@@ -32,21 +32,25 @@ def _cmd_robots(_: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    import signal
+
+    from armservo.interrupts import exit_status
     from armservo.runner import run_scenario
 
     summary = run_scenario(args.scenario, robot=args.robot, duration=args.duration,
                            out=args.out, headless=args.headless, progress=not args.quiet,
                            replay=not args.no_replay, dt=args.dt, solver=args.solver,
                            quaternion_sign=args.quaternion_sign,
-                           motion_scale=args.motion_scale, verbose=True)
+                           motion_scale=args.motion_scale, verbose=True,
+                           overwrite=args.overwrite, speed=args.speed, wait=True)
     if args.json:
         print(json.dumps(summary))
-    if not args.headless and "files" in summary and "replay" in summary["files"]:
-        try:
-            input("Viewer closed at exit; press Enter to quit. ")
-        except EOFError:
-            pass
-    return 3 if summary["status"].startswith(("stopped", "infeasible")) else 0
+    status = summary["status"]
+    if status == "interrupted":
+        print(f"armservo: interrupted ({summary.get('signal')}); results: "
+              f"{summary.get('folder')}", file=sys.stderr)
+        return exit_status(getattr(signal, summary.get("signal", "SIGINT")))
+    return 3 if status.startswith(("stopped", "infeasible")) else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -61,7 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--robot", default=None, help="shipped robot name or a robot TOML file")
     r.add_argument("--duration", type=float, default=None, help="seconds")
     r.add_argument("--headless", action="store_true", help="open nothing, wait for no viewer")
-    r.add_argument("--out", default=None, help="output folder (default runs/SCENARIO)")
+    r.add_argument("--out", default=None,
+                   help="output folder, new or empty (default runs/SCENARIO/YYYYMMDD-HHMMSS,"
+                        " with runs/SCENARIO/latest pointing at it)")
+    r.add_argument("--overwrite", action="store_true",
+                   help="empty a non-empty --out first instead of refusing it")
+    r.add_argument("--speed", type=float, default=1.0,
+                   help="live view: multiple of real time (0: as fast as it runs)")
     r.add_argument("--dt", type=float, default=1e-3, help="control period, s")
     r.add_argument("--solver", default="daqp", help="QP solver of the resolver")
     r.add_argument("--quaternion-sign", type=int, choices=(1, -1), default=1,
@@ -83,6 +93,9 @@ def main(argv: list[str] | None = None) -> int:
     except ArmservoError as err:
         print(f"armservo: error: {type(err).__name__}: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # before or after a run's own handling
+        print("armservo: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

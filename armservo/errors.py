@@ -116,3 +116,19 @@ class FeasibilityError(ArmservoError):
         self.phase, self.time, self.quantity, self.remedy = phase, time, quantity, remedy
         at = "" if time is None else f" at t = {time:.3f} s"
         super().__init__(f"{phase}{at}: {quantity}; remedy: {remedy}")
+
+
+# --- run output -------------------------------------------------------------------
+class OutputError(ArmservoError, OSError):
+    """The run folder cannot be created or written (a file in the way, read-only, disk
+    full, a non-empty folder without ``overwrite``). The message says what was kept."""
+
+
+class RunInterrupted(ArmservoError):
+    """The run was stopped by a signal (SIGINT or SIGTERM); ``signum`` says which."""
+
+    def __init__(self, signum: int):
+        import signal
+
+        self.signum = int(signum)
+        super().__init__(f"interrupted by {signal.Signals(self.signum).name}")

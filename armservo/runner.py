@@ -1,8 +1,14 @@
-"""Run a scenario and write its folder: summary.json, signals.npz, plots, replay.html."""
+"""Run a scenario and write its folder: ``summary.json``, ``signals/``, plots, replay.
+
+The folder is written so that a fault loses as little as possible
+(:mod:`armservo.sim.record`): a provisional summary first, the log in chunks during the
+run, the ground truth and the summary after it. SIGINT and SIGTERM stop the arm and
+still write the folder (:mod:`armservo.interrupts`); a folder that cannot be written is
+an :class:`~armservo.errors.OutputError` that says what was kept.
+"""
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
@@ -11,12 +17,23 @@ from pathlib import Path
 import numpy as np
 
 from armservo._jit import CompileWatch
-from armservo.errors import FeasibilityError, UnknownScenarioError
+from armservo.errors import (
+    ConfigError,
+    FeasibilityError,
+    OutputError,
+    RunInterrupted,
+    UnknownScenarioError,
+)
+from armservo.interrupts import Interrupts
 from armservo.scenarios import REGISTRY, ScenarioOptions
-from armservo.sim.loop import RunResult, run_closed_loop
+from armservo.sim.log import SignalLog
+from armservo.sim.loop import RunResult, log_shapes, run_closed_loop
 from armservo.sim.plots import write_plots
+from armservo.sim.record import ChunkWriter, RunFolder, iter_chunks
 
-__all__ = ["run_scenario", "run_built", "summarize"]
+__all__ = ["run_scenario", "run_built", "RunStats"]
+
+_PLOT_POINTS = 2000  # rows kept for the plots and the replay's path
 
 
 def _f(x) -> float | None:
@@ -24,48 +41,110 @@ def _f(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def summarize(built, result: RunResult, wall_s: float) -> dict:
-    """The summary of a run (the keys documented in the README)."""
-    log = result.log
-    n = log.n
-    summary: dict = {"scenario": built.name, "robot": built.robot_name, "status": result.status,
-                     "duration_s": float(log["t"][-1]) if n else 0.0, "dt_s": result.dt,
-                     "ticks": n, "wall_time_s": wall_s}
-    keys = ("final_pixel_error_px", "max_pixel_error_px", "final_rotation_error",
-            "final_translation_error", "final_z_star_hat")
-    summary.update(dict.fromkeys(keys))
-    if n:
-        nf = built.feature_rows  # feature points (vanishing points follow)
-        err = np.linalg.norm(log["p"][:, :nf] - log["p_d"][:, :nf], axis=2).max(axis=1)
-        summary.update(final_pixel_error_px=_f(err[-1]), max_pixel_error_px=_f(err.max()),
-                       final_rotation_error=_f(np.linalg.norm(log["q_tilde"][-1, 1:])),
-                       final_translation_error=_f(np.linalg.norm(log["e"][-1])),
-                       final_z_star_hat=_f(log["z_hat"][-1]))
-    viol = log["joint_limit_violation"] if "joint_limit_violation" in log else np.zeros(1)
-    viol = viol[np.isfinite(viol)]
-    summary["max_joint_limit_violation_rad"] = float(np.max(viol)) if viol.size else 0.0
-    if "V" in log and n > 1:
-        V = log["V"]
-        dV = np.diff(V)
-        summary["lyapunov_V0"] = _f(V[0])
-        summary["lyapunov_final"] = _f(V[-1])
-        summary["lyapunov_max_increase"] = _f(max(0.0, float(dV.max())) / V[0]) if V[0] > 0 \
-            else 0.0
-        if "active_bounds" in log:  # on an arm: did a joint bound make V increase?
-            inc = dV > 1e-9 * V[0]
-            act = np.nan_to_num(log["active_bounds"][:-1]) > 0
-            summary["lyapunov_increase_ticks"] = int(inc.sum())
-            summary["lyapunov_increase_with_active_bound_ticks"] = int((inc & act).sum())
-            summary["joint_limit_made_lyapunov_increase"] = bool((inc & act).any())
-            summary["joint_limit_active_ticks"] = int(act.sum())
-    summary["initial_pixels"] = built.initial_pixels
-    summary.update(built.extra_summary)
-    summary.update(result.extra)
-    if result.status == "finished" and summary["final_pixel_error_px"] is not None \
-            and summary["final_pixel_error_px"] <= built.converge_px:
-        summary["status"] = "converged"
-    summary["converge_px"] = built.converge_px
-    return summary
+class RunStats:
+    """The summary's numbers, accumulated chunk by chunk over a run's log."""
+
+    def __init__(self, feature_rows: int) -> None:
+        self.nf = feature_rows
+        self.ticks, self.t_last = 0, 0.0
+        self.max_px = -math.inf
+        self.last: dict = {}
+        self.viol = 0.0
+        self.V0: float | None = None
+        self.V_prev: float | None = None
+        self.act_prev: bool | None = None
+        self.max_dV, self.inc, self.inc_act, self.act = -math.inf, 0, 0, 0
+        self.last_act = False
+        self.has_V = self.has_act = False
+
+    def add(self, log) -> None:
+        """Fold in one chunk (a log with its ground truth added)."""
+        n = log.n
+        if n == 0:
+            return
+        self.ticks += n
+        self.t_last = float(log["t"][-1])
+        err = np.linalg.norm(log["p"][:, :self.nf] - log["p_d"][:, :self.nf], axis=2).max(1)
+        self.max_px = max(self.max_px, float(np.nanmax(err)) if np.isfinite(err).any()
+                          else -math.inf)
+        self.last = {"px": err[-1], "q_tilde": log["q_tilde"][-1], "e": log["e"][-1],
+                     "z_hat": log["z_hat"][-1]}
+        if "joint_limit_violation" in log:
+            v = log["joint_limit_violation"]
+            v = v[np.isfinite(v)]
+            if v.size:
+                self.viol = max(self.viol, float(v.max()))
+        act = np.nan_to_num(log["active_bounds"]) > 0 if "active_bounds" in log else None
+        if act is not None:
+            self.has_act = True
+            self.act += int(act.sum())
+            self.last_act = bool(act[-1])
+        if "V" in log:
+            self.has_V = True
+            V = log["V"]
+            if self.V0 is None:
+                self.V0 = float(V[0])
+            steps = np.diff(V if self.V_prev is None else np.r_[self.V_prev, V])
+            if steps.size:
+                self.max_dV = max(self.max_dV, float(np.nanmax(steps)))
+                inc = steps > 1e-9 * self.V0
+                self.inc += int(inc.sum())
+                if act is not None:
+                    before = act[:-1] if self.act_prev is None else np.r_[self.act_prev, act[:-1]]
+                    self.inc_act += int((inc & before).sum())
+            self.V_prev = float(V[-1])
+            if act is not None:
+                self.act_prev = bool(act[-1])
+
+    def summary(self) -> dict:
+        """The summary keys documented in the README."""
+        s: dict = {"duration_s": self.t_last, "ticks": self.ticks,
+                   "final_pixel_error_px": None, "max_pixel_error_px": None,
+                   "final_rotation_error": None, "final_translation_error": None,
+                   "final_z_star_hat": None, "max_joint_limit_violation_rad": self.viol}
+        if self.ticks:
+            s.update(final_pixel_error_px=_f(self.last["px"]),
+                     max_pixel_error_px=_f(self.max_px),
+                     final_rotation_error=_f(np.linalg.norm(self.last["q_tilde"][1:])),
+                     final_translation_error=_f(np.linalg.norm(self.last["e"])),
+                     final_z_star_hat=_f(self.last["z_hat"]))
+        if self.has_V and self.ticks > 1:
+            V0 = self.V0
+            s["lyapunov_V0"] = _f(V0)
+            s["lyapunov_final"] = _f(self.V_prev)
+            s["lyapunov_max_increase"] = _f(max(0.0, self.max_dV) / V0) if V0 > 0 else 0.0
+            if self.has_act:  # on an arm: did a joint bound make V increase?
+                s["lyapunov_increase_ticks"] = self.inc
+                s["lyapunov_increase_with_active_bound_ticks"] = self.inc_act
+                s["joint_limit_made_lyapunov_increase"] = self.inc_act > 0
+                s["joint_limit_active_ticks"] = self.act - int(self.last_act)
+        return s
+
+
+class _Sampled:
+    """Every ``stride``-th row of a run (and its last), for the plots and the replay."""
+
+    def __init__(self, stride: int) -> None:
+        self.stride = max(1, int(stride))
+        self.parts: dict[str, list[np.ndarray]] = {}
+        self.data: dict[str, np.ndarray] = {}
+
+    def add(self, log, last: bool) -> None:
+        k = np.flatnonzero((log.base + np.arange(log.n)) % self.stride == 0)
+        if last and (k.size == 0 or k[-1] != log.n - 1):
+            k = np.r_[k, log.n - 1]
+        for name in log.names():
+            self.parts.setdefault(name, []).append(log[name][k])
+
+    def close(self) -> _Sampled:
+        self.data = {k: np.concatenate(v) for k, v in self.parts.items()}
+        return self
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.data[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.data
 
 
 def _options(robot, duration, dt, solver, quaternion_sign, motion_scale) -> ScenarioOptions:
@@ -73,11 +152,22 @@ def _options(robot, duration, dt, solver, quaternion_sign, motion_scale) -> Scen
                            quaternion_sign=quaternion_sign, motion_scale=motion_scale)
 
 
+def _folder(out, name: str, overwrite: bool) -> RunFolder:
+    if isinstance(out, RunFolder):
+        return out
+    return RunFolder(out, overwrite) if out is not None else RunFolder.fresh("runs", name)
+
+
+def _say(verbose: bool):
+    return (lambda msg: print(msg, file=sys.stderr, flush=True)) if verbose else None
+
+
 def run_scenario(name: str, robot: str | None = None, duration: float | None = None,
                  out: str | Path | None = None, headless: bool = True, progress: bool = True,
                  replay: bool = True, dt: float = 1e-3, solver: str = "daqp",
                  quaternion_sign: int = 1, motion_scale: float = 1.0,
-                 verbose: bool = False) -> dict:
+                 verbose: bool = False, overwrite: bool = False, speed: float = 1.0,
+                 wait: bool = False) -> dict:
     """Build, run and record one scenario.
 
     Parameters
@@ -89,11 +179,12 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
     duration : float, optional
         Seconds; the scenario's default when None.
     out : path, optional
-        Output folder (default ``runs/<name>``).
+        Output folder, which must be empty or new (see ``overwrite``). Default: a fresh
+        ``runs/<name>/YYYYMMDD-HHMMSS``, with ``runs/<name>/latest`` pointing at it.
     headless : bool
         Open nothing and wait for no viewer.
     progress : bool
-        Show a progress bar.
+        Show progress bars (teaching, run).
     replay : bool
         Export the replay HTML (needs a short-lived loopback Meshcat server).
     dt : float
@@ -106,91 +197,253 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
         Scales the teaching motion and the start offset of arm scenarios.
     verbose : bool
         Print where the results are.
+    overwrite : bool
+        Empty a non-empty ``out`` first instead of refusing it.
+    speed : float
+        Live mode: pace the loop to this multiple of real time (0: as fast as it runs).
+    wait : bool
+        Live mode: keep the viewer up after the run until Enter or Ctrl-C (only with a
+        terminal).
 
     Returns
     -------
     dict
         The summary also written to ``summary.json``. A scenario that cannot run on
         this robot and camera has ``status = "infeasible: ..."`` and the phase, time,
-        quantity and remedy of the :class:`~armservo.errors.FeasibilityError`.
+        quantity and remedy of the :class:`~armservo.errors.FeasibilityError`; a run
+        stopped by SIGINT or SIGTERM has ``status = "interrupted"``.
+
+    Raises
+    ------
+    ConfigError
+        Invalid options, before anything runs.
+    OutputError
+        The folder cannot be created or written (the message says what was kept).
     """
     if name not in REGISTRY:
         raise UnknownScenarioError(
             f"unknown scenario {name!r}; known: {', '.join(sorted(REGISTRY))}")
+    scenario = REGISTRY[name]
     options = _options(robot, duration, dt, solver, quaternion_sign, motion_scale)
-    out = Path(out) if out is not None else Path("runs") / name
-    say = (lambda msg: print(msg, file=sys.stderr, flush=True)) if verbose else None
-    with CompileWatch(say) as compiling:
+    scenario.validate(options)
+    if not (isinstance(speed, int | float) and math.isfinite(speed) and speed >= 0):
+        raise ConfigError(f"speed must be a finite number >= 0 (0: as fast as it runs), "
+                          f"got {speed!r}")
+    folder = _folder(out, name, overwrite)
+    head = {"scenario": name, "robot": robot or ("ur5" if scenario.kind == "arm"
+                                                 else "free-flying"),
+            "status": "running", "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "folder": str(folder.path.resolve())}
+    folder.write_summary(head, provisional=True)
+    server = None
+    if not headless:  # the viewer first: its address before the teaching phase
+        from armservo.viewer.server import start_loopback_server
+
+        server = start_loopback_server()
+        print(f"Meshcat viewer: {server[2]}", flush=True)
+    with Interrupts(on_abort=lambda s: _aborted(folder, head, s)) as intr, \
+            CompileWatch(_say(verbose)) as compiling:
         try:
-            built = REGISTRY[name].build(options)
+            built = scenario.build(options, progress=progress)
         except FeasibilityError as err:
-            return _infeasible(name, robot, motion_scale, out, err, verbose)
-        summary = run_built(built, out=out, headless=headless, progress=progress,
-                            replay=replay, verbose=verbose, compiling=compiling)
-    return summary
+            _stop_server(server)
+            return _infeasible(folder, head, motion_scale, err, verbose)
+        except RunInterrupted as err:
+            _stop_server(server)
+            summary = {**head, "status": "interrupted", "signal": _signame(err.signum),
+                       "phase": "teaching", "files": {"summary": "summary.json"}}
+            folder.write_summary(summary)
+            return summary
+        return run_built(built, folder, headless=headless, progress=progress, replay=replay,
+                         verbose=verbose, compiling=compiling, speed=speed,
+                         interrupts=intr, server=server, wait=wait, head=head)
 
 
-def _infeasible(name: str, robot: str | None, motion_scale: float, out: Path,
-                err: FeasibilityError, verbose: bool) -> dict:
+def _signame(signum: int) -> str:
+    import signal
+
+    return signal.Signals(signum).name
+
+
+def _stop_server(server) -> None:
+    if server is not None:
+        from armservo.viewer.server import stop_process
+
+        stop_process(server[0])
+
+
+def _aborted(folder: RunFolder, head: dict, signum: int) -> None:
+    folder.write_summary({**head, "status": "aborted", "signal": _signame(signum),
+                          "note": "a second signal ended the process at once; the signals "
+                                  "written so far are in signals/"})
+
+
+def _infeasible(folder: RunFolder, head: dict, motion_scale: float, err: FeasibilityError,
+                verbose: bool) -> dict:
     """The folder of a scenario that cannot run on this robot and camera."""
-    out.mkdir(parents=True, exist_ok=True)
-    summary = {"scenario": name, "robot": robot or ("ur5" if REGISTRY[name].kind == "arm"
-                                                    else "free-flying"),
-               "status": f"infeasible: FeasibilityError: {err}", "phase": err.phase,
+    summary = {**head, "status": f"infeasible: FeasibilityError: {err}", "phase": err.phase,
                "time_s": err.time, "quantity": err.quantity, "remedy": err.remedy,
                "motion_scale": motion_scale, "files": {"summary": "summary.json"}}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    folder.write_summary(summary)
     if verbose:
-        print(f"{name}: {summary['status']}")
-        print(f"results: {out.resolve()}")
+        print(f"{head['scenario']}: {summary['status']}")
+        print(f"results: {folder.path.resolve()}")
     return summary
 
 
-def run_built(built, out: str | Path | None = None, headless: bool = True,
+def run_built(built, out: str | Path | RunFolder | None = None, headless: bool = True,
               progress: bool = True, replay: bool = True, verbose: bool = False,
-              compiling: CompileWatch | None = None) -> dict:
-    """Run an already built scenario and write its folder (see :func:`run_scenario`;
-    ``compiling``: the watch whose compile seconds the summary reports)."""
-    out = Path(out) if out is not None else Path("runs") / built.name
-    out.mkdir(parents=True, exist_ok=True)
+              compiling: CompileWatch | None = None, overwrite: bool = False,
+              speed: float = 1.0, interrupts: Interrupts | None = None, server=None,
+              wait: bool = False, head: dict | None = None) -> dict:
+    """Run an already built scenario and write its folder (see :func:`run_scenario`).
+
+    ``compiling``: the watch whose compile seconds the summary reports; ``interrupts``:
+    the signal handling of the caller (else one is installed here); ``server``: a
+    running loopback Meshcat server for the live view.
+
+    Raises
+    ------
+    OutputError
+        The folder cannot be written; the message says what was kept.
+    """
+    folder = _folder(out, built.name, overwrite)
+    if head is None:
+        head = {"scenario": built.name, "robot": built.robot_name, "status": "running",
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                "folder": str(folder.path.resolve())}
+        folder.write_summary(head, provisional=True)
+    if interrupts is None:
+        with Interrupts(on_abort=lambda s: _aborted(folder, head, s)) as intr:
+            return run_built(built, folder, headless, progress, replay, verbose, compiling,
+                             False, speed, intr, server, wait, head)
+    intr = interrupts
+    proto = SignalLog(1, log_shapes(built.plant, built.controller))
+    writer = ChunkWriter(folder / "signals", proto.columns_meta, proto.width)
     viewer = None
-    on_tick = None
     if replay or not headless:
         from armservo.viewer.session import ViewerSession
 
-        viewer = ViewerSession(built, live=not headless)
-        if not headless:
-            print(f"Meshcat viewer: {viewer.url}", flush=True)
-        on_tick = viewer.on_tick
-    t0 = time.perf_counter()
-    result = run_closed_loop(built.plant, built.camera, built.controller, built.duration,
-                             built.dt, on_tick=on_tick, progress=progress, label=built.name)
-    wall = time.perf_counter() - t0
-    if result.log.n:
-        for key, values in built.truth(result.log).items():  # ground truth, checks only
-            result.log.add(key, values)
-    summary = summarize(built, result, wall)
-    files = {"summary": "summary.json", "signals": "signals.npz"}
-    result.log.save(out / "signals.npz")
-    summary["plots"] = [p.name for p in write_plots(out, result.log, built.pixel_groups)]
-    if viewer is not None:
+        viewer = ViewerSession(built, live=not headless, server=server)
+    files = {"summary": "summary.json", "signals": "signals/"}
+    lost: list[str] = []
+    failure: OutputError | None = None
+    try:
+        t0 = time.perf_counter()
+        intr.in_loop = True
         try:
-            if replay:
-                viewer.export(out / "replay.html", result.log)
-                files["replay"] = "replay.html"
+            result = run_closed_loop(built.plant, built.camera, built.controller,
+                                     built.duration, built.dt,
+                                     on_tick=viewer.on_tick if viewer else None,
+                                     progress=progress, label=built.name, sink=writer.write,
+                                     should_stop=intr.pending,
+                                     speed=speed if not headless else None)
         finally:
+            intr.in_loop = False
+        wall = time.perf_counter() - t0
+        if isinstance(result.error, OutputError):
+            failure = result.error
+        stats, sampled = RunStats(built.feature_rows), None
+        try:
+            sampled = _post(built, result, writer, stats)
+        except OutputError as err:
+            failure = failure or err
+            lost += ["truth (V, true errors)", "plots"]
+        except RunInterrupted:
+            lost += ["truth (V, true errors)", "plots"]
+        summary = {**head, "robot": built.robot_name, "status": result.status,
+                   "dt_s": result.dt, "wall_time_s": wall,
+                   **stats.summary(), "initial_pixels": built.initial_pixels,
+                   **built.extra_summary, **result.extra, "converge_px": built.converge_px}
+        if isinstance(result.error, RunInterrupted):
+            summary["signal"] = _signame(result.error.signum)
+        if result.status == "finished" and summary["final_pixel_error_px"] is not None \
+                and summary["final_pixel_error_px"] <= built.converge_px:
+            summary["status"] = "converged"
+        if sampled is not None and failure is None:
+            try:
+                summary["plots"] = [p.name for p in write_plots(folder.path, sampled,
+                                                                 built.pixel_groups)]
+            except OSError as err:
+                failure = OutputError(f"cannot write the plots: {err}")
+                lost.append("plots")
+            except RunInterrupted:
+                lost.append("plots")
+        if viewer is not None and replay:
+            if intr.pending() or failure is not None or sampled is None:
+                lost.append("replay")
+            else:
+                try:
+                    viewer.export(folder / "replay.html", sampled)
+                    files["replay"] = "replay.html"
+                except OSError as err:
+                    failure = OutputError(f"cannot write the replay: {err}")
+                    lost.append("replay")
+                except RunInterrupted:
+                    lost.append("replay")
+        summary["files"] = files
+        if lost:
+            summary["lost"] = lost
+        if compiling is not None:
+            summary["compile_s"] = round(compiling.seconds, 3)  # 0 once the kernels are cached
+            if verbose and compiling.count:
+                print(f"compiled {compiling.count} kernels in {compiling.seconds:.1f} s",
+                      file=sys.stderr)
+        if failure is not None:
+            summary["output_error"] = str(failure)
+        folder.write_summary(summary)  # never missing: in place on a full disk
+        if failure is not None:
+            raise OutputError(f"{failure}; kept: summary.json and the signals of ticks "
+                              f"0..{writer.rows - 1} in {folder.path}; lost: "
+                              f"{', '.join(lost) or 'nothing else'}") from failure
+        if verbose:
+            print(f"{built.name}: {summary['status']}; final pixel error "
+                  f"{summary['final_pixel_error_px']} px")
+            print(f"results: {folder.path.resolve()}")
+            if "replay" in files:
+                print(f"replay:  {(folder / 'replay.html').resolve()}")
+        if viewer is not None and not headless:
+            viewer.show_recording()
+            if wait and sys.stdin.isatty() and not intr.pending():
+                _wait_for_enter(viewer.url)
+        return summary
+    finally:
+        if viewer is not None:
             viewer.close()
-    summary["files"] = files
-    if compiling is not None:
-        summary["compile_s"] = round(compiling.seconds, 3)  # 0 once the kernels are cached
-        if verbose and compiling.count:
-            print(f"compiled {compiling.count} kernels in {compiling.seconds:.1f} s",
-                  file=sys.stderr)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    if verbose:
-        print(f"{built.name}: {summary['status']}; final pixel error "
-              f"{summary['final_pixel_error_px']} px")
-        print(f"results: {out.resolve()}")
-        if "replay" in files:
-            print(f"replay:  {(out / 'replay.html').resolve()}")
-    return summary
+
+
+def _wait_for_enter(url: str | None) -> None:
+    print(f"The viewer at {url} shows the final state and the recorded animation; "
+          "press Enter (or Ctrl-C) to close it.", flush=True)
+    try:
+        input()
+    except (EOFError, KeyboardInterrupt, RunInterrupted):
+        pass
+
+
+def _post(built, result: RunResult, writer: ChunkWriter, stats: RunStats) -> _Sampled:
+    """Ground truth, chunk by chunk, after the run: written beside the log, folded into
+    the summary's numbers and sampled for the plots."""
+    meta = SignalLog(1, log_shapes(built.plant, built.controller)).columns_meta
+    sampled = _Sampled(math.ceil(max(writer.rows, 1) / _PLOT_POINTS))
+    truth_writer, base, prev = None, 0, {}
+    chunks = list(range(writer.chunks))
+    for i, rows in zip(chunks, iter_chunks(writer.folder), strict=False):
+        log = SignalLog.of_rows(rows, meta, base)
+        log.prev = prev
+        for key, values in built.truth(log).items():  # ground truth, checks only
+            log.add(key, values)
+        if log.extra:
+            block = np.column_stack([v.reshape(log.n, -1) for v in log.extra.values()])
+            if truth_writer is None:
+                cols, c = {}, 0
+                for k, v in log.extra.items():
+                    cols[k] = (c, v.shape[1:])
+                    c += math.prod(v.shape[1:])
+                truth_writer = ChunkWriter(writer.folder, cols, c, prefix="truth")
+            truth_writer.write(block, base)
+            prev = {k: v[-1] for k, v in log.extra.items()}
+        stats.add(log)
+        sampled.add(log, last=i == writer.chunks - 1)
+        base += log.n
+    return sampled.close()

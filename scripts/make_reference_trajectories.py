@@ -17,6 +17,7 @@ import numpy as np
 
 from armservo.runner import run_built
 from armservo.scenarios import REGISTRY, ScenarioOptions
+from armservo.sim.record import load_signals
 
 STRIDE = 50
 OUT = Path(__file__).resolve().parents[1] / "tests" / "data" / "reference_trajectories.npz"
@@ -28,7 +29,7 @@ def record(name: str) -> np.ndarray:
     built = REGISTRY[name].build(ScenarioOptions(robot="ur5" if kind == "arm" else None))
     out = Path("/tmp") / "armservo-reference" / name
     run_built(built, out=out, replay=False, progress=False)
-    return np.load(out / "signals.npz")["p"][::STRIDE]
+    return load_signals(out)["p"][::STRIDE]
 
 
 def main() -> int:

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from armservo.runner import run_scenario
 from armservo.scenarios import REGISTRY, ScenarioOptions
+from armservo.sim.record import load_signals
 
 
 class Run:
@@ -15,8 +15,7 @@ class Run:
     def __init__(self, summary: dict, out):
         self.summary = summary
         self.out = out
-        path = out / "signals.npz"
-        self.log = dict(np.load(path)) if path.exists() else {}
+        self.log = load_signals(out) if (out / "signals").is_dir() else {}
 
 
 @pytest.fixture(scope="session")

@@ -12,6 +12,7 @@ from armservo.geometry.camera import PinholeCamera
 from armservo.robot import VelocityResolver, example_robot_data_share
 from armservo.runner import run_built, run_scenario
 from armservo.scenarios import REGISTRY, ScenarioOptions
+from armservo.sim.record import load_signals
 
 ROBOTS = ["ur5", "panda"]
 UR5_TOML = Path(__file__).resolve().parents[1] / "robots" / "ur5.toml"
@@ -113,7 +114,7 @@ def test_features_leaving_the_image_stop_the_arm_and_keep_the_record(tmp_path):
     assert summary["status"].startswith("stopped: FeaturesOutOfViewError")
     assert summary["max_joint_limit_violation_rad"] == 0.0
     assert json.loads((tmp_path / "summary.json").read_text())["status"] == summary["status"]
-    assert np.load(tmp_path / "signals.npz")["t"].size < 4001
+    assert load_signals(tmp_path)["t"].size < 4001
     assert np.all(built.plant.qd == 0.0)  # the arm was stopped
 
 
@@ -140,7 +141,7 @@ def test_saturated_joints_are_flagged_when_they_make_V_increase(tmp_path):
     assert s["max_joint_limit_violation_rad"] == 0.0
     assert s["joint_limit_made_lyapunov_increase"] is True
     assert s["lyapunov_increase_with_active_bound_ticks"] == s["lyapunov_increase_ticks"] > 100
-    log = np.load(tmp_path / "run" / "signals.npz")
+    log = load_signals(tmp_path / "run")
     v_max = 0.02 * np.array([3.15, 3.15, 3.15, 3.2, 3.2, 3.2])  # the UR5's URDF limits
     qd = np.abs(log["qd"])
     assert np.all(qd <= v_max + 1e-12)

@@ -9,6 +9,7 @@ from armservo.geometry.camera import PinholeCamera
 from armservo.runner import run_built
 from armservo.scenarios import REGISTRY, ScenarioOptions
 from armservo.scenarios.presets import SECTION_3_5
+from armservo.sim.record import load_signals
 
 
 def test_printed_pixels_reproduced_to_0_05_px(run_once):
@@ -76,5 +77,5 @@ def test_features_leaving_the_image_stop_the_run_and_keep_the_log(tmp_path):
     assert summary["status"].startswith("stopped: FeaturesOutOfViewError")
     saved = json.loads((tmp_path / "summary.json").read_text())
     assert saved["status"] == summary["status"]
-    log = np.load(tmp_path / "signals.npz")
+    log = load_signals(tmp_path)
     assert 0 < log["t"].size < 3001

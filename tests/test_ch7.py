@@ -40,6 +40,7 @@ from armservo.scenarios import REGISTRY, laws, with_law
 from armservo.scenarios.model import ScenarioOptions
 from armservo.scenarios.presets import SECTION_7_5
 from armservo.sim.loop import run_closed_loop
+from armservo.sim.record import load_signals
 
 S7 = SECTION_7_5
 CH7 = {"A": S7.A, "m_v": S7.other["m_v"], "bounds": S7.other["bounds"], "printed": S7.printed,
@@ -180,7 +181,7 @@ def test_preset_converges_below_1e_2_px(preset):
     assert summary["final_pixel_error_px"] < 1e-2
     assert summary["final_pixel_error_px"] < 1e-6  # measured 9e-8 px at 15 s
     assert summary["converge_px"] == 1e-2
-    log = np.load(out / "signals.npz")
+    log = load_signals(out)
     assert log["p"].shape[1:] == (8, 2)  # 4 features then 4 vanishing points
     assert log["phi_hat"].shape[1] == sum(N_PARAMETERS)
     np.testing.assert_allclose(log["phi_hat"][0], 0.5 * np.array(summary["phi_true"]))
@@ -191,7 +192,7 @@ def test_preset_converges_below_1e_2_px(preset):
 def test_lyapunov_non_increasing(preset):
     summary, out = preset
     assert summary["lyapunov_max_increase"] <= 5e-6  # measured 2.7e-6 at dt = 1e-3
-    V = np.load(out / "signals.npz")["V"]
+    V = load_signals(out)["V"]
     assert V[-1] < V[0]
 
 
@@ -200,7 +201,7 @@ def test_printed_K_w_breaks_7_26_and_V1_rises_briefly(preset):
     assert summary["gain_conditions_7_26"]["satisfied"] is False
     with pytest.raises(GainConditionError, match="k_w3"):
         build_ch7(1.0, check_gains=True)
-    log = np.load(out / "signals.npz")
+    log = load_signals(out)
     qv_dot_w = np.einsum("ij,ij->i", log["q_true"][:, 1:], log["twist"][:, 3:])  # (7-29)
     assert qv_dot_w.max() > 1e-4  # V1 of (7-28) increases (around t = 1.1-1.4 s)
 

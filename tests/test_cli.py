@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from armservo.sim.record import load_signals
+
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = ["--headless=new", "--no-sandbox", "--use-angle=swiftshader",
         "--enable-unsafe-swiftshader", "--disable-background-networking",
@@ -53,11 +55,11 @@ def test_run_writes_every_artifact(tmp_path):
         assert key in s
     assert s["robot"] == "free-flying" and s["duration_s"] == pytest.approx(2.0)
     assert s["final_pixel_error_px"] < 0.1 * s["max_pixel_error_px"]
-    for f in ("signals.npz", "replay.html", "pixels.png", "translation_error.png",
+    for f in ("signals/chunk_000000.npy", "replay.html", "pixels.png", "translation_error.png",
               "rotation_error.png", "linear_velocity.png", "angular_velocity.png",
               "depth_estimate.png"):
         assert (tmp_path / f).stat().st_size > 1000, f
-    log = np.load(tmp_path / "signals.npz")
+    log = load_signals(tmp_path)
     assert log["p"].shape == (2001, 4, 2)
 
 

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import pinocchio as pin
+from tqdm import tqdm
 
 from armservo.errors import ArmservoError, ConfigError, FeasibilityError
 from armservo.robot import VelocityResolver
@@ -91,8 +92,12 @@ def _check_following(run, phase: str, dt: float) -> None:
             "bound(s) active", _REMEDY)
 
 
-def teach(rig: Rig, duration: float, dt: float) -> Teaching:
+def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teaching:
     """Record the desired image sequence, the reference image and the start.
+
+    The desired pose is kept at every tick of the motion only; it is held after the
+    motion's span (so memory grows with the motion, not with the run). ``progress``:
+    a progress bar over the desired images.
 
     Raises
     ------
@@ -103,11 +108,13 @@ def teach(rig: Rig, duration: float, dt: float) -> Teaching:
     margin = MARGIN if rig.arm is not None else 0.0
     p_star = _image_checked(rig, rig.teacher, rig.reference, 0.0, "target placement",
                             "the reference image", margin)
-    # the desired motion, at every tick: ground truth, and the frames of the images
+    # the desired motion at every tick until it rests: ground truth, and the images
     span = rig.motion.span if np.isfinite(rig.motion.span) else 0.0
     n_path = int(round(span / dt)) if rig.regulation else \
         int(round((max(duration, span) + 0.5) / dt))
-    rel = rig.motion.poses(n_path, dt)
+    n_move = n_path if not np.isfinite(rig.motion.span) else \
+        min(n_path, int(round(rig.motion.span / dt)))
+    rel = rig.motion.poses(n_move, dt)
     q_end, q0 = None, None
     if rig.arm is None:
         poses = [rig.desired_start * T for T in rel]
@@ -117,18 +124,26 @@ def teach(rig: Rig, duration: float, dt: float) -> Teaching:
         if et > IK_TOLERANCE[0] or er > IK_TOLERANCE[1]:
             raise FeasibilityError("teaching", 0.0, f"the desired start is {1e3 * et:.2f} mm "
                                    f"and {math.degrees(er):.3f} deg out of reach", _REMEDY)
-        n_move = min(n_path, int(round(span / dt)) + 1)
-        run = follow_poses(arm.robot, arm.frame_id, q_d0,
-                           [rig.desired_start * T for T in rel[:n_move + 1]], dt,
+        n_follow = min(n_path, n_move + 1)  # one held step after the motion
+        path = [rig.desired_start * rel[min(k, n_move)] for k in range(n_follow + 1)]
+        run = follow_poses(arm.robot, arm.frame_id, q_d0, path, dt,
                            VelocityResolver(arm.robot, arm.frame_id, dt))
         _check_following(run, "teaching", dt)
-        poses = run.poses + [run.poses[-1]] * (n_path + 1 - len(run.poses))
+        poses = run.poses
         q_end = run.q[-1]
+    held = len(poses) - 1  # ticks after this one hold its pose
+
+    def pose(k: int) -> pin.SE3:
+        return poses[min(k, held)]
+
     step = max(1, int(round(1.0 / (rig.frame_rate * dt))))
-    idx = [len(poses) - 1] if rig.regulation else list(range(0, len(poses), step))
+    idx = [n_path] if rig.regulation else list(range(0, n_path + 1, step))
     times = np.array([0.0]) if rig.regulation else np.array(idx) * dt
-    images = np.array([_image_checked(rig, rig.teacher, poses[k], k * dt, "teaching",
-                                      "a desired image", margin) for k in idx])
+    images = np.array([_image_checked(rig, rig.teacher, pose(k), k * dt, "teaching",
+                                      "a desired image", margin)
+                       for k in tqdm(idx, desc="teaching", unit="image", leave=False,
+                                     disable=not progress or len(idx) < 300,
+                                     mininterval=0.5)])
     # the start
     T0 = rig.start
     if rig.arm is not None:
@@ -143,17 +158,32 @@ def teach(rig: Rig, duration: float, dt: float) -> Teaching:
                         measured=True)
     vec = np.array([pin.SE3ToXYZQUAT(T) for T in poses])
     desired = vec[-1:] if rig.regulation else vec
-    return Teaching(rig, times, images, p_star, p0, desired, vec[idx], q0, dt,
+    frames = vec[np.minimum(idx, held)]
+    return Teaching(rig, times, images, p_star, p0, desired, frames, q0, dt,
                     {"q_teach_end": q_end})
 
 
-def _validated(options: ScenarioOptions, scenario: Scenario) -> tuple[float, float]:
+def validate(options: ScenarioOptions, scenario: Scenario) -> tuple[float, float]:
+    """The run's duration and dt, checked before anything runs.
+
+    Raises
+    ------
+    ConfigError
+        A duration or dt that is not finite and positive, dt above 0.1 s, less than one
+        tick, a robot or a motion scale given to a free-flying scenario.
+    """
     duration = scenario.default_duration if options.duration is None else options.duration
-    if not (math.isfinite(duration) and duration >= 0.0):
-        raise ConfigError(f"duration must be a finite number >= 0, got {duration}")
-    dt = options.dt
+    try:
+        duration, dt = float(duration), float(options.dt)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"duration and dt must be numbers, got {duration!r}, "
+                          f"{options.dt!r}") from err
+    if not (math.isfinite(duration) and duration > 0.0):
+        raise ConfigError(f"duration must be a finite number > 0 s, got {duration}")
     if not (math.isfinite(dt) and 0.0 < dt <= 0.1):
         raise ConfigError(f"dt must be in (0, 0.1] s, got {dt}")
+    if round(duration / dt) < 1:
+        raise ConfigError(f"duration {duration} s is less than one tick of {dt} s")
     s = options.motion_scale
     if not (math.isfinite(s) and s > 0.0):
         raise ConfigError(f"motion_scale must be positive, got {s}")
@@ -166,7 +196,8 @@ def _validated(options: ScenarioOptions, scenario: Scenario) -> tuple[float, flo
     return float(duration), float(dt)
 
 
-def build(scenario: Scenario, options: ScenarioOptions) -> BuiltScenario:
+def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
+          ) -> BuiltScenario:
     """Teach a scenario's rig and build its controller and plant.
 
     Raises
@@ -176,9 +207,9 @@ def build(scenario: Scenario, options: ScenarioOptions) -> BuiltScenario:
     FeasibilityError
         See :func:`teach`.
     """
-    duration, dt = _validated(options, scenario)
+    duration, dt = validate(options, scenario)
     rig, info = scenario.rig(options)
-    teaching = teach(rig, duration, dt)
+    teaching = teach(rig, duration, dt, progress)
     controller = scenario.law.controller(teaching, options)
     if rig.arm is None:
         body = FreeBody(rig.start)

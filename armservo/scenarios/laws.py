@@ -41,8 +41,10 @@ __all__ = ["camera_in_hand", "camera_to_hand", "daisy_chain", "catadioptric",
 
 
 # --- shared ground truth -----------------------------------------------------------------
-def _desired(teach, n: int) -> Poses:
-    k = np.minimum(np.arange(n), len(teach.desired_poses) - 1)
+def _desired(teach, log, n: int) -> Poses:
+    """The desired poses of the log's ``n`` rows (ticks ``log.base ..``), held after the
+    taught motion."""
+    k = np.minimum(getattr(log, "base", 0) + np.arange(n), len(teach.desired_poses) - 1)
     return Poses(teach.desired_poses[k])
 
 
@@ -64,7 +66,7 @@ def _truth_in_hand(teach, ctrl, log, gamma: float, pixels: bool) -> dict:
     rig = teach.rig
     mount = rig.view.mount.on_body
     cam = Poses(log["camera_pose"])
-    des = _desired(teach, len(cam)).compose(mount)
+    des = _desired(teach, log, len(cam)).compose(mount)
     ref = Poses.of(rig.reference * mount)
     P = rig.world_points[ctrl.i]
     m, md, z_star = cam.points(P), des.points(P), float(ref.points(P)[0, 2])
@@ -112,7 +114,7 @@ def _truth_3_45(teach, ctrl, log, gamma, Gamma) -> dict:
     patch = Poses(log["body_pose"])
     n = len(patch)
     cam = Poses.of(_fixed_camera(teach), n)
-    des = _desired(teach, n)
+    des = _desired(teach, log, n)
     q = quaternions(np.einsum("kji,jl->kil", cam.rotation_of(patch), ctrl.R_star))  # R^T R*
     q_d = quaternions(np.einsum("kji,jl->kil", cam.rotation_of(des), ctrl.R_star))
     qt = error_quaternions(q, q_d)
@@ -156,7 +158,7 @@ def _truth_4_59(teach, ctrl, log, gamma) -> dict:
     rig, i = teach.rig, ctrl.i
     patch = Poses(log["body_pose"])
     ref = Poses.of(_reference_camera(teach), len(patch))
-    des = _desired(teach, len(patch))
+    des = _desired(teach, log, len(patch))
     # (4-41) quaternions are the (2-15) ones of the transposes
     q = quaternions(ref.rotation_of(patch).transpose(0, 2, 1))
     q_d = quaternions(ref.rotation_of(des).transpose(0, 2, 1))
@@ -226,7 +228,8 @@ def _truth_6_44(teach, ctrl, log) -> dict:
     goal = _goal(teach)
     P = teach.rig.world_points[ctrl.i]
     x_star = goal.points(P)[0]
-    q = continuous(quaternions(np.einsum("kji,jl->kil", cam.R, goal.R[0])))  # F* rel F
+    q = continuous(quaternions(np.einsum("kji,jl->kil", cam.R, goal.R[0])),  # F* rel F
+                   getattr(log, "prev", {}).get("q_true"))  # continuous across chunks
     e = cam.points(P) / x_star[2] - x_star / x_star[2]  # (6-16)
     return {"V": lyapunov_6_44(q, e, ctrl.quaternion_sign), "q_true": q, "e_true": e}
 

@@ -252,8 +252,15 @@ class Scenario:
     rig: Callable[[ScenarioOptions], tuple]
     law: Law
 
-    def build(self, options: ScenarioOptions) -> BuiltScenario:
+    def validate(self, options: ScenarioOptions) -> tuple[float, float]:
+        """The duration and dt these options give, or a :class:`ConfigError` (see
+        :func:`armservo.scenarios.builder.validate`)."""
+        from armservo.scenarios.builder import validate
+
+        return validate(options, self)
+
+    def build(self, options: ScenarioOptions, progress: bool = False) -> BuiltScenario:
         """Teach and build (see :func:`armservo.scenarios.builder.build`)."""
         from armservo.scenarios.builder import build
 
-        return build(self, options)
+        return build(self, options, progress)

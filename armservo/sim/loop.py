@@ -15,6 +15,7 @@ error with its detail.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from time import perf_counter
@@ -26,7 +27,13 @@ from tqdm import tqdm
 from armservo import status as st
 from armservo._jit import entry_point
 from armservo.control.quaternion_tracking import step_3_3
-from armservo.errors import ArmservoError, InfeasibleQPError, ResolverError
+from armservo.errors import (
+    ArmservoError,
+    InfeasibleQPError,
+    OutputError,
+    ResolverError,
+    RunInterrupted,
+)
 from armservo.sim import tick as K
 from armservo.sim.log import SignalLog
 from armservo.sim.plants import ArmBody, FreeBody, ServoPlant
@@ -106,7 +113,7 @@ class CompiledTick:
                                                        plant.directions)]
         self.pts = np.ascontiguousarray(np.vstack(parts))
         self.lay = np.concatenate((log.offsets(K.SIGNALS),
-                                   [*counts, int(mount.on_body is not None)])).astype(np.int64)
+                                   [*counts, int(mount.on_body is not None), 0])).astype(np.int64)
         self.cam = np.vstack((camera.A, [*camera.resolution, camera.min_depth]))
         self.p = np.empty((sum(counts), 2))
         self.path = mount.path if mount.on_body is None else None
@@ -172,7 +179,7 @@ class CompiledTick:
                 return k, s
             if k < n:
                 K.se3_integrate(M_body, out[0:6], dt)
-            log.n = k + 1
+            log.n = k + 1 - log.base
             if timer is not None:
                 timer[k - k0] = clock() - t0
         return k1, st.OK
@@ -238,7 +245,7 @@ class CompiledTick:
                 clamp(pin.integrate(model, q, v), q, q_lim)
             else:
                 K.idle(buf, k, lay, q.shape[0])
-            log.n = k + 1
+            log.n = k + 1 - log.base
             if timer is not None:
                 timer[k - k0] = clock() - t0
         return k1, st.OK
@@ -258,12 +265,15 @@ def log_shapes(plant, controller) -> dict[str, tuple[int, ...]]:
 def run_closed_loop(plant, camera, controller, duration: float, dt: float,
                     on_tick: Callable[[float, object], None] | None = None,
                     progress: bool = True, label: str = "servo",
-                    on_tick_every: float = 1.0 / 30.0) -> RunResult:
+                    on_tick_every: float = 1.0 / 30.0, sink=None, chunk_s: float = 1.0,
+                    should_stop: Callable[[], int | None] | None = None,
+                    speed: float | None = None) -> RunResult:
     """Run the visual servo loop for ``duration`` seconds at step ``dt``.
 
     A typed error (features leaving the image, points behind the camera, an infeasible
-    QP, ...) stops the plant and ends the run with ``status = "stopped: <reason>"``; the
-    log is kept.
+    QP, a log that cannot be written, ...) stops the plant and ends the run with
+    ``status = "stopped: <reason>"``; the log is kept. A stop request ends it with
+    ``status = "interrupted"`` after the current tick.
 
     Parameters
     ----------
@@ -280,20 +290,33 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
         Progress-bar label.
     on_tick_every : float
         Period of ``on_tick``, s.
+    sink : callable, optional
+        ``sink(rows, first_tick)`` (a :class:`~armservo.sim.record.ChunkWriter`'s
+        ``write``): the log is kept in chunks of ``chunk_s`` seconds and each full chunk
+        goes to the sink, the last one at the end. Without it the whole run stays in
+        memory.
+    chunk_s : float
+        Seconds of simulated time per chunk.
+    should_stop : callable, optional
+        Called between blocks of ticks; a non-zero return (a signal number) stops the
+        arm and ends the run as ``"interrupted"``.
+    speed : float, optional
+        Pace the loop to ``speed`` times real time (None or 0: as fast as it runs).
     """
     n_steps = int(round(duration / dt))
-    log = SignalLog(n_steps + 1, log_shapes(plant, controller))
+    cap = n_steps + 1 if sink is None else min(n_steps + 1, max(1, int(chunk_s / dt + 1e-9)))
+    log = SignalLog(cap, log_shapes(plant, controller), sink)
     fast = CompiledTick(plant, camera, controller, log) \
         if CompiledTick.supports(plant, camera, controller) else None
     every = max(1, int(round(on_tick_every / dt)))
-    block = every if on_tick is not None else 256
+    block = every if (on_tick is not None or speed) else 256
     status, error = "finished", None
     bar = tqdm(total=n_steps, desc=label, disable=not progress, unit="tick", mininterval=0.5,
                leave=False)
-    k = 0
+    k, wall0 = 0, perf_counter()
     try:
         while k <= n_steps:
-            k1 = min(n_steps + 1, k + block)
+            k1 = min(n_steps + 1, k + block, log.base + log.capacity)
             if fast is not None:
                 k, s = fast.run(k, k1, n_steps, dt)
                 if s != st.OK:  # replay the tick in Python: the typed error and its detail
@@ -306,12 +329,25 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
                 for j in range(k, k1):
                     _python_tick(plant, camera, controller, log, j, j * dt, dt, j == n_steps)
                 k = k1
+            if log.n == log.capacity and k <= n_steps:
+                log.flush()  # the chunk to disk
+                if fast is not None:
+                    fast.lay[K._BASE] = log.base
             if on_tick is not None:
                 if fast is not None:
                     fast.sync()
                     plant.sense((k - 1) * dt)
                 on_tick((k - 1) * dt, plant)
             bar.update(min(k, n_steps) - bar.n)
+            if should_stop is not None and (signum := should_stop()):
+                raise RunInterrupted(signum)
+            if speed:  # real time: wait for the wall clock to catch up
+                lag = wall0 + k * dt / speed - perf_counter()
+                if lag > 0:
+                    time.sleep(lag)
+    except RunInterrupted as err:
+        plant.stop()
+        status, error = "interrupted", err
     except ArmservoError as err:
         plant.stop()
         status, error = f"stopped: {type(err).__name__}: {err}", err
@@ -319,4 +355,10 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
         bar.close()
         if fast is not None:
             fast.sync()
-    return RunResult(log, status, log.n, dt, error)
+    if sink is not None:
+        try:
+            log.flush(keep=True)  # the last chunk
+        except OutputError as err:
+            if error is None or isinstance(error, RunInterrupted):
+                status, error = f"stopped: OutputError: {err}", err
+    return RunResult(log, status, log.ticks, dt, error)

@@ -31,6 +31,7 @@ __all__ = ["SIGNALS", "xyzquat", "sense", "command", "apply", "idle", "clamp",
 SIGNALS = ["t", "p", "p_d", "e", "q_tilde", "twist", "z_hat", "camera_pose", "body_pose", "q",
            "joint_limit_violation", "qd", "achieved_twist", "active_bounds"]
 _T, _P, _PD, _E, _QT, _TW, _Z, _CAM, _BODY, _Q, _VIOL, _QD, _ACH, _ACT = range(14)
+_BASE = 18  # lay[18]: the tick of the buffer's row 0 (the log's current chunk)
 
 
 @kernel
@@ -69,7 +70,8 @@ def sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray
 
     ``lay``: the column offsets of :data:`SIGNALS`, then the numbers of body points, world
     points and directions (rows of ``pts``, body points in the body frame), then 1 when
-    ``M_cam`` is the camera's placement on the body (else its world pose). ``cam`` (4, 3):
+    ``M_cam`` is the camera's placement on the body (else its world pose), then the tick
+    of the buffer's first row. ``cam`` (4, 3):
     ``A``, then width, height and smallest depth. ``p`` receives the pixels.
     """
     nb, nw, nd, on_body = lay[14], lay[15], lay[16], lay[17]
@@ -86,7 +88,7 @@ def sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray
     for j in range(nd):  # directions: the rotation only
         Xc[nb + nw + j] = mv(R.T, pts[nb + nw + j])
     status, pix = project_2_6(cam[:3], Xc, cam[3, 0], cam[3, 1], cam[3, 2], True)
-    row = buf[k]
+    row = buf[k - lay[_BASE]]
     row[lay[_T]] = t
     row[lay[_CAM]:lay[_CAM] + 12] = Mc[:3].ravel()  # [R | x], read back as x, quaternion
     row[lay[_BODY]:lay[_BODY] + 12] = M_body[:3].ravel()
@@ -118,7 +120,7 @@ def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.nda
     weights, the damping, the position gain, dt, the active tolerance; an empty ``J`` for
     a free body or the last tick). Returns whether the QP's bounds are feasible."""
     rows = lay[14] + lay[15] + lay[16]
-    row = buf[k]
+    row = buf[k - lay[_BASE]]
     row[lay[_TW]:lay[_TW] + 6] = out[0:6]
     row[lay[_E]:lay[_E] + 3] = out[6:9]
     row[lay[_QT]:lay[_QT] + 4] = out[9:13]
@@ -138,7 +140,7 @@ def apply(buf: np.ndarray, k: int, lay: np.ndarray, x: np.ndarray, P: np.ndarray
     nv = qd.shape[0]
     err = qp_post(x, P, wd, R)
     qd[:] = R[:nv]
-    row = buf[k]
+    row = buf[k - lay[_BASE]]
     row[lay[_QD]:lay[_QD] + nv] = qd
     row[lay[_ACH]:lay[_ACH] + 6] = R[3 * nv:3 * nv + 6]
     row[lay[_ACT]] = R[3 * nv + 7]
@@ -149,7 +151,7 @@ def apply(buf: np.ndarray, k: int, lay: np.ndarray, x: np.ndarray, P: np.ndarray
 @kernel
 def idle(buf: np.ndarray, k: int, lay: np.ndarray, nv: int) -> None:
     """The last tick applies nothing: a zero command."""
-    row = buf[k]
+    row = buf[k - lay[_BASE]]
     if lay[_QD] >= 0:
         row[lay[_QD]:lay[_QD] + nv] = 0.0
         row[lay[_ACH]:lay[_ACH] + 6] = 0.0

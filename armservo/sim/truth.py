@@ -89,9 +89,12 @@ def error_quaternions(q: np.ndarray, q_d: np.ndarray) -> np.ndarray:
     return out
 
 
-def continuous(q: np.ndarray) -> np.ndarray:
-    """The quaternions of a batch with signs continuous along it (the first kept)."""
+def continuous(q: np.ndarray, before: np.ndarray | None = None) -> np.ndarray:
+    """The quaternions of a batch with signs continuous along it: the first kept, or
+    made continuous with ``before`` (the last of the previous batch)."""
     q = q.copy()
+    if before is not None and len(q) and q[0] @ before < 0.0:
+        q[0] = -q[0]
     for k in range(1, len(q)):
         if q[k] @ q[k - 1] < 0.0:
             q[k] = -q[k]

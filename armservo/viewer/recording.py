@@ -173,6 +173,15 @@ class ReplayRecorder:
                 _set_keyframe(frame[self._nodes[name]], T)
         return anim
 
+    def show_recording(self) -> None:
+        """Live viewer after a run: the scene at the last recorded frame, and the whole
+        recording attached as an animation (paused; Meshcat's controls play it)."""
+        if not self._frames:
+            return
+        _, q, mats = self._frames[-1]
+        self.vis.set_animation(self.build_animation(), play=False, repetitions=1)
+        self.update(q, mats)  # type: ignore[attr-defined]
+
     def export_replay(
         self,
         path: str | os.PathLike[str],

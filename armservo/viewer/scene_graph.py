@@ -77,6 +77,10 @@ class ServoScene(ReplayRecorder):
     zmq_url : str, optional
         Connect to this already running server (``tcp://127.0.0.1:<port>``) instead
         of starting one. Only loopback addresses are accepted.
+    server : tuple, optional
+        ``(process, zmq_url, web_url)`` of a loopback server started beforehand
+        (:func:`~armservo.viewer.server.start_loopback_server`); the scene owns it from
+        then on and stops it on :meth:`close`.
     rate_hz : float
         Redraw rate that ``should_draw`` lets through (25 Hz by default).
     replay_rate_hz : float
@@ -103,6 +107,7 @@ class ServoScene(ReplayRecorder):
         *,
         live: bool,
         zmq_url: str | None = None,
+        server: tuple | None = None,
         rate_hz: float = 25.0,
         replay_rate_hz: float = 25.0,
         convert_meshes: bool = True,
@@ -119,7 +124,7 @@ class ServoScene(ReplayRecorder):
                 raise ValueError(f"only loopback meshcat servers are allowed, got {zmq_url!r}")
             self._window = ServerWindow(zmq_url)
         elif self.live:
-            proc, url, web_url = start_loopback_server()
+            proc, url, web_url = server if server is not None else start_loopback_server()
             self._window = ServerWindow(url, proc, web_url)
         else:
             self._window = RecordingWindow()

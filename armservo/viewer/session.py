@@ -25,16 +25,18 @@ class ViewerSession:
     built : BuiltScenario
     live : bool
         Serve a live viewer on 127.0.0.1 (its address is :attr:`url`).
+    server : tuple, optional
+        A loopback server started beforehand (see :class:`~armservo.viewer.ServoScene`).
     """
 
-    def __init__(self, built, live: bool):
+    def __init__(self, built, live: bool, server: tuple | None = None):
         sc = built.scene
         self.robot = sc.robot
         if sc.robot is not None:
             model, vmodel = sc.robot.model, sc.robot.visual_model
         else:  # free-flying: an empty kinematic tree
             model, vmodel = pin.Model(), pin.GeometryModel()
-        self.scene = ServoScene(model, vmodel, live=live)
+        self.scene = ServoScene(model, vmodel, live=live, server=server)
         self.url = self.scene.url
         cam = sc.camera
         self.patch = sc.controlled == "patch"
@@ -111,6 +113,11 @@ class ViewerSession:
         xyz = log["body_pose" if self.patch else "camera_pose"][:, :3]
         paths = {"camera": xyz[:: max(1, len(xyz) // 2000)]} if len(xyz) > 1 else {}
         return self.scene.export_replay(path, paths)
+
+    def show_recording(self) -> None:
+        """After a live run: the final state, with the recorded animation attached."""
+        if self.scene.live:
+            self.scene.show_recording()
 
     def close(self) -> None:
         """Stop the viewer's server."""
