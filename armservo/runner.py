@@ -29,7 +29,7 @@ from armservo.scenarios import REGISTRY, ScenarioOptions
 from armservo.sim.log import SignalLog
 from armservo.sim.loop import RunResult, log_shapes, run_closed_loop
 from armservo.sim.plots import write_plots
-from armservo.sim.record import ChunkWriter, RunFolder, iter_chunks
+from armservo.sim.record import ChunkWriter, RunFolder, iter_chunks, kept_ticks
 
 __all__ = ["run_scenario", "run_built", "RunStats"]
 
@@ -319,7 +319,12 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
                              False, speed, intr, server, wait, head)
     intr = interrupts
     proto = SignalLog(1, log_shapes(built.plant, built.controller))
-    writer = ChunkWriter(folder / "signals", proto.columns_meta, proto.width)
+    try:
+        writer = ChunkWriter(folder / "signals", proto.columns_meta, proto.width)
+    except OutputError as err:  # before the run: nothing ran
+        folder.write_summary({**head, "status": f"stopped: OutputError: {err}", "ticks": 0})
+        raise
+
     viewer = None
     if replay or not headless:
         from armservo.viewer.session import ViewerSession
@@ -360,10 +365,14 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
         if result.status == "finished" and summary["final_pixel_error_px"] is not None \
                 and summary["final_pixel_error_px"] <= built.converge_px:
             summary["status"] = "converged"
-        if sampled is not None and failure is None:
+        if failure is not None:
+            lost.append("plots")
+        elif sampled is not None:
             try:
-                summary["plots"] = [p.name for p in write_plots(folder.path, sampled,
-                                                                 built.pixel_groups)]
+                z_star = built.extra_summary.get("z_star_true")
+                summary["plots"] = [p.name for p in write_plots(
+                    folder.path, sampled, built.pixel_groups,
+                    z_star if isinstance(z_star, float) else None)]
             except OSError as err:
                 failure = OutputError(f"cannot write the plots: {err}")
                 lost.append("plots")
@@ -393,9 +402,9 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
             summary["output_error"] = str(failure)
         folder.write_summary(summary)  # never missing: in place on a full disk
         if failure is not None:
-            raise OutputError(f"{failure}; kept: summary.json and the signals of ticks "
-                              f"0..{writer.rows - 1} in {folder.path}; lost: "
-                              f"{', '.join(lost) or 'nothing else'}") from failure
+            raise OutputError(f"{failure}; kept in {folder.path}: summary.json and the "
+                              f"signals ({kept_ticks(writer.rows)}); lost: "
+                              f"{', '.join(dict.fromkeys(lost)) or 'nothing else'}") from failure
         if verbose:
             print(f"{built.name}: {summary['status']}; final pixel error "
                   f"{summary['final_pixel_error_px']} px")

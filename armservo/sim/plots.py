@@ -57,11 +57,13 @@ def _pixels(path: Path, t: np.ndarray, p: np.ndarray, pd: np.ndarray | None,
     return _save(fig, path)
 
 
-def write_plots(out: Path, log, groups: dict[str, tuple[int, int]] | None = None) -> list[Path]:
+def write_plots(out: Path, log, groups: dict[str, tuple[int, int]] | None = None,
+                z_star: float | None = None) -> list[Path]:
     """Write the PNG plots of a run's log into ``out``; return their paths.
 
     ``groups`` names row ranges of the pixel array plotted apart (e.g. Chapter 4's
-    controlled patch and reference patch, Figures 4-4 and 4-5).
+    controlled patch and reference patch, Figures 4-4 and 4-5); ``z_star``: the true
+    depth drawn beside its estimate.
     """
     out = Path(out)
     t = log["t"]
@@ -82,9 +84,18 @@ def write_plots(out: Path, log, groups: dict[str, tuple[int, int]] | None = None
                "Linear velocity input v_c(t)", "m/s"),
         _stack(out / "angular_velocity.png", t, sig("twist")[:, 3:], ["w1", "w2", "w3"],
                "Angular velocity input w_c(t)", "rad/s"),
-        _stack(out / "depth_estimate.png", t, sig("z_hat")[:, None], ["z*-hat"],
-               "Adaptive estimate of z1*", "m"),
     ]
+    fig, ax = _figure(figsize=(7, 3))
+    ax.plot(t, sig("z_hat"), lw=1.2, label="z*-hat (estimate)")
+    if z_star is not None:
+        ax.axhline(z_star, color="k", ls="--", lw=1.0, label=f"z* = {z_star:.4g} m (true)")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("[m]")
+    ax.set_title("Adaptive estimate of z1*")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.subplots_adjust(left=0.12, right=0.97, top=0.9, bottom=0.16)
+    files.append(_save(fig, out / "depth_estimate.png"))
     p, pd = sig("p"), sig("p_d")
     for name, (a, b) in (groups or {"": (0, p.shape[1])}).items():
         fname = f"pixels_{name}.png" if name else "pixels.png"
@@ -95,7 +106,9 @@ def write_plots(out: Path, log, groups: dict[str, tuple[int, int]] | None = None
                              "p_rd(t): desired video of the reference camera I_R"))
     err = np.linalg.norm(p - pd, axis=2)
     fig, ax = _figure(figsize=(7, 3))
-    ax.semilogy(t, np.maximum(err, 1e-12))
+    for k in range(err.shape[1]):
+        ax.semilogy(t, np.maximum(err[:, k], 1e-12), lw=1.0, label=f"point {k + 1}")
+    ax.legend(fontsize=7, ncol=min(4, err.shape[1]))
     ax.set_xlabel("time [s]")
     ax.set_ylabel("|p_i - p_di| [px]")
     ax.set_title("Pixel tracking error")

@@ -29,18 +29,28 @@ import numpy as np
 
 from armservo.errors import OutputError
 
-__all__ = ["RunFolder", "ChunkWriter", "load_signals", "iter_chunks", "SUMMARY_RESERVE"]
+__all__ = ["RunFolder", "ChunkWriter", "load_signals", "iter_chunks", "kept_ticks",
+           "SUMMARY_RESERVE"]
 
-SUMMARY_RESERVE = 1 << 16
+SUMMARY_RESERVE = 1 << 14
 """Bytes the provisional summary occupies, so that the final one fits in place."""
 
 
-def _describe(err: OSError) -> str:
-    if err.errno == errno.ENOSPC:
+def _describe(err: OSError, path: Path | None = None) -> str:
+    full = err.errno == errno.ENOSPC or (err.errno is None and "written" in str(err))
+    if not full and err.errno is None and path is not None:  # numpy's short write
+        with contextlib.suppress(OSError):
+            full = shutil.disk_usage(path).free < 1 << 16
+    if full:
         return "the disk is full"
     if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
         return "permission denied (read-only or not writable)"
     return err.strerror or str(err)
+
+
+def kept_ticks(rows: int) -> str:
+    """``"ticks 0..N-1"``, or ``"none"``."""
+    return f"ticks 0..{rows - 1}" if rows else "none"
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -216,9 +226,8 @@ class ChunkWriter:
         except OSError as err:
             with contextlib.suppress(OSError):
                 tmp.unlink()
-            raise OutputError(
-                f"cannot write {path.name}: {_describe(err)}; the signals of ticks "
-                f"0..{self.rows - 1} are kept in {self.folder}") from err
+            raise OutputError(f"cannot write {path.name}: {_describe(err, self.folder)} "
+                              f"(signals kept: {kept_ticks(self.rows)})") from err
         self.rows += len(rows)
         self.chunks += 1
 
@@ -256,7 +265,8 @@ def load_signals(path: str | Path) -> dict[str, np.ndarray]:
     Returns
     -------
     dict of str to numpy.ndarray
-        Chunks that were never completed (a killed run) are simply absent.
+        Chunks that were never completed (a killed run) are simply absent; empty when no
+        signal was written at all.
     """
     from armservo.sim.log import POSES, pose_rows_to_xyzquat
 
