@@ -194,22 +194,43 @@ def test_the_live_view_is_paced_and_stays_up_until_enter(tmp_path):
                            "--no-replay", "--speed", "0", "--out", str(tmp_path / "fast")],
                           stdin=subprocess.DEVNULL, capture_output=True, timeout=120)
     assert fast.returncode == 0 and _summary(tmp_path / "fast")["wall_time_s"] < 1.0 < paced
-    # with a terminal: the server stays up until Enter
-    master, slave = pty.openpty()
-    proc = subprocess.Popen([*CLI, "ch3-regulation", "--duration", "0.5", "--quiet",
-                             "--no-replay", "--out", str(tmp_path / "tty")], stdin=slave,
-                            stdout=slave, stderr=slave, close_fds=True)
-    os.close(slave)
-    text = ""
-    deadline = time.monotonic() + 120
-    while "press Enter" not in text:
-        assert time.monotonic() < deadline and proc.poll() is None, text
-        if select.select([master], [], [], 0.5)[0]:
-            text += os.read(master, 4096).decode(errors="replace")
-    url = next(w for w in text.split() if w.startswith("http://127.0.0.1:"))
-    time.sleep(0.5)
-    assert proc.poll() is None  # still serving after the run
-    assert urllib.request.urlopen(url, timeout=10).status == 200
-    os.write(master, b"\n")
-    assert proc.wait(timeout=30) == 0
-    os.close(master)
+    # with a terminal: the server stays up until Enter, or Ctrl-C, both clean
+    for key in ("enter", "ctrl-c"):
+        master, slave = pty.openpty()
+        proc = subprocess.Popen([*CLI, "ch3-regulation", "--duration", "0.5", "--quiet",
+                                 "--no-replay", "--out", str(tmp_path / key)], stdin=slave,
+                                stdout=slave, stderr=slave, close_fds=True)
+        os.close(slave)
+        text = _read_until(master, proc, "press Enter")
+        url = next(w for w in text.split() if w.startswith("http://127.0.0.1:"))
+        time.sleep(0.5)
+        assert proc.poll() is None  # still serving after the run
+        assert urllib.request.urlopen(url, timeout=10).status == 200
+        if key == "enter":
+            os.write(master, b"\n")
+        else:
+            proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 0
+        rest = _read_until(master, proc, None)
+        assert "Traceback" not in text + rest
+        os.close(master)
+        assert _summary(tmp_path / key)["status"] == "finished"
+
+
+def _read_until(fd: int, proc: subprocess.Popen, marker: str | None) -> str:
+    text, deadline = "", time.monotonic() + 120
+    while marker is None or marker not in text:
+        assert time.monotonic() < deadline, text
+        if marker is not None:
+            assert proc.poll() is None, text
+        if select.select([fd], [], [], 0.2)[0]:
+            try:
+                chunk = os.read(fd, 4096)
+            except OSError:  # the other end closed
+                break
+            if not chunk:
+                break
+            text += chunk.decode(errors="replace")
+        elif marker is None:
+            break
+    return text
