@@ -74,6 +74,11 @@ def _set_keyframe(frame_node: Any, T: np.ndarray) -> None:
     frame_node.set_property("quaternion", "quaternion", _js_quaternion(T[:3, :3]))
 
 
+MAX_REPLAY_FRAMES = 9000
+"""Frames a replay keeps (6 min at 25 Hz); a longer run halves the rate each time it
+would exceed them, so the replay spans the whole run in bounded memory."""
+
+
 class ReplayRecorder:
     """Replay half of :class:`~armservo.viewer.scene_graph.ServoScene` (a mixin).
 
@@ -125,6 +130,9 @@ class ReplayRecorder:
         self._record_gate.last = t
         mats = {self._check_known(n): as_matrix(p).copy() for n, p in (poses or {}).items()}
         self._frames.append((float(t), np.array(q, dtype=float), mats))
+        if len(self._frames) > MAX_REPLAY_FRAMES:  # a long run: half the rate, bounded memory
+            del self._frames[1::2]
+            self._record_gate.period *= 2.0
         return True
 
     def _check_known(self, name: str) -> str:
