@@ -8,7 +8,11 @@ the laws that recur from chapter to chapter.
   (4-55) and (5-38) with their regressors ``W``.
 
 A controller's state changes only when an update succeeds: :class:`ServoController`
-restores it when a sample is rejected.
+checks ``t`` and ``dt`` (:func:`check_time`) and converts the pixels
+(:func:`~armservo.geometry.camera.as_pixels`) before anything else runs, and restores the
+state when a sample is rejected later, including when the sample would drive the
+twist or an estimate to NaN, inf or beyond
+:data:`~armservo.geometry.camera.COORDINATE_LIMIT` (a huge ``dt``).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import numpy as np
 
 from armservo._jit import kernel
 from armservo.errors import GainConditionError, InvalidMeasurementError
+from armservo.geometry.camera import COORDINATE_LIMIT, as_array, as_pixels, as_scalar
 from armservo.geometry.linalg3 import dot, mv
 from armservo.geometry.rotations import error_quaternion_3_5, rotation_2_15
 
@@ -66,7 +71,7 @@ class Controller(Protocol):
 
     def update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
         """One tick from the pixels ``p`` measured at time ``t``; ``dt`` is the step of the
-        adaptive laws."""
+        adaptive laws. A rejected sample raises a typed error and changes nothing."""
 
     def reset(self) -> None:
         """Restore the initial estimates and forget the decomposition history."""
@@ -76,34 +81,34 @@ class Controller(Protocol):
 
 
 def check_time(t: float, dt: float) -> tuple[float, float]:
-    """``t`` finite and ``dt`` finite and positive, as floats.
+    """``t`` finite and ``dt`` finite and positive, as floats
+    (:func:`~armservo.geometry.camera.as_scalar`: real numbers, not strings, booleans or
+    arrays).
 
     Raises
     ------
     InvalidMeasurementError
         Otherwise.
     """
-    try:
-        t, dt = float(t), float(dt)
-    except (TypeError, ValueError) as exc:
-        raise InvalidMeasurementError(f"t and dt must be numbers: {exc}") from exc
-    if not math.isfinite(t):
-        raise InvalidMeasurementError(f"time t must be finite, got {t}")
-    if not (math.isfinite(dt) and dt > 0.0):
-        raise InvalidMeasurementError(f"step dt must be finite and positive, got {dt}")
-    return t, dt
+    return as_scalar(t, "time t"), as_scalar(dt, "step dt", positive=True)
 
 
 class ServoController:
     """Base of the controllers: an ``update`` that leaves every state as it was when the
     sample is rejected.
 
-    Subclasses implement ``_update(p, t, dt)`` and list their mutable state in
-    ``_state_names`` (attributes holding floats or arrays, or objects with ``state()``
-    and ``restore(s)``).
+    Subclasses implement ``_update(p, t, dt)``, which receives the checked ``t``, ``dt``
+    and the pixels as a contiguous ``(n_rows, 2)`` float array; they set ``n_rows`` and
+    list their mutable state in ``_state_names`` (attributes holding floats or arrays, or
+    objects with ``state()`` and ``restore(s)``). After each update the twist and the float
+    or array states (or only those of ``_estimate_names``) must lie within ``limit``, else
+    the sample is rejected.
     """
 
     _state_names: tuple[str, ...] = ()
+    _estimate_names: tuple[str, ...] = ()  # the states bounded by limit (default: all)
+    n_rows: int | None = None  # pixel rows of a measurement (None: any)
+    limit: float = COORDINATE_LIMIT  # largest |twist| and |estimate| accepted
 
     def _snapshot(self) -> list:
         out = []
@@ -123,20 +128,46 @@ class ServoController:
             else:
                 setattr(self, name, s)
 
+    def _check_output(self, out: ServoOutput) -> None:
+        if not _within(out.twist, self.limit):
+            raise InvalidMeasurementError(f"the sample gives a non-finite or huge twist "
+                                          f"{out.twist}")
+        for name in self._estimate_names or self._state_names:
+            v = getattr(self, name)
+            if isinstance(v, np.ndarray | float) and not _within(v, self.limit):
+                raise InvalidMeasurementError(f"the sample drives the estimate {name} to NaN, "
+                                              f"inf or beyond {self.limit:.0e}")
+
     def update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
         """One control tick from the current pixels (see :class:`Controller`).
 
+        Parameters
+        ----------
+        p : array_like, shape (n_rows, 2)
+            Pixels (or homogeneous rows ``(u, v, 1)``), converted once here
+            (:func:`~armservo.geometry.camera.as_pixels`).
+        t : float
+            Time, s (finite).
+        dt : float
+            Step of the adaptive laws, s (finite, positive).
+
         Raises
         ------
+        InvalidMeasurementError
+            Malformed pixels (dtype, shape, NaN, inf, range, row count), bad ``t`` or
+            ``dt``, or a sample that drives the twist or an estimate to NaN, inf or beyond
+            ``limit``.
         GeometryError
-            Bad pixels, ``t`` or ``dt``; the controller's state is then unchanged.
+            Degenerate pixels, or no valid reconstruction.
+
+        A rejected sample leaves the controller exactly as it was.
         """
         t, dt = check_time(t, dt)
+        p = as_pixels(p, "pixels", rows=self.n_rows)
         snap = self._snapshot()
         try:
             out = self._update(p, t, dt)
-            if not np.all(np.isfinite(out.twist)):
-                raise InvalidMeasurementError(f"non-finite twist {out.twist}")
+            self._check_output(out)
             return out
         except BaseException:
             self._restore(snap)
@@ -150,6 +181,13 @@ class ServoController:
         return {}
 
 
+def _within(v: np.ndarray | float, limit: float) -> bool:
+    """``|v| <= limit`` everywhere (False for NaN)."""
+    if isinstance(v, float):
+        return abs(v) <= limit
+    return v.size == 0 or float(np.abs(v).max()) <= limit
+
+
 def positive_gains(x, n: int, name: str) -> np.ndarray:
     """A gain vector of ``n`` positive finite numbers (a scalar is broadcast).
 
@@ -158,11 +196,12 @@ def positive_gains(x, n: int, name: str) -> np.ndarray:
     GainConditionError
         Otherwise.
     """
+    a = as_array(x, name, error=GainConditionError)  # real, finite
     try:
-        v = np.broadcast_to(np.asarray(x, dtype=float), (n,)).copy()
-    except (TypeError, ValueError) as exc:
+        v = np.broadcast_to(a, (n,)).copy()
+    except ValueError as exc:
         raise GainConditionError(f"{name} must be {n} positive numbers, got {x!r}") from exc
-    if not np.all(np.isfinite(v)) or np.any(v <= 0.0):
+    if np.any(v <= 0.0):
         raise GainConditionError(f"{name} must be positive, got {v}")
     return v
 

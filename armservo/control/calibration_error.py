@@ -22,15 +22,16 @@ import numpy as np
 
 from armservo._jit import kernel
 from armservo.control.base import ServoController, ServoOutput
-from armservo.errors import DecompositionError, GainConditionError, InvalidMeasurementError
-from armservo.geometry.camera import as_points, validate_intrinsics
+from armservo.errors import DecompositionError, GainConditionError
+from armservo.geometry.camera import as_index, validate_intrinsics
 from armservo.geometry.homography import check_features
 from armservo.geometry.linalg3 import dot
 from armservo.geometry.projective import ReferenceHomography
 from armservo.geometry.vanishing import (
     QuaternionEstimator,
     VanishingRotation,
-    homography_scale,
+    _homography_scale,
+    _normalized_estimates,
     normalized_estimates,
 )
 
@@ -97,6 +98,15 @@ class CalibrationErrorController(ServoController):
     -----
     ``update`` receives the pixels of the N feature points followed by the M
     vanishing points (the order of the simulation loop).
+
+    Raises
+    ------
+    CameraParameterError
+        Bad ``A_hat``.
+    InvalidMeasurementError, InsufficientFeaturesError, DegenerateFeaturesError
+        Bad desired pixels, or a feature index out of range.
+    ConfigError
+        ``quaternion_sign`` not +1 or -1.
     """
 
     _state_names = ("estimator",)
@@ -110,9 +120,8 @@ class CalibrationErrorController(ServoController):
         self.N = self.p_star.shape[0]
         self.rotation = VanishingRotation(p_v_star, self.A_hat)  # (6-9)-(6-13)
         self.M = self.rotation.p_v_star.shape[0]
-        if not 0 <= int(feature) < self.N:
-            raise InvalidMeasurementError(f"feature index {feature} outside 0..{self.N - 1}")
-        self.i = int(feature)
+        self.n_rows = self.N + self.M
+        self.i = as_index(feature, self.N, "feature index")
         self.gains = gains if gains is not None else CalibrationErrorGains()
         self.estimator = QuaternionEstimator(quaternion_sign)
         self.m_star = normalized_estimates(self.A_hat_inv, self.p_star)  # (6-2)
@@ -135,19 +144,13 @@ class CalibrationErrorController(ServoController):
     def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
         """``twist = (v_c, w_c)``, ``e = e_hat`` (6-37), ``q_tilde = q_hat`` (6-22), (6-23),
         ``z_hat = nan`` (no depth estimate in this law), ``p_d`` the desired features and
-        vanishing points."""
-        p = as_points(p, 2, "pixels")
-        if p.shape != (self.N + self.M, 2):
-            raise InvalidMeasurementError(
-                f"expected {self.N} feature + {self.M} vanishing pixels (N+M, 2), got {p.shape}")
-        if not np.all(np.isfinite(p)):
-            raise InvalidMeasurementError("pixels contain NaN or inf")
+        vanishing points. ``p`` is (N + M, 2) float64 and finite (ServoController.update)."""
         N, i, g = self.N, self.i, self.gains
-        m = normalized_estimates(self.A_hat_inv, p[:N])  # (6-1)
-        M_f = self.features(m, "current features")  # (6-4), any scale
-        R_hat = self.rotation(p[N:])  # (6-9)-(6-13)
+        m = _normalized_estimates(self.A_hat_inv, p[:N])  # (6-1); p is checked
+        M_f = self.features.homography(m, "current features")  # (6-4), any scale
+        R_hat = self.rotation.rotation(p[N:])  # (6-9)-(6-13)
         q_hat = self.estimator.update(R_hat)  # (6-22), (6-23)
-        lam = homography_scale(M_f, R_hat)  # (6-6): lam M = R_hat + x_h n^T
+        lam = _homography_scale(M_f, R_hat)  # (6-6): lam M = R_hat + x_h n^T
         ratio = lam * dot(M_f[2], self.m_star[i])  # z_i / z_i* (6-4)
         if not ratio > 0.0:
             raise DecompositionError(f"non-positive depth ratio z_i/z_i* = {ratio:.3g}")

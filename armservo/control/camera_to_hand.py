@@ -28,6 +28,8 @@ from armservo.control.base import (
 )
 from armservo.control.desired import DesiredImageTrajectory, sample_views
 from armservo.control.quaternion_tracking import interaction_3_18, translation_error_3_6
+from armservo.errors import ConfigError
+from armservo.geometry.camera import as_matrix3, as_scalar, as_vector
 from armservo.geometry.homography import EuclideanReconstructor, estimate_reference_normal
 from armservo.geometry.linalg3 import cross, inverse3, mm, mv
 from armservo.geometry.rotations import quaternion_2_20
@@ -36,9 +38,22 @@ __all__ = ["CameraToHandTracker", "desired_rotation_map", "linear_velocity_3_38"
            "patch_point_update_3_40"]
 
 
+def _rotation(R: np.ndarray, name: str) -> np.ndarray:
+    R = as_matrix3(R, f"{name} (a 3x3 rotation matrix)", error=ConfigError)
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-9 or np.linalg.det(R) < 0.0:
+        raise ConfigError(f"{name} is not a rotation matrix:\n{R}")
+    return R
+
+
 def desired_rotation_map(R_star: np.ndarray):
-    """``R_bar_d -> R_d^T R*`` with ``R_d = R_bar_d R*`` (3-30), for the desired sequence."""
-    R_star = np.asarray(R_star, dtype=float)
+    """``R_bar_d -> R_d^T R*`` with ``R_d = R_bar_d R*`` (3-30), for the desired sequence.
+
+    Raises
+    ------
+    ConfigError
+        ``R_star`` not a rotation matrix.
+    """
+    R_star = _rotation(R_star, "R*")
 
     def f(R_bar: np.ndarray) -> np.ndarray:
         return R_star.T @ R_bar.T @ R_star
@@ -83,6 +98,14 @@ class CameraToHandTracker(ServoController):
         Initial estimate of ``z_i*``, m.
     s_hat0 : array_like, shape (3,)
         Initial estimate of ``s_i``, the feature point in the patch frame, m.
+
+    Raises
+    ------
+    ConfigError
+        ``R_star`` not a rotation, ``z_star_hat0`` or ``s_hat0`` not finite, or the
+        reference and the desired images with different numbers of points.
+    GainConditionError
+        ``Gamma`` not positive.
     """
 
     _state_names = ("z_hat", "s_hat", "rec")
@@ -91,14 +114,18 @@ class CameraToHandTracker(ServoController):
                  R_star: np.ndarray, gains: TrackingGains, Gamma, z_star_hat0: float,
                  s_hat0):
         self.Gamma = positive_gains(Gamma, 3, "Gamma")
+        if reconstructor.p_ref.shape[0] != desired.n_points:
+            raise ConfigError(f"the reference has {reconstructor.p_ref.shape[0]} points, the "
+                              f"desired images {desired.n_points}")
         self.rec = reconstructor
         self.desired = desired
-        self.R_star = np.ascontiguousarray(R_star, dtype=float)
+        self.R_star = _rotation(R_star, "R*")
         self.gains = gains
         self.A = reconstructor.A
         self.i = desired.feature
-        self.z_hat0 = float(z_star_hat0)
-        self.s_hat0 = np.asarray(s_hat0, dtype=float).copy()
+        self.n_rows = desired.n_points
+        self.z_hat0 = as_scalar(z_star_hat0, "z_star_hat0", error=ConfigError)
+        self.s_hat0 = as_vector(s_hat0, 3, "s_hat0", error=ConfigError).copy()
         self.z_hat = self.z_hat0
         self.s_hat = self.s_hat0.copy()
 
@@ -126,6 +153,7 @@ class CameraToHandTracker(ServoController):
         self.rec.reset()
 
     def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        # p is (N, 2) float64 and finite (ServoController.update)
         g, i = self.gains, self.i
         rec = self.rec.reconstruct(p)
         d = self.desired.sample(t)
@@ -134,7 +162,7 @@ class CameraToHandTracker(ServoController):
         qt = minimal_error_quaternion(q, d.q_d)  # (3-33); q_d of R_d^T R*
         w_e = angular_velocity_3_19(g.K_w, qt, d.w_cd)  # (3-37), R~ = R^T R_d (3-32)
         alpha_i = float(rec.alpha[i])
-        e = translation_error_3_6(np.asarray(p, dtype=float)[i], alpha_i, d.p_ed)  # (3-6)
+        e = translation_error_3_6(p[i], alpha_i, d.p_ed)  # (3-6)
         L_v = interaction_3_18(self.A, rec.m[i])  # (3-18)
         s_used, z_used = self.s_hat.copy(), self.z_hat
         v_e = linear_velocity_3_38(R, L_v, alpha_i, e, d.p_ed_dot, g.K_v, z_used, w_e,

@@ -34,7 +34,8 @@ from armservo.control.base import (
 )
 from armservo.control.desired import continuous_quaternions, desired_rotation_3_14
 from armservo.control.spline import SmoothSignal
-from armservo.errors import InvalidMeasurementError, PointsBehindCameraError
+from armservo.errors import ConfigError, InvalidMeasurementError, PointsBehindCameraError
+from armservo.geometry.camera import as_array, as_index, as_scalar
 from armservo.geometry.catadioptric import (
     CatadioptricCamera,
     SphereReconstructor,
@@ -144,21 +145,23 @@ class CatadioptricDesiredTrajectory:
     ------
     PointsBehindCameraError
         If the feature has ``z_di <= 0`` in a desired image (or ``z_i* <= 0``).
+    InvalidMeasurementError
+        Malformed times or images (dtype, shape, NaN, inf, range), times not increasing,
+        a feature index out of range.
     """
 
     def __init__(self, times: np.ndarray, images: np.ndarray,
                  reconstructor: SphereReconstructor, feature: int = 0):
-        times = np.asarray(times, dtype=float).ravel()
-        images = np.asarray(images, dtype=float)
-        if images.ndim != 3 or images.shape[0] != times.size or images.shape[2] != 2:
+        times = as_array(times, "desired image times").ravel()
+        images = as_array(images, "desired images")
+        if images.ndim != 3 or images.shape[0] != times.size or images.shape[2] != 2 \
+                or not times.size:
             raise InvalidMeasurementError(
-                f"desired images must be (K, N, 2) with K = len(times); got {images.shape}")
+                f"desired images must be (K, N, 2) with K = len(times) > 0; got {images.shape}")
         if times.size > 1 and not np.all(np.diff(times) > 0):
             raise InvalidMeasurementError("desired image times must increase strictly")
         n = images.shape[1]
-        if not 0 <= feature < n:
-            raise InvalidMeasurementError(f"feature index {feature} out of range 0..{n - 1}")
-        i = feature
+        i = as_index(feature, n, "feature index")
         zs_star = float(reconstructor.s_ref[i, 2])  # z_i*/L_i*
         if zs_star <= _MIN_Z:
             raise PointsBehindCameraError(f"feature {i + 1} has z_i* <= 0 in the reference view")
@@ -177,7 +180,14 @@ class CatadioptricDesiredTrajectory:
             times, np.concatenate([images[:, :, 0], images[:, :, 1], rho, q], axis=1))
 
     def sample(self, t: float) -> CatadioptricDesiredSample:
-        """Desired signals at time ``t``, s (held outside the recorded span)."""
+        """Desired signals at time ``t``, s: outside the recorded span the first or the last
+        sample is held, with zero rates (zero feedforward).
+
+        Raises
+        ------
+        InvalidMeasurementError
+            ``t`` not a finite number.
+        """
         y, yd = self._signal(t)
         n = self.n_points
         p_d = np.column_stack((y[:n], y[n:2 * n]))
@@ -198,6 +208,12 @@ class CatadioptricTracker(ServoController):
         ``K_w`` of (5-35), ``K_v`` of (5-37), ``gamma`` of (5-38).
     z_star_hat0 : float
         Initial estimate of the unknown depth ``z_i*``, m.
+
+    Raises
+    ------
+    ConfigError
+        ``z_star_hat0`` not finite, or the reference and the desired images with
+        different numbers of points.
     """
 
     _state_names = ("z_hat", "rec")
@@ -205,14 +221,18 @@ class CatadioptricTracker(ServoController):
     def __init__(self, reconstructor: SphereReconstructor,
                  desired: CatadioptricDesiredTrajectory, gains: TrackingGains,
                  z_star_hat0: float):
+        if reconstructor.s_ref.shape[0] != desired.n_points:
+            raise ConfigError(f"the reference has {reconstructor.s_ref.shape[0]} points, the "
+                              f"desired images {desired.n_points}")
         self.rec = reconstructor
         self.desired = desired
         self.gains = gains
         self.i = desired.feature
         self.camera = reconstructor.camera
         self.A = self.camera.A
-        self.z_hat = float(z_star_hat0)
-        self.z_hat0 = float(z_star_hat0)
+        self.n_rows = desired.n_points
+        self.z_hat0 = as_scalar(z_star_hat0, "z_star_hat0", error=ConfigError)
+        self.z_hat = self.z_hat0
         self._zs_star = float(reconstructor.s_ref[self.i, 2])  # z_i*/L_i*
 
     def reset(self) -> None:
@@ -226,6 +246,7 @@ class CatadioptricTracker(ServoController):
         return {"beta": (), "m_e": (3,), "off_axis_deg": (n,)}
 
     def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        # p is (N, 2) float64 and finite (ServoController.update)
         g, i = self.gains, self.i
         rec = self.rec.reconstruct(p)
         d = self.desired.sample(t)
@@ -259,8 +280,13 @@ def select_feature(camera: CatadioptricCamera, views: list[np.ndarray]) -> int:
     ------
     PointsBehindCameraError
         If no feature has ``z > 0`` in every view.
+    InvalidMeasurementError
+        No views, malformed pixels, or views with different numbers of points.
     """
-    zs = np.min([camera.lift(np.asarray(p, dtype=float))[:, 2] for p in views], axis=0)
+    lifted = [camera.lift(p)[:, 2] for p in views]
+    if not lifted or len({z.shape for z in lifted}) != 1 or not lifted[0].size:
+        raise InvalidMeasurementError("select_feature needs views of the same points")
+    zs = np.min(lifted, axis=0)
     i = int(np.argmax(zs))
     if zs[i] <= _MIN_Z:
         raise PointsBehindCameraError("no feature stays at z > 0 in every view: (5-24) needs one")
@@ -277,7 +303,7 @@ def build_catadioptric_tracker(camera: CatadioptricCamera, p_star: np.ndarray,
     images (:func:`estimate_sphere_normal`); the feature of (5-24) is chosen by
     :func:`select_feature` over ``p*``, ``p(0)`` and the desired images if not given.
     """
-    images = np.asarray(images, dtype=float)
+    images = as_array(images, "desired images", ndim=3)
     idx = np.linspace(0, len(images) - 1, min(len(images), 12)).astype(int)
     views = [images[k] for k in idx]
     normal = estimate_sphere_normal(camera, p_star, [p_initial, *views])

@@ -42,6 +42,7 @@ from armservo.control.base import (
 )
 from armservo.control.desired import DesiredImageTrajectory
 from armservo.errors import ConfigError, InvalidMeasurementError
+from armservo.geometry.camera import as_scalar, as_vector
 from armservo.geometry.daisy_chain import (
     DaisyChainReconstructor,
     depths_from_known_patch,
@@ -127,29 +128,28 @@ class DaisyChainTracker(ServoController):
         the literal sampled law.
     """
 
-    _state_names = ("z_hat", "chain")
+    _state_names = ("z_hat", "chain", "last")
 
     def __init__(self, chain: DaisyChainReconstructor, desired: DesiredImageTrajectory,
                  s_i: np.ndarray, gains: TrackingGains, z_star_hat0: float,
                  feedforward_lead: float = 0.5):
-        s_i = np.asarray(s_i, dtype=float).reshape(-1)
-        if s_i.shape != (3,) or not np.all(np.isfinite(s_i)):
-            raise InvalidMeasurementError(f"s_i must be a finite 3-vector, got {s_i}")
+        s_i = as_vector(np.ravel(s_i) if isinstance(s_i, np.ndarray) else s_i, 3, "s_i")
         if desired.n_points != chain.n_points:
             raise InvalidMeasurementError(
                 f"desired images have {desired.n_points} points, p_r* has {chain.n_points}")
-        if not (math.isfinite(z_star_hat0) and z_star_hat0 > 0.0):
-            raise ConfigError(f"z_star_hat0 must be a positive depth, got {z_star_hat0}")
-        if not (math.isfinite(feedforward_lead) and 0.0 <= feedforward_lead <= 1.0):
+        z_star_hat0 = as_scalar(z_star_hat0, "z_star_hat0", positive=True, error=ConfigError)
+        feedforward_lead = as_scalar(feedforward_lead, "feedforward_lead", error=ConfigError)
+        if not 0.0 <= feedforward_lead <= 1.0:
             raise ConfigError(f"feedforward_lead must be in [0, 1], got {feedforward_lead}")
-        self.feedforward_lead = float(feedforward_lead)
+        self.feedforward_lead = feedforward_lead
         self.chain = chain
         self.desired = desired
         self.s_i = s_i
         self.gains = gains
         self.i = desired.feature
         self.n = chain.n_points
-        self.z_hat0 = float(z_star_hat0)
+        self.n_rows = 2 * self.n
+        self.z_hat0 = z_star_hat0
         self.z_hat = self.z_hat0
         self.last = None  # last DaisyChainReconstruction (for diagnostics)
         self._p_d = np.empty((2 * self.n, 2))
@@ -212,14 +212,10 @@ class DaisyChainTracker(ServoController):
         return out
 
     def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        # p is (2N, 2) float64 and finite, pi then pi* (ServoController.update)
         n = self.n
-        p = np.asarray(p, dtype=float)
-        if p.ndim != 2 or p.shape[0] != 2 * n or p.shape[1] != 2:
-            raise InvalidMeasurementError(
-                f"expected the pixels of pi and pi* stacked, shape ({2 * n}, 2); got {p.shape}")
         g, i = self.gains, self.i
         rec = self.chain.reconstruct(p[:n], p[n:])  # (4-35)-(4-40)
-        self.last = rec
         d = self.desired.sample(t)  # desired signals at the measurement time
         f = self.desired.sample(t + self.feedforward_lead * dt) if self.feedforward_lead \
             else d  # feedforward at the middle of the hold
@@ -240,6 +236,7 @@ class DaisyChainTracker(ServoController):
         p_d = self._p_d
         self.desired_pixels_in_I(rec, d.p_d, math.exp(-float(d.p_ed[2])), p_d[:n])
         p_d[n:] = p[n:]  # pi* is not controlled: its desired pixels are its pixels
+        self.last = rec  # restored with the state if the base rejects the sample
         return ServoOutput(np.concatenate((v_c, w_c)), e, qt, z_used, p_d.copy(),
                            {"p_rd": d.p_d, "w_cd": f.w_cd,
                             "z_prime_ratio": math.exp(ln_ratio)})

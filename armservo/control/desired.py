@@ -17,6 +17,7 @@ import numpy as np
 from armservo._jit import kernel
 from armservo.control.spline import SmoothSignal, sample_cubic
 from armservo.errors import InvalidMeasurementError
+from armservo.geometry.camera import as_array, as_index, as_scalar
 from armservo.geometry.homography import EuclideanReconstructor, check_features
 from armservo.geometry.rotations import angular_velocity_3_14, quaternion_from_rotation
 
@@ -107,19 +108,30 @@ class DesiredImageTrajectory:
     rotation_map : callable, optional
         Maps each reconstructed rotation before its quaternion is taken (camera-to-hand
         uses ``R_bar_d -> R_d^T R*``, Section 3.4.1).
+
+    Outside ``[times[0], times[-1]]`` the first or the last sample is held with zero
+    rates: zero feedforward (:meth:`sample`).
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Malformed times or images (dtype, shape, NaN, inf, range), times not increasing,
+        a feature index out of range.
+    GeometryError
+        A desired image that cannot be reconstructed against ``p*``.
     """
 
     def __init__(self, times: np.ndarray, images: np.ndarray,
                  reconstructor: EuclideanReconstructor, feature: int = 0,
                  rotation_map=None):
-        times = np.asarray(times, dtype=float).ravel()
-        images = np.asarray(images, dtype=float)
-        if images.ndim != 3 or images.shape[0] != times.size or images.shape[2] != 2:
+        times = as_array(times, "desired image times").ravel()
+        images = as_array(images, "desired images")
+        if images.ndim != 3 or images.shape[0] != times.size or images.shape[2] != 2 \
+                or not times.size:
             raise InvalidMeasurementError(
-                f"desired images must be (K, N, 2) with K = len(times); got {images.shape}")
+                f"desired images must be (K, N, 2) with K = len(times) > 0; got {images.shape}")
         n = images.shape[1]
-        if not 0 <= feature < n:
-            raise InvalidMeasurementError(f"feature index {feature} out of range 0..{n - 1}")
+        feature = as_index(feature, n, "feature index")
         self.times, self.images, self.feature, self.n_points = times, images, feature, n
         recs = [reconstructor.reconstruct(check_features(im, f"desired image {k}"))
                 for k, im in enumerate(images)]
@@ -138,9 +150,18 @@ class DesiredImageTrajectory:
         return float(self.times[-1] - self.times[0])
 
     def sample(self, t: float) -> DesiredSample:
-        """Desired signals at time ``t`` (held outside the recorded span)."""
-        if not math.isfinite(t):
-            raise InvalidMeasurementError(f"time must be finite, got {t}")
+        """Desired signals at time ``t``, s.
+
+        Before the first sample time the first sample is held, after the last the last
+        one: ``p_ed_dot = 0`` and ``w_cd = 0`` there (no feedforward), never an
+        extrapolation of the cubic.
+
+        Raises
+        ------
+        InvalidMeasurementError
+            ``t`` not a finite number.
+        """
+        t = as_scalar(t, "time t")
         sig = self._signal
-        return DesiredSample(*desired_3_7(sig.times, sig.coef, sig.h, float(t), self.n_points,
+        return DesiredSample(*desired_3_7(sig.times, sig.coef, sig.h, t, self.n_points,
                                           self.feature))

@@ -27,7 +27,7 @@ from armservo.control.base import (
 )
 from armservo.control.desired import DesiredImageTrajectory, desired_3_7, sample_views
 from armservo.errors import ConfigError
-from armservo.geometry.camera import as_points, normalize_2_6
+from armservo.geometry.camera import as_matrix3, as_scalar, as_vector, normalize_2_6
 from armservo.geometry.homography import (
     EuclideanReconstructor,
     estimate_reference_normal,
@@ -52,8 +52,14 @@ def interaction_3_18(A: np.ndarray, m: np.ndarray) -> np.ndarray:
 
 
 def interaction_Lv(A: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """``L_v`` of (3-18) for normalized coordinates ``m``."""
-    return interaction_3_18(np.ascontiguousarray(A, float), np.asarray(m, dtype=float))
+    """``L_v`` of (3-18) for normalized coordinates ``m``.
+
+    Raises
+    ------
+    InvalidMeasurementError
+        ``A`` not a finite 3x3 matrix or ``m`` not 3 finite numbers.
+    """
+    return interaction_3_18(as_matrix3(A, "A"), as_vector(m, 3, "m"))
 
 
 @kernel
@@ -134,19 +140,27 @@ class CameraInHandTracker(ServoController):
     Raises
     ------
     ConfigError
-        If the reconstructor does not know the normal.
+        If the reconstructor does not know the normal, its reference has another number
+        of points than the desired images, or ``z_star_hat0`` is not a finite number.
     """
+
+    _state_names = ("state", "geo", "rec")  # the kernel changes state and geo[5] on success
+    _estimate_names = ("state",)
 
     def __init__(self, reconstructor: EuclideanReconstructor, desired: DesiredImageTrajectory,
                  gains: TrackingGains, z_star_hat0: float):
         if reconstructor.normal is None:
             raise ConfigError("the tracker needs the plane normal n* (estimate_reference_normal)")
+        if reconstructor.p_ref.shape[0] != desired.n_points:
+            raise ConfigError(f"the reference has {reconstructor.p_ref.shape[0]} points, the "
+                              f"desired images {desired.n_points}")
         self.rec = reconstructor
         self.desired = desired
         self.gains = gains
         self.i = desired.feature
         self.A = reconstructor.A
-        self.z_hat0 = float(z_star_hat0)
+        self.n_rows = desired.n_points
+        self.z_hat0 = as_scalar(z_star_hat0, "z_star_hat0", error=ConfigError)
         m_ref, T_ref, C_ref, basis = reconstructor.kernel_data
         self.geo = np.stack((self.A, reconstructor.A_inv, T_ref, C_ref, basis, np.eye(3)))
         sig = desired._signal
@@ -166,7 +180,7 @@ class CameraInHandTracker(ServoController):
 
     @z_hat.setter
     def z_hat(self, value: float) -> None:
-        self.state[0] = float(value)
+        self.state[0] = as_scalar(value, "z_hat", error=ConfigError)
 
     @classmethod
     def from_images(cls, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
@@ -185,13 +199,10 @@ class CameraInHandTracker(ServoController):
         self.rec.reset()
 
     def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        p = as_points(p, 2, "pixels")
-        if p.shape[0] != self.desired.n_points:
-            st.raise_for(st.NONFINITE, "pixels", f"expected {self.desired.n_points} feature "
-                         f"points, got {p.shape[0]}")
+        # p is (N, 2) float64, contiguous and finite (ServoController.update)
         status = step_3_3(p, t, dt, *self.kernel_args)
         if status != st.OK:
-            self.rec.reconstruct(p)  # the typed error with its detail
+            self.rec.reconstruct(p)  # the typed error with its detail (rec is restored)
             st.raise_for(status, "tracker (3-21)")
         o, n = self.out, self.desired.n_points
         return ServoOutput(o[0:6].copy(), o[6:9].copy(), o[9:13].copy(), float(o[13]),

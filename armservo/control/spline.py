@@ -7,12 +7,11 @@ signal is held: the end value, a zero rate.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from armservo._jit import kernel
 from armservo.errors import InvalidMeasurementError
+from armservo.geometry.camera import as_array, as_scalar
 
 __all__ = ["SmoothSignal", "sample_cubic", "fit_cubic"]
 
@@ -114,19 +113,17 @@ class SmoothSignal:
     Raises
     ------
     InvalidMeasurementError
-        Wrong shapes, times not increasing, NaN or inf.
+        Wrong shapes or dtypes, times not increasing, NaN or inf.
     """
 
     def __init__(self, times: np.ndarray, values: np.ndarray):
-        times = np.asarray(times, dtype=float).ravel()
-        Y = np.asarray(values, dtype=float)
+        times = as_array(times, "sample times").ravel()
+        Y = as_array(values, "samples")
         if Y.ndim != 2 or Y.shape[0] != times.size or times.size == 0:
             raise InvalidMeasurementError(
                 f"values must be (K, C) with K = len(times) > 0, got {Y.shape}")
         if times.size > 1 and not np.all(np.diff(times) > 0):
             raise InvalidMeasurementError("sample times must increase strictly")
-        if not (np.all(np.isfinite(Y)) and np.all(np.isfinite(times))):
-            raise InvalidMeasurementError("samples contain NaN or inf")
         K = times.size
         if K == 1:  # a constant: one flat piece of unit length
             self.times = np.array([times[0], times[0] + 1.0])
@@ -140,7 +137,11 @@ class SmoothSignal:
         self.h = float(steps.mean()) if np.ptp(steps) < 1e-9 * steps.mean() else 0.0
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(y(t), y_dot(t))``; held outside the sampled span."""
-        if not math.isfinite(t):
-            raise InvalidMeasurementError(f"time must be finite, got {t}")
-        return sample_cubic(self.times, self.coef, self.h, float(t))
+        """``(y(t), y_dot(t))``; outside the sampled span the end value with a zero rate.
+
+        Raises
+        ------
+        InvalidMeasurementError
+            ``t`` not a finite number.
+        """
+        return sample_cubic(self.times, self.coef, self.h, as_scalar(t, "time t"))

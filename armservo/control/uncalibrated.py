@@ -27,7 +27,14 @@ import numpy as np
 from armservo._jit import kernel
 from armservo.control.base import ServoController, ServoOutput, positive_gains
 from armservo.errors import CameraParameterError, GainConditionError, InvalidMeasurementError
-from armservo.geometry.camera import as_points
+from armservo.geometry.camera import (
+    as_array,
+    as_index,
+    as_matrix3,
+    as_scalar,
+    validate_intrinsics,
+    validate_resolution,
+)
 from armservo.geometry.uncalibrated import UncalibratedReconstructor
 
 __all__ = [
@@ -71,29 +78,50 @@ class CalibrationBounds:
 
     def __post_init__(self) -> None:
         for name in ("a11", "a22"):
-            lo, hi = (float(x) for x in getattr(self, name))
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
+            pair = getattr(self, name)
+            if isinstance(pair, str) or not hasattr(pair, "__len__") or len(pair) != 2:
+                raise CameraParameterError(f"bounds (7-2) on {name} must be (lower, upper), "
+                                           f"got {pair!r}")
+            lo, hi = (as_scalar(x, f"bound (7-2) on {name}", error=CameraParameterError)
+                      for x in pair)
+            if not 0.0 < lo < hi:
                 raise CameraParameterError(f"bounds (7-2) on {name} must be 0 < lower < upper, "
                                            f"got ({lo}, {hi})")
             object.__setattr__(self, name, (lo, hi))
         for name in ("a12_max", "a13_max", "a23_max"):
-            x = float(getattr(self, name))
-            if not (math.isfinite(x) and x > 0.0):
-                raise CameraParameterError(f"bound (7-3) {name} must be positive, got {x}")
+            x = as_scalar(getattr(self, name), f"bound (7-3) {name}", positive=True,
+                          error=CameraParameterError)
             object.__setattr__(self, name, x)
 
     @classmethod
     def from_nominal(cls, A: np.ndarray, resolution, focal_margin: float) -> CalibrationBounds:
         """Bounds a designer knows from a nominal ``A`` and the image: focal lengths within
         ``1 -+ focal_margin``, the principal point in the image, ``|a12|`` below 1 % of the
-        focal length plus a pixel."""
-        f1, f2, m = float(A[0, 0]), float(A[1, 1]), float(focal_margin)
+        focal length plus a pixel.
+
+        Raises
+        ------
+        CameraParameterError
+            Bad ``A``, resolution, or a margin outside ``(0, 1)``.
+        """
+        A = validate_intrinsics(A)
+        w, h = validate_resolution(resolution)
+        m = as_scalar(focal_margin, "focal_margin", error=CameraParameterError)
+        if not 0.0 < m < 1.0:
+            raise CameraParameterError(f"focal_margin must lie in (0, 1), got {m}")
+        f1, f2 = float(A[0, 0]), float(A[1, 1])
         return cls((f1 * (1 - m), f1 * (1 + m)), (f2 * (1 - m), f2 * (1 + m)), 0.01 * f1 + 1.0,
-                   float(resolution[0]), float(resolution[1]))
+                   float(w), float(h))
 
     def contains(self, A: np.ndarray) -> bool:
-        """Whether ``A`` satisfies (7-2) and (7-3) (for checks and tests only)."""
-        A = np.asarray(A, float)
+        """Whether ``A`` satisfies (7-2) and (7-3) (for checks and tests only).
+
+        Raises
+        ------
+        InvalidMeasurementError
+            ``A`` not a finite 3x3 matrix.
+        """
+        A = as_matrix3(A, "A")
         return bool(self.a11[0] < A[0, 0] < self.a11[1] and self.a22[0] < A[1, 1] < self.a22[1]
                     and abs(A[0, 1]) < self.a12_max and abs(A[0, 2]) < self.a13_max
                     and abs(A[1, 2]) < self.a23_max)
@@ -145,9 +173,7 @@ def check_rotation_gains(K_w, bounds: CalibrationBounds, damping: dict | None = 
         ``k_w1 <= 2``, or no positive ``k_w22`` / ``k_w33`` exists with damping gains
         above (7-26), or given damping gains violate (7-26).
     """
-    k = np.broadcast_to(np.asarray(K_w, dtype=float), (3,)).copy()
-    if not np.all(np.isfinite(k)) or np.any(k <= 0.0):
-        raise GainConditionError(f"K_w must be positive, got {k}")
+    k = positive_gains(K_w, 3, "K_w")
     k1, k2, k3 = k.tolist()
     lo11, lo22 = bounds.a11[0], bounds.a22[0]
     z12, z13, z23 = bounds.a12_max, bounds.a13_max, bounds.a23_max
@@ -247,10 +273,16 @@ def true_parameters(A: np.ndarray, z_star: float) -> tuple[np.ndarray, np.ndarra
     A : numpy.ndarray, shape (3, 3)
     z_star : float
         Depth ``z_i*`` of the controlled feature in the reference frame, m.
+
+    Raises
+    ------
+    CameraParameterError
+        Bad ``A`` or ``z_star``.
     """
-    A = np.asarray(A, float)
+    A = validate_intrinsics(A)
+    z_star = as_scalar(z_star, "z_star", error=CameraParameterError)
     return tuple(np.array(x, float) for x in true_parameters_symbols(
-        A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], float(z_star)))
+        A[0, 0], A[0, 1], A[0, 2], A[1, 1], A[1, 2], z_star))
 
 
 def open_loop_terms(A: np.ndarray, z_star: float, u: float, v: float, alpha: float,
@@ -301,15 +333,13 @@ class TranslationGains:
     Gamma: tuple
 
     def __post_init__(self) -> None:
-        kv = np.broadcast_to(np.asarray(self.K_v, dtype=float), (3,)).copy()
-        if not np.all(np.isfinite(kv)) or np.any(kv <= 0.0):
-            raise GainConditionError(f"K_v must be positive, got {kv}")
-        if len(self.Gamma) != 3:
+        kv = positive_gains(self.K_v, 3, "K_v")
+        if not isinstance(self.Gamma, tuple | list) or len(self.Gamma) != 3:
             raise GainConditionError("Gamma must hold the diagonals of Gamma1, Gamma2, Gamma3")
         gam = []
         for k, (g, n) in enumerate(zip(self.Gamma, N_PARAMETERS, strict=True)):
-            g = np.asarray(g, dtype=float)
-            if g.shape != (n,) or not np.all(np.isfinite(g)) or np.any(g <= 0.0):
+            g = as_array(g, f"Gamma{k + 1}", error=GainConditionError)
+            if g.shape != (n,) or np.any(g <= 0.0):
                 raise GainConditionError(f"Gamma{k + 1} must be {n} positive numbers, got {g}")
             gam.append(g)
         object.__setattr__(self, "K_v", kv)
@@ -377,16 +407,15 @@ class UncalibratedServo(ServoController):
         The estimates used by the last control tick (before its update).
     """
 
-    _state_names = ("_phi", "phi_hat_tick")
+    _state_names = ("_phi", "phi_hat_tick", "last")
 
     def __init__(self, p_star: np.ndarray, n_features: int, bounds: CalibrationBounds,
                  K_w, translation: TranslationGains, phi_hat0, feature: int = 0,
                  damping: dict | None = None, check_gains: bool = True):
         self.rec = UncalibratedReconstructor(p_star, n_features)
-        self.n = int(n_features)
-        if not 0 <= feature < self.n:
-            raise InvalidMeasurementError(f"feature index {feature} not in [0, {self.n})")
-        self.i = int(feature)
+        self.n = self.rec.n
+        self.n_rows = self.rec.p_star.shape[0]
+        self.i = as_index(feature, self.n, "feature index")
         self.bounds = bounds
         self.gain_check, self.gain_check_error = None, None
         try:
@@ -397,9 +426,12 @@ class UncalibratedServo(ServoController):
             self.gain_check_error = str(err)
         self.K_w = positive_gains(K_w, 3, "K_w")
         self.gains = translation
-        phi0 = [np.asarray(x, dtype=float) for x in phi_hat0]
-        if [x.shape for x in phi0] != [(n,) for n in N_PARAMETERS] or not all(
-                np.all(np.isfinite(x)) for x in phi0):
+        try:
+            phi0 = [as_array(x, "phi_hat0") for x in phi_hat0]
+        except (TypeError, InvalidMeasurementError) as exc:
+            raise InvalidMeasurementError(f"phi_hat0 must be three finite arrays of "
+                                          f"{N_PARAMETERS}: {exc}") from exc
+        if [x.shape for x in phi0] != [(n,) for n in N_PARAMETERS]:
             raise InvalidMeasurementError(f"phi_hat0 must be finite arrays of {N_PARAMETERS}")
         self.phi_hat0 = np.concatenate(phi0)
         self.p_star = self.rec.p_star
@@ -426,10 +458,10 @@ class UncalibratedServo(ServoController):
     def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
         """``twist`` = ``(v_c, w_c)``; ``e`` (7-21); ``q_tilde`` = ``q_bar`` (its
         ``||q_bar_v|| = ||q_v||``, (7-18)); ``z_hat`` = NaN (``z_i*`` is inside ``phi``);
-        ``p_d = p*``; ``extra``: ``phi_hat`` used this tick, ``alpha``, ``q_bar``."""
-        p = as_points(p, 2, "pixels")
-        meas = self.rec.measure(p)
-        self.last = meas
+        ``p_d = p*``; ``extra``: ``phi_hat`` used this tick, ``alpha``, ``q_bar``. ``p`` is
+        (N + M, 2) float64 and finite (ServoController.update)."""
+        meas = self.rec.measure_checked(p)
+        self.last = meas  # restored with the state if the sample is rejected
         i = self.i
         alpha = float(meas.alpha[i])
         w_c = rotation_law_7_25(self.K_w, meas.q_bar)  # (7-25)

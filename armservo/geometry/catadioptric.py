@@ -40,22 +40,28 @@ from armservo import status as st
 from armservo._jit import kernel
 from armservo.errors import (
     CameraParameterError,
+    DecompositionError,
     FeaturesOutOfViewError,
     InsufficientFeaturesError,
     InvalidMeasurementError,
     PointsBehindCameraError,
 )
 from armservo.geometry.camera import (
+    as_array,
+    as_matrix3,
+    as_pixels,
     as_points,
+    as_scalar,
     in_image_kernel,
     normalize_2_6,
     validate_intrinsics,
     validate_resolution,
 )
 from armservo.geometry.homography import (
+    _decompose_homography,
+    _select_solution,
     decompose_homography,
     plane_basis,
-    select_solution,
     shared_normal,
 )
 from armservo.geometry.linalg3 import all_finite, dot
@@ -94,11 +100,8 @@ def validate_xi(xi: float) -> float:
     CameraParameterError
         If ``xi`` is not a finite number in ``(0, 1]``.
     """
-    try:
-        xi = float(xi)
-    except (TypeError, ValueError) as exc:
-        raise CameraParameterError(f"mirror parameter xi is not a number: {xi!r}") from exc
-    if not math.isfinite(xi) or not 0.0 < xi <= 1.0:
+    xi = as_scalar(xi, "mirror parameter xi", error=CameraParameterError)
+    if not 0.0 < xi <= 1.0:
         raise CameraParameterError(f"the mirror parameter needs 0 < xi <= 1 (5-6), got {xi!r}")
     return xi
 
@@ -189,15 +192,16 @@ class CatadioptricCamera:
         self.max_angle = math.acos(-self.xi)  # model limit (open bound)
         if rim_angle is None:
             rim_angle = min(DEFAULT_RIM_ANGLE, self.max_angle - math.radians(1.0))
-        rim_angle = float(rim_angle)
-        if not (math.isfinite(rim_angle) and 0.0 < rim_angle < self.max_angle):
+        rim_angle = as_scalar(rim_angle, "rim_angle", error=CameraParameterError)
+        if not 0.0 < rim_angle < self.max_angle:
             raise CameraParameterError(
                 f"rim_angle must lie in (0, arccos(-xi)) = (0, {math.degrees(self.max_angle):.2f}"
-                f" deg), got {math.degrees(rim_angle) if math.isfinite(rim_angle) else rim_angle}")
+                f" deg), got {math.degrees(rim_angle)}")
         self.rim_angle = rim_angle
         self._cos_rim = math.cos(rim_angle)
         self.rim_radius = math.sin(rim_angle) / (self._cos_rim + self.xi)  # r = sin/(cos + xi)
-        self.min_denominator = float(min_denominator)
+        self.min_denominator = as_scalar(min_denominator, "min_denominator", positive=True,
+                                         error=CameraParameterError)
         self.A_inv = np.linalg.inv(self.A)
 
     # -- projection ---------------------------------------------------------------
@@ -246,9 +250,17 @@ class CatadioptricCamera:
         self._check_rectangle(p)
 
     def angle_off_axis(self, points: np.ndarray) -> np.ndarray:
-        """Angle between each point's ray and the optical axis, rad, shape (N,)."""
-        points = np.asarray(points, dtype=float)
+        """Angle between each point's ray and the optical axis, rad, shape (N,).
+
+        Raises
+        ------
+        InvalidMeasurementError
+            Not (N, 3) finite points, or a point at the viewpoint (no ray).
+        """
+        points = as_points(points, 3, "points")
         L = np.linalg.norm(points, axis=1)
+        if not np.all(L > 0.0):
+            raise InvalidMeasurementError("points: a point at the viewpoint has no ray")
         return np.arccos(np.clip(points[:, 2] / L, -1.0, 1.0))
 
     # -- image bounds -------------------------------------------------------------
@@ -257,8 +269,6 @@ class CatadioptricCamera:
         return (uv[:, 0] >= 0.0) & (uv[:, 0] <= w) & (uv[:, 1] >= 0.0) & (uv[:, 1] <= h)
 
     def _check_rectangle(self, uv: np.ndarray) -> None:
-        if not np.all(np.isfinite(uv)):
-            raise InvalidMeasurementError("pixels contain NaN or inf")
         inside = self._in_rectangle(uv)
         if not inside.all():
             w, h = self.resolution
@@ -268,14 +278,26 @@ class CatadioptricCamera:
                 f"{np.round(uv[bad], 1).tolist()} px")
 
     def in_image(self, uv: np.ndarray) -> np.ndarray:
-        """Boolean mask of the pixels inside the mirror rim and the sensor rectangle."""
-        m = self.normalize(np.asarray(uv, dtype=float))
+        """Boolean mask of the pixels inside the mirror rim and the sensor rectangle.
+
+        Raises
+        ------
+        InvalidMeasurementError
+            Not pixels (:func:`~armservo.geometry.camera.as_pixels`).
+        """
+        uv = as_pixels(uv)
+        m = self.normalize(uv)
         r2 = m[:, 0] ** 2 + m[:, 1] ** 2
         return self._in_rectangle(uv) & (r2 <= self.rim_radius ** 2 * (1.0 + 1e-12))
 
     def check_in_image(self, uv: np.ndarray) -> None:
-        """Raise :class:`FeaturesOutOfViewError` if a pixel lies outside the visible image."""
-        uv = as_points(uv, 2, "pixels")
+        """Raise :class:`FeaturesOutOfViewError` if a pixel lies outside the visible image.
+
+        Raises
+        ------
+        FeaturesOutOfViewError, InvalidMeasurementError
+        """
+        uv = as_pixels(uv)
         self._check_rectangle(uv)
         inside = self.in_image(uv)
         if not np.all(inside):
@@ -283,7 +305,16 @@ class CatadioptricCamera:
             raise FeaturesOutOfViewError(f"pixel(s) {(bad + 1).tolist()} beyond the mirror rim")
 
     def margin(self, uv: np.ndarray) -> float:
-        """Smallest distance of the pixels to the sensor border or the rim circle, px."""
+        """Smallest distance of the pixels to the sensor border or the rim circle, px.
+
+        Raises
+        ------
+        InvalidMeasurementError
+            Not pixels, or none.
+        """
+        uv = as_pixels(uv)
+        if not uv.shape[0]:
+            raise InvalidMeasurementError("margin: no pixels")
         w, h = self.resolution
         rect = np.minimum.reduce([uv[:, 0], w - uv[:, 0], uv[:, 1], h - uv[:, 1]])
         m = self.normalize(uv)
@@ -309,11 +340,14 @@ class CatadioptricCamera:
 
     # -- back-projection ----------------------------------------------------------
     def normalize(self, uv: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Normalized coordinates ``m_p = A^-1 p`` of pixels, (5-17), rows ``(mx, my, 1)``."""
-        uv = np.asarray(uv, dtype=float)
-        if uv.ndim == 2 and uv.shape[1] == 3:
-            uv = uv[:, :2]
-        m = normalize_2_6(self.A_inv, as_points(uv, 2, "pixels"))
+        """Normalized coordinates ``m_p = A^-1 p`` of pixels, (5-17), rows ``(mx, my, 1)``.
+
+        Raises
+        ------
+        InvalidMeasurementError
+            Not pixels (:func:`~armservo.geometry.camera.as_pixels`).
+        """
+        m = normalize_2_6(self.A_inv, as_pixels(uv))
         if out is None:
             return m
         out[...] = m
@@ -325,11 +359,12 @@ class CatadioptricCamera:
         Raises
         ------
         InvalidMeasurementError
-            NaN, inf or a wrong shape.
+            Not pixels (:func:`~armservo.geometry.camera.as_pixels`): NaN, inf, a wrong
+            shape or dtype.
         """
-        status, s = lift_5_6(self.A_inv, self.xi, as_points(uv, 2, "pixels"))
+        status, s = lift_5_6(self.A_inv, self.xi, as_pixels(uv))
         if status != st.OK:
-            raise InvalidMeasurementError("pixels contain NaN or inf")
+            raise InvalidMeasurementError("pixels: NaN or inf")
         if out is None:
             return s
         out[...] = s
@@ -358,8 +393,6 @@ def check_sphere_points(s: np.ndarray, name: str = "sphere points") -> np.ndarra
         Coincident rays, or no 4 rays in general position.
     """
     s = as_points(s, 3, name)
-    if not np.all(np.isfinite(s)):
-        raise InvalidMeasurementError(f"{name}: NaN or inf")
     n = s.shape[0]
     if n < 4:
         raise InsufficientFeaturesError(f"{name}: a homography needs at least 4 points, got {n}")
@@ -383,6 +416,9 @@ def sphere_homography(s_ref: np.ndarray, s_cur: np.ndarray, check: bool = True) 
 
     Four rays: the projective basis; more: the DLT on rays (no normalization needed).
 
+    ``check = False`` skips the degeneracy tests of :func:`check_sphere_points` (the
+    conversion is always done).
+
     Raises
     ------
     GeometryError
@@ -391,10 +427,16 @@ def sphere_homography(s_ref: np.ndarray, s_cur: np.ndarray, check: bool = True) 
     if check:
         s_ref = check_sphere_points(s_ref, "reference sphere points")
         s_cur = check_sphere_points(s_cur, "current sphere points")
-        if s_ref.shape != s_cur.shape:
-            raise InvalidMeasurementError(
-                f"point sets differ in size: {s_ref.shape[0]} vs {s_cur.shape[0]}")
-    status, G = point_homography(np.ascontiguousarray(s_ref), np.ascontiguousarray(s_cur), False)
+    else:
+        s_ref = as_points(s_ref, 3, "reference sphere points")
+        s_cur = as_points(s_cur, 3, "current sphere points")
+        if s_ref.shape[0] < 4:
+            raise InsufficientFeaturesError(
+                f"a homography needs at least 4 points, got {s_ref.shape[0]}")
+    if s_ref.shape != s_cur.shape:
+        raise InvalidMeasurementError(
+            f"point sets differ in size: {s_ref.shape[0]} vs {s_cur.shape[0]}")
+    status, G = point_homography(s_ref, s_cur, False)
     st.raise_for(status, "sphere homography")
     return G / np.linalg.norm(G)
 
@@ -428,13 +470,22 @@ def normalize_sphere_homography(G: np.ndarray, s_ref: np.ndarray,
 
     Raises
     ------
+    InvalidMeasurementError
+        Malformed ``G`` (shape, dtype, NaN, inf, out of range) or sphere points (two sets
+        of different sizes).
     DecompositionError
         Singular ``G``, or depth ratios of both signs.
     """
-    status, H = scale_sphere_5_16(np.ascontiguousarray(G, float), np.ascontiguousarray(s_ref),
-                                  np.ascontiguousarray(s_cur))
-    if status == st.NONFINITE:
-        st.raise_for(st.SINGULAR, "sphere homography", "homography contains NaN or inf")
+    G = as_matrix3(G, "sphere homography")
+    s_ref = as_points(s_ref, 3, "reference sphere points")
+    s_cur = as_points(s_cur, 3, "current sphere points", rows=s_ref.shape[0])
+    return _normalize_sphere_homography(G, s_ref, s_cur)
+
+
+def _normalize_sphere_homography(G: np.ndarray, s_ref: np.ndarray,
+                                 s_cur: np.ndarray) -> np.ndarray:
+    """:func:`normalize_sphere_homography` of checked arrays."""
+    status, H = scale_sphere_5_16(G, s_ref, s_cur)
     st.raise_for(status, "sphere homography", "the homography gives depth ratios of both "
                  "signs" if status == st.NEGATIVE_DEPTH else "")
     return H
@@ -442,9 +493,27 @@ def normalize_sphere_homography(G: np.ndarray, s_ref: np.ndarray,
 
 def sphere_depth_ratios(H: np.ndarray, s_ref: np.ndarray,
                         out: np.ndarray | None = None) -> np.ndarray:
-    """Depth ratios ``alpha_i = L_i*/L_i = 1 / ||H m_si*||`` on the sphere, (5-16)."""
+    """Depth ratios ``alpha_i = L_i*/L_i = 1 / ||H m_si*||`` on the sphere, (5-16).
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Malformed ``H`` or ``s_ref``.
+    DecompositionError
+        A ray that ``H`` maps to zero (an infinite ratio).
+    """
+    H = as_matrix3(H, "sphere homography")
+    return _sphere_depth_ratios(H, as_points(s_ref, 3, "reference sphere points"), out)
+
+
+def _sphere_depth_ratios(H: np.ndarray, s_ref: np.ndarray,
+                         out: np.ndarray | None = None) -> np.ndarray:
+    """:func:`sphere_depth_ratios` of checked arrays."""
     Hs = s_ref @ H.T
-    return np.divide(1.0, np.sqrt((Hs * Hs).sum(axis=1)), out=out)
+    L = np.sqrt((Hs * Hs).sum(axis=1))
+    if not np.all((L > 0.0) & np.isfinite(L)):
+        raise DecompositionError("sphere depth ratios: the homography maps a ray to zero")
+    return np.divide(1.0, L, out=out)
 
 
 def pinhole_depth_ratios(alpha: np.ndarray, s_ref: np.ndarray, s_cur: np.ndarray) -> np.ndarray:
@@ -454,7 +523,15 @@ def pinhole_depth_ratios(alpha: np.ndarray, s_ref: np.ndarray, s_cur: np.ndarray
     ------
     PointsBehindCameraError
         If some ``z_i/L_i`` or ``z_i*/L_i*`` is not positive.
+    InvalidMeasurementError
+        Malformed arrays, or arrays of different lengths.
     """
+    s_ref = as_points(s_ref, 3, "reference sphere points")
+    s_cur = as_points(s_cur, 3, "current sphere points", rows=s_ref.shape[0])
+    alpha = as_array(alpha, "alpha", ndim=1)
+    if alpha.shape[0] != s_ref.shape[0]:
+        raise InvalidMeasurementError(f"alpha: expected {s_ref.shape[0]} ratios, got "
+                                      f"{alpha.shape[0]}")
     if not (np.all(s_cur[:, 2] > 0.0) and np.all(s_ref[:, 2] > 0.0)):
         raise PointsBehindCameraError("beta_i = z_i*/z_i needs z_i > 0 and z_i* > 0")
     return alpha * s_ref[:, 2] / s_cur[:, 2]
@@ -470,11 +547,14 @@ def estimate_sphere_normal(camera: CatadioptricCamera, p_ref: np.ndarray,
     ------
     DecompositionError
         Fewer than two views with translation.
+    InvalidMeasurementError
+        Malformed pixels.
     """
-    s_ref = camera.lift(np.asarray(p_ref, dtype=float))
+    min_translation = as_scalar(min_translation, "min_translation")
+    s_ref = camera.lift(p_ref)
     sets = []
     for p in images:
-        s = camera.lift(np.asarray(p, dtype=float))
+        s = camera.lift(p)
         H = normalize_sphere_homography(sphere_homography(s_ref, s), s_ref, s)
         cands = [c for c in decompose_homography(H, s_ref) if c.visible]
         if not cands or np.isnan(cands[0].n).any():
@@ -525,12 +605,17 @@ class SphereReconstructor:
         Reference pixels ``p*``.
     normal : numpy.ndarray, shape (3,), optional
         ``n*`` in F*, if known (see :func:`estimate_sphere_normal`).
+
+    Raises
+    ------
+    InvalidMeasurementError, InsufficientFeaturesError, DegenerateFeaturesError
+        Bad reference pixels, or a bad normal (wrong shape, NaN, zero).
     """
 
     def __init__(self, camera: CatadioptricCamera, p_ref: np.ndarray,
                  normal: np.ndarray | None = None):
         self.camera = camera
-        self.p_ref = np.asarray(p_ref, dtype=float)
+        self.p_ref = as_pixels(p_ref, "reference pixels")
         self.s_ref = check_sphere_points(camera.lift(self.p_ref), "reference sphere points")
         self.reference = ReferenceHomography(self.s_ref, False, "reference sphere points")
         self.normal = None if normal is None else plane_basis(normal)[2]
@@ -551,10 +636,15 @@ class SphereReconstructor:
     def reconstruct(self, p: np.ndarray, check: bool = True) -> SphereReconstruction:
         """Reconstruction of the view with pixels ``p`` (N, 2).
 
+        The continuity prior (and an unknown normal) change only when the reconstruction
+        succeeds.
+
         Raises
         ------
+        InvalidMeasurementError
+            Malformed pixels, or a number other than the reference's.
         GeometryError
-            Bad or degenerate input, or no physical decomposition.
+            Degenerate input, or no physical decomposition.
         """
         s = self.camera.lift(p)
         if s.shape[0] != self.s_ref.shape[0]:
@@ -562,20 +652,20 @@ class SphereReconstructor:
                 f"expected {self.s_ref.shape[0]} feature points, got {s.shape[0]}")
         if check and s.shape[0] > 4:
             check_sphere_points(s, "current sphere points")
-        H = normalize_sphere_homography(self.reference(s, "current sphere points"),
-                                        self.s_ref, s)
+        # s is checked (lift): the unchecked steps of the same functions
+        H = _normalize_sphere_homography(self.reference.homography(s, "current sphere points"),
+                                         self.s_ref, s)
         R, t, n = self._select(H)
-        return SphereReconstruction(R, t, n, sphere_depth_ratios(H, self.s_ref), H, s)
+        alpha = _sphere_depth_ratios(H, self.s_ref)
+        if self.normal is None and not np.isnan(n).any():  # accepted: learn the normal
+            self.normal = n
+        self.previous_R = R
+        return SphereReconstruction(R, t, n, alpha, H, s)
 
     def _select(self, H: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        sols = decompose_homography(H, self.s_ref, self.normal)
+        sols = _decompose_homography(H, self.s_ref, self.normal)  # H normalized above
         if len(sols) == 1:  # pure rotation: x_f = 0, n unobservable
-            R = project_to_so3(H)
-            self.previous_R = R
             n = self.normal if self.normal is not None else np.full(3, np.nan)
-            return R, np.zeros(3), n
-        best = select_solution(sols, self.normal, self.previous_R)
-        if self.normal is None and not np.isnan(best.n).any():
-            self.normal = best.n
-        self.previous_R = best.R
+            return project_to_so3(H), np.zeros(3), n
+        best = _select_solution(sols, self.normal, self.previous_R)
         return best.R, best.t, best.n

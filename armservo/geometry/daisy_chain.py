@@ -44,13 +44,24 @@ from armservo.errors import (
     ConfigError,
     DecompositionError,
     DegenerateFeaturesError,
+    InsufficientFeaturesError,
     InvalidMeasurementError,
 )
-from armservo.geometry.camera import validate_intrinsics
+from armservo.geometry.camera import (
+    as_array,
+    as_index,
+    as_matrix3,
+    as_pixels,
+    as_points,
+    as_scalar,
+    as_vector,
+    validate_intrinsics,
+)
 from armservo.geometry.homography import (
     EuclideanReconstructor,
+    _decompose_homography,
+    _depth_ratios,
     check_features,
-    decompose_homography,
     depth_ratios,
     known_normal_2_4,
     plane_basis,
@@ -93,8 +104,13 @@ def rotation_from_quaternion_441(q: np.ndarray) -> np.ndarray:
     Returns
     -------
     numpy.ndarray, shape (3, 3)
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Not 4 finite numbers, or a zero quaternion.
     """
-    q = np.asarray(q, dtype=float)
+    q = as_vector(q, 4, "quaternion")
     n = math.sqrt(float(q @ q))
     if not math.isfinite(n) or n < 1e-12:
         raise InvalidMeasurementError(f"not a unit quaternion: {q}")
@@ -116,8 +132,13 @@ def quaternion_441_from_rotation(R: np.ndarray, out: np.ndarray | None = None) -
     ----------
     R : numpy.ndarray, shape (3, 3)
     out : numpy.ndarray, shape (4,), optional
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Not a finite 3x3 matrix.
     """
-    return quaternion_from_rotation(R.T, out=out)
+    return quaternion_from_rotation(as_matrix3(R, "rotation").T, out=out)
 
 
 # --- homographies -----------------------------------------------------------------------
@@ -142,8 +163,24 @@ def normalized_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> np.ndarray:
     scale makes the middle singular value 1 and the sign gives positive depth ratios.
     Estimating on normalized coordinates is ``A_cur^-1 G A_ref`` of (4-35)-(4-38) with
     the intrinsics of each image, e.g. ``H_r = A2^-1 G_r A1``.
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Malformed coordinates, or two sets of different sizes.
+    InsufficientFeaturesError, DegenerateFeaturesError, DecompositionError
     """
-    status, H = point_homography(np.ascontiguousarray(m_ref), np.ascontiguousarray(m_cur), True)
+    m_ref = as_points(m_ref, 3, "reference coordinates")
+    m_cur = as_points(m_cur, 3, "current coordinates", rows=m_ref.shape[0])
+    if m_ref.shape[0] < 4:
+        raise InsufficientFeaturesError(
+            f"a homography needs at least 4 points, got {m_ref.shape[0]}")
+    return _normalized_homography(m_ref, m_cur)
+
+
+def _normalized_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> np.ndarray:
+    """:func:`normalized_homography` of checked coordinates."""
+    status, H = point_homography(m_ref, m_cur, True)
     st.raise_for(status, "homography")
     return _fix_scale(H, m_ref)
 
@@ -164,10 +201,18 @@ def reference_normal(R_r_star: np.ndarray, m_r_star: np.ndarray,
         Normalized coordinates of pi* in I_R.
     patch_normal : numpy.ndarray, shape (3,), optional
         Normal of the patch plane in F* (default e3).
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Malformed arrays, or a zero normal.
+    DegenerateFeaturesError
+        I_R sees pi* edge-on.
     """
-    nF = np.array([0.0, 0.0, 1.0]) if patch_normal is None else np.asarray(patch_normal, float)
-    n = R_r_star @ (nF / np.linalg.norm(nF))
-    side = m_r_star @ n
+    nF = np.array([0.0, 0.0, 1.0]) if patch_normal is None else \
+        as_vector(patch_normal, 3, "patch normal", unit=True)
+    n = as_matrix3(R_r_star, "R_r*") @ nF
+    side = as_points(m_r_star, 3, "m_r*") @ n
     if np.all(side < 0.0):
         n = -n
     elif not np.all(side > 0.0):
@@ -192,12 +237,21 @@ def decompose_with_normal(H: np.ndarray, n: np.ndarray,
 
     Raises
     ------
+    InvalidMeasurementError
+        Malformed ``H``, ``m_ref`` or normal (a zero normal).
     DecompositionError
         If ``H`` is far from a Euclidean homography with that normal.
     """
-    a1, a2, nn = plane_basis(n)
-    status, _, R, t = known_normal_2_4(np.ascontiguousarray(H), nn, a1, a2,
-                                       np.ascontiguousarray(m_ref), _FIT_TOL)
+    return _decompose_with_normal(as_matrix3(H, "homography"), plane_basis(n),
+                                  as_points(m_ref, 3, "reference points"))
+
+
+def _decompose_with_normal(H: np.ndarray, basis: tuple, m_ref: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`decompose_with_normal` of checked arrays and the normal's
+    :func:`~armservo.geometry.homography.plane_basis`."""
+    a1, a2, nn = basis
+    status, _, R, t = known_normal_2_4(np.ascontiguousarray(H), nn, a1, a2, m_ref, _FIT_TOL)
     st.raise_for(status, "homography", "the homography does not fit the known plane normal"
                  if status == st.INCONSISTENT else "")
     return R, t
@@ -223,10 +277,15 @@ def depths_from_known_patch(A: np.ndarray, p: np.ndarray, s: np.ndarray) -> np.n
     Returns
     -------
     numpy.ndarray, shape (N,)
+
+    Raises
+    ------
+    CameraParameterError, InvalidMeasurementError, DegenerateFeaturesError,
+    DecompositionError
     """
     A = validate_intrinsics(A)
-    s = np.asarray(s, dtype=float)
-    if s.ndim != 2 or s.shape[1] != 3 or np.abs(s[:, 2]).max() > 1e-12:
+    s = as_points(s, 3, "patch points")
+    if not s.shape[0] or np.abs(s[:, 2]).max() > 1e-12:
         raise InvalidMeasurementError("patch points must be (N, 3) with z = 0")
     p = check_features(p, "patch pixels")
     if p.shape[0] != s.shape[0]:
@@ -267,7 +326,29 @@ def reconstruct_m_prime(R_r: np.ndarray, x_hr: np.ndarray, alpha: np.ndarray,
     m_prime : numpy.ndarray, shape (N, 3)
     z_ratio : numpy.ndarray, shape (N,)
         ``z_i' / z_i``.
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Malformed arrays.
+    DecompositionError
+        pi behind camera I or I_R.
     """
+    R_r = as_matrix3(R_r, "R_r")
+    x_hr = as_vector(x_hr, 3, "x_hr")
+    n_star, n = as_vector(n_star, 3, "n*"), as_vector(n, 3, "n")
+    m_star = as_points(m_star, 3, "m*")
+    m = as_points(m, 3, "m", rows=m_star.shape[0])
+    alpha = as_array(alpha, "alpha", ndim=1)
+    if alpha.shape[0] != m.shape[0] or not m.shape[0]:
+        raise InvalidMeasurementError(f"alpha: expected {m.shape[0]} ratios, got "
+                                      f"{alpha.shape[0]}")
+    return _m_prime(R_r, x_hr, alpha, n_star, n, m_star, m)
+
+
+def _m_prime(R_r: np.ndarray, x_hr: np.ndarray, alpha: np.ndarray, n_star: np.ndarray,
+             n: np.ndarray, m_star: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`reconstruct_m_prime` of checked arrays."""
     nm = m @ n  # n^T m_i
     if not nm.min() > 0.0:
         raise DecompositionError("pi is not in front of camera I (n^T m_i <= 0)")
@@ -343,9 +424,7 @@ def _normalize_pixels(A_inv: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 
 def _check_rotation(R: np.ndarray, name: str) -> np.ndarray:
-    R = np.asarray(R, dtype=float)
-    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-        raise ConfigError(f"{name} must be a finite 3x3 rotation matrix, got shape {R.shape}")
+    R = as_matrix3(R, f"{name} (a 3x3 rotation matrix)", error=ConfigError)
     if np.abs(R.T @ R - _I3).max() > 1e-9 or np.linalg.det(R) < 0.0:
         raise ConfigError(f"{name} is not a rotation matrix:\n{R}")
     return R
@@ -415,6 +494,7 @@ class DaisyChainReconstructor:
         self.n_points = self.p_r_star.shape[0]
         self.m_r_star = _normalize_pixels(self.A2_inv, self.p_r_star)  # (4-32)
         self.n_r_star = reference_normal(self.R_r_star, self.m_r_star, patch_normal)
+        self._basis_r = plane_basis(self.n_r_star)  # of the known-normal decomposition
         self._ref_r = ReferenceHomography(self.m_r_star, True, "reference features p_r*")
         # (4-37) homographies of desired images against p_r* (stateless use only)
         self.desired_rec = desired_reconstructor(self.A2, self.p_r_star, self.n_r_star)
@@ -435,13 +515,15 @@ class DaisyChainReconstructor:
         self.previous_R_r, self.previous_R_bar = state
 
     def _check(self, p: np.ndarray, name: str) -> np.ndarray:
-        if self.n_points == 4 and isinstance(p, np.ndarray) and p.shape == (4, 2):
+        if self.n_points == 4:
             # four points: collinear or coincident ones are caught by the exact
-            # four-point homography (DegenerateFeaturesError); check the values here
-            if not math.isfinite(float(p.sum())):
-                raise InvalidMeasurementError(f"{name}: NaN or inf in the measurements")
-            return p
-        p = check_features(p, name)
+            # four-point homography (DegenerateFeaturesError); convert and check the values
+            p = as_pixels(p, name)
+            if p.shape[0] < 4:
+                raise InsufficientFeaturesError(
+                    f"{name}: a homography needs at least 4 points, got {p.shape[0]}")
+        else:
+            p = check_features(p, name)
         if p.shape[0] != self.n_points:
             raise InvalidMeasurementError(
                 f"{name}: expected {self.n_points} feature points, got {p.shape[0]}")
@@ -458,43 +540,52 @@ class DaisyChainReconstructor:
         p_star : numpy.ndarray, shape (N, 2)
             Pixels ``p_i*`` of pi* in I.
         check : bool
-            Validate the pixels (:func:`~armservo.geometry.homography.check_features`).
+            Validate the pixels (:func:`~armservo.geometry.homography.check_features`);
+            ``False`` only converts them (:func:`~armservo.geometry.camera.as_pixels`).
+
+        The continuity priors change only when the reconstruction succeeds.
 
         Raises
         ------
+        InvalidMeasurementError
+            Malformed pixels, or a number of points other than that of ``p_r*``.
         GeometryError
-            Bad or degenerate pixels, or no physical decomposition.
+            Degenerate pixels, or no physical decomposition.
         """
         if check:
             p = self._check(p, "features of pi")
             p_star = self._check(p_star, "features of pi*")
+        else:
+            p = as_pixels(p, "features of pi", rows=self.n_points)
+            p_star = as_pixels(p_star, "features of pi*", rows=self.n_points)
         m = _normalize_pixels(self.A1_inv, p)  # (4-31)
         m_s = _normalize_pixels(self.A1_inv, p_star)
         # (4-38): m_ri* = alpha_ri (R_r + x_hr n*^T) m_i*
-        H_r = normalized_homography(m_s, self.m_r_star)
-        H = normalized_homography(m_s, m)  # (4-35)
+        # p, p_star are checked: the unchecked steps of the public functions from here
+        H_r = _normalized_homography(m_s, self.m_r_star)
+        H = _normalized_homography(m_s, m)  # (4-35)
         n_r = self.n_r_star
         if self.branch == "known-normal":
             # n_r* is known, so H_r^-1 = R_r^T + y n_r*^T has one decomposition
-            Rt, _ = decompose_with_normal(_inverse3(H_r), n_r, self.m_r_star)
+            Rt, _ = _decompose_with_normal(_inverse3(H_r), self._basis_r, self.m_r_star)
             R_r = Rt.T
             n_star = Rt @ n_r  # n* = R_r^T n_r* (4-18)
             x_hr = H_r @ n_star - R_r @ n_star  # H_r n* = R_r n* + x_hr
             # ... and G shares n*: one decomposition again
-            R_bar, x_h = decompose_with_normal(H, n_star, m_s)
+            R_bar, x_h = _decompose_with_normal(H, plane_basis(n_star), m_s)
         else:
-            cr = [c for c in decompose_homography(H_r, m_s) if c.visible]
+            cr = [c for c in _decompose_homography(H_r, m_s, None) if c.visible]
             # physics: R_r n* must be the known normal n_r* of pi* in I_R
             sr = _pick(cr, lambda c: float((c.R @ c.n) @ n_r), self.previous_R_r, "G_r (4-38)")
             R_r, x_hr, n_star = sr.R, sr.t, sr.n
             if not np.all(np.isfinite(n_star)):  # pure rotation of I relative to I_R
                 n_star = R_r.T @ n_r
             # (4-35): m_i = alpha_i (R_bar + x_h n*^T) m_i*, n* shared with G_r
-            cg = [c for c in decompose_homography(H, m_s, normal_prior=n_star) if c.visible]
+            cg = [c for c in _decompose_homography(H, m_s, n_star) if c.visible]
             sg = _pick(cg, lambda c: float(c.n @ n_star), self.previous_R_bar, "G (4-35)")
             R_bar, x_h = sg.R, sg.t
-        alpha_r = depth_ratios(H_r, m_s, self.m_r_star)
-        alpha = depth_ratios(H, m_s, m)
+        alpha_r = _depth_ratios(H_r, m_s, self.m_r_star)
+        alpha = _depth_ratios(H, m_s, m)
         if not min(alpha.min(), alpha_r.min()) > 0.0:
             raise DecompositionError("non-positive depth ratio")
         # (4-36): m_i* = (1/alpha_i)(R_n + x_nh n^T) m_i with G_n ~ G^-1. Its physical
@@ -507,7 +598,7 @@ class DaisyChainReconstructor:
         R_star = R_r.T @ self.R_r_star  # (4-13): R_r = R_r* R*^T
         R = R_bar @ R_star  # (4-13): R_bar = R R*^T
         R_prime = self.R_r_star @ R_star.T @ R  # (4-1)
-        m_prime, z_ratio = reconstruct_m_prime(R_r, x_hr, alpha, n_star, n, m_s, m)
+        m_prime, z_ratio = _m_prime(R_r, x_hr, alpha, n_star, n, m_s, m)
         self.previous_R_r, self.previous_R_bar = R_r, R_bar
         return DaisyChainReconstruction(m, m_s, H, H_n, H_r, alpha, alpha_r, R_bar, R_n, R_r,
                                         x_h, x_nh, x_hr, n_star, n, R_star, R, R_prime,
@@ -526,7 +617,16 @@ class DaisyChainReconstructor:
             Normalized coordinates of the desired image in I_R.
         i : int
         alpha_rd_i : float
+
+        Raises
+        ------
+        InvalidMeasurementError
+            Malformed ``m_rd``, ``i`` or ``alpha_rd_i``.
+        GeometryError
+            Degenerate desired points.
         """
+        i = as_index(i, self.n_points, "feature index")
+        alpha_rd_i = as_scalar(alpha_rd_i, "alpha_rd_i", positive=True)
         H = self._ref_r(m_rd, "desired image")  # ~ G_rd in normalized coordinates
         a = depth_ratios(H, self.m_r_star, m_rd)
         return a * (alpha_rd_i / float(a[i]))

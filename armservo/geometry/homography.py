@@ -15,8 +15,16 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
-from armservo.errors import InsufficientFeaturesError, InvalidMeasurementError
-from armservo.geometry.camera import as_points, normalize_2_6
+from armservo.errors import DecompositionError, InsufficientFeaturesError, InvalidMeasurementError
+from armservo.geometry.camera import (
+    as_matrix3,
+    as_pixels,
+    as_points,
+    as_scalar,
+    as_vector,
+    normalize_2_6,
+    validate_intrinsics,
+)
 from armservo.geometry.linalg3 import (
     all_finite,
     cross,
@@ -40,6 +48,7 @@ from armservo.geometry.rotations import project_to_so3
 
 __all__ = [
     "PURE_ROTATION_TOL",
+    "NORMALIZED_TOL",
     "KNOWN_NORMAL_TOL",
     "check_features",
     "features_status",
@@ -64,6 +73,10 @@ __all__ = [
 PURE_ROTATION_TOL = 1e-12
 """``s1^2 - s3^2 <= PURE_ROTATION_TOL`` (squared extreme singular values of a normalized
 ``H``): no translation, ``H = R``, and the normal is unobservable."""
+
+NORMALIZED_TOL = 1e-6
+""":func:`decompose_homography` takes a normalized ``H``: its middle singular value is 1
+to this relative tolerance."""
 
 KNOWN_NORMAL_TOL = 1e-6
 """With a known normal, ``H a1`` and ``H a2`` (``a_k`` orthonormal in the plane) must be
@@ -117,19 +130,20 @@ def features_status(p: np.ndarray) -> tuple[int, int, int]:
 def check_features(p, name: str = "features") -> np.ndarray:
     """Validate feature points for a homography and return them as (N, 2) floats.
 
+    Pixels are ``(N, 2)``, or homogeneous ``(N, 3)`` rows ``(u, v, 1)``
+    (:func:`~armservo.geometry.camera.as_pixels`).
+
     Raises
     ------
     InvalidMeasurementError
-        Non-numeric input, wrong shape, NaN or inf.
+        Non-numeric, boolean or complex input, wrong shape, a third column that is not 1,
+        NaN, inf or out-of-range values.
     InsufficientFeaturesError
         Fewer than 4 points.
     DegenerateFeaturesError
         Coincident points, or no 4 points of which no 3 are collinear.
     """
-    p = np.asarray(p) if not isinstance(p, np.ndarray) else p
-    if p.ndim == 2 and p.shape[1] == 3:
-        p = p[:, :2]
-    p = as_points(p, 2, name)
+    p = as_pixels(p, name)
     if p.shape[0] < 4:
         raise InsufficientFeaturesError(
             f"{name}: a homography needs at least 4 points, got {p.shape[0]}")
@@ -146,19 +160,34 @@ def check_features(p, name: str = "features") -> np.ndarray:
 def projective_homography(p_ref: np.ndarray, p_cur: np.ndarray, check: bool = True) -> np.ndarray:
     """Projective homography ``G`` with ``p_cur ~ G p_ref``, (2-8), ``||G||_F = 1``.
 
-    Exact from four points, the Hartley-normalized DLT from more.
+    Exact from four points, the Hartley-normalized DLT from more. ``check = False`` skips
+    the degeneracy tests of :func:`check_features` (the conversion is always done).
+
+    Raises
+    ------
+    InvalidMeasurementError, InsufficientFeaturesError, DegenerateFeaturesError
+        See :func:`check_features`; point sets of different sizes.
     """
     if check:
         p_ref = check_features(p_ref, "reference features")
         p_cur = check_features(p_cur, "current features")
-        if p_ref.shape != p_cur.shape:
-            raise InvalidMeasurementError(
-                f"point sets differ in size: {p_ref.shape[0]} vs {p_cur.shape[0]}")
+    else:
+        p_ref, p_cur = as_pixels(p_ref, "reference features"), as_pixels(p_cur, "current features")
+        if p_ref.shape[0] < 4:
+            raise InsufficientFeaturesError(
+                f"a homography needs at least 4 points, got {p_ref.shape[0]}")
+    if p_ref.shape != p_cur.shape:
+        raise InvalidMeasurementError(
+            f"point sets differ in size: {p_ref.shape[0]} vs {p_cur.shape[0]}")
     a, b = np.ones((len(p_ref), 3)), np.ones((len(p_cur), 3))
-    a[:, :2], b[:, :2] = p_ref[:, :2], p_cur[:, :2]
+    a[:, :2], b[:, :2] = p_ref, p_cur
     status, G = point_homography(a, b, True)
     st.raise_for(status, "homography")
-    return G / np.linalg.norm(G)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        G = G / np.linalg.norm(G)
+    if not (np.all(np.isfinite(G)) and G.any()):  # points too close together for doubles
+        st.raise_for(st.DEGENERATE, "homography", "the points are too close together")
+    return G
 
 
 # --- kernels of (2-4) ------------------------------------------------------------------
@@ -387,12 +416,20 @@ def euclidean_homography(G: np.ndarray, A: np.ndarray, A_inv: np.ndarray | None 
 
     Raises
     ------
+    InvalidMeasurementError
+        ``G``, ``A_inv`` or ``m_ref`` malformed (shape, dtype, NaN, inf, range).
+    CameraParameterError
+        Bad ``A``.
     DecompositionError
-        NaN, a singular ``H`` or depths of both signs.
+        A singular ``H`` or depths of both signs.
     """
-    A_inv = np.linalg.inv(A) if A_inv is None else A_inv
-    H = np.asarray(A_inv, float) @ np.asarray(G, float) @ np.asarray(A, float)
-    m = np.array([[0.0, 0.0, 1.0]]) if m_ref is None else np.ascontiguousarray(m_ref, float)
+    G = as_matrix3(G, "homography G")
+    A = validate_intrinsics(A)
+    A_inv = np.linalg.inv(A) if A_inv is None else as_matrix3(A_inv, "A_inv")
+    H = A_inv @ G @ A
+    m = np.array([[0.0, 0.0, 1.0]]) if m_ref is None else as_points(m_ref, 3, "m_ref")
+    if not m.shape[0]:
+        raise InvalidMeasurementError("m_ref: no reference points")
     status, H = scale_euclidean_2_4(np.ascontiguousarray(H), m)
     if status == st.NONFINITE:
         st.raise_for(st.SINGULAR, "homography", "homography contains NaN or inf")
@@ -429,19 +466,46 @@ def decompose_homography(H: np.ndarray, m_ref: np.ndarray,
     """All solutions ``(R, x_f/d*, n*)`` of a normalized Euclidean homography, (2-4).
 
     A pure rotation returns one solution ``R = H`` with ``t = 0`` and the normal prior
-    (or NaN). See :func:`decompose_2_4`.
+    (or NaN, the documented "unobservable"). See :func:`decompose_2_4`.
+
+    Parameters
+    ----------
+    H : numpy.ndarray, shape (3, 3)
+        Normalized: middle singular value 1 (:data:`NORMALIZED_TOL`), as
+        :func:`euclidean_homography` returns it.
+    m_ref : numpy.ndarray, shape (N, 3)
+        Reference points (rays or normalized coordinates), for the visibility test.
+    normal_prior : numpy.ndarray, shape (3,), optional
+        Nonzero; normalized.
 
     Raises
     ------
+    InvalidMeasurementError
+        ``H``, ``m_ref`` or the prior malformed: shape, dtype, NaN, inf, out of range
+        (:data:`~armservo.geometry.camera.MATRIX_LIMIT`), a zero prior.
     DecompositionError
-        NaN or inf in ``H``.
+        ``H`` not normalized.
     """
-    H = np.ascontiguousarray(H, dtype=float)
-    if H.shape != (3, 3) or not np.all(np.isfinite(H)):
-        st.raise_for(st.SINGULAR, "decomposition", "homography contains NaN or inf")
-    count, R, t, n, vis = decompose_2_4(H, np.ascontiguousarray(m_ref, dtype=float))
+    H = as_matrix3(H, "homography")
+    m_ref = as_points(m_ref, 3, "reference points")
+    if not m_ref.shape[0]:
+        raise InvalidMeasurementError("decomposition: no reference points")
+    prior = None if normal_prior is None else as_vector(normal_prior, 3, "normal prior",
+                                                         unit=True)
+    s = np.linalg.svd(H, compute_uv=False)
+    if not abs(s[1] - 1.0) <= NORMALIZED_TOL:
+        raise DecompositionError(f"decomposition: the homography must be normalized (middle "
+                                 f"singular value 1), got {s[1]:.6g}")
+    return _decompose_homography(H, m_ref, prior)
+
+
+def _decompose_homography(H: np.ndarray, m_ref: np.ndarray,
+                          prior: np.ndarray | None) -> list[HomographySolution]:
+    """:func:`decompose_homography` of inputs already checked (a normalized ``H`` of a
+    reconstruction, the reference rays, a unit prior)."""
+    count, R, t, n, vis = decompose_2_4(H, m_ref)
     if count == 0:
-        nn = np.full(3, np.nan) if normal_prior is None else np.asarray(normal_prior, float)
+        nn = np.full(3, np.nan) if prior is None else prior
         return [HomographySolution(project_to_so3(H), np.zeros(3), nn, True)]
     return [HomographySolution(R[k], t[k], n[k], bool(vis[k])) for k in range(4)]
 
@@ -452,9 +516,21 @@ def select_solution(solutions: list[HomographySolution], normal_prior: np.ndarra
 
     Raises
     ------
+    InvalidMeasurementError
+        A malformed or zero prior.
     DecompositionError
         No visible candidate, or two remain and no prior decides.
     """
+    if normal_prior is not None:
+        normal_prior = as_vector(normal_prior, 3, "normal prior", unit=True)
+    if previous_R is not None:
+        previous_R = as_matrix3(previous_R, "previous rotation")
+    return _select_solution(solutions, normal_prior, previous_R)
+
+
+def _select_solution(solutions: list[HomographySolution], normal_prior: np.ndarray | None,
+                     previous_R: np.ndarray | None) -> HomographySolution:
+    """:func:`select_solution` with checked priors."""
     cands = [s for s in solutions if s.visible]
     if not cands:
         st.raise_for(st.NOT_VISIBLE, "decomposition")
@@ -473,22 +549,46 @@ def depth_ratios(H: np.ndarray, m_ref: np.ndarray, m_cur: np.ndarray | None = No
     """Depth ratios ``alpha_i = z_i*/z_i`` from ``m_i = alpha_i H m_i*``, (2-4).
 
     With ``m_cur`` the least-squares ratio along each ray, else ``1 / (H m_i*)_z``.
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Malformed arrays (rows of ``m_cur`` other than those of ``m_ref``).
+    DecompositionError
+        A point that ``H`` maps to infinity (an infinite ratio).
     """
-    if m_cur is None:
-        a = 1.0 / (np.asarray(m_ref) @ np.asarray(H)[2])
-    else:
-        a = depth_ratios_2_4(np.ascontiguousarray(H, float), np.ascontiguousarray(m_ref, float),
-                             np.ascontiguousarray(m_cur, float))
+    H = as_matrix3(H, "homography")
+    m_ref = as_points(m_ref, 3, "reference points")
+    if m_cur is not None:
+        m_cur = as_points(m_cur, 3, "current points", rows=m_ref.shape[0])
+    a = _depth_ratios(H, m_ref, m_cur)
     if out is None:
         return a
     out[:] = a
     return out
 
 
+def _depth_ratios(H: np.ndarray, m_ref: np.ndarray, m_cur: np.ndarray | None) -> np.ndarray:
+    """:func:`depth_ratios` of checked arrays."""
+    try:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            a = 1.0 / (m_ref @ H[2]) if m_cur is None else depth_ratios_2_4(H, m_ref, m_cur)
+    except ZeroDivisionError:  # the kernel's H m_i* = 0
+        a = np.array([np.inf])
+    if not np.all(np.isfinite(a)):
+        raise DecompositionError("depth ratios: the homography maps a point to infinity")
+    return a
+
+
 def plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A right-handed orthonormal basis ``(a1, a2, n)`` with ``a1, a2`` in the plane of ``n``."""
-    n = np.asarray(n, dtype=float)
-    n = n / np.linalg.norm(n)
+    """A right-handed orthonormal basis ``(a1, a2, n)`` with ``a1, a2`` in the plane of ``n``.
+
+    Raises
+    ------
+    InvalidMeasurementError
+        ``n`` not 3 finite numbers, or zero.
+    """
+    n = as_vector(n, 3, "plane normal", unit=True)
     a1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
     a1 /= np.linalg.norm(a1)
     return a1, np.cross(n, a1), n
@@ -506,7 +606,11 @@ def estimate_reference_normal(A: np.ndarray, p_ref: np.ndarray, images: list[np.
     ------
     DecompositionError
         Fewer than two informative views.
+    InvalidMeasurementError, CameraParameterError, InsufficientFeaturesError,
+    DegenerateFeaturesError
+        Bad views, ``A`` or ``p_ref``.
     """
+    min_translation = as_scalar(min_translation, "min_translation")
     rec = EuclideanReconstructor(A, p_ref)
     sets = []
     for p in images:
@@ -583,11 +687,17 @@ class EuclideanReconstructor:
         Reference pixels ``p*``.
     normal : numpy.ndarray, shape (3,), optional
         ``n*`` in F*, if known (see :func:`estimate_reference_normal`).
+
+    Raises
+    ------
+    CameraParameterError
+        Bad ``A``.
+    InvalidMeasurementError, InsufficientFeaturesError, DegenerateFeaturesError
+        Bad reference pixels (:func:`check_features`), or a bad normal (wrong shape, NaN,
+        zero).
     """
 
     def __init__(self, A: np.ndarray, p_ref: np.ndarray, normal: np.ndarray | None = None):
-        from armservo.geometry.camera import validate_intrinsics
-
         self.A = validate_intrinsics(A)
         self.A_inv = np.linalg.inv(self.A)
         self.p_ref = check_features(p_ref, "reference features")
@@ -619,26 +729,47 @@ class EuclideanReconstructor:
 
     def state(self) -> tuple:
         """What a reconstruction may change: the continuity prior and the normal."""
-        return (None if self.previous_R is None else self.previous_R.copy(), self._normal)
+        return (None if self.previous_R is None else self.previous_R.copy(), self._normal,
+                self._basis)
 
     def restore(self, state: tuple) -> None:
-        """Undo the reconstructions since :meth:`state`."""
-        self.previous_R, normal = state
-        self.normal = normal
+        """Undo the reconstructions since :meth:`state` (bit for bit: the normal and its
+        basis are put back, not recomputed)."""
+        self.previous_R, self._normal, self._basis = state
 
     def normalize(self, p: np.ndarray) -> np.ndarray:
-        """``m = A^-1 p`` of pixels (N, 2), rows ``(x, y, 1)``."""
-        return normalize_2_6(self.A_inv, np.ascontiguousarray(p[:, :2], dtype=float))
+        """``m = A^-1 p`` of pixels (N, 2), rows ``(x, y, 1)``.
+
+        Raises
+        ------
+        InvalidMeasurementError
+            Not pixels (:func:`~armservo.geometry.camera.as_pixels`).
+        """
+        return normalize_2_6(self.A_inv, as_pixels(p))
 
     def raw_homography(self, m: np.ndarray) -> np.ndarray:
-        """``H`` up to scale with ``m_i ~ H m_i*`` (normalized coordinates, (2-4))."""
-        status, H = homography_to_reference(self.m_ref, self._T_ref, self._C_ref,
-                                            np.ascontiguousarray(m), True)
+        """``H`` up to scale with ``m_i ~ H m_i*`` (normalized coordinates, (2-4)).
+
+        Raises
+        ------
+        InvalidMeasurementError
+            ``m`` not (N, 3) finite rows, N that of the reference.
+        DegenerateFeaturesError
+            Degenerate points.
+        """
+        m = as_points(m, 3, "normalized coordinates", rows=self.m_ref.shape[0])
+        status, H = homography_to_reference(self.m_ref, self._T_ref, self._C_ref, m, True)
         st.raise_for(status, "current features")
         return H
 
     def homography(self, m: np.ndarray) -> np.ndarray:
-        """The normalized Euclidean homography ``H`` with ``m_i ~ H m_i*``, (2-4)."""
+        """The normalized Euclidean homography ``H`` with ``m_i ~ H m_i*``, (2-4).
+
+        Raises
+        ------
+        GeometryError
+            See :meth:`raw_homography`; a singular ``H`` or depths of both signs.
+        """
         status, H = scale_euclidean_2_4(self.raw_homography(m), self.m_ref)
         st.raise_for(status, "homography",
                      "the homography maps some reference points behind the camera"
@@ -648,17 +779,25 @@ class EuclideanReconstructor:
     def reconstruct(self, p: np.ndarray, check: bool = True) -> Reconstruction:
         """Reconstruction of the view with pixels ``p`` (N, 2), (2-4).
 
+        ``check = False`` skips the degeneracy tests of :func:`check_features` (the
+        homography kernel still refuses degenerate points); the conversion is always done.
+        The continuity prior changes only when the reconstruction succeeds.
+
         Raises
         ------
-        GeometryError
-            On bad or degenerate input, or an ambiguous decomposition.
+        InvalidMeasurementError
+            Malformed pixels, or a number of points other than the reference's.
+        InsufficientFeaturesError, DegenerateFeaturesError, DecompositionError
+            Too few or degenerate points, or no physical decomposition.
         """
         if check:
             p = check_features(p, "current features")
-            if p.shape[0] != self.p_ref.shape[0]:
-                raise InvalidMeasurementError(
-                    f"expected {self.p_ref.shape[0]} feature points, got {p.shape[0]}")
-        m = self.normalize(p)
+        else:
+            p = as_pixels(p, "current features")
+        if p.shape[0] != self.p_ref.shape[0]:
+            raise InvalidMeasurementError(
+                f"expected {self.p_ref.shape[0]} feature points, got {p.shape[0]}")
+        m = normalize_2_6(self.A_inv, p)
         has_prev = self.previous_R is not None
         status, R, t, n, alpha, H = reconstruct_2_4(
             m, self.m_ref, self._T_ref, self._C_ref, self._basis, self._normal is not None,

@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from armservo._jit import kernel
+from armservo.geometry.camera import as_pixels, as_points
 from armservo.geometry.linalg3 import adjugate, all_finite, det3, dot, mm, mv, rows_mv
 from armservo.status import DEGENERATE, NONFINITE, OK
 
@@ -203,14 +204,22 @@ class ReferenceHomography:
 
     Raises
     ------
+    InvalidMeasurementError
+        Not an (N, 3) array of finite numbers (:func:`~armservo.geometry.camera.as_points`).
+    InsufficientFeaturesError
+        Fewer than 4 points.
     GeometryError
-        NaN or degenerate reference points.
+        Degenerate reference points.
     """
 
     def __init__(self, x_ref: np.ndarray, affine: bool = True, name: str = "reference points"):
+        from armservo.errors import InsufficientFeaturesError
         from armservo.status import raise_for
 
-        self.x_ref = np.ascontiguousarray(x_ref, dtype=float)
+        self.x_ref = as_points(x_ref, 3, name)
+        if self.x_ref.shape[0] < 4:
+            raise InsufficientFeaturesError(f"{name}: a homography needs at least 4 points, "
+                                            f"got {self.x_ref.shape[0]}")
         self.affine = bool(affine)
         self.name = name
         status, self.T_ref, self.C_ref = reference_basis(self.x_ref, self.affine)
@@ -222,17 +231,42 @@ class ReferenceHomography:
         return self.x_ref.shape[0]
 
     def __call__(self, x: np.ndarray, name: str = "current points") -> np.ndarray:
-        """``H`` (any scale) with ``x_i ~ H x_i*``."""
+        """``H`` (any scale) with ``x_i ~ H x_i*``.
+
+        Raises
+        ------
+        InvalidMeasurementError
+            Not an (N, 3) array of finite numbers with the reference's N.
+        DegenerateFeaturesError
+            Degenerate points.
+        """
+        return self.homography(as_points(x, 3, name, rows=self.n), name)
+
+    def homography(self, x: np.ndarray, name: str = "current points") -> np.ndarray:
+        """:meth:`__call__` of points already converted: a contiguous (N, 3) float array
+        of finite numbers, N that of the reference (the per-tick path of the laws)."""
         from armservo.status import raise_for
 
-        status, H = homography_to_reference(self.x_ref, self.T_ref, self.C_ref,
-                                            np.ascontiguousarray(x, dtype=float), self.affine)
+        status, H = homography_to_reference(self.x_ref, self.T_ref, self.C_ref, x, self.affine)
         raise_for(status, name)
+        if not np.all(np.isfinite(H)):  # points too close together for double precision
+            raise_for(DEGENERATE, name, "the points are too close together")
         return H
 
 
 def homogeneous(p: np.ndarray) -> np.ndarray:
-    """Rows ``(u, v, 1)`` of pixels (N, 2)."""
+    """Rows ``(u, v, 1)`` of pixels (N, 2) (:func:`~armservo.geometry.camera.as_pixels`).
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Not pixels.
+    """
+    return _homogeneous(as_pixels(p))
+
+
+def _homogeneous(p: np.ndarray) -> np.ndarray:
+    """:func:`homogeneous` of checked pixels."""
     x = np.ones((p.shape[0], 3))
-    x[:, :2] = p[:, :2]
+    x[:, :2] = p
     return x

@@ -21,6 +21,7 @@ import numpy as np
 
 from armservo._jit import kernel
 from armservo.errors import InvalidMeasurementError
+from armservo.geometry.camera import as_matrix3, as_vector
 from armservo.geometry.linalg3 import cross, dot, outer, skew
 
 __all__ = [
@@ -129,13 +130,7 @@ def angular_velocity_3_14(q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
 
 # --- validating wrappers -------------------------------------------------------------
 def _vector(x, n: int, name: str) -> np.ndarray:
-    try:
-        v = np.asarray(x, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise InvalidMeasurementError(f"{name} is not numeric: {exc}") from exc
-    if v.shape != (n,) or not np.all(np.isfinite(v)):
-        raise InvalidMeasurementError(f"{name} must be {n} finite numbers, got {x!r}")
-    return v
+    return as_vector(x, n, name)
 
 
 def rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
@@ -159,12 +154,9 @@ def quaternion_from_rotation(R: np.ndarray, out: np.ndarray | None = None) -> np
     Raises
     ------
     InvalidMeasurementError
-        NaN, inf or a wrong shape.
+        NaN, inf, or a wrong shape or dtype.
     """
-    R = np.asarray(R, dtype=float)
-    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-        raise InvalidMeasurementError("rotation matrix must be a finite 3x3 array")
-    q = quaternion_2_20(np.ascontiguousarray(R))
+    q = quaternion_2_20(as_matrix3(R, "rotation matrix"))
     if out is None:
         return q
     out[:] = q
@@ -191,8 +183,14 @@ def angular_velocity_from_quaternion_rate(q: np.ndarray, qdot: np.ndarray) -> np
 
 
 def project_to_so3(M: np.ndarray) -> np.ndarray:
-    """Nearest rotation matrix to ``M`` in the Frobenius norm (SVD projection)."""
-    U, _, Vt = np.linalg.svd(M)
+    """Nearest rotation matrix to ``M`` in the Frobenius norm (SVD projection).
+
+    Raises
+    ------
+    InvalidMeasurementError
+        ``M`` not a finite 3x3 matrix.
+    """
+    U, _, Vt = np.linalg.svd(as_matrix3(M, "matrix"))
     D = np.eye(3)
     D[2, 2] = np.sign(np.linalg.det(U @ Vt))
     return U @ D @ Vt

@@ -23,9 +23,16 @@ import numpy as np
 from armservo import status as st
 from armservo._jit import kernel
 from armservo.errors import DecompositionError, InsufficientFeaturesError, InvalidMeasurementError
+from armservo.geometry.camera import (
+    as_index,
+    as_matrix3,
+    as_pixels,
+    as_points,
+    validate_intrinsics,
+)
 from armservo.geometry.homography import check_features
 from armservo.geometry.linalg3 import adjugate, cross, det3, dot
-from armservo.geometry.projective import ReferenceHomography, homogeneous
+from armservo.geometry.projective import ReferenceHomography, _homogeneous, homogeneous
 from armservo.geometry.vanishing import (
     VanishingRotation,
     double_eigenvalue,
@@ -51,9 +58,13 @@ def project_directions(A: np.ndarray, R: np.ndarray, directions: np.ndarray) -> 
     Raises
     ------
     InvalidMeasurementError
-        A direction maps to the line at infinity of the image or behind the camera.
+        Malformed input; a direction maps to the line at infinity of the image or behind
+        the camera.
+    CameraParameterError
+        Bad ``A``.
     """
-    q = np.asarray(directions, float) @ (np.asarray(A, float) @ np.asarray(R, float)).T
+    q = as_points(directions, 3, "directions") @ (validate_intrinsics(A)
+                                                  @ as_matrix3(R, "rotation")).T
     if not np.all(q[:, 2] > 0.0):
         raise InvalidMeasurementError("a vanishing direction points behind the camera")
     return q[:, :2] / q[:, 2:]
@@ -105,9 +116,9 @@ def rotation_bar_from_vanishing_points(p_v_star: np.ndarray, p_v: np.ndarray) ->
 
 
 def _pair(p_ref, p_cur) -> tuple[np.ndarray, np.ndarray]:
-    p_ref = np.asarray(p_ref, dtype=float)
-    p_cur = np.asarray(p_cur, dtype=float)
-    if p_ref.shape != p_cur.shape or p_ref.ndim != 2 or p_ref.shape[1] != 2:
+    p_ref = as_pixels(p_ref, "reference points")
+    p_cur = as_pixels(p_cur, "current points")
+    if p_ref.shape != p_cur.shape:
         raise InvalidMeasurementError(
             f"point sets must both be (N, 2), got {p_ref.shape} and {p_cur.shape}")
     if p_ref.shape[0] < 4:
@@ -124,8 +135,16 @@ def _check_trace(R_bar: np.ndarray) -> None:
 
 
 def measurable_quaternion(R_bar: np.ndarray) -> np.ndarray:
-    """The measurable quaternion ``(q_bar0, q_bar_v)`` of ``R_bar``, (7-16)-(7-18)."""
-    status, q = measurable_quaternion_7_17(np.ascontiguousarray(R_bar, dtype=float))
+    """The measurable quaternion ``(q_bar0, q_bar_v)`` of ``R_bar``, (7-16)-(7-18).
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Not a finite 3x3 matrix.
+    DecompositionError
+        ``R_bar`` not similar to a rotation.
+    """
+    status, q = measurable_quaternion_7_17(as_matrix3(R_bar, "R_bar"))
     st.raise_for(status, "R_bar")
     return q
 
@@ -158,7 +177,7 @@ def uncalibrated_homography(p_star: np.ndarray, p: np.ndarray, R_bar: np.ndarray
     DegenerateFeaturesError, InsufficientFeaturesError, InvalidMeasurementError
     """
     p_star, p = _pair(p_star, p)
-    R_bar = np.ascontiguousarray(R_bar, dtype=float)
+    R_bar = as_matrix3(R_bar, "R_bar")
     if not abs(det3(R_bar) - 1.0) <= 1e-6:
         raise DecompositionError(f"R_bar must have det(R_bar) = 1 (7-10), got "
                                  f"{det3(R_bar):.6g}")
@@ -171,7 +190,12 @@ def uncalibrated_homography(p_star: np.ndarray, p: np.ndarray, R_bar: np.ndarray
 
 
 def homography_dlt(p_ref: np.ndarray, p_cur: np.ndarray) -> np.ndarray:
-    """Projective homography ``G`` with ``p_cur ~ G p_ref``, up to scale."""
+    """Projective homography ``G`` with ``p_cur ~ G p_ref``, up to scale.
+
+    Raises
+    ------
+    InvalidMeasurementError, InsufficientFeaturesError, DegenerateFeaturesError
+    """
     p_ref, p_cur = _pair(p_ref, p_cur)
     return ReferenceHomography(homogeneous(p_ref))(homogeneous(p_cur))
 
@@ -207,13 +231,21 @@ class UncalibratedReconstructor:
         Reference (desired) image: feature pixels then vanishing-point pixels.
     n_features : int
         N (>= 4); the remaining M (>= 4) rows are vanishing points.
+
+    Raises
+    ------
+    InvalidMeasurementError, InsufficientFeaturesError, DegenerateFeaturesError
+        Bad reference pixels, or ``n_features`` not an integer in ``[4, N + M - 4]``.
     """
 
     def __init__(self, p_star: np.ndarray, n_features: int):
-        p_star = np.asarray(p_star, dtype=float)
-        if p_star.ndim != 2 or p_star.shape[1] != 2:
-            raise InvalidMeasurementError(f"p_star must be (N + M, 2), got {p_star.shape}")
-        self.n = int(n_features)
+        p_star = as_pixels(p_star, "p_star")
+        if p_star.shape[0] < 8:
+            raise InsufficientFeaturesError(f"p_star needs N >= 4 features and M >= 4 "
+                                            f"vanishing points, got {p_star.shape[0]} rows")
+        self.n = as_index(n_features, p_star.shape[0] - 3, "n_features")
+        if self.n < 4:
+            raise InsufficientFeaturesError(f"n_features must be at least 4, got {self.n}")
         self.p_star_f = check_features(p_star[: self.n], "reference features")
         self.p_star = p_star
         self.rotation = VanishingRotation(p_star[self.n:])
@@ -228,14 +260,17 @@ class UncalibratedReconstructor:
         ------
         InvalidMeasurementError, DegenerateFeaturesError, DecompositionError
         """
-        if p.shape != self.p_star.shape:
-            raise InvalidMeasurementError(
-                f"expected {self.p_star.shape} pixels (features then vanishing points), "
-                f"got {p.shape}")
-        R_bar = self.rotation(np.ascontiguousarray(p[self.n:]))  # (7-7)-(7-12)
+        return self.measure_checked(as_pixels(p, "pixels (features then vanishing points)",
+                                              rows=self.p_star.shape[0]))
+
+    def measure_checked(self, p: np.ndarray) -> UncalibratedMeasurement:
+        """:meth:`measure` of pixels already converted (a contiguous (N + M, 2) float array
+        of finite numbers): the per-tick path of the law."""
+        R_bar = self.rotation.rotation(p[self.n:])  # (7-7)-(7-12)
         _check_trace(R_bar)
-        q_bar = measurable_quaternion(R_bar)  # (7-16), (7-17)
-        G_n = self.features(homogeneous(p[: self.n]), "current features")  # (E-2)
+        status, q_bar = measurable_quaternion_7_17(R_bar)  # (7-16), (7-17)
+        st.raise_for(status, "R_bar")
+        G_n = self.features.homography(_homogeneous(p[: self.n]), "current features")  # (E-2)
         status, G, alpha = depth_ratios_e_3(R_bar, G_n, self.p_star_f)
         st.raise_for(status, "depth ratios", "non-positive depth ratio: the features and the "
                      "vanishing points disagree" if status == st.NEGATIVE_DEPTH else "")

@@ -34,10 +34,16 @@ from armservo.errors import (
     InvalidMeasurementError,
     PointsBehindCameraError,
 )
-from armservo.geometry.camera import validate_intrinsics
+from armservo.geometry.camera import (
+    as_matrix3,
+    as_pixels,
+    as_points,
+    as_scalar,
+    validate_intrinsics,
+)
 from armservo.geometry.homography import check_features
 from armservo.geometry.linalg3 import adjugate, all_finite, det3, dot
-from armservo.geometry.projective import ReferenceHomography, homogeneous
+from armservo.geometry.projective import ReferenceHomography, _homogeneous, homogeneous
 
 __all__ = [
     "TRACE_TOL",
@@ -79,13 +85,12 @@ def vanishing_pixels(A: np.ndarray, R: np.ndarray, directions: np.ndarray,
         A direction points away from the image plane.
     """
     A = validate_intrinsics(A)
-    d = np.asarray(directions, dtype=float)
-    if d.ndim != 2 or d.shape[1] != 3 or not np.all(np.isfinite(d)):
-        raise InvalidMeasurementError(f"directions must be a finite (M, 3) array, got {d.shape}")
+    d = as_points(directions, 3, "directions")
+    min_z = as_scalar(min_z, "min_z")
     norms = np.linalg.norm(d, axis=1)
     if np.any(norms <= 0.0):
         raise InvalidMeasurementError("a vanishing direction has zero length")
-    dc = d @ np.asarray(R, dtype=float).T
+    dc = d @ as_matrix3(R, "rotation").T
     if not np.all(dc[:, 2] > min_z * norms):
         bad = np.flatnonzero(~(dc[:, 2] > min_z * norms))
         raise PointsBehindCameraError(
@@ -94,8 +99,24 @@ def vanishing_pixels(A: np.ndarray, R: np.ndarray, directions: np.ndarray,
 
 
 def normalized_estimates(A_hat_inv: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """Estimated normalized coordinates ``m_hat = A_hat^-1 p``, (6-1), (6-2), shape (N, 3)."""
-    m = homogeneous(np.asarray(p, dtype=float)) @ np.asarray(A_hat_inv).T
+    """Estimated normalized coordinates ``m_hat = A_hat^-1 p``, (6-1), (6-2), shape (N, 3).
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Malformed ``A_hat_inv`` or pixels (:func:`~armservo.geometry.camera.as_pixels`), or
+        a pixel that ``A_hat_inv`` maps to infinity.
+    """
+    m = homogeneous(p) @ as_matrix3(A_hat_inv, "A_hat^-1").T
+    if not np.all(m[:, 2] != 0.0):
+        raise InvalidMeasurementError("A_hat^-1 maps a pixel to infinity")
+    return m / m[:, 2:3]
+
+
+def _normalized_estimates(A_hat_inv: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """:func:`normalized_estimates` of checked pixels and an ``A_hat^-1`` of (2-7) (its last
+    row ``(0, 0, 1)``)."""
+    m = _homogeneous(p) @ A_hat_inv.T
     return m / m[:, 2:3]
 
 
@@ -211,15 +232,18 @@ def rotation_from_homography(H: np.ndarray) -> np.ndarray:
 
     Raises
     ------
+    InvalidMeasurementError
+        Wrong shape or dtype, NaN, inf or out of range
+        (:data:`~armservo.geometry.camera.MATRIX_LIMIT`).
     DecompositionError
-        Wrong shape, NaN, a zero or singular homography.
+        A zero or singular homography.
     """
-    H = np.ascontiguousarray(H, dtype=float)
-    if H.shape != (3, 3):
-        raise DecompositionError(f"vanishing-point homography must be 3x3, got {H.shape}")
+    return _rotation_from_homography(as_matrix3(H, "vanishing-point homography"))
+
+
+def _rotation_from_homography(H: np.ndarray) -> np.ndarray:
+    """:func:`rotation_from_homography` of a checked homography."""
     status, R = vanishing_rotation_6_13(H)
-    if status == st.NONFINITE:
-        raise DecompositionError("vanishing-point homography contains NaN or inf")
     st.raise_for(status, "vanishing-point homography")
     return R
 
@@ -252,12 +276,23 @@ class VanishingRotation:
         return normalized_estimates(self.A_hat_inv, p)
 
     def __call__(self, p_v: np.ndarray) -> np.ndarray:
-        """``R_hat`` of the current vanishing-point pixels, (6-4), (6-9)-(6-13)."""
-        if p_v.shape != self.p_v_star.shape:
-            raise InvalidMeasurementError(f"expected {self.p_v_star.shape[0]} vanishing "
-                                          f"points, got {p_v.shape}")
-        return rotation_from_homography(self.reference(self.estimates(p_v),
-                                                       "current vanishing points"))
+        """``R_hat`` of the current vanishing-point pixels, (6-4), (6-9)-(6-13).
+
+        Raises
+        ------
+        InvalidMeasurementError
+            Malformed pixels, or a number other than the reference's.
+        DegenerateFeaturesError, DecompositionError
+        """
+        return self.rotation(as_pixels(p_v, "current vanishing points",
+                                       rows=self.p_v_star.shape[0]))
+
+    def rotation(self, p_v: np.ndarray) -> np.ndarray:
+        """:meth:`__call__` of pixels already converted (a contiguous (M, 2) float array of
+        finite numbers, M that of the reference): the per-tick path of the laws."""
+        m = _normalized_estimates(self.A_hat_inv, p_v)
+        H = self.reference.homography(m, "current vanishing points")
+        return _rotation_from_homography(H)
 
 
 def estimated_rotation(p_v_ref: np.ndarray, p_v_cur: np.ndarray, A_hat: np.ndarray,
@@ -270,12 +305,17 @@ def estimated_rotation(p_v_ref: np.ndarray, p_v_cur: np.ndarray, A_hat: np.ndarr
     DecompositionError
     """
     p_v_cur = check_features(p_v_cur, "current vanishing points") if check \
-        else np.asarray(p_v_cur, float)
+        else as_pixels(p_v_cur, "current vanishing points")
     return VanishingRotation(p_v_ref, A_hat)(p_v_cur)
 
 
 def point_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> np.ndarray:
-    """Homography ``M`` (any scale) with ``m_cur ~ M m_ref``, (6-4)."""
+    """Homography ``M`` (any scale) with ``m_cur ~ M m_ref``, (6-4).
+
+    Raises
+    ------
+    InvalidMeasurementError, InsufficientFeaturesError, DegenerateFeaturesError
+    """
     return ReferenceHomography(m_ref, True)(m_cur)
 
 
@@ -287,13 +327,18 @@ def homography_scale(M: np.ndarray, R_hat: np.ndarray) -> float:
 
     Raises
     ------
+    InvalidMeasurementError
+        ``M`` or ``R_hat`` not a finite 3x3 matrix.
     DecompositionError
         ``det R_hat != 1``, or ``R_hat^-1 M`` has no double eigenvalue or is singular.
     """
-    M = np.ascontiguousarray(M, dtype=float)
-    R_hat = np.ascontiguousarray(R_hat, dtype=float)
-    if M.shape != (3, 3) or R_hat.shape != (3, 3):
-        raise DecompositionError("homographies must be 3x3")
+    M = as_matrix3(M, "feature homography")
+    R_hat = as_matrix3(R_hat, "R_hat")
+    return _homography_scale(M, R_hat)
+
+
+def _homography_scale(M: np.ndarray, R_hat: np.ndarray) -> float:
+    """:func:`homography_scale` of checked matrices."""
     d = float(np.linalg.det(R_hat))
     if not abs(d - 1.0) < 1e-6:
         raise DecompositionError(f"R_hat must have det 1 (6-11), got {d:.9g}")
@@ -319,12 +364,13 @@ def quaternion_estimate(R_hat: np.ndarray, sign: int = 1,
     ------
     DecompositionError
         ``tr(R_hat)`` outside ``[-1, 3]``.
+    InvalidMeasurementError
+        ``R_hat`` not a finite 3x3 matrix.
+    ConfigError
+        ``sign`` not +1 or -1.
     """
-    if sign not in (1, -1):
-        raise ConfigError(f"quaternion sign must be +1 or -1, got {sign!r}")
-    R_hat = np.ascontiguousarray(R_hat, dtype=float)
-    if R_hat.shape != (3, 3):
-        raise InvalidMeasurementError(f"R_hat must be 3x3, got {R_hat.shape}")
+    sign = _sign(sign)
+    R_hat = as_matrix3(R_hat, "R_hat")
     status, q0, s, u = similar_rotation_axis(R_hat)
     st.raise_for(status, "R_hat", "tr(R_hat) outside [-1, 3]: R_hat is not similar to a "
                                   "rotation" if status == st.NOT_ROTATION else "")
@@ -349,9 +395,7 @@ class QuaternionEstimator:
     """
 
     def __init__(self, sign: int = 1, trace_tol: float = TRACE_TOL):
-        if sign not in (1, -1):
-            raise ConfigError(f"quaternion sign must be +1 or -1, got {sign!r}")
-        self.sign = int(sign)
+        self.sign = _sign(sign)
         self.u = np.zeros(3)  # the signed u_hat of the last update; zeros: not chosen
 
     @property
@@ -379,11 +423,9 @@ class QuaternionEstimator:
         DecompositionError
             ``tr(R_hat)`` outside ``[-1, 3]``.
         InvalidMeasurementError
-            NaN, or a wrong shape.
+            NaN, inf, or a wrong shape or dtype.
         """
-        R_hat = np.ascontiguousarray(R_hat, dtype=float)
-        if R_hat.shape != (3, 3):
-            raise InvalidMeasurementError("R_hat must be 3x3")
+        R_hat = as_matrix3(R_hat, "R_hat")
         status, q, u = estimate_6_23(R_hat, self.sign, self.u)
         st.raise_for(status, "R_hat", "tr(R_hat) outside [-1, 3]: R_hat is not similar to a "
                                       "rotation" if status == st.NOT_ROTATION else "")
@@ -392,6 +434,15 @@ class QuaternionEstimator:
             return q
         out[:] = q
         return out
+
+
+def _sign(sign) -> int:
+    """+1 or -1 (an integer or an integral float, not a boolean), else ConfigError."""
+    if isinstance(sign, bool | np.bool_) or not isinstance(sign, int | float | np.integer
+                                                             | np.floating) \
+            or sign not in (1, -1):
+        raise ConfigError(f"quaternion sign must be +1 or -1, got {sign!r}")
+    return int(sign)
 
 
 @kernel
