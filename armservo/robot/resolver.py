@@ -15,6 +15,50 @@ one step of length ``dt`` keeps the joints within their position limits::
 The accuracy of the twist depends on ``damping``: for a non-singular J the twist error is
 about ``damping / sigma_min(J)^2 * |twist|`` (1e-9 / 0.05 = 2e-8 per unit of twist on the
 shipped homes), plus the solver's own tolerance.
+
+Singularity robustness. Below a threshold ``eps`` of the smallest singular value of J
+(the 6th for a redundant arm) the damping grows: the variable damping of S. Chiaverini,
+"Singularity-robust task-priority redundancy resolution for real-time kinematic control
+of robot manipulators", IEEE Trans. Robot. Automat. 13(3):398-410, 1997 (after
+Y. Nakamura and H. Hanafusa, "Inverse kinematic solutions with singularity robustness
+for robot manipulator control", ASME J. Dyn. Syst. Meas. Control 108(3):163-171, 1986)::
+
+    lambda^2 = (1 - (sigma_min / eps)^2) lambda_max^2      if sigma_min < eps, else 0
+    lambda_max = max(singularity_damping, |P W twist| / (2 v_bar))
+
+is added to ``damping`` on that tick (H's diagonal). ``P W twist`` is the part of the
+weighted twist along the left singular vector of ``sigma_min`` (plus, with fewer than 6
+joints, along the directions J cannot reach at all) and ``v_bar`` the smallest joint speed
+limit. The law is continuous in q: 0 at ``sigma_min = eps``, ``lambda_max^2`` at 0.
+
+- With ``lambda_max = eps`` (the defaults) the damped gain of the singular direction,
+  ``s / (s^2 + lambda^2)``, is exactly ``s / eps^2`` below ``eps``: the straight line
+  that meets the undamped ``1 / s`` at ``eps``, never above ``1 / eps``.
+- The twist term: a twist along a singular direction is unstable under integration with
+  any fixed damping. Moving makes a little of it reachable through the well-conditioned
+  joints, which then mostly move the frame across the twist, and that motion grows at
+  about ``|P twist| / lambda^2`` per second (the UR5 at q = 0 with 100 rad/s along its
+  singular direction: at its speed limits within 55 ms, 4.8 m/s of linear velocity that
+  nobody asked for). ``lambda >= |P W twist| / (2 v_bar)`` bounds that rate by
+  ``4 v_bar^2 / |P W twist|`` and keeps the singular direction's joint speed
+  ``s / (s^2 + lambda^2) |P W twist| <= |P W twist| / (2 lambda)`` within ``v_bar``
+  without the bounds (exact for W = I). ``singularity_speed_bound=False`` drops it.
+- The threshold is on J itself, not W J: a zero weight that drops a twist component does
+  not make every configuration "singular".
+- Defaults ``eps = lambda_max = 0.02`` (``SINGULARITY_THRESHOLD``,
+  ``SINGULARITY_DAMPING``; J's singular values are in m/rad and rad/rad): below every
+  ``sigma_min`` met by the shipped arm scenarios on every shipped robot (teaching, IK and
+  run; the least 0.0395, UR3 arm-eye-to-hand, then 0.059 on the Bravo 7 and >= 0.11 on
+  the others, 0.18 on the UR5), so none of them changes; about a fifth of uniform random
+  UR5 configurations and a seventh of the Panda's are below it.
+
+Cost: every tick a Cholesky factorization of ``J^T J - eps^2 I`` (``J J^T`` for more than
+6 joints; with W = I and at most 6 joints ``H - (damping + eps^2) I``, the same matrix up
+to rounding), which completes with positive pivots exactly when ``sigma_min >= eps``; only
+when it fails are ``sigma_min`` and ``P`` computed (``numpy.linalg.eigh`` of ``J J^T``).
+Away from singularities nothing is added: the QP is bit-identical to the one without
+singularity damping. Where the two tests disagree by a rounding error at the threshold
+``lambda^2`` is a rounding error too.
 """
 
 from __future__ import annotations
@@ -31,7 +75,8 @@ from armservo.errors import ConfigError, InfeasibleQPError, ResolverError
 from armservo.geometry.linalg3 import matvec
 from armservo.robot.model import Robot
 
-__all__ = ["ACTIVE_TOLERANCE", "ResolverResult", "VelocityResolver", "available_solvers"]
+__all__ = ["ACTIVE_TOLERANCE", "SINGULARITY_DAMPING", "SINGULARITY_THRESHOLD", "ResolverResult",
+           "VelocityResolver", "available_solvers"]
 
 # a bound counts as active when qd is within this of it
 ACTIVE_TOLERANCE = 1e-9
@@ -44,19 +89,32 @@ OSQP_DEFAULTS: dict[str, Any] = {
     "max_iter": 10000,
     "verbose": False,
 }
+# the singularity damping's defaults (see the module docstring and VelocityResolver)
+SINGULARITY_THRESHOLD = 0.02
+SINGULARITY_DAMPING = 0.02
 _GENERIC_PREFIX = "qpsolvers:"
 _ND, _F8, _S6 = np.ndarray, np.dtype(np.float64), (6,)
 _joint_jacobians, _frame_jacobian, _LOCAL = (pin.computeJointJacobians, pin.getFrameJacobian,
                                              pin.LOCAL)
 
 
-# The resolver's packed workspace ``P`` (nv + 13, nv): rows ``0 .. nv-1`` hold H, then
-# f, lb, ub, then the limits k q_min, k q_max and v_max, the q index of each velocity's
-# joint when it has position limits (else -1), then the tick's J (6 rows).
-# ``wd`` (16): the weights W (6), damping, k = gain / dt, dt, the active tolerance, then
-# the tick's desired twist (6).
-# A result buffer ``R`` (3 nv + 8): qd, lb, ub, the achieved twist (6), the twist error
-# and the number of active bounds.
+# The resolver's packed workspace ``P`` (nv + 13 + m, nv), m = min(nv, 6): rows
+# ``0 .. nv-1`` hold H, then f, lb, ub, then the limits k q_min, k q_max and v_max, the q
+# index of each velocity's joint when it has position limits (else -1), then the tick's
+# J (6 rows), then m rows of scratch for the singularity test (m x m used; a P of
+# nv + 13 rows still works: the kernel then allocates the scratch).
+# ``wd`` (22): the weights W (6), damping, k = gain / dt, dt, the active tolerance, then
+# the tick's desired twist (6) [10:16]; the singularity damping's parameters eps^2 [16],
+# lambda_max^2 [17], 1 / (4 v_bar^2) [18] (0: no speed term); what it did this tick:
+# the damping added lambda^2 [19], 1 if sigma_min < eps [20], sigma_min [21] (NaN when not
+# computed). A wd of 16 (the layout before) means no singularity damping.
+# A result buffer ``R`` (3 nv + 11): qd, lb, ub, the achieved twist (6), the twist error,
+# the number of active bounds [3 nv + 7], then wd[19:22]: the singularity damping added,
+# the below-threshold flag and sigma_min [3 nv + 8 : 3 nv + 11]. A buffer of 3 nv + 8
+# (the layout before) is still filled up to the number of active bounds.
+WD_SIZE = 22
+_WD_EPS2, _WD_LMAX2, _WD_SPEED, _WD_OUT = 16, 17, 18, 19
+R_EXTRA = 11  # R has 3 nv + R_EXTRA slots
 
 
 @kernel
@@ -65,7 +123,8 @@ def normal_equations(J: np.ndarray, w: np.ndarray, twist: np.ndarray, damping: f
     """The cost ``|W (J qd - twist)|^2 + damping |qd|^2`` as ``qd^T H qd / 2 + f^T qd``
     (halved): ``H = J^T W^2 J + damping I`` and ``f = -J^T W^2 twist``, in place."""
     nv = J.shape[1]
-    w2 = w * w
+    # W^2 as scalars, not a new array: no allocation, the same products as w * w
+    w2 = (w[0] * w[0], w[1] * w[1], w[2] * w[2], w[3] * w[3], w[4] * w[4], w[5] * w[5])
     for a in range(nv):
         for b in range(a, nv):
             s = 0.0
@@ -79,11 +138,152 @@ def normal_equations(J: np.ndarray, w: np.ndarray, twist: np.ndarray, damping: f
         f[a] = -s
 
 
+@kernel(inline="always")
+def _cholesky_step(G: np.ndarray, j: int, m: int) -> bool:
+    """Column ``j`` of the Cholesky factor of ``G`` (lower triangle, in place); False if
+    its pivot is not positive."""
+    d = G[j, j]
+    for k in range(j):
+        d -= G[j, k] * G[j, k]  # l_jj^2 = g_jj - sum_k l_jk^2
+    if not d > 0.0:
+        return False
+    d = math.sqrt(d)
+    G[j, j] = d
+    for i in range(j + 1, m):
+        s = G[i, j]
+        for k in range(j):
+            s -= G[i, k] * G[j, k]
+        G[i, j] = s / d  # l_ij = (g_ij - sum_k l_ik l_jk) / l_jj
+    return True
+
+
+@kernel
+def cholesky_pd(G: np.ndarray, m: int) -> bool:
+    """Whether the symmetric ``G[:m, :m]`` (its lower triangle) is positive definite: its
+    Cholesky factorization ``G = L L^T`` completes with positive pivots (``L`` overwrites
+    the lower triangle). False for NaN."""
+    if m == 6:  # the usual size, spelt out: the loops unroll (about 2x faster)
+        for j in range(6):
+            if not _cholesky_step(G, j, 6):
+                return False
+        return True
+    for j in range(m):
+        if not _cholesky_step(G, j, m):
+            return False
+    return True
+
+
+@kernel(inline="always")
+def _jtj_minus(J: np.ndarray, eps2: float, G: np.ndarray, nv: int) -> None:
+    """``G = J^T J - eps^2 I`` (lower triangle) of a 6 x nv J. Inlined: a literal ``nv``
+    unrolls the loops."""
+    for a in range(nv):
+        for b in range(a + 1):
+            s = 0.0
+            for r in range(6):
+                s += J[r, a] * J[r, b]  # (J^T J)_ab
+            G[a, b] = s
+        G[a, a] -= eps2
+
+
+@kernel(inline="always")
+def _jjt_minus(J: np.ndarray, eps2: float, G: np.ndarray, nv: int) -> None:
+    """``G = J J^T - eps^2 I`` (lower triangle, 6 x 6) of a 6 x nv J. Inlined: a literal
+    ``nv`` unrolls the loops."""
+    for a in range(6):
+        for b in range(a + 1):
+            s = 0.0
+            for c in range(nv):
+                s += J[a, c] * J[b, c]  # (J J^T)_ab
+            G[a, b] = s
+        G[a, a] -= eps2
+
+
+@kernel
+def gram_above(J: np.ndarray, eps2: float, G: np.ndarray) -> bool:
+    """Whether ``sigma_min(J) >= eps`` for a J of 6 rows: ``J^T J - eps^2 I``
+    (``J J^T - eps^2 I`` when J has more than 6 columns), formed in ``G`` (at least
+    m x m, m = min(6, nv)), is positive definite (:func:`cholesky_pd`)."""
+    nv = J.shape[1]
+    if nv == 6:  # the usual sizes spelt out: the loops unroll (about 2x faster)
+        _jtj_minus(J, eps2, G, 6)
+    elif nv == 7:
+        _jjt_minus(J, eps2, G, 7)
+    elif nv < 6:
+        _jtj_minus(J, eps2, G, nv)
+    else:
+        _jjt_minus(J, eps2, G, nv)
+    return cholesky_pd(G, min(nv, 6))
+
+
+@kernel
+def singular_part(J: np.ndarray, wt: np.ndarray) -> tuple[float, float]:
+    """``sigma_min(J)^2`` and ``|P wt|^2``, the squared norm of ``wt``'s part along J's
+    left singular vectors of ``sigma_min`` (and of the 6 - nv directions J cannot
+    reach at all when it has fewer than 6 columns): from the eigenvectors of the 6 x 6
+    ``J J^T`` (ascending eigenvalues ``sigma_i^2``, padded with 6 - nv zeros). NaN, NaN
+    if J is not finite."""
+    n, nv = J.shape
+    for r in range(n):
+        for c in range(nv):
+            if not math.isfinite(J[r, c]):
+                return math.nan, math.nan
+    lam, U = np.linalg.eigh(J @ J.T)
+    i = max(0, n - nv)  # sigma_min^2 = lam[i]; lam[:i] are the structural zeros
+    tp2 = 0.0
+    for j in range(i + 1):
+        s = 0.0
+        for r in range(n):
+            s += U[r, j] * wt[r]
+        tp2 += s * s  # (u_j . W twist)^2
+    return max(lam[i], 0.0), tp2
+
+
+@kernel(inline="always")
+def above_threshold(J: np.ndarray, wd: np.ndarray, H: np.ndarray, G: np.ndarray) -> bool:
+    """The test of every tick: whether ``sigma_min(J) >= eps`` (always True when
+    ``eps = 0``). ``H`` is the tick's normal matrix, ``G`` an m x m scratch."""
+    eps2 = wd[_WD_EPS2]
+    if not eps2 > 0.0:
+        return True
+    nv = J.shape[1]
+    if nv <= 6 and wd[0] == wd[1] == wd[2] == wd[3] == wd[4] == wd[5] == 1.0:
+        # W = I: H = J^T J + damping I already, so G = H - (damping + eps^2) I
+        shift = wd[6] + eps2
+        for a in range(nv):
+            for b in range(a + 1):
+                G[a, b] = H[a, b]
+            G[a, a] -= shift
+        return cholesky_pd(G, nv)
+    return gram_above(J, eps2, G)
+
+
+@kernel
+def singularity_damping(J: np.ndarray, twist: np.ndarray, wd: np.ndarray) -> float:
+    """The damping to add on a tick below the threshold (written with the flag and
+    ``sigma_min`` into ``wd[19:22]``), Chiaverini's law (see the module docstring)::
+
+        lambda^2 = (1 - sigma_min^2 / eps^2) max(lambda_max^2, |P W twist|^2 / (4 v_bar^2))
+    """
+    wt = wd[:6] * twist  # W twist
+    s2, tp2 = singular_part(J, wt)
+    if not s2 == s2:  # a non-finite J: left to the bounds' and solver's checks
+        return 0.0
+    lmax2 = wd[_WD_LMAX2]
+    if math.isfinite(tp2):
+        lmax2 = max(lmax2, tp2 * wd[_WD_SPEED])  # lambda_max >= |P W twist| / (2 v_bar)
+    lam2 = max(0.0, 1.0 - s2 / wd[_WD_EPS2]) * lmax2  # Chiaverini (1997)
+    wd[_WD_OUT], wd[_WD_OUT + 1], wd[_WD_OUT + 2] = lam2, 1.0, math.sqrt(s2)
+    return lam2
+
+
 @kernel
 def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, wd: np.ndarray,
              P: np.ndarray) -> bool:
     """The QP of one tick into ``P`` (and the tick's ``J`` and ``twist`` kept for
-    :func:`qp_post`).
+    :func:`qp_post`), with the singularity damping of :func:`singularity_damping` added
+    to H's diagonal when ``wd`` has its slots and the tick is below the threshold
+    (:func:`above_threshold`).
 
     Returns whether the bounds are feasible (``lb <= ub``; False for NaN as well).
     """
@@ -94,6 +294,14 @@ def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, wd: np.ndarray,
     k_q_min, k_q_max, v_max, q_index = P[nv + 3], P[nv + 4], P[nv + 5], P[nv + 6]
     k = wd[7]
     normal_equations(J, wd[:6], twist, wd[6], H, f)
+    if wd.shape[0] >= WD_SIZE:  # the singularity damping (absent from a wd of 16)
+        wd[_WD_OUT], wd[_WD_OUT + 1], wd[_WD_OUT + 2] = 0.0, 0.0, math.nan
+        m = min(nv, 6)
+        G = P[nv + 13:nv + 13 + m] if P.shape[0] >= nv + 13 + m else np.empty((m, nv))
+        if not above_threshold(J, wd, H, G):
+            lam2 = singularity_damping(J, twist, wd)
+            for a in range(nv):
+                H[a, a] += lam2  # H = J^T W^2 J + (damping + lambda^2) I
     ok = True
     for a in range(nv):
         lb[a], ub[a] = -v_max[a], v_max[a]
@@ -109,7 +317,9 @@ def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, wd: np.ndarray,
 def qp_post(x: np.ndarray, P: np.ndarray, wd: np.ndarray, R: np.ndarray) -> float:
     """After the solver, into ``R``: ``qd`` = ``x`` clipped into ``[lb, ub]`` (a tolerance
     never breaks a bound), the bounds, the achieved twist ``J qd``, the twist error
-    ``|J qd - twist|`` (returned) and the number of bounds active within ``wd[9]``."""
+    ``|J qd - twist|`` (returned), the number of bounds active within ``wd[9]``, then
+    (when ``R`` has the slots) the singularity damping of the tick, its flag and
+    ``sigma_min`` from ``wd[19:22]``."""
     nv = x.shape[0]
     lb, ub, J, tol, twist = P[nv + 1], P[nv + 2], P[nv + 7:nv + 13], wd[9], wd[10:16]
     qd, achieved = R[:nv], R[3 * nv:3 * nv + 6]
@@ -125,6 +335,11 @@ def qp_post(x: np.ndarray, P: np.ndarray, wd: np.ndarray, R: np.ndarray) -> floa
         err += (achieved[r] - twist[r]) ** 2
     R[3 * nv + 6] = math.sqrt(err)
     R[3 * nv + 7] = active
+    if R.shape[0] >= 3 * nv + R_EXTRA:
+        if wd.shape[0] >= WD_SIZE:
+            R[3 * nv + 8:3 * nv + 11] = wd[_WD_OUT:_WD_OUT + 3]
+        else:
+            R[3 * nv + 8], R[3 * nv + 9], R[3 * nv + 10] = 0.0, 0.0, math.nan
     return R[3 * nv + 6]
 
 
@@ -149,6 +364,10 @@ def available_solvers() -> list[str]:
 class ResolverResult:
     """Result of one :meth:`VelocityResolver.solve`: views of one buffer ``R``.
 
+    ``R`` (3 nv + 11, see :meth:`size`): qd, lb, ub, the achieved twist (6), the twist
+    error, the number of active bounds, the singularity damping added, 1 if the tick was
+    below the singularity threshold (else 0), ``sigma_min(J)`` (NaN when not computed).
+
     Attributes
     ----------
     qd : numpy.ndarray
@@ -163,18 +382,44 @@ class ResolverResult:
         The velocity bounds of this tick, length nv.
     n_active : int
         The number of active bounds.
+    singularity_damping : float
+        ``lambda^2`` added to the damping on this tick (0 away from singularities).
+    below_threshold : bool
+        ``sigma_min(J) < eps`` on this tick (the singularity damping was computed).
+    sigma_min : float
+        ``sigma_min(J)`` when below the threshold, else NaN (not computed). The square
+        root of an eigenvalue of ``J J^T``: about 1e-8 absolute at best (1e-8 where J is
+        exactly singular).
     """
 
-    __slots__ = ("R", "qd", "lb", "ub", "achieved_twist")
+    __slots__ = ("R", "nv", "qd", "lb", "ub", "achieved_twist")
 
     def __init__(self, R: np.ndarray) -> None:
+        # nv from the length: a buffer of the layout before (3 nv + 8 = 3 (nv - 1) + 11)
+        # would read as nv - 1 joints; only the resolver's own buffers come here
         R = np.ascontiguousarray(R, dtype=float)
-        if R.ndim != 1 or R.shape[0] < 8 or (R.shape[0] - 8) % 3:
-            raise ResolverError(f"a result buffer has length 3 nv + 8, got shape {R.shape}")
-        nv = (R.shape[0] - 8) // 3
-        self.R = R
+        if R.ndim != 1 or R.shape[0] < R_EXTRA or (R.shape[0] - R_EXTRA) % 3:
+            raise ResolverError(
+                f"a result buffer has length 3 nv + {R_EXTRA}, got shape {R.shape}")
+        nv = (R.shape[0] - R_EXTRA) // 3
+        self.R, self.nv = R, nv
         self.qd, self.lb, self.ub = R[:nv], R[nv:2 * nv], R[2 * nv:3 * nv]
         self.achieved_twist = R[3 * nv:3 * nv + 6]
+
+    @staticmethod
+    def size(nv: int) -> int:
+        """The length of a result buffer: ``3 nv + 11``.
+
+        Parameters
+        ----------
+        nv : int
+            Number of joint velocities.
+
+        Returns
+        -------
+        int
+        """
+        return 3 * int(nv) + R_EXTRA
 
     @classmethod
     def empty(cls, nv: int) -> ResolverResult:
@@ -189,17 +434,35 @@ class ResolverResult:
         -------
         ResolverResult
         """
-        return cls(np.zeros(3 * nv + 8))
+        R = np.zeros(cls.size(nv))
+        R[-1] = np.nan  # sigma_min not computed
+        return cls(R)
 
     @property
     def twist_error(self) -> float:
         """``|J qd - twist|``."""
-        return float(self.R[-2])
+        return float(self.R[3 * self.nv + 6])
 
     @property
     def n_active(self) -> int:
         """The number of active bounds."""
-        return int(self.R[-1])
+        return int(self.R[3 * self.nv + 7])
+
+    @property
+    def singularity_damping(self) -> float:
+        """``lambda^2`` added to the damping on this tick (0 unless below the threshold)."""
+        return float(self.R[3 * self.nv + 8])
+
+    @property
+    def below_threshold(self) -> bool:
+        """Whether ``sigma_min(J) < eps`` on this tick."""
+        return bool(self.R[3 * self.nv + 9])
+
+    @property
+    def sigma_min(self) -> float:
+        """``sigma_min(J)`` (the 6th singular value for more than 6 joints) when below the
+        threshold; NaN when it was not computed (above it)."""
+        return float(self.R[3 * self.nv + 10])
 
     @property
     def active_lower(self) -> np.ndarray:
@@ -214,7 +477,8 @@ class ResolverResult:
     def __repr__(self) -> str:
         return (
             f"ResolverResult(qd={self.qd!r}, twist_error={self.twist_error:.3g},"
-            f" active_lower={self.active_lower!r}, active_upper={self.active_upper!r})"
+            f" active_lower={self.active_lower!r}, active_upper={self.active_upper!r},"
+            f" singularity_damping={self.singularity_damping:.3g})"
         )
 
 
@@ -233,7 +497,10 @@ class VelocityResolver:
         ``"daqp"`` (default, direct call), ``"osqp"`` (direct, set up once, warm started,
         ``eps_abs = eps_rel = 1e-8`` unless ``solver_options`` says otherwise; polishing
         is off because OSQP 1.1 prints a line on every polish it skips), or any name from
-        :func:`available_solvers` (through ``qpsolvers.solve_qp``).
+        :func:`available_solvers` (through ``qpsolvers.solve_qp``). When OSQP returns
+        anything but "solved" twice (the second time from a cold start), or a
+        ``qpsolvers`` solver finds no solution, daqp solves that tick's QP
+        (``fallback_ticks`` counts them).
     weights : array-like of 6
         Non-negative weights W of the twist components (v, w).
     damping : float
@@ -246,6 +513,28 @@ class VelocityResolver:
         Extra solver settings: keyword arguments of ``daqp.solve``, OSQP settings (they
         override ``OSQP_DEFAULTS``; ``{"eps_abs": 1e-3, "eps_rel": 1e-3}`` restores
         OSQP's own loose defaults) or ``qpsolvers.solve_qp``.
+    singularity_threshold : float
+        ``eps`` >= 0: below this smallest singular value of J (unweighted; the 6th for a
+        redundant arm) the singularity damping of the module docstring is added; 0
+        turns it off. Default ``SINGULARITY_THRESHOLD``.
+    singularity_damping : float
+        ``lambda_max`` >= 0, the damping at ``sigma_min = 0`` for twists the joints can
+        follow along the singular direction (larger ones get ``|P W twist| / (2 v_bar)``).
+        Default ``SINGULARITY_DAMPING`` (= the threshold: the singular direction's gain
+        is then ``sigma_min / eps^2``).
+    singularity_speed_bound : bool
+        Whether ``lambda_max`` also grows with the twist's part along the singular
+        direction, to ``|P W twist| / (2 v_bar)`` (``v_bar`` the smallest joint speed
+        limit): what keeps a large twist along a singular direction from running away
+        (default True; see the module docstring).
+
+    Attributes
+    ----------
+    fallback_ticks : int
+        Ticks on which the chosen solver (OSQP, or a ``qpsolvers`` one) gave no solution,
+        after its retry, and daqp solved the QP instead.
+    result_size : int
+        Length of a result buffer ``R``, ``3 nv + 11`` (:meth:`ResolverResult.size`).
 
     Raises
     ------
@@ -263,6 +552,9 @@ class VelocityResolver:
         damping: float = 1e-9,
         position_limit_gain: float = 1.0,
         solver_options: Mapping[str, Any] | None = None,
+        singularity_threshold: float = SINGULARITY_THRESHOLD,
+        singularity_damping: float = SINGULARITY_DAMPING,
+        singularity_speed_bound: bool = True,
     ) -> None:
         if not 0 <= int(frame_id) < robot.model.nframes:
             raise ConfigError(f"frame id {frame_id} out of range [0, {robot.model.nframes})")
@@ -277,6 +569,14 @@ class VelocityResolver:
             raise ConfigError(f"weights must be 6 non-negative numbers, got {weights!r}")
         if solver not in available_solvers():
             raise ConfigError(f"unknown QP solver {solver!r}; available: {available_solvers()}")
+        for name, x in (("singularity_threshold", singularity_threshold),
+                        ("singularity_damping", singularity_damping)):
+            if (isinstance(x, bool) or not isinstance(x, int | float | np.floating | np.integer)
+                    or not (math.isfinite(x) and x >= 0)):
+                raise ConfigError(f"{name} must be a finite number >= 0, got {x!r}")
+        if not isinstance(singularity_speed_bound, bool | np.bool_):
+            raise ConfigError(
+                f"singularity_speed_bound must be True or False, got {singularity_speed_bound!r}")
 
         self.robot = robot
         self.frame_id = int(frame_id)
@@ -286,6 +586,10 @@ class VelocityResolver:
         self.damping = float(damping)
         self.position_limit_gain = float(position_limit_gain)
         self.solver_options: dict[str, Any] = dict(solver_options or {})
+        self.singularity_threshold = float(singularity_threshold)
+        self.singularity_damping = float(singularity_damping)
+        self.singularity_speed_bound = bool(singularity_speed_bound)
+        self.fallback_ticks = 0
 
         nv = robot.nv
         self.nv = nv
@@ -295,7 +599,9 @@ class VelocityResolver:
         k = self.position_limit_gain / self.dt
         self.k = k
         bq, bv = robot.bounded_q_idx, robot.bounded_v_idx
-        self.P = np.zeros((nv + 13, nv))  # H, f, lb, ub, k q_min, k q_max, v_max, q index, J
+        m = min(nv, 6)
+        # H, f, lb, ub, k q_min, k q_max, v_max, q index, J, the singularity test's scratch
+        self.P = np.zeros((nv + 13 + m, nv))
         self.H = self.P[:nv]
         self.f, self.lb, self.ub = self.P[nv], self.P[nv + 1], self.P[nv + 2]
         self.lim = self.P[nv + 3:nv + 6]
@@ -304,8 +610,15 @@ class VelocityResolver:
         self.lim[1, bv] = k * robot.q_max[bq]
         self.P[nv + 6] = -1.0
         self.P[nv + 6, bv] = bq
-        self.wd = np.concatenate((w, [self.damping, k, self.dt, ACTIVE_TOLERANCE], np.zeros(6)))
-        self._R = np.zeros(3 * nv + 8)
+        v_bar = float(np.min(robot.v_max)) if nv else math.inf
+        speed = 0.25 / v_bar ** 2 if singularity_speed_bound and 0 < v_bar < math.inf else 0.0
+        self.wd = np.concatenate((w, [self.damping, k, self.dt, ACTIVE_TOLERANCE], np.zeros(6),
+                                  [self.singularity_threshold ** 2,  # eps^2
+                                   self.singularity_damping ** 2,  # lambda_max^2
+                                   speed,  # 1 / (4 v_bar^2)
+                                   0.0, 0.0, math.nan]))  # lambda^2, below, sigma_min
+        self.result_size = ResolverResult.size(nv)
+        self._R = np.zeros(self.result_size)
         self._plain_daqp = solver == "daqp" and not self.solver_options  # called inline
         # the kernels without numba's dispatch: solve() passes only these types
         J0, x0 = np.zeros((6, nv)), np.zeros(nv)
@@ -316,9 +629,13 @@ class VelocityResolver:
         self._hot = (robot.model, robot.data, self.frame_id, self._setup, self._post, self.wd,
                      self.P, self._R)
 
-        if solver == "daqp":
-            import daqp
+        import daqp
 
+        # the fallback when another solver fails (not named _daqp: sim.loop calls a
+        # resolver's _daqp directly when it has one)
+        self._fallback_daqp = daqp.solve
+        self._fallback_args = (np.zeros((0, nv)), np.zeros(nv, dtype=np.int32))
+        if solver == "daqp":
             self._daqp = daqp.solve
             self.A0 = np.zeros((0, nv))
             self.sense = np.zeros(nv, dtype=np.int32)
@@ -355,11 +672,8 @@ class VelocityResolver:
         self._osqp = osqp.OSQP()
         self._zeros = np.zeros(nv)
         self._osqp.setup(P, np.zeros(nv), A, -np.ones(nv), np.ones(nv), **settings)
-        self._osqp_ok = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
-        self._osqp_infeasible = (
-            osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
-            osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
-        )
+        # anything else (inaccurate, infeasible, maximum iterations, ...): retry, then daqp
+        self._osqp_solved = osqp.SolverStatus.OSQP_SOLVED
 
     def _solve_daqp(self, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
         x, _, flag, _ = self._daqp(self.H, self.f, self.A0, ub, lb, self.sense,
@@ -367,6 +681,18 @@ class VelocityResolver:
         if flag < 1:
             cls = InfeasibleQPError if flag == -1 else ResolverError
             raise cls(f"daqp failed with exit flag {flag}")
+        return x
+
+    def _fallback(self, lb: np.ndarray, ub: np.ndarray, why: str) -> np.ndarray:
+        """daqp on this tick's QP after ``why`` (the other solver's failure); counted in
+        ``fallback_ticks``. Raises InfeasibleQPError if daqp finds the QP infeasible too,
+        ResolverError if it fails otherwise."""
+        A0, sense = self._fallback_args
+        x, _, flag, _ = self._fallback_daqp(self.H, self.f, A0, ub, lb, sense)
+        if flag < 1:
+            cls = InfeasibleQPError if flag == -1 else ResolverError
+            raise cls(f"{why}; the daqp fallback failed too (exit flag {flag})")
+        self.fallback_ticks += 1
         return x
 
     def _solve_osqp(self, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
@@ -377,24 +703,26 @@ class VelocityResolver:
         self._osqp.update(Px=self._Px, q=self.f, l=lb, u=ub)
         res = self._osqp.solve(raise_error=False)
         status = res.info.status_val
-        if status not in self._osqp_ok:
+        if status != self._osqp_solved:
             # a warm start from a very different problem can stall ADMM (seen near
-            # singularities): retry once from zero before giving up
+            # singularities): retry once from zero
             self._osqp.warm_start(x=self._zeros, y=self._zeros)
             res = self._osqp.solve(raise_error=False)
             status = res.info.status_val
-        if status not in self._osqp_ok:
+        if status != self._osqp_solved:
+            # still not solved (e.g. "maximum iterations reached" on an ill-conditioned
+            # H): daqp solves this tick; a fresh start for the next one
             self._osqp.warm_start(x=self._zeros, y=self._zeros)
-            cls = InfeasibleQPError if status in self._osqp_infeasible else ResolverError
-            raise cls(f"osqp failed: {res.info.status} (status {status})")
+            return self._fallback(lb, ub, f"osqp failed: {res.info.status} (status {status})")
         return np.array(res.x, dtype=float)  # own copy: the solver reuses its memory
 
     def _solve_generic(self, lb: np.ndarray, ub: np.ndarray) -> np.ndarray:
         x = self._qpsolvers(
             self.H, self.f, lb=lb, ub=ub, solver=self._generic_name, **self.solver_options
         )
-        if x is None:
-            raise ResolverError(f"qpsolvers solver {self._generic_name!r} found no solution")
+        if x is None or not np.isfinite(x).all():
+            return self._fallback(lb, ub, f"qpsolvers solver {self._generic_name!r} found no"
+                                  " solution")
         return np.array(x, dtype=float)
 
     # --- bounds ------------------------------------------------------------------------
@@ -436,7 +764,8 @@ class VelocityResolver:
             step can recover (joint names in the message).
         """
         q = self._as_q(q)
-        if not qp_setup(np.zeros((6, self.nv)), np.zeros(6), q, self.wd, self.P):
+        # the first 16 slots of wd: the bounds only, no singularity test on the zero J
+        if not qp_setup(np.zeros((6, self.nv)), np.zeros(6), q, self.wd[:16], self.P):
             self._raise_infeasible(q)
         return self.lb.copy(), self.ub.copy()
 
