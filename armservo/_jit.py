@@ -1,8 +1,11 @@
 """Compilation of armservo's numeric kernels with numba.
 
 Every kernel is ``@kernel``: ``numba.njit(cache=True)``, compiled on its first call and
-cached on disk: beside the sources, or in numba's user cache folder when the package
-folder is read-only, or in ``NUMBA_CACHE_DIR`` when set (:func:`cache_location`).
+cached on disk in a user cache folder named by a hash of armservo's sources
+(:func:`cache_location`; under ``NUMBA_CACHE_DIR`` when set). Numba keys its cache on
+the modification time of the file that defines a kernel only, so a kernel would keep
+an old copy of a kernel it calls from another file; the hash makes any change to the
+package start a fresh cache. The package folder may be read-only.
 :class:`CompileWatch` times the compiles of a block of work (cache loads are not
 compiles) and says once that it is compiling. ``ARMSERVO_NO_JIT=1`` runs the same
 functions as plain Python (for debugging and coverage). Kernels take and return arrays
@@ -12,16 +15,61 @@ wrapper turns into the typed error.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 __all__ = ["kernel", "entry_point", "JIT_ENABLED", "CompileWatch", "cache_location"]
 
 JIT_ENABLED = os.environ.get("ARMSERVO_NO_JIT", "") not in ("1", "true", "yes")
 
+
+def _source_hash() -> str:
+    h = hashlib.sha1()
+    root = Path(__file__).resolve().parent
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def _cache_root() -> str:
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return os.environ["NUMBA_CACHE_DIR"]
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "armservo")
+
+
+CACHE_DIR = os.path.join(_cache_root(), f"kernels-{_source_hash()}")
+"""Where the compiled kernels of this exact source tree are cached."""
+
+
+def _prune(days: float = 30.0) -> None:
+    """Forget the caches of other source trees not written for ``days``."""
+    import shutil
+
+    root = Path(CACHE_DIR).parent
+    if not root.is_dir():
+        return
+    old = time.time() - days * 86400.0
+    for d in root.glob("kernels-*"):
+        try:
+            if str(d) != CACHE_DIR and d.stat().st_mtime < old:
+                shutil.rmtree(d, ignore_errors=True)
+        except OSError:
+            pass
+
+
+_prune()
+
 if JIT_ENABLED:
     import warnings
+
+    from numba.core import config as _numba_config
+
+    _numba_config.CACHE_DIR = CACHE_DIR  # before any kernel is defined
 
     from numba import njit as _njit
     from numba.core.errors import NumbaPerformanceWarning
@@ -61,22 +109,15 @@ else:  # pragma: no cover - exercised with ARMSERVO_NO_JIT=1
 
 
 def cache_location() -> str:
-    """Where the compiled kernels are cached, as numba chooses it.
+    """Where the compiled kernels are cached.
 
     Returns
     -------
     str
-        ``NUMBA_CACHE_DIR`` when set; else the ``__pycache__`` folders beside the sources
-        when the package folder is writable; else numba's user cache folder.
+        ``<cache>/kernels-<hash of the sources>``, ``<cache>`` being ``NUMBA_CACHE_DIR``
+        when set, else ``$XDG_CACHE_HOME/armservo`` or ``~/.cache/armservo``.
     """
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return os.environ["NUMBA_CACHE_DIR"]
-    pkg = os.path.dirname(os.path.abspath(__file__))
-    if os.access(pkg, os.W_OK):
-        return os.path.join(pkg, "*", "__pycache__")
-    from numba.misc.appdirs import AppDirs
-
-    return AppDirs(appname="numba", appauthor=False).user_cache_dir
+    return CACHE_DIR
 
 
 class CompileWatch:

@@ -44,8 +44,8 @@ def _f(x) -> float | None:
 class RunStats:
     """The summary's numbers, accumulated chunk by chunk over a run's log."""
 
-    def __init__(self, feature_rows: int) -> None:
-        self.nf = feature_rows
+    def __init__(self, feature_rows: int, dt: float = 0.0) -> None:
+        self.nf, self.dt = feature_rows, dt
         self.ticks, self.t_last = 0, 0.0
         self.max_px = -math.inf
         self.last: dict = {}
@@ -56,6 +56,7 @@ class RunStats:
         self.max_dV, self.inc, self.inc_act, self.act = -math.inf, 0, 0, 0
         self.last_act = False
         self.has_V = self.has_act = False
+        self.sigma_min, self.sigma_tick, self.singular = math.inf, None, 0
 
     def add(self, log) -> None:
         """Fold in one chunk (a log with its ground truth added)."""
@@ -74,6 +75,13 @@ class RunStats:
             v = v[np.isfinite(v)]
             if v.size:
                 self.viol = max(self.viol, float(v.max()))
+        if "sigma_min" in log:
+            sig = log["sigma_min"]
+            k = int(np.argmin(sig))
+            if sig[k] < self.sigma_min:
+                self.sigma_min, self.sigma_tick = float(sig[k]), log.base + k
+        if "below_singular_threshold" in log:
+            self.singular += int(np.nansum(log["below_singular_threshold"]))
         act = np.nan_to_num(log["active_bounds"]) > 0 if "active_bounds" in log else None
         if act is not None:
             self.has_act = True
@@ -108,6 +116,10 @@ class RunStats:
                      final_rotation_error=_f(np.linalg.norm(self.last["q_tilde"][1:])),
                      final_translation_error=_f(np.linalg.norm(self.last["e"])),
                      final_z_star_hat=_f(self.last["z_hat"]))
+        if self.sigma_tick is not None:
+            s["min_sigma_min"] = self.sigma_min  # of the controlled frame's J
+            s["min_sigma_min_t_s"] = float(self.sigma_tick * self.dt) if self.dt else None
+            s["singular_ticks"] = self.singular  # ticks below the damping threshold
         if self.has_V and self.ticks > 1:
             V0 = self.V0
             s["lyapunov_V0"] = _f(V0)
@@ -348,7 +360,7 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
         wall = time.perf_counter() - t0
         if isinstance(result.error, OutputError):
             failure = result.error
-        stats, sampled = RunStats(built.feature_rows), None
+        stats, sampled = RunStats(built.feature_rows, built.dt), None
         try:
             sampled = _post(built, result, writer, stats)
         except OutputError as err:
@@ -356,6 +368,11 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
             lost += ["truth (V, true errors)", "plots"]
         except RunInterrupted:
             lost += ["truth (V, true errors)", "plots"]
+        resolver = getattr(built.plant.body, "resolver", None)
+        if resolver is not None:
+            result.extra.update(solver=resolver.solver,
+                                solver_fallback_ticks=resolver.fallback_ticks,
+                                singularity_threshold=resolver.singularity_threshold)
         summary = {**head, "robot": built.robot_name, "status": result.status,
                    "dt_s": result.dt, "wall_time_s": wall,
                    **stats.summary(), "initial_pixels": built.initial_pixels,
@@ -430,11 +447,23 @@ def _wait_for_enter(url: str | None) -> None:
         pass
 
 
+def _sigma_min(arm, q: np.ndarray) -> np.ndarray:
+    """The smallest singular value of the controlled frame's body Jacobian at each q."""
+    import pinocchio as pin
+
+    robot, data, fid = arm
+    J = np.array([pin.computeFrameJacobian(robot.model, data, qk, fid, pin.LOCAL) for qk in q])
+    return np.linalg.svd(J, compute_uv=False)[:, -1] if len(q) else np.zeros(0)
+
+
 def _post(built, result: RunResult, writer: ChunkWriter, stats: RunStats) -> _Sampled:
     """Ground truth, chunk by chunk, after the run: written beside the log, folded into
     the summary's numbers and sampled for the plots."""
     meta = SignalLog(1, log_shapes(built.plant, built.controller)).columns_meta
     sampled = _Sampled(math.ceil(max(writer.rows, 1) / _PLOT_POINTS))
+    body = built.plant.body
+    arm = (body.robot, body.robot.model.createData(), body.frame_id) \
+        if hasattr(body, "robot") else None
     truth_writer, base, prev = None, 0, {}
     chunks = list(range(writer.chunks))
     for i, rows in zip(chunks, iter_chunks(writer.folder), strict=False):
@@ -442,6 +471,8 @@ def _post(built, result: RunResult, writer: ChunkWriter, stats: RunStats) -> _Sa
         log.prev = prev
         for key, values in built.truth(log).items():  # ground truth, checks only
             log.add(key, values)
+        if arm is not None:
+            log.add("sigma_min", _sigma_min(arm, log["q"]))
         if log.extra:
             block = np.column_stack([v.reshape(log.n, -1) for v in log.extra.values()])
             if truth_writer is None:

@@ -188,7 +188,7 @@ def cached_start() -> float:
     """Wall time of ``armservo run ch3-tracking --headless --no-replay`` (kernels cached)."""
     with tempfile.TemporaryDirectory() as d:
         cmd = [sys.executable, "-m", "armservo.cli", "run", "ch3-tracking", "--headless",
-               "--no-replay", "--quiet", "--out", d]
+               "--no-replay", "--quiet", "--overwrite", "--out", d]
         subprocess.run(cmd, check=True, capture_output=True)  # compile if needed
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, capture_output=True)

@@ -129,7 +129,7 @@ class CompiledTick:
             self.q = body.q
             self.q_lim = robot.q_lim
             self.qd, self.v = body.qd, np.zeros(robot.nv)
-            self.R = np.zeros(3 * robot.nv + 8)
+            self.R = np.zeros(res.result_size)
             self.wd = res.wd.copy()
             self.qp = (self.wd, res.P)
         else:

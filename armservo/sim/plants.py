@@ -139,7 +139,9 @@ class ArmBody:
         self.qd[:] = res.qd
         integrate(self.robot, self.q, res.qd, dt, out=self.q)
         active = float(np.count_nonzero(res.active_lower | res.active_upper))
-        return {"qd": res.qd, "achieved_twist": res.achieved_twist, "active_bounds": active}
+        return {"qd": res.qd, "achieved_twist": res.achieved_twist, "active_bounds": active,
+                "singularity_damping": res.singularity_damping,
+                "below_singular_threshold": float(res.below_threshold)}
 
     def stop(self) -> None:
         """Zero the joint velocity: the arm stands still."""
@@ -148,12 +150,14 @@ class ArmBody:
     def idle(self) -> dict[str, np.ndarray | float]:
         """The command signals of a tick that applies nothing (the last one)."""
         return {"qd": np.zeros(self.robot.nv), "achieved_twist": np.zeros(6),
-                "active_bounds": 0.0}
+                "active_bounds": 0.0, "singularity_damping": 0.0,
+                "below_singular_threshold": 0.0}
 
     def log_shapes(self) -> dict[str, tuple[int, ...]]:
         """Joint signals logged every tick."""
         return {"q": (self.robot.nq,), "qd": (self.robot.nv,), "achieved_twist": (6,),
-                "joint_limit_violation": (), "active_bounds": ()}
+                "joint_limit_violation": (), "active_bounds": (), "singularity_damping": (),
+                "below_singular_threshold": ()}
 
 
 @dataclass(frozen=True)

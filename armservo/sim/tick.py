@@ -29,9 +29,10 @@ __all__ = ["SIGNALS", "xyzquat", "sense", "command", "apply", "idle", "clamp",
 
 # the signals the kernels write, in the order of the offsets they are given
 SIGNALS = ["t", "p", "p_d", "e", "q_tilde", "twist", "z_hat", "camera_pose", "body_pose", "q",
-           "joint_limit_violation", "qd", "achieved_twist", "active_bounds"]
-_T, _P, _PD, _E, _QT, _TW, _Z, _CAM, _BODY, _Q, _VIOL, _QD, _ACH, _ACT = range(14)
-_BASE = 18  # lay[18]: the tick of the buffer's row 0 (the log's current chunk)
+           "joint_limit_violation", "qd", "achieved_twist", "active_bounds",
+           "singularity_damping", "below_singular_threshold"]
+_T, _P, _PD, _E, _QT, _TW, _Z, _CAM, _BODY, _Q, _VIOL, _QD, _ACH, _ACT, _SD, _SB = range(16)
+_NB, _NW, _ND, _ON_BODY, _BASE = 16, 17, 18, 19, 20  # lay: counts, then the chunk's first tick
 
 
 @kernel
@@ -74,7 +75,7 @@ def sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray
     of the buffer's first row. ``cam`` (4, 3):
     ``A``, then width, height and smallest depth. ``p`` receives the pixels.
     """
-    nb, nw, nd, on_body = lay[14], lay[15], lay[16], lay[17]
+    nb, nw, nd, on_body = lay[_NB], lay[_NW], lay[_ND], lay[_ON_BODY]
     Mc = mm4(M_body, M_cam) if on_body else M_cam
     R, x = Mc[:3, :3], Mc[:3, 3]
     X = np.empty((nb + nw, 3))
@@ -119,7 +120,7 @@ def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.nda
     every row), and the resolver's QP set up in ``P`` (:func:`qp_setup`; ``wd``: the
     weights, the damping, the position gain, dt, the active tolerance; an empty ``J`` for
     a free body or the last tick). Returns whether the QP's bounds are feasible."""
-    rows = lay[14] + lay[15] + lay[16]
+    rows = lay[_NB] + lay[_NW] + lay[_ND]
     row = buf[k - lay[_BASE]]
     row[lay[_TW]:lay[_TW] + 6] = out[0:6]
     row[lay[_E]:lay[_E] + 3] = out[6:9]
@@ -144,6 +145,8 @@ def apply(buf: np.ndarray, k: int, lay: np.ndarray, x: np.ndarray, P: np.ndarray
     row[lay[_QD]:lay[_QD] + nv] = qd
     row[lay[_ACH]:lay[_ACH] + 6] = R[3 * nv:3 * nv + 6]
     row[lay[_ACT]] = R[3 * nv + 7]
+    row[lay[_SD]] = R[3 * nv + 8]  # the singularity damping added, lambda^2
+    row[lay[_SB]] = R[3 * nv + 9]  # 1 below the singularity threshold
     v[:] = qd * wd[8]
     return err
 
@@ -155,7 +158,7 @@ def idle(buf: np.ndarray, k: int, lay: np.ndarray, nv: int) -> None:
     if lay[_QD] >= 0:
         row[lay[_QD]:lay[_QD] + nv] = 0.0
         row[lay[_ACH]:lay[_ACH] + 6] = 0.0
-        row[lay[_ACT]] = 0.0
+        row[lay[_ACT]] = row[lay[_SD]] = row[lay[_SB]] = 0.0
 
 
 @kernel
