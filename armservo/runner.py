@@ -377,6 +377,9 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
                    "dt_s": result.dt, "wall_time_s": wall,
                    **stats.summary(), "initial_pixels": built.initial_pixels,
                    **built.extra_summary, **result.extra, "converge_px": built.converge_px}
+        summary["ticks"] = writer.rows  # what the signals hold, whatever the post-step did
+        if writer.rows:
+            summary["duration_s"] = (writer.rows - 1) * built.dt
         if isinstance(result.error, RunInterrupted):
             summary["signal"] = _signame(result.error.signum)
         if result.status == "finished" and summary["final_pixel_error_px"] is not None \
