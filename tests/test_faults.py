@@ -234,3 +234,19 @@ def _read_until(fd: int, proc: subprocess.Popen, marker: str | None) -> str:
         elif marker is None:
             break
     return text
+
+
+def _peak_rss_kb(args) -> int:
+    proc = subprocess.Popen([*CLI, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0, proc.stderr.read()
+    return usage.ru_maxrss
+
+
+def test_memory_does_not_grow_with_the_duration(tmp_path):
+    args = ["arm-tracking", "--headless", "--quiet", "--no-replay"]
+    _peak_rss_kb([*args, "--duration", "1", "--out", str(tmp_path / "warm")])  # compiled
+    short = _peak_rss_kb([*args, "--duration", "8", "--out", str(tmp_path / "short")])
+    long = _peak_rss_kb([*args, "--duration", "160", "--out", str(tmp_path / "long")])
+    assert long < 1.1 * short + 20_000, (short, long)  # KB: 20x the ticks, same memory
+    assert len(load_signals(tmp_path / "long")["t"]) == 160_001

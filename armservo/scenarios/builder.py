@@ -137,7 +137,9 @@ def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teach
         return poses[min(k, held)]
 
     step = max(1, int(round(1.0 / (rig.frame_rate * dt))))
-    idx = [n_path] if rig.regulation else list(range(0, n_path + 1, step))
+    # images until 1.5 s after the motion rests; the desired trajectory holds the last
+    n_images = n_path if n_move == n_path else min(n_path, n_move + int(round(1.5 / dt)))
+    idx = [n_path] if rig.regulation else list(range(0, n_images + 1, step))
     times = np.array([0.0]) if rig.regulation else np.array(idx) * dt
     images = np.array([_image_checked(rig, rig.teacher, pose(k), k * dt, "teaching",
                                       "a desired image", margin)
@@ -163,6 +165,11 @@ def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teach
                     {"q_teach_end": q_end})
 
 
+MAX_UNRESTING_DURATION = 3600.0
+"""Longest run of a scenario whose desired motion never rests (the printed free-flying
+ones): its desired images and per-tick poses are recorded before the run."""
+
+
 def validate(options: ScenarioOptions, scenario: Scenario) -> tuple[float, float]:
     """The run's duration and dt, checked before anything runs.
 
@@ -184,6 +191,12 @@ def validate(options: ScenarioOptions, scenario: Scenario) -> tuple[float, float
         raise ConfigError(f"dt must be in (0, 0.1] s, got {dt}")
     if round(duration / dt) < 1:
         raise ConfigError(f"duration {duration} s is less than one tick of {dt} s")
+    if scenario.kind == "free-flying" and duration > MAX_UNRESTING_DURATION \
+            and not math.isfinite(scenario.rig(options)[0].motion.span):
+        raise ConfigError(
+            f"{scenario.name}: its desired motion never rests, and its desired images and "
+            f"poses are recorded beforehand; at most {MAX_UNRESTING_DURATION:g} s, got "
+            f"{duration:g} s")
     s = options.motion_scale
     if not (math.isfinite(s) and s > 0.0):
         raise ConfigError(f"motion_scale must be positive, got {s}")
