@@ -1,11 +1,12 @@
 """Compilation of armservo's numeric kernels with numba.
 
 Every kernel is ``@kernel``: ``numba.njit(cache=True)``, compiled on its first call and
-cached on disk in a user cache folder named by a hash of armservo's sources
-(:func:`cache_location`; under ``NUMBA_CACHE_DIR`` when set). Numba keys its cache on
-the modification time of the file that defines a kernel only, so a kernel would keep
-an old copy of a kernel it calls from another file; the hash makes any change to the
-package start a fresh cache. The package folder may be read-only.
+cached on disk in a user cache folder named by a hash of the sources that define
+kernels (:func:`cache_location`; under ``NUMBA_CACHE_DIR`` when set). Numba keys its
+cache on the modification time of the file that defines a kernel only, so a kernel would
+keep an old copy of a kernel it calls from another file; the hash makes any change to a
+kernel module start a fresh cache (a change elsewhere keeps it: kernels call only
+kernels). The package folder may be read-only.
 :class:`CompileWatch` times the compiles of a block of work (cache loads are not
 compiles) and says once that it is compiling. ``ARMSERVO_NO_JIT=1`` runs the same
 functions as plain Python (for debugging and coverage). Kernels take and return arrays
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -27,11 +29,27 @@ JIT_ENABLED = os.environ.get("ARMSERVO_NO_JIT", "") not in ("1", "true", "yes")
 
 
 def _source_hash() -> str:
-    h = hashlib.sha1()
+    """A hash of the kernel modules and of every armservo module they import (their
+    constants are compiled in), transitively."""
     root = Path(__file__).resolve().parent
-    for path in sorted(root.rglob("*.py")):
-        h.update(str(path.relative_to(root)).encode())
-        h.update(path.read_bytes())
+    texts = {p: p.read_bytes() for p in root.rglob("*.py")}
+    todo = [p for p, t in texts.items() if p.name == "_jit.py" or b"armservo._jit import" in t]
+    seen: set[Path] = set()
+    while todo:
+        p = todo.pop()
+        if p in seen:
+            continue
+        seen.add(p)
+        for name in re.findall(rb"^\s*(?:from|import) armservo((?:\.\w+)+)", texts[p], re.M):
+            parts = name.decode().strip(".").split(".")
+            for cand in (root.joinpath(*parts).with_suffix(".py"),
+                         root.joinpath(*parts, "__init__.py")):
+                if cand in texts:
+                    todo.append(cand)
+    h = hashlib.sha1()
+    for p in sorted(seen):
+        h.update(str(p.relative_to(root)).encode())
+        h.update(texts[p])
     return h.hexdigest()[:12]
 
 

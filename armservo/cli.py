@@ -36,13 +36,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     from armservo.interrupts import exit_status
     from armservo.runner import run_scenario
+    from armservo.sim.sensor import SensorOptions
 
     summary = run_scenario(args.scenario, robot=args.robot, duration=args.duration,
                            out=args.out, headless=args.headless, progress=not args.quiet,
                            replay=not args.no_replay, dt=args.dt, solver=args.solver,
                            quaternion_sign=args.quaternion_sign,
                            motion_scale=args.motion_scale, verbose=True,
-                           overwrite=args.overwrite, speed=args.speed, wait=True)
+                           overwrite=args.overwrite, speed=args.speed, wait=True,
+                           resolver=args.resolver, secondary=args.secondary,
+                           collision=not args.no_collision, scene=args.scene,
+                           sensor=SensorOptions(args.features, args.fps, args.latency,
+                                                args.pixel_noise, args.image_noise,
+                                                args.seed),
+                           desired_video=args.desired_video)
     if args.json:
         print(json.dumps(summary))
     status = summary["status"]
@@ -74,6 +81,29 @@ def build_parser() -> argparse.ArgumentParser:
                    help="live view: multiple of real time (0: as fast as it runs)")
     r.add_argument("--dt", type=float, default=1e-3, help="control period, s")
     r.add_argument("--solver", default="daqp", help="QP solver of the resolver")
+    r.add_argument("--resolver", choices=("pinocchio", "mink"), default=None,
+                   help="resolver backend (default: the robot config's, pinocchio)")
+    r.add_argument("--secondary", choices=("posture", "margin", "none"), default=None,
+                   help="null-space objective on arms with more than 6 joints (default: "
+                        "the robot config's, posture)")
+    r.add_argument("--scene", default=None,
+                   help="a TOML scene file of obstacles (boxes, cylinders, spheres, planes)")
+    r.add_argument("--features", choices=("exact", "detect", "klt"), default="exact",
+                   help="exact projections, or X-corners detected (or KLT-tracked) in "
+                        "rendered camera frames")
+    r.add_argument("--fps", type=float, default=None,
+                   help="camera frame rate (default: a measurement every tick)")
+    r.add_argument("--latency", type=float, default=0.0,
+                   help="s from a frame's exposure to the controller")
+    r.add_argument("--pixel-noise", type=float, default=0.0,
+                   help="Gaussian noise on the measured features, px")
+    r.add_argument("--image-noise", type=float, default=0.0,
+                   help="Gaussian noise on the rendered frames, grey levels")
+    r.add_argument("--seed", type=int, default=0, help="seed of the noise")
+    r.add_argument("--desired-video", default=None,
+                   help="a video of the target whose frames are the desired images")
+    r.add_argument("--no-collision", action="store_true",
+                   help="do not avoid the obstacles (their distances are still reported)")
     r.add_argument("--quaternion-sign", type=int, choices=(1, -1), default=1,
                    help="Chapter 6 sign choice of the quaternion estimate")
     r.add_argument("--motion-scale", type=float, default=1.0,

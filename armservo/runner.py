@@ -10,6 +10,7 @@ an :class:`~armservo.errors.OutputError` that says what was kept.
 from __future__ import annotations
 
 import math
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -25,11 +26,13 @@ from armservo.errors import (
     UnknownScenarioError,
 )
 from armservo.interrupts import Interrupts
+from armservo.robot.redundancy import joint_limit_margin
 from armservo.scenarios import REGISTRY, ScenarioOptions
 from armservo.sim.log import SignalLog
 from armservo.sim.loop import RunResult, log_shapes, run_closed_loop
 from armservo.sim.plots import write_plots
 from armservo.sim.record import ChunkWriter, RunFolder, iter_chunks, kept_ticks
+from armservo.sim.sensor import SensorOptions
 
 __all__ = ["run_scenario", "run_built", "RunStats"]
 
@@ -44,8 +47,10 @@ def _f(x) -> float | None:
 class RunStats:
     """The summary's numbers, accumulated chunk by chunk over a run's log."""
 
-    def __init__(self, feature_rows: int, dt: float = 0.0) -> None:
-        self.nf, self.dt = feature_rows, dt
+    def __init__(self, feature_rows: int, dt: float = 0.0, pairs: list | None = None) -> None:
+        self.nf, self.dt, self.pairs = feature_rows, dt, pairs
+        self.margin, self.dist, self.dist_tick, self.dist_pair = math.inf, math.inf, None, None
+        self.tw_max, self.tw_sum, self.tw_ticks, self.tw_norm = 0.0, 0.0, 0, 0.0
         self.ticks, self.t_last = 0, 0.0
         self.max_px = -math.inf
         self.last: dict = {}
@@ -65,7 +70,8 @@ class RunStats:
             return
         self.ticks += n
         self.t_last = float(log["t"][-1])
-        err = np.linalg.norm(log["p"][:, :self.nf] - log["p_d"][:, :self.nf], axis=2).max(1)
+        p = log["p_true"] if "p_true" in log else log["p"]  # true pixels, not the measured
+        err = np.linalg.norm(p[:, :self.nf] - log["p_d"][:, :self.nf], axis=2).max(1)
         self.max_px = max(self.max_px, float(np.nanmax(err)) if np.isfinite(err).any()
                           else -math.inf)
         self.last = {"px": err[-1], "q_tilde": log["q_tilde"][-1], "e": log["e"][-1],
@@ -80,6 +86,22 @@ class RunStats:
             k = int(np.argmin(sig))
             if sig[k] < self.sigma_min:
                 self.sigma_min, self.sigma_tick = float(sig[k]), log.base + k
+        if "achieved_twist" in log:  # what the resolver gave up of the controller's twist
+            gap = np.linalg.norm(log["achieved_twist"] - log["twist"], axis=1)
+            gap = gap[np.isfinite(gap)]
+            if gap.size:
+                self.tw_max = max(self.tw_max, float(gap.max()))
+                self.tw_sum += float(gap.sum())
+                self.tw_ticks += int((gap > 1e-6).sum())
+                self.tw_norm += float(np.nansum(np.linalg.norm(log["twist"], axis=1)))
+        if "joint_limit_margin" in log and n:
+            self.margin = min(self.margin, float(np.min(log["joint_limit_margin"])))
+        if "collision_distance" in log:
+            d = log["collision_distance"]
+            k = int(np.argmin(d))
+            if d[k] < self.dist:
+                self.dist, self.dist_tick = float(d[k]), log.base + k
+                self.dist_pair = int(log["collision_pair"][k])
         if "below_singular_threshold" in log:
             self.singular += int(np.nansum(log["below_singular_threshold"]))
         act = np.nan_to_num(log["active_bounds"]) > 0 if "active_bounds" in log else None
@@ -120,6 +142,15 @@ class RunStats:
             s["min_sigma_min"] = self.sigma_min  # of the controlled frame's J
             s["min_sigma_min_t_s"] = float(self.sigma_tick * self.dt) if self.dt else None
             s["singular_ticks"] = self.singular  # ticks below the damping threshold
+        if math.isfinite(self.margin):
+            s["min_joint_limit_margin_rad"] = self.margin
+            s["max_twist_shortfall"] = self.tw_max  # max |J qd - twist|
+            s["twist_shortfall_ratio"] = self.tw_sum / self.tw_norm if self.tw_norm else 0.0
+            s["twist_shortfall_ticks"] = self.tw_ticks  # |J qd - twist| > 1e-6
+        if self.dist_tick is not None:
+            s["min_collision_distance_m"] = self.dist
+            s["min_collision_distance_t_s"] = float(self.dist_tick * self.dt)
+            s["min_collision_pair"] = list(self.pairs[self.dist_pair]) if self.pairs else None
         if self.has_V and self.ticks > 1:
             V0 = self.V0
             s["lyapunov_V0"] = _f(V0)
@@ -159,9 +190,10 @@ class _Sampled:
         return name in self.data
 
 
-def _options(robot, duration, dt, solver, quaternion_sign, motion_scale) -> ScenarioOptions:
+def _options(robot, duration, dt, solver, quaternion_sign, motion_scale, **more
+             ) -> ScenarioOptions:
     return ScenarioOptions(robot=robot, duration=duration, dt=dt, solver=solver,
-                           quaternion_sign=quaternion_sign, motion_scale=motion_scale)
+                           quaternion_sign=quaternion_sign, motion_scale=motion_scale, **more)
 
 
 def _folder(out, name: str, overwrite: bool) -> RunFolder:
@@ -179,7 +211,10 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
                  replay: bool = True, dt: float = 1e-3, solver: str = "daqp",
                  quaternion_sign: int = 1, motion_scale: float = 1.0,
                  verbose: bool = False, overwrite: bool = False, speed: float = 1.0,
-                 wait: bool = False) -> dict:
+                 wait: bool = False, resolver: str | None = None,
+                 secondary: str | None = None, collision: bool = True,
+                 scene: str | Path | None = None, sensor: SensorOptions | None = None,
+                 desired_video: str | Path | None = None) -> dict:
     """Build, run and record one scenario.
 
     Parameters
@@ -216,6 +251,20 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
     wait : bool
         Live mode: keep the viewer up after the run until Enter or Ctrl-C (only with a
         terminal).
+    resolver : str, optional
+        ``"pinocchio"`` or ``"mink"``; default the robot config's.
+    secondary : str, optional
+        Null-space objective of arms with more than 6 joints (``"posture"``,
+        ``"margin"``, ``"none"``); default the robot config's.
+    collision : bool
+        Avoid the obstacles (False: only measure and report the distances).
+    scene : path, optional
+        A scene TOML file whose obstacles join the scenario's.
+    sensor : SensorOptions, optional
+        How the camera measures: ``features`` (``"exact"``, ``"detect"`` on rendered
+        frames, ``"klt"``), ``fps``, ``latency``, ``pixel_noise``, ``image_noise``.
+    desired_video : path, optional
+        A video of the target whose frames are the desired images (teach by showing).
 
     Returns
     -------
@@ -236,7 +285,10 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
         raise UnknownScenarioError(
             f"unknown scenario {name!r}; known: {', '.join(sorted(REGISTRY))}")
     scenario = REGISTRY[name]
-    options = _options(robot, duration, dt, solver, quaternion_sign, motion_scale)
+    options = _options(robot, duration, dt, solver, quaternion_sign, motion_scale,
+                       resolver=resolver, secondary=secondary, collision=collision,
+                       scene=None if scene is None else str(scene), sensor=sensor,
+                       desired_video=None if desired_video is None else str(desired_video))
     scenario.validate(options)
     if not (isinstance(speed, int | float) and math.isfinite(speed) and speed >= 0):
         raise ConfigError(f"speed must be a finite number >= 0 (0: as fast as it runs), "
@@ -330,7 +382,7 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
             return run_built(built, folder, headless, progress, replay, verbose, compiling,
                              False, speed, intr, server, wait, head)
     intr = interrupts
-    proto = SignalLog(1, log_shapes(built.plant, built.controller))
+    proto = SignalLog(1, log_shapes(built.plant, built.controller, built.sensor))
     try:
         writer = ChunkWriter(folder / "signals", proto.columns_meta, proto.width)
     except OutputError as err:  # before the run: nothing ran
@@ -349,18 +401,25 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
         t0 = time.perf_counter()
         intr.in_loop = True
         try:
+            if built.sensor is not None and built.sensor.options.features != "exact":
+                built.sensor.record(folder.path / "camera.mp4")
             result = run_closed_loop(built.plant, built.camera, built.controller,
                                      built.duration, built.dt,
                                      on_tick=viewer.on_tick if viewer else None,
                                      progress=progress, label=built.name, sink=writer.write,
                                      should_stop=intr.pending,
-                                     speed=speed if not headless else None)
+                                     speed=speed if not headless else None,
+                                     sensor=built.sensor)
         finally:
             intr.in_loop = False
+            if built.sensor is not None:
+                built.sensor.close()
         wall = time.perf_counter() - t0
         if isinstance(result.error, OutputError):
             failure = result.error
-        stats, sampled = RunStats(built.feature_rows, built.dt), None
+        stats = RunStats(built.feature_rows, built.dt,
+                         None if built.collision is None else built.collision.pair_names)
+        sampled = None
         try:
             sampled = _post(built, result, writer, stats)
         except OutputError as err:
@@ -373,6 +432,10 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
             result.extra.update(solver=resolver.solver,
                                 solver_fallback_ticks=resolver.fallback_ticks,
                                 singularity_threshold=resolver.singularity_threshold)
+            if hasattr(resolver, "report"):
+                result.extra["resolver_report"] = resolver.report()
+        if built.sensor is not None:
+            result.extra.update(built.sensor.summary())
         summary = {**head, "robot": built.robot_name, "status": result.status,
                    "dt_s": result.dt, "wall_time_s": wall,
                    **stats.summary(), "initial_pixels": built.initial_pixels,
@@ -410,6 +473,19 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
                     lost.append("replay")
                 except RunInterrupted:
                     lost.append("replay")
+        filmed = built.teaching.info.get("desired_video_file")
+        if filmed is not None:
+            try:
+                shutil.move(str(filmed), folder.path / Path(filmed).name)
+                files["desired_video"] = Path(filmed).name
+            except OSError:
+                lost.append("desired video")
+        for k in ("desired_video", "desired_video_residual_px"):
+            if k in built.teaching.info:
+                summary[k] = built.teaching.info[k]
+        video = getattr(built.sensor, "video_path", None)
+        if video is not None:
+            files["camera_video"] = str(Path(video).relative_to(folder.path))
         summary["files"] = files
         if lost:
             summary["lost"] = lost
@@ -459,10 +535,21 @@ def _sigma_min(arm, q: np.ndarray) -> np.ndarray:
     return np.linalg.svd(J, compute_uv=False)[:, -1] if len(q) else np.zeros(0)
 
 
+def _closest(model, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The smallest signed distance between the robot and the obstacles (and its own
+    links) at each q, and the index of the pair (``model.pairs``) that reached it."""
+    d, idx = np.empty(len(q)), np.empty(len(q))
+    for k, qk in enumerate(q):
+        dist = model.distances(qk)
+        i = int(np.argmin(dist))
+        d[k], idx[k] = dist[i], i
+    return d, idx
+
+
 def _post(built, result: RunResult, writer: ChunkWriter, stats: RunStats) -> _Sampled:
     """Ground truth, chunk by chunk, after the run: written beside the log, folded into
     the summary's numbers and sampled for the plots."""
-    meta = SignalLog(1, log_shapes(built.plant, built.controller)).columns_meta
+    meta = SignalLog(1, log_shapes(built.plant, built.controller, built.sensor)).columns_meta
     sampled = _Sampled(math.ceil(max(writer.rows, 1) / _PLOT_POINTS))
     body = built.plant.body
     arm = (body.robot, body.robot.model.createData(), body.frame_id) \
@@ -476,6 +563,12 @@ def _post(built, result: RunResult, writer: ChunkWriter, stats: RunStats) -> _Sa
             log.add(key, values)
         if arm is not None:
             log.add("sigma_min", _sigma_min(arm, log["q"]))
+            log.add("joint_limit_margin", np.array([joint_limit_margin(body.robot, q)
+                                                    for q in log["q"]]))
+        if built.collision is not None:
+            d, pair = _closest(built.collision, log["q"])
+            log.add("collision_distance", d)
+            log.add("collision_pair", pair)
         if log.extra:
             block = np.column_stack([v.reshape(log.n, -1) for v in log.extra.values()])
             if truth_writer is None:

@@ -63,8 +63,9 @@ def _timed(fn, args_list, out: list) -> None:
 class TickBench:
     """A scenario's compiled tick, run block by block (one timing per tick)."""
 
-    def __init__(self, name: str, robot: str | None, ticks: int):
-        opts = ScenarioOptions(robot=robot, duration=ticks * DT + 1.0)
+    def __init__(self, name: str, robot: str | None, ticks: int, secondary: str = "none"):
+        opts = ScenarioOptions(robot=robot, duration=ticks * DT + 1.0,
+                               secondary=secondary if robot else None)
         self.built = REGISTRY[name].build(opts)
         b = self.built
         self.n = int(round(b.duration / DT))
@@ -114,6 +115,29 @@ class ResolverBench:
         self.v = [rng.normal(size=robot.nv) * 1e-3 for _ in range(samples)]
         self.pink = self._pink() if with_libs else None
         self.mink = self._mink() if with_libs else None
+        self.backends = self._backends(with_libs)
+
+    def _backends(self, with_mink: bool) -> dict:
+        """The other resolvers of a run (issue 10): the mink backend, the pinocchio
+        backend with collision rows (a pole 0.15 m from the elbow at home, within the
+        dampers' influence on every state), and the hierarchical null-space stage."""
+        from armservo.robot.backends import make_resolver
+        from armservo.robot.obstacles import CollisionSettings, Obstacle, Scene
+        from armservo.scenarios.arms import elbow_joint
+
+        robot, fid = self.robot, self.fid
+        robot.forward(robot.q_home)
+        x, y, z = robot.data.oMi[elbow_joint(robot)].translation
+        pole = Obstacle("pole", "cylinder", (0.03, float(z)),
+                        pin.SE3(np.eye(3), np.array([x, y + 0.15, 0.5 * z])))
+        scene = Scene((pole,), CollisionSettings(d_influence=0.3))
+        out = {"collision": make_resolver(robot, fid, DT, secondary="none", scene=scene)}
+        if robot.nv > 6:
+            out["secondary"] = make_resolver(robot, fid, DT, secondary="posture")
+        if with_mink:
+            out["mink_backend"] = make_resolver(robot, fid, DT, backend="mink",
+                                                secondary="none")
+        return out
 
     def _fk(self, q):
         m, d, fid = self.robot.model, self.robot.data, self.fid
@@ -171,6 +195,8 @@ class ResolverBench:
             _timed(self.pink, pairs, acc["pink"])
         if self.mink is not None:
             _timed(self.mink, pairs, acc["mink"])
+        for key, res in self.backends.items():
+            _timed(res.solve, pairs, acc[key])
 
 
 def wall_10s_ch3() -> tuple[float, float]:
@@ -199,18 +225,26 @@ def bench(robot: str, samples: int, rounds: int, with_libs: bool) -> dict:
     """Every measurement on one robot, interleaved over ``rounds``."""
     arm = TickBench("arm-tracking", robot, samples + 500)
     free = TickBench("ch3-tracking", None, samples + 500)
+    # the default on more than 6 joints: the null-space posture stage (Python)
+    post = TickBench("arm-tracking", robot, samples + 500, "posture") \
+        if load_robot(robot).nv > 6 else None
     rb = ResolverBench(robot, samples, with_libs)
     keys = ["tick", "free", "resolver", "floor_fk", "floor_qp", "floor_homography",
-            "floor_integrate", "pink", "mink"]
+            "floor_integrate", "pink", "mink", "mink_backend", "collision", "secondary",
+            "tick_posture"]
     acc: dict = {k: [] for k in keys}
     warm = {k: [] for k in keys}
     arm.block(300, warm["tick"])  # warm-up
     free.block(300, warm["free"])
+    if post is not None:
+        post.block(300, warm["tick_posture"])
     rb.round(slice(0, 50), warm)
     per = samples // rounds
     for r in range(rounds):
         arm.block(per, acc["tick"])
         free.block(per, acc["free"])
+        if post is not None:
+            post.block(per, acc["tick_posture"])
         rb.round(slice(r * per, (r + 1) * per), acc)
     med = {k: _stats(v) for k, v in acc.items() if v}
     floor_tick = sum(med[k][0] for k in ("floor_fk", "floor_qp", "floor_homography",
@@ -232,6 +266,10 @@ def bench(robot: str, samples: int, rounds: int, with_libs: bool) -> dict:
     if "mink" in med:
         out.update(mink_median_us=med["mink"][0], mink_p99_us=med["mink"][1],
                    mink_over_resolver=med["mink"][0] / med["resolver"][0])
+    for key in ("mink_backend", "collision", "secondary", "tick_posture"):
+        if key in med:
+            out.update({f"{key}_median_us": med[key][0], f"{key}_p99_us": med[key][1],
+                        f"{key}_over_resolver": med[key][0] / med["resolver"][0]})
     return out
 
 
@@ -258,20 +296,30 @@ def readme_table(result: dict) -> str:
              f" {m['daqp']}. Medians / p99 in us.", "",
              "| | " + " | ".join(result["robots"]) + " |",
              "|---|" + "---|" * len(result["robots"])]
-    rows = [("whole arm tick (`arm-tracking`)", "tick_median_us", "tick_p99_us"),
+    rows = [("whole arm tick (`arm-tracking`, no secondary objective)", "tick_median_us",
+             "tick_p99_us"),
+            ("whole arm tick with the null-space posture stage (the default on 7 joints)",
+             "tick_posture_median_us", "tick_posture_p99_us"),
             ("free-flying tick (`ch3-tracking`)", "free_flying_tick_median_us",
              "free_flying_tick_p99_us"),
             ("resolver (`VelocityResolver.solve`, kinematics included)",
              "resolver_median_us", "resolver_p99_us"),
             ("`pink.solve_ik`, same twist and limits", "pink_median_us", "pink_p99_us"),
             ("`mink.solve_ik`, same twist and limits", "mink_median_us", "mink_p99_us"),
+            ("`--resolver mink` backend (`MinkResolver.solve`)", "mink_backend_median_us",
+             "mink_backend_p99_us"),
+            ("pinocchio backend with a pole's collision rows (Coal distances, dampers)",
+             "collision_median_us", "collision_p99_us"),
+            ("pinocchio backend with the null-space posture stage (7 joints)",
+             "secondary_median_us", "secondary_p99_us"),
             ("floor of the tick: FK + Jacobian, daqp, 4-point homography, integrate",
              "floor_tick_us", None),
             ("floor of the resolver: FK + Jacobian, daqp", "floor_resolver_us", None)]
     R = result["robots"].values()
     for label, med, p99 in rows:
-        if all(med in r for r in R):
-            cells = [f"{r[med]:.1f}" + (f" / {r[p99]:.1f}" if p99 else "") for r in R]
+        if any(med in r for r in R):
+            cells = [f"{r[med]:.1f}" + (f" / {r[p99]:.1f}" if p99 else "") if med in r
+                     else "n/a" for r in R]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
     for label, key in (("tick / floor (target <= 2.5)", "tick_over_floor"),
                        ("resolver / floor (target <= 1.5)", "resolver_over_floor"),
@@ -332,7 +380,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     for name, r in result["robots"].items():
         print(f"{name}: {r['samples']} samples, median / p99 us")
-        for key in ("tick", "free_flying_tick", "resolver", "pink", "mink"):
+        for key in ("tick", "tick_posture", "free_flying_tick", "resolver", "pink", "mink",
+                    "mink_backend", "collision", "secondary"):
             if f"{key}_median_us" in r:
                 print(f"  {key:18s} {r[f'{key}_median_us']:8.2f} {r.get(f'{key}_p99_us', 0):8.2f}")
         print(f"  floor tick {r['floor_tick_us']:.2f} us, resolver floor "

@@ -15,7 +15,15 @@ from armservo.scenarios import REGISTRY
 DATA = np.load(Path(__file__).with_name("data") / "reference_trajectories.npz")
 
 
-@pytest.mark.parametrize("name", sorted(REGISTRY))
+# scenarios added after the reference (issue 10's arm-obstacle has no pre-compiled twin)
+LATER = {"arm-obstacle"}
+
+
+def test_every_earlier_scenario_has_a_reference():
+    assert set(REGISTRY) - set(DATA.files) == LATER
+
+
+@pytest.mark.parametrize("name", sorted(set(REGISTRY) - LATER))
 def test_trajectory_matches_the_reference_to_1e_9_px(run_once, name):
     kwargs = {"robot": "ur5"} if REGISTRY[name].kind == "arm" else {}
     p = run_once(name, **kwargs).log["p"][:: int(DATA["stride"])]

@@ -29,6 +29,8 @@ __all__ = [
     "DEFAULT_VELOCITY_LIMIT",
     "FRAME_TYPES",
     "MODEL_SOURCES",
+    "RESOLVER_BACKENDS",
+    "SECONDARY_OBJECTIVES",
     "CameraMount",
     "CameraSpec",
     "RobotConfig",
@@ -41,6 +43,10 @@ __all__ = [
 
 CAMERA_MODELS = ("pinhole", "catadioptric")
 MODEL_SOURCES = ("example-robot-data", "urdf")
+# the resolver backends (armservo.robot.backends)
+RESOLVER_BACKENDS = ("pinocchio", "mink")
+# null-space objectives of arms with more than 6 joints (armservo.robot.redundancy)
+SECONDARY_OBJECTIVES = ("posture", "margin", "none")
 # names of pinocchio.FrameType, for model.end_effector_frame_type / camera_mount.parent_frame_type
 FRAME_TYPES = ("BODY", "FIXED_JOINT", "OP_FRAME", "JOINT", "SENSOR")
 # rad/s (or m/s): velocity limit of joints whose URDF limit is not finite and positive
@@ -231,6 +237,15 @@ class RobotConfig:
         Velocity limit (rad/s, or m/s) given to joints whose model limit is not finite and
         positive (inf, NaN, <= 0 or beyond ``LIMIT_INFINITY``), before
         ``velocity_limit_scale``. None gives no default: such joints are a ConfigError.
+    resolver : str
+        The resolver backend, one of :data:`RESOLVER_BACKENDS` (default ``"pinocchio"``).
+    mjcf : pathlib.Path or None
+        An MJCF file for the ``mink`` backend; None builds the MuJoCo model from the URDF.
+    secondary : str
+        The null-space objective on arms with more than 6 joints, one of
+        :data:`SECONDARY_OBJECTIVES` (default ``"posture"``, towards home).
+    secondary_gain : float
+        Its gain, 1/s.
     """
 
     name: str
@@ -247,9 +262,22 @@ class RobotConfig:
     path: Path | None = field(default=None)
     end_effector_frame_type: str | None = None
     default_velocity_limit: float | None = DEFAULT_VELOCITY_LIMIT
+    resolver: str = "pinocchio"
+    mjcf: Path | None = None
+    secondary: str = "posture"
+    secondary_gain: float = 1.0
 
     def __post_init__(self) -> None:
         where = f" in {self.path}" if self.path else ""
+        if self.resolver not in RESOLVER_BACKENDS:
+            raise ConfigError(f"resolver must be one of {list(RESOLVER_BACKENDS)}, got "
+                              f"{self.resolver!r}{where}")
+        if self.secondary not in SECONDARY_OBJECTIVES:
+            raise ConfigError(f"redundancy.objective must be one of "
+                              f"{list(SECONDARY_OBJECTIVES)}, got {self.secondary!r}{where}")
+        g = self.secondary_gain
+        if isinstance(g, bool) or not (isinstance(g, int | float) and math.isfinite(g) and g > 0):
+            raise ConfigError(f"redundancy.gain must be a number > 0, got {g!r}{where}")
         if self.source not in MODEL_SOURCES:
             raise ConfigError(
                 f"model.source must be one of {list(MODEL_SOURCES)}, got {self.source!r}{where}"
@@ -476,6 +504,20 @@ def _parse(data: dict[str, Any], file: Path) -> RobotConfig:
     base = file.parent
     top = _Table(data, "", file)
     name = top.str_("name")
+    resolver = top.str_("resolver", "pinocchio")
+    if resolver not in RESOLVER_BACKENDS:
+        raise top.err("resolver", f"expected one of {list(RESOLVER_BACKENDS)}, got {resolver!r}")
+    secondary, secondary_gain = "posture", 1.0
+    if top.has("redundancy"):
+        r = top.table("redundancy")
+        secondary = r.str_("objective", "posture")
+        if secondary not in SECONDARY_OBJECTIVES:
+            raise r.err("objective", f"expected one of {list(SECONDARY_OBJECTIVES)}, got "
+                        f"{secondary!r}")
+        secondary_gain = r.float_("gain", 1.0)
+        if secondary_gain <= 0:
+            raise r.err("gain", f"expected a number > 0, got {secondary_gain!r}")
+        r.check_unused()
 
     m = top.table("model")
     source = m.str_("source")
@@ -499,6 +541,10 @@ def _parse(data: dict[str, Any], file: Path) -> RobotConfig:
     home = m.floats("home")
     scale = m.float_("velocity_limit_scale", 1.0)
     v_default = m.float_("default_velocity_limit", DEFAULT_VELOCITY_LIMIT)
+    mjcf = m.str_("mjcf", None)
+    mjcf = None if mjcf is None else _resolve(mjcf, base)
+    if mjcf is not None and not mjcf.is_file():
+        raise m.err("mjcf", f"file not found: {mjcf}")
     if v_default <= 0.0:
         raise m.err("default_velocity_limit", f"expected a number > 0, got {v_default!r}")
     m.check_unused()
@@ -537,6 +583,10 @@ def _parse(data: dict[str, Any], file: Path) -> RobotConfig:
         path=file,
         end_effector_frame_type=ee_type,
         default_velocity_limit=v_default,
+        resolver=resolver,
+        mjcf=mjcf,
+        secondary=secondary,
+        secondary_gain=secondary_gain,
     )
 
 

@@ -725,6 +725,36 @@ class VelocityResolver:
                                   " solution")
         return np.array(x, dtype=float)
 
+    def solve_qp(self, q: np.ndarray, twist: np.ndarray, lb: np.ndarray,
+                 ub: np.ndarray) -> np.ndarray:
+        """The tick's QP, set up in ``P`` by :func:`qp_setup` (``J`` at ``q``), solved.
+
+        The one place where a backend adds constraints or stages (collision avoidance,
+        a secondary objective, another IK library): :meth:`solve` and the simulation
+        loop both call it, and both clip its answer into ``[lb, ub]``
+        (:func:`qp_post`) and integrate it through the same clamp.
+
+        Parameters
+        ----------
+        q : numpy.ndarray
+            Configuration of the tick (length nq); the joint Jacobians are computed there.
+        twist : numpy.ndarray
+            The desired body twist of the tick, length 6.
+        lb, ub : numpy.ndarray
+            The tick's velocity bounds, length nv.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``qd`` before clipping, length nv.
+
+        Raises
+        ------
+        ResolverError, InfeasibleQPError
+            If no solver finds a solution.
+        """
+        return self._solve_qp(lb, ub)
+
     # --- bounds ------------------------------------------------------------------------
     @staticmethod
     def _check_finite(q: np.ndarray, twist: np.ndarray) -> None:
@@ -838,7 +868,7 @@ class VelocityResolver:
                 raise cls(f"daqp failed with exit flag {flag}")
         else:
             try:
-                x = self._solve_qp(self.lb, self.ub)
+                x = self.solve_qp(q, twist, self.lb, self.ub)
             except ResolverError:
                 self._check_finite(q, twist)  # a clearer message if that is the cause
                 raise

@@ -21,6 +21,7 @@ from armservo.scenarios.arms import (
     catadioptric_from_config,
     daisy_chain_rig,
     eye_to_hand_rig,
+    obstacle_rig,
 )
 from armservo.scenarios.model import BuiltScenario, Scenario, ScenarioOptions
 
@@ -68,6 +69,10 @@ _register("arm-tracking", "arm", 10.0, lambda o: camera_in_hand_rig(o), _arm3, "
     Chapter 3 camera-in-hand tracking on a robot arm: a desired image sequence recorded
     along a taught task-space motion is tracked from another start through the QP
     resolver.""")
+_register("arm-obstacle", "arm", 10.0, lambda o: obstacle_rig(o), _arm3, """
+    Chapter 3 camera-in-hand tracking of a reach that sweeps the elbow, with a pole
+    standing where the elbow would end up: the resolver keeps the robot d_min (2 cm) from
+    it (--no-collision: it does not), through the null space on a redundant arm.""")
 _register("arm-regulation", "arm", 10.0, lambda o: camera_in_hand_rig(o, regulation=True),
           _arm3, """
     Chapter 3 regulation on a robot arm: one recorded desired image, reached from another
@@ -150,3 +155,4 @@ _register("arm-uncalibrated", "arm", 12.0,
     Chapter 7 regulation on a robot arm: the wrist camera projects with the robot
     config's A, the controller is given none (only bounds on its elements) and uses four
     vanishing points; gains satisfy (7-26).""")
+

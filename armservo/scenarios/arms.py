@@ -25,6 +25,7 @@ from armservo.geometry.camera import PinholeCamera
 from armservo.geometry.catadioptric import CatadioptricCamera
 from armservo.geometry.rotations import rot_x
 from armservo.robot import load_robot
+from armservo.robot.obstacles import CollisionSettings, Obstacle, Scene
 from armservo.scenarios.model import ArmSpec, Rig, ScenarioOptions, View
 from armservo.sim.motion import Motion, drone_path, smooth_displacement
 from armservo.sim.plants import CameraMount
@@ -32,7 +33,7 @@ from armservo.sim.scene import look_at, square_patch
 
 __all__ = ["Workspace", "IN_HAND", "EYE_TO_HAND", "DAISY", "pinhole_from_config",
            "catadioptric_from_config", "daisy_initial_pixels", "camera_in_hand_rig",
-           "eye_to_hand_rig", "daisy_chain_rig", "add_patch_frame"]
+           "eye_to_hand_rig", "daisy_chain_rig", "add_patch_frame", "obstacle_rig", "elbow_pole"]
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,10 @@ EYE_TO_HAND = Workspace(distance=1.0, patch_fraction=0.25, units="patch",
                         end=(0.10, -0.08, 0.08, 0.20, -0.15, 0.35),
                         mid=(0.08, 0.10, -0.06, -0.15, 0.20, -0.15),
                         start=(-0.12, 0.10, -0.10, 0.15, 0.20, -0.25))
+# a reach of 0.6 half view widths along the camera's y, turning back onto the target: the
+# elbow sweeps ~0.1 m (arm-obstacle)
+OBSTACLE = Workspace(end=(0.0, 0.6, 0.0, 0.55, 0.0, 0.0), mid=(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+                     start=(-0.06, 0.05, -0.05, -0.04, 0.05, -0.12))
 DAISY = Workspace(distance=1.0, patch_fraction=0.05, units="metric", move_time=4.0,
                   end=(0.04, -0.03, 0.02, 0.10, -0.08, 0.25),
                   mid=(0.03, 0.04, -0.02, -0.08, 0.10, -0.15),
@@ -243,3 +248,71 @@ def daisy_chain_rig(options: ScenarioOptions, shape: np.ndarray, w: Workspace = 
     return rig, {"target_pose": T_star, "pixel_groups": {"pi": (0, 4), "pi_star": (4, 8)},
                  "initial_pixels": daisy_initial_pixels,
                  "static_pose": T_star, "reference_camera_pose": T_ref}
+
+
+def elbow_joint(robot) -> int:
+    """The elbow: joint ``ceil(nv / 2)`` of the chain (the Panda's joint 4, a UR's
+    ``elbow_joint``)."""
+    return max(1, math.ceil(robot.nv / 2))
+
+
+def elbow_pole(robot, q_start: np.ndarray, q_end: np.ndarray, radius: float = 0.025,
+               settings: CollisionSettings | None = None) -> Scene:
+    """A pole where the elbow sweeps from ``q_start`` to ``q_end``: a vertical cylinder
+    0.5 m tall (standing on the floor when the elbow is lower than that) through the
+    elbow's end position, moved along the sweep and down by the least that leaves every
+    robot geometry 2 d_min from it at ``q_start`` while the elbow still goes in at
+    ``q_end`` (the candidate of the largest margin, Coal distances).
+
+    Raises
+    ------
+    FeasibilityError
+        If no candidate is clear at the start and hit at the end.
+    """
+    import pinocchio as pin
+
+    from armservo.errors import FeasibilityError
+    from armservo.robot.collision import CollisionModel
+
+    settings = settings or CollisionSettings()
+    data = robot.model.createData()
+    pin.forwardKinematics(robot.model, data, q_start)
+    a = data.oMi[elbow_joint(robot)].translation.copy()
+    pin.forwardKinematics(robot.model, data, q_end)
+    e = data.oMi[elbow_joint(robot)].translation.copy()
+    sweep = np.r_[e[:2] - a[:2], 0.0]
+    sweep /= max(np.linalg.norm(sweep), 1e-9)
+    best, best_margin = None, -math.inf
+    for ahead in (0.0, 0.02, 0.04, 0.06):
+        for drop in (0.0, 0.02, 0.04, 0.06):
+            top = e[2] - drop
+            length = min(0.5, top)
+            c = e + ahead * sweep
+            pole = Obstacle("pole", "cylinder", (radius, float(length)),
+                            pin.SE3(np.eye(3), np.array([c[0], c[1], top - 0.5 * length])),
+                            (0.8, 0.5, 0.2, 0.9))
+            model = CollisionModel(robot, Scene((pole,), settings))
+            d0, d1 = float(model.distances(q_start).min()), float(model.distances(q_end).min())
+            margin = min(d0 - 2 * settings.d_min, -d1)
+            if margin > best_margin:
+                best, best_margin = pole, margin
+    if best_margin <= 0:
+        raise FeasibilityError("target placement", 0.0, "no pole placement is clear of the "
+                               "arm at the start and in the elbow's way at the end",
+                               "try another --motion-scale or robot")
+    return Scene((best,), settings)
+
+
+def obstacle_rig(options: ScenarioOptions, w: Workspace = OBSTACLE) -> tuple:
+    """Chapter 3 camera-in-hand tracking of a reach that sweeps the elbow ~0.1 m, and a
+    pole standing where the elbow ends up along the taught path (``arm-obstacle``). An arm
+    with a null space (the Panda) can go round it and still track; a 6-joint arm must give
+    up some of the twist."""
+    from dataclasses import replace
+
+    rig, info = camera_in_hand_rig(options, w=w)
+    robot = rig.arm.robot
+    rig = replace(rig, scene=lambda teaching: elbow_pole(robot, teaching.q0,
+                                                         teaching.info["q_teach_end"]))
+    info["summary"]["elbow_joint"] = robot.model.names[elbow_joint(robot)]
+    return rig, info

@@ -18,7 +18,9 @@ from tqdm import tqdm
 
 from armservo.errors import ArmservoError, ConfigError, FeasibilityError
 from armservo.robot import VelocityResolver
+from armservo.robot.backends import make_resolver
 from armservo.robot.ik import follow_poses, reach_pose
+from armservo.robot.obstacles import Scene, load_scene
 from armservo.scenarios.model import (
     BuiltScenario,
     Rig,
@@ -209,6 +211,87 @@ def validate(options: ScenarioOptions, scenario: Scenario) -> tuple[float, float
     return float(duration), float(dt)
 
 
+def _sensor(rig, info: dict, options: ScenarioOptions, dt: float):
+    """The run's :class:`~armservo.sim.sensor.Sensor`, or None for exact projections at
+    every tick: the options' if they ask for anything but the ideal camera, else the
+    scenario's ``info["sensor"]`` (SensorOptions, or ``sensor(rig, options, dt)``). A
+    rendered patch: the world points about the target pose (camera in hand), or the body
+    points on the controlled frame (eye-to-hand)."""
+    from armservo.sim.sensor import Sensor
+
+    o = options.sensor
+    if o is None or o.ideal:  # the scenario's own camera, if it has one
+        default = info.get("sensor")
+        if callable(default):
+            return default(rig, o, dt)
+        o = default
+    if o is None or o.ideal:
+        return None
+    return Sensor(rig.view.camera, o, dt, sensor_patch(rig, info))
+
+
+def sensor_patch(rig, info: dict):
+    """``(points_patch, patch_pose(t, T_body))`` of a rig whose features are one planar
+    patch (world points about ``info["target_pose"]``, or body points on the controlled
+    frame), else None."""
+    if rig.directions is not None or (rig.world_points is None) == (rig.body_points is None):
+        return None
+    if rig.world_points is not None:
+        T = info.get("target_pose", rig.start)
+        return (rig.world_points - T.translation) @ T.rotation, lambda t, T_body, T=T: T
+    return rig.body_points, lambda t, T_body: T_body
+
+
+def _desired_from_video(rig, info: dict, teaching, options: ScenarioOptions) -> None:
+    """Teach by showing: the desired images measured from ``options.desired_video``, or,
+    with rendered features, from a video of the teaching phase (``desired.avi``)."""
+    o = options.sensor
+    filmed = o is not None and o.features != "exact" and not rig.regulation
+    if options.desired_video is None and not filmed:
+        return
+    from armservo.scenarios.desired_video import desired_from_video, film_teaching
+
+    patch = sensor_patch(rig, info)
+    if options.desired_video is not None:
+        times, images = desired_from_video(options.desired_video, rig, patch)
+        teaching.times, teaching.images = times, images
+        teaching.info["desired_video"] = str(options.desired_video)
+        return
+    if patch is None:
+        return  # the Sensor refuses it with the reason
+    video = film_teaching(rig, teaching, patch)
+    _, images = desired_from_video(video, rig, patch)
+    teaching.info["desired_video_file"] = video
+    teaching.info["desired_video_residual_px"] = float(
+        np.max(np.linalg.norm(images - teaching.images, axis=2)))
+    teaching.images = images  # measured from the video, not the exact projections
+
+
+def _collision_model(robot, scene: Scene):
+    from armservo.robot.collision import CollisionModel  # Coal, only with obstacles
+
+    return CollisionModel(robot, scene)
+
+
+def run_scene(rig_scene: Scene | None, options: ScenarioOptions) -> Scene | None:
+    """The obstacles of a run: the rig's and those of ``options.scene`` (a TOML file;
+    its ``[collision]`` settings win), constrained unless ``options.collision`` is False.
+
+    Raises
+    ------
+    ConfigError
+        The scene file is missing or invalid, or repeats an obstacle name.
+    """
+    scene = rig_scene
+    if options.scene is not None:
+        extra = load_scene(options.scene)
+        obstacles = (() if scene is None else scene.obstacles) + extra.obstacles
+        scene = Scene(obstacles, extra.settings)
+    if scene is not None and not options.collision:
+        scene = scene.with_settings(enabled=False)
+    return scene
+
+
 def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
           ) -> BuiltScenario:
     """Teach a scenario's rig and build its controller and plant.
@@ -223,14 +306,19 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
     duration, dt = validate(options, scenario)
     rig, info = scenario.rig(options)
     teaching = teach(rig, duration, dt, progress)
+    _desired_from_video(rig, info, teaching, options)
     controller = scenario.law.controller(teaching, options)
+    scene = None
     if rig.arm is None:
         body = FreeBody(rig.start)
         robot, robot_name = None, "free-flying"
     else:
         robot = rig.arm.robot
+        scene = run_scene(rig.scene(teaching) if callable(rig.scene) else rig.scene, options)
         body = ArmBody(robot, rig.arm.frame_id, teaching.q0,
-                       VelocityResolver(robot, rig.arm.frame_id, dt, solver=options.solver))
+                       make_resolver(robot, rig.arm.frame_id, dt, backend=options.resolver,
+                                     solver=options.solver, secondary=options.secondary,
+                                     scene=scene))
         robot_name = robot.config.name
     plant = ServoPlant(body, rig.view.mount, rig.world_points, rig.body_points, rig.directions)
     nf = (0 if rig.body_points is None else len(rig.body_points)) + \
@@ -252,16 +340,25 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
             for k, v in extra["printed_pixels"].items() if k in initial}
     if rig.arm is not None:
         extra.update(solver=options.solver, motion_scale=options.motion_scale)
+        extra.update(resolver=body.resolver.backend,
+                     secondary_objective=getattr(body.resolver.secondary, "kind", "none"))
+        if scene is not None:
+            extra.update(collision_avoidance=scene.settings.enabled,
+                         d_min_m=scene.settings.d_min,
+                         obstacles=[o.name for o in scene.obstacles])
     fixed = None if rig.camera_on_body else rig.view.mount.pose(0.0, rig.start)
     teacher = None if rig.teaching_view is None else \
         (rig.teaching_view.camera, rig.teaching_view.mount.pose(0.0, rig.start))
-    scene = SceneDescription(
+    description = SceneDescription(
         robot=robot, camera=rig.view.camera,
         controlled="camera" if rig.camera_on_body else "patch",
         world_points=rig.world_points, body_points=rig.body_points,
         target_pose=info.get("target_pose", rig.start),
         reference_pose=rig.reference, desired_poses=teaching.frame_poses,
-        desired_times=teaching.times, fixed_camera_pose=fixed, teaching_camera=teacher)
+        desired_times=teaching.times, fixed_camera_pose=fixed, teaching_camera=teacher,
+        obstacles=() if scene is None else scene.obstacles)
     return BuiltScenario(scenario.name, plant, rig.view.camera, controller, duration, dt,
                          teaching, scenario.law, robot_name, rig.converge_px, initial, extra,
-                         scene, info.get("pixel_groups"), nf)
+                         description, info.get("pixel_groups"), nf,
+                         None if scene is None else _collision_model(robot, scene),
+                         _sensor(rig, info, options, dt))

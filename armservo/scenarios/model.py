@@ -18,9 +18,11 @@ import numpy as np
 import pinocchio as pin
 
 from armservo.control.base import Controller
+from armservo.robot.obstacles import Scene
 from armservo.sim.motion import Motion
 from armservo.sim.plants import CameraMount, Plant
 from armservo.sim.scene import SceneDescription
+from armservo.sim.sensor import SensorOptions
 
 __all__ = ["ScenarioOptions", "ArmSpec", "View", "Rig", "Teaching", "Law", "BuiltScenario",
            "Scenario"]
@@ -44,6 +46,20 @@ class ScenarioOptions:
         Sign choice of Chapter 6's quaternion estimate (+1 or -1).
     motion_scale : float
         Scales the teaching motion and the start offset of the arm scenarios.
+    resolver : str or None
+        Resolver backend, ``"pinocchio"`` or ``"mink"``; None: the robot config's.
+    secondary : str or None
+        Null-space objective on arms with more than 6 joints (``"posture"``,
+        ``"margin"``, ``"none"``); None: the robot config's.
+    collision : bool
+        Keep the robot ``d_min`` from the obstacles (False: measure distances only).
+    scene : str or None
+        A scene TOML file whose obstacles join the scenario's.
+    sensor : SensorOptions or None
+        How the camera measures (rendered frames, frame rate, latency, noise); None:
+        exact projections at every tick.
+    desired_video : str or None
+        A video whose frames are the desired images (teach by showing).
     """
 
     robot: str | None = None
@@ -52,6 +68,12 @@ class ScenarioOptions:
     solver: str = "daqp"
     quaternion_sign: int = 1
     motion_scale: float = 1.0
+    resolver: str | None = None
+    secondary: str | None = None
+    collision: bool = True
+    scene: str | None = None
+    sensor: SensorOptions | None = None
+    desired_video: str | None = None
 
 
 @dataclass(frozen=True)
@@ -101,6 +123,9 @@ class Rig:
         One desired image, at the end of the motion.
     converge_px : float
         Final pixel error under which the run counts as converged.
+    scene : Scene, callable or None
+        Obstacles around the arm and the collision settings, or ``scene(teaching)``
+        placing them from what the teaching phase recorded.
     """
 
     reference: pin.SE3
@@ -116,6 +141,7 @@ class Rig:
     frame_rate: float = 30.0
     regulation: bool = False
     converge_px: float = 0.1
+    scene: Scene | Callable[..., Scene] | None = None
 
     @property
     def camera_on_body(self) -> bool:
@@ -207,6 +233,10 @@ class BuiltScenario:
         Names of row ranges ``(start, stop)`` plotted apart.
     feature_rows : int
         Rows of ``p`` that are feature points (vanishing points follow).
+    collision : CollisionModel or None
+        Measures the robot's distances to the obstacles after the run (ground truth).
+    sensor : Sensor or None
+        The camera as a sensor (None: exact projections at every tick).
     """
 
     name: str
@@ -224,6 +254,8 @@ class BuiltScenario:
     scene: SceneDescription
     pixel_groups: dict | None = None
     feature_rows: int = 0
+    collision: object | None = None
+    sensor: object | None = None
 
     def truth(self, log) -> dict:
         """Ground-truth signals of a run's log (checks only)."""

@@ -83,13 +83,19 @@ class RunResult:
 
 
 def _python_tick(plant, camera, controller, log: SignalLog, k: int, t: float, dt: float,
-                 last: bool) -> None:
+                 last: bool, sensor=None) -> None:
     T_wc, X, D = plant.sense(t)  # forward kinematics, camera pose
     p = measure(camera, T_wc, X, D)  # synthetic projection
+    seen = {}
+    if sensor is not None:  # frames, detection, frame rate, latency, noise
+        p, seen = sensor(t, T_wc, plant.body_pose(), p)
     out = controller.update(p, t, dt)  # pixels only
+    if sensor is not None:
+        sensor.desired = out.p_d
     row = {"t": t, "p": p, "p_d": out.p_d, "e": out.e, "q_tilde": out.q_tilde,
            "twist": out.twist, "z_hat": out.z_hat, "camera_pose": T_wc.homogeneous[:3],
-           "body_pose": plant.body_pose().homogeneous[:3], **out.extra, **plant.state()}
+           "body_pose": plant.body_pose().homogeneous[:3], **out.extra, **plant.state(),
+           **seen}
     row.update(plant.idle() if last else plant.apply(out.twist, dt))
     log.append(**row)
 
@@ -210,7 +216,7 @@ class CompiledTick:
         H, f, lb, ub, A0, sense = res.H, res.f, res.lb, res.ub, getattr(res, "A0", None), \
             getattr(res, "sense", None)
         qd, R, v = self.qd, self.R, self.v
-        daqp = getattr(res, "_daqp", None) if not res.solver_options else None
+        daqp = res._daqp if getattr(res, "_plain_daqp", False) else None  # inline call
         ctrl = self.controller
         out, kargs = ctrl.out, ctrl.kernel_args
         geo, m_ref, times, coef, par, state = kargs[:6]
@@ -238,7 +244,7 @@ class CompiledTick:
                         return k, st.DEGENERATE
                 else:
                     try:
-                        x = res._solve_qp(lb, ub)
+                        x = res.solve_qp(q, wd[10:16], lb, ub)
                     except ResolverError:
                         return k, st.DEGENERATE
                 apply(buf, k, lay, x, P, wd, R, qd, v)
@@ -251,7 +257,7 @@ class CompiledTick:
         return k1, st.OK
 
 
-def log_shapes(plant, controller) -> dict[str, tuple[int, ...]]:
+def log_shapes(plant, controller, sensor=None) -> dict[str, tuple[int, ...]]:
     """The signals of a run and their shapes."""
     _, X, D = plant.sense(0.0)
     N = X.shape[0] + (0 if D is None else D.shape[0])
@@ -259,6 +265,8 @@ def log_shapes(plant, controller) -> dict[str, tuple[int, ...]]:
               "z_hat": (), "camera_pose": (7,), "body_pose": (7,)}
     shapes.update(plant.log_shapes())
     shapes.update(controller.log_shapes())
+    if sensor is not None:
+        shapes.update(sensor.log_shapes(N))
     return shapes
 
 
@@ -267,7 +275,7 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
                     progress: bool = True, label: str = "servo",
                     on_tick_every: float = 1.0 / 30.0, sink=None, chunk_s: float = 1.0,
                     should_stop: Callable[[], int | None] | None = None,
-                    speed: float | None = None) -> RunResult:
+                    speed: float | None = None, sensor=None) -> RunResult:
     """Run the visual servo loop for ``duration`` seconds at step ``dt``.
 
     A typed error (features leaving the image, points behind the camera, an infeasible
@@ -302,12 +310,15 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
         arm and ends the run as ``"interrupted"``.
     speed : float, optional
         Pace the loop to ``speed`` times real time (None or 0: as fast as it runs).
+    sensor : armservo.sim.sensor.Sensor, optional
+        What the controller receives instead of the exact projection of every tick
+        (rendered frames, detection, frame rate, latency, noise); Python ticks.
     """
     n_steps = int(round(duration / dt))
     cap = n_steps + 1 if sink is None else min(n_steps + 1, max(1, int(chunk_s / dt + 1e-9)))
-    log = SignalLog(cap, log_shapes(plant, controller), sink)
+    log = SignalLog(cap, log_shapes(plant, controller, sensor), sink)
     fast = CompiledTick(plant, camera, controller, log) \
-        if CompiledTick.supports(plant, camera, controller) else None
+        if sensor is None and CompiledTick.supports(plant, camera, controller) else None
     every = max(1, int(round(on_tick_every / dt)))
     block = every if (on_tick is not None or speed) else 256
     status, error = "finished", None
@@ -327,7 +338,8 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
                     st.raise_for(s, f"tick {k}")
             else:
                 for j in range(k, k1):
-                    _python_tick(plant, camera, controller, log, j, j * dt, dt, j == n_steps)
+                    _python_tick(plant, camera, controller, log, j, j * dt, dt, j == n_steps,
+                                 sensor)
                 k = k1
             if log.n == log.capacity and k <= n_steps:
                 log.flush()  # the chunk to disk

@@ -119,3 +119,4 @@ class SceneDescription:
     desired_times: np.ndarray
     fixed_camera_pose: pin.SE3 | None = None
     teaching_camera: tuple | None = None
+    obstacles: tuple = ()

@@ -245,6 +245,34 @@ class ServoScene(ReplayRecorder):
             point.set_transform(translation(p))
         node.set_transform(T)
 
+    def add_obstacle(self, obstacle) -> None:
+        """Draw a fixed obstacle (:class:`armservo.robot.obstacles.Obstacle`) at its pose:
+        a box, a cylinder (meshcat's is along y: turned onto z), a sphere, or a plane as
+        a 2 m x 2 m slab 1 cm thick just below it.
+
+        Parameters
+        ----------
+        obstacle : armservo.robot.obstacles.Obstacle
+        """
+        path = self._register(f"obstacle_{obstacle.name}", f"{ROOT}/obstacles/{obstacle.name}")
+        r, g, b, a = obstacle.color
+        color = (int(255 * r) << 16) | (int(255 * g) << 8) | int(255 * b)
+        material = mg.MeshLambertMaterial(color=color, opacity=a, transparent=a < 1.0)
+        T = as_matrix(obstacle.pose)
+        local = np.eye(4)
+        if obstacle.shape == "box":
+            geom = mg.Box(list(obstacle.dims))
+        elif obstacle.shape == "cylinder":
+            geom = mg.Cylinder(obstacle.dims[1], obstacle.dims[0])
+            local[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]  # y onto z
+        elif obstacle.shape == "sphere":
+            geom = mg.Sphere(obstacle.dims[0])
+        else:
+            geom = mg.Box([2.0, 2.0, 0.01])
+            local[2, 3] = -0.005
+        self.vis[path].set_object(geom, material)
+        self.vis[path].set_transform(T @ local)
+
     def add_camera(
         self,
         name: str,

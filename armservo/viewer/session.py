@@ -52,6 +52,8 @@ class ViewerSession:
         size = max(0.005, 0.04 * np.ptp(world_pts, axis=0).max())
         self.scene.add_target("target", world_pts, pose=T_target, point_radius=size)
         self.scene.add_camera("camera", cam.A, cam.resolution, _CAMERA_COLOR, depth=depth)
+        for obstacle in getattr(sc, "obstacles", ()):
+            self.scene.add_obstacle(obstacle)
         self.sphere = getattr(cam, "model", "pinhole") == "catadioptric"
         if self.sphere:  # the unit viewing sphere of the mirror model, at the camera
             self.scene.add_sphere_camera("viewing_sphere", radius=0.5 * depth)

@@ -1,0 +1,219 @@
+"""The camera as a sensor: what the controller receives, when, and how exact.
+
+``features = "exact"`` projects the feature points (today's default). ``"detect"``
+renders each camera frame from the true poses (the simulator's side) and finds the
+X-corners in it (:class:`~armservo.vision.features.CornerDetector`); ``"klt"`` detects
+once and then tracks (:class:`~armservo.vision.features.KLTTracker`). Frames come at
+``fps`` (None: every tick); the controller receives a frame ``latency`` seconds after its
+exposure and holds it until the next one arrives. The plant rests before t = 0, so the
+frame exposed at 0 stands for the ones before it. ``pixel_noise`` adds Gaussian noise (px)
+to the measured features in every mode; ``image_noise`` (grey levels) to the frames.
+
+Only the measured pixels reach the controller (logged as ``p``); the exact projection of
+the same tick is logged beside them (``p_true``, ground truth: the summary's pixel errors
+are true ones). ``measurement_rms_px`` compares each measurement with the exact
+projection at its exposure.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from armservo.errors import ConfigError
+
+__all__ = ["FEATURE_MODES", "SensorOptions", "Sensor"]
+
+FEATURE_MODES = ("exact", "detect", "klt")
+
+
+@dataclass(frozen=True)
+class SensorOptions:
+    """How the camera measures.
+
+    Attributes
+    ----------
+    features : str
+        One of :data:`FEATURE_MODES`.
+    fps : float or None
+        Frames per second (None: one per control tick).
+    latency : float
+        s from a frame's exposure to the controller, >= 0.
+    pixel_noise : float
+        Standard deviation of Gaussian noise on the measured features, px.
+    image_noise : float
+        Standard deviation of Gaussian noise on the rendered frames, grey levels.
+    seed : int
+        Seed of the noise.
+    """
+
+    features: str = "exact"
+    fps: float | None = None
+    latency: float = 0.0
+    pixel_noise: float = 0.0
+    image_noise: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.features not in FEATURE_MODES:
+            raise ConfigError(f"features must be one of {list(FEATURE_MODES)}, got "
+                              f"{self.features!r}")
+        if self.fps is not None and not (math.isfinite(self.fps) and self.fps > 0):
+            raise ConfigError(f"fps must be a finite number > 0, got {self.fps!r}")
+        for name in ("latency", "pixel_noise", "image_noise"):
+            x = getattr(self, name)
+            if not (isinstance(x, int | float) and math.isfinite(x) and x >= 0):
+                raise ConfigError(f"{name} must be a finite number >= 0, got {x!r}")
+
+    @property
+    def ideal(self) -> bool:
+        """Exact features at every tick, no latency, no noise (the compiled fast path)."""
+        return (self.features == "exact" and self.fps is None and self.latency == 0
+                and self.pixel_noise == 0)
+
+
+class Sensor:
+    """The measurements of one run (see the module docstring).
+
+    Parameters
+    ----------
+    camera : PinholeCamera or CatadioptricCamera
+    options : SensorOptions
+    dt : float
+        Control period, s.
+    patch : tuple, optional
+        ``(points_patch (N, 3), patch_pose)`` for rendered frames: the feature points in
+        the patch frame (z = 0) and ``patch_pose(t, T_body) -> pinocchio.SE3``, the patch
+        in the world.
+
+    Raises
+    ------
+    ConfigError
+        Rendered features without a planar patch (e.g. vanishing points).
+    """
+
+    def __init__(self, camera, options: SensorOptions, dt: float, patch=None):
+        self.camera, self.options, self.dt = camera, options, float(dt)
+        self.rng = np.random.default_rng(options.seed)
+        self.period = 0.0 if options.fps is None else 1.0 / options.fps
+        self.next_exposure = 0.0
+        self.queue: deque = deque()
+        self.current: tuple | None = None  # (t_exposure, measured, true)
+        self.frames, self.sq, self.n_px, self.max_err = 0, 0.0, 0, 0.0
+        self.detector = self.tracker = None
+        self.last_frame: np.ndarray | None = None
+        self.desired: np.ndarray | None = None  # the controller's last p_d (for the video)
+        self.video = None
+        self.video_path = None
+        if options.features != "exact":
+            if patch is None:
+                raise ConfigError(
+                    f"--features {options.features} renders a planar patch of feature "
+                    "points; this scenario's features are not one (vanishing points, or "
+                    "no patch): use --features exact")
+            from armservo.vision.features import CornerDetector, KLTTracker
+            from armservo.vision.target import Target
+
+            points, self.patch_pose = patch
+            self.target = Target(points)
+            self.detector = CornerDetector(self.target, camera)
+            if options.features == "klt":
+                self.tracker = KLTTracker(self.detector)
+
+    def log_shapes(self, n: int) -> dict[str, tuple[int, ...]]:
+        """The signals this sensor adds: the exact pixels now (ground truth) and the age
+        of the measurement the controller used."""
+        return {"p_true": (n, 2), "measurement_age": ()}
+
+    def _expose(self, t: float, T_wc: pin.SE3, T_body: pin.SE3, p_true: np.ndarray):
+        o = self.options
+        if o.features == "exact":
+            m = p_true.copy()
+        else:
+            from armservo.vision.render import render
+
+            T_cp = T_wc.inverse() * self.patch_pose(t, T_body)
+            frame = render(self.camera, T_cp, self.target, noise_sigma=o.image_noise,
+                           rng=self.rng)
+            self.last_frame = frame
+            try:
+                m = self.tracker.track(frame) if self.tracker is not None \
+                    else self.detector.detect(frame)
+            except Exception:
+                self._write(frame, None, t)  # the frame that lost them, in the video
+                raise
+            self._write(frame, m, t)
+        if o.pixel_noise:
+            m = m + self.rng.normal(scale=o.pixel_noise, size=m.shape)
+        self.frames += 1
+        err = np.linalg.norm(m - p_true, axis=1)
+        self.sq += float(np.sum(err ** 2))
+        self.n_px += err.size
+        self.max_err = max(self.max_err, float(err.max()))
+        return t, m, p_true.copy()
+
+    def record(self, path) -> None:
+        """Write every rendered frame, with the measured (green) and desired (red)
+        features overlaid, to the video ``path`` (``camera.mp4``)."""
+        if self.options.features != "exact":
+            from armservo.vision.video import VideoWriter
+
+            self.video = VideoWriter(path, fps=self.options.fps or 30.0)
+
+    def _write(self, frame: np.ndarray, measured, t: float) -> None:
+        if self.video is None:
+            return
+        from armservo.vision.video import overlay
+
+        self.video.write(overlay(frame, measured, self.desired, text=f"t = {t:.3f} s"))
+
+    def close(self) -> None:
+        """Finish the video, if any."""
+        if self.video is not None:
+            self.video.close()
+            self.video_path = self.video.path  # after a codec fallback, where it went
+            self.video = None
+
+    def __call__(self, t: float, T_wc: pin.SE3, T_body: pin.SE3, p_true: np.ndarray
+                 ) -> tuple[np.ndarray, dict]:
+        """The measurement the controller receives at ``t`` and the signals to log.
+
+        Parameters
+        ----------
+        t : float
+        T_wc, T_body : pinocchio.SE3
+            True camera and controlled-frame poses now (they make the frame).
+        p_true : numpy.ndarray
+            The exact projection now.
+
+        Raises
+        ------
+        FeatureLostError, FeaturesOutOfViewError
+            The frame no longer yields the features.
+        """
+        if t + 1e-12 >= self.next_exposure:
+            self.queue.append(self._expose(t, T_wc, T_body, p_true))
+            # exposures at multiples of the period (the first tick at or after each)
+            self.next_exposure = self.frames * self.period if self.period else \
+                t + 0.5 * self.dt
+        lat = self.options.latency
+        while self.queue and (self.current is None or self.queue[0][0] + lat <= t + 1e-12):
+            self.current = self.queue.popleft()
+        t_exp, m, _ = self.current
+        return m, {"p_true": p_true, "measurement_age": t - t_exp}
+
+    def summary(self) -> dict:
+        """``measurement_rms_px`` and ``measurement_max_px`` (measured against the exact
+        projection at each exposure), ``frames``, and the options."""
+        o = self.options
+        return {"features": o.features, "fps": o.fps, "latency_s": o.latency,
+                "pixel_noise_px": o.pixel_noise, "image_noise": o.image_noise,
+                "frames": self.frames,
+                "measurement_rms_px": math.sqrt(self.sq / self.n_px) if self.n_px else None,
+                "measurement_max_px": self.max_err if self.frames else None,
+                "detections": getattr(self.tracker, "detections", self.frames)
+                if o.features != "exact" else 0}

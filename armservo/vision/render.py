@@ -1,0 +1,292 @@
+"""Synthetic camera frames of a :class:`~armservo.vision.target.Target`.
+
+Pixel convention: OpenCV's, pixel centres at integers (the image spans ``[-0.5, w - 0.5]``),
+the same pixels :meth:`PinholeCamera.project` and :meth:`CatadioptricCamera.project`
+return, so a rendered X-corner lies where the camera projects its feature point.
+
+Pinhole: the plane is imaged exactly by the homography ``A [r1 r2 t]`` composed with the
+texture's ``H_patch_texture`` (``cv2.warpPerspective``) on a canvas ``supersample`` times
+finer, averaged down by ``cv2.resize(INTER_AREA)``. A canvas pixel ``U`` covers the frame
+coordinate ``u = (U + 0.5) / k - 0.5``: the canvas map is ``u -> k u + (k - 1) / 2``, so the
+average of a ``k x k`` block is centred on its frame pixel. A target partly behind the
+camera is ray cast instead (per-pixel rays cut with the plane).
+
+Catadioptric: every canvas pixel is lifted onto the unit sphere (the inverse of the
+unified model, :meth:`CatadioptricCamera.lift`), its ray cut with the patch plane and the
+texture sampled there (``cv2.remap``); outside the mirror's rim the frame is black.
+
+The texture is composited over the background with its warped coverage (premultiplied),
+then blur, exposure gain, Gaussian noise and 8-bit rounding are applied in that order. A
+target seen from behind shows a plain board.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from armservo.errors import ConfigError, InvalidMeasurementError
+from armservo.vision.target import Target
+
+__all__ = ["render", "default_background", "pose_matrix"]
+
+_BACK = 90.0  # grey of the target's back
+
+
+@lru_cache(maxsize=8)
+def _background(width: int, height: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    img = np.zeros((height, width), np.float32)
+    for cell, amp in ((96, 22.0), (32, 9.0)):  # two octaves of smooth value noise
+        g = rng.normal(0.0, 1.0, (height // cell + 3, width // cell + 3)).astype(np.float32)
+        up = cv2.resize(g, (g.shape[1] * cell, g.shape[0] * cell), interpolation=cv2.INTER_CUBIC)
+        img += amp * up[cell:cell + height, cell:cell + width]
+    img += 128.0
+    np.clip(img, 0.0, 255.0, out=img)
+    img.setflags(write=False)
+    return img
+
+
+def default_background(resolution, seed: int = 7) -> np.ndarray:
+    """A mid-grey background with low-frequency texture, float32 ``(h, w)``, read only.
+
+    Deterministic for a given resolution and seed (cached).
+    """
+    w, h = (int(v) for v in resolution)
+    return _background(w, h, int(seed))
+
+
+def pose_matrix(T) -> tuple[np.ndarray, np.ndarray]:
+    """``(R, t)`` of a pose: a ``pinocchio.SE3`` or a 4x4 homogeneous matrix.
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Not a rigid pose (wrong shape, NaN, a non-orthonormal rotation).
+    """
+    if hasattr(T, "rotation") and hasattr(T, "translation"):
+        R, t = np.asarray(T.rotation, float), np.asarray(T.translation, float).reshape(-1)
+    else:
+        M = np.asarray(T, float) if not isinstance(T, str) else np.zeros(0)
+        if M.shape != (4, 4):
+            raise InvalidMeasurementError(f"pose: expected a pinocchio.SE3 or a 4x4 matrix, "
+                                          f"got {type(T).__name__}")
+        R, t = M[:3, :3], M[:3, 3]
+    if R.shape != (3, 3) or t.shape != (3,) or not (np.all(np.isfinite(R))
+                                                    and np.all(np.isfinite(t))):
+        raise InvalidMeasurementError("pose: NaN, inf or a wrong shape")
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0.0:
+        raise InvalidMeasurementError("pose: the rotation is not orthonormal")
+    return R, t
+
+
+def _number(x, name: str, lo: float, hi: float = math.inf, lo_open: bool = False) -> float:
+    if isinstance(x, bool) or not isinstance(x, numbers.Real):
+        raise ConfigError(f"render: {name} must be a number, got {x!r}")
+    v = float(x)
+    if not math.isfinite(v) or v > hi or v < lo or (lo_open and v == lo):
+        bound = f"({lo}, {hi}]" if lo_open else f"[{lo}, {hi}]"
+        raise ConfigError(f"render: {name} must lie in {bound}, got {x!r}")
+    return v
+
+
+_ONE = 65280.0  # coverage 1 (and grey 255) in the uint16 layers: 255 * 256
+
+
+def _layers(target: Target) -> dict:
+    """The uint16 (grey * 256, coverage) textures of the front and of the back.
+
+    Sixteen bits keep 1/256 of a grey level through the interpolation, at half the cost
+    of float32.
+    """
+    cache = target._render_layers
+    if cache is None:
+        a = np.full(target.shape, _ONE, np.uint16)
+        cache = {"front": np.dstack([target.texture.astype(np.uint16) * 256, a]),
+                 "back": np.dstack([np.full(target.shape, int(_BACK) * 256, np.uint16), a])}
+        target._render_layers = cache
+    return cache
+
+
+def _texture_maps(camera, R, t, target: Target, us: np.ndarray, vs: np.ndarray):
+    """Texture ``(col, row)`` maps (float32, ``(len(vs), len(us))``) seen through the
+    pixels ``(us[j], vs[i])``: the ray of each pixel cut with the patch plane; far
+    outside the texture where the ray misses the plane."""
+    Ai = camera.A_inv  # upper triangular
+    mx = Ai[0, 0] * us[None, :] + (Ai[0, 1] * vs + Ai[0, 2])[:, None]
+    my = np.broadcast_to((Ai[1, 1] * vs + Ai[1, 2])[:, None], mx.shape)
+    if getattr(camera, "model", "pinhole") == "catadioptric":
+        xi = camera.xi  # the lifting (5-6), as CatadioptricCamera.lift
+        r2 = mx * mx + my * my
+        lam = (xi + np.sqrt(1.0 + (1.0 - xi * xi) * r2)) / (1.0 + r2)
+        dx, dy, dz = lam * mx, lam * my, lam - xi
+    else:
+        dx, dy, dz = mx, my, 1.0
+    n = R[:, 2]
+    den = n[0] * dx + n[1] * dy + n[2] * dz
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        s = (n @ t) / den  # ray parameter of the intersection
+        # patch coordinates R^T (s d - t), then the texture's (diagonal) map
+        x = s * (R[0, 0] * dx + R[1, 0] * dy + R[2, 0] * dz) - R[:, 0] @ t
+        y = s * (R[0, 1] * dx + R[1, 1] * dy + R[2, 1] * dz) - R[:, 1] @ t
+        Ht = target.H_texture_patch
+        col = Ht[0, 0] * x + Ht[0, 1] * y + Ht[0, 2]
+        row = Ht[1, 0] * x + Ht[1, 1] * y + Ht[1, 2]
+    big = 2.0 * max(target.shape) + 16.0
+    miss = ~(s > 0.0) | ~(np.abs(col) < big) | ~(np.abs(row) < big)
+    col[miss] = -big
+    row[miss] = -big
+    return col.astype(np.float32), row.astype(np.float32)
+
+
+def _frame_coords(start: int, count: int, k: int) -> np.ndarray:
+    """Frame coordinates of the canvas pixels of ``count`` frame pixels from ``start``."""
+    return start + (np.arange(count * k) + 0.5) / k - 0.5
+
+
+def _roi(u: np.ndarray, v: np.ndarray, w: int, h: int) -> tuple[int, int, int, int] | None:
+    """Frame block ``(u0, v0, u1, v1)`` (inclusive) covering coordinates, clipped."""
+    u0, u1 = max(int(math.floor(u.min())) - 1, 0), min(int(math.ceil(u.max())) + 1, w - 1)
+    v0, v1 = max(int(math.floor(v.min())) - 1, 0), min(int(math.ceil(v.max())) + 1, h - 1)
+    return None if u0 > u1 or v0 > v1 else (u0, v0, u1, v1)
+
+
+def _warp_pinhole(camera, R, t, target, layer, k, w, h):
+    """Premultiplied (grey, coverage) canvas of a block and the block, by the homography."""
+    G = camera.A @ np.c_[R[:, 0], R[:, 1], t] @ target.H_patch_texture  # texture -> frame
+    p = (target.extent @ R.T + t) @ camera.A.T  # the texture's corners: the bounding box
+    p = p[:, :2] / p[:, 2:]
+    roi = _roi(p[:, 0], p[:, 1], w, h)
+    if roi is None:
+        return None
+    u0, v0, u1, v1 = roi
+    # frame -> canvas of the block: U = k (u - u0) + (k - 1) / 2
+    S = np.array([[k, 0.0, k * (0.5 - u0) - 0.5], [0.0, k, k * (0.5 - v0) - 0.5],
+                  [0.0, 0.0, 1.0]])
+    size = ((u1 - u0 + 1) * k, (v1 - v0 + 1) * k)
+    canvas = cv2.warpPerspective(layer, S @ G, size, flags=cv2.INTER_LINEAR,
+                                 borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0))
+    return canvas, roi
+
+
+def _warp_rays(camera, R, t, target, layer, k, w, h):
+    """Premultiplied (grey, coverage) canvas of a block and the block, by ray casting."""
+    H, W = target.shape
+    us, vs = np.arange(w, dtype=float), np.arange(h, dtype=float)
+    col, row = _texture_maps(camera, R, t, target, us, vs)
+    hit = (col > -2.0) & (col < W + 1.0) & (row > -2.0) & (row < H + 1.0)
+    if not hit.any():
+        return None
+    iv, iu = np.nonzero(hit)
+    u0, v0, u1, v1 = _roi(iu.astype(float), iv.astype(float), w, h)
+    col, row = _texture_maps(camera, R, t, target, _frame_coords(u0, u1 - u0 + 1, k),
+                             _frame_coords(v0, v1 - v0 + 1, k))
+    canvas = cv2.remap(layer, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                       borderValue=(0, 0))
+    return canvas, (u0, v0, u1, v1)
+
+
+def render(camera, T_camera_patch, target: Target, *, supersample: int = 4,
+           background=None, noise_sigma: float = 0.0, blur_sigma: float = 0.0,
+           exposure: float = 1.0, rng=None) -> np.ndarray:
+    """A grey camera frame of the target at a pose.
+
+    Parameters
+    ----------
+    camera : PinholeCamera or CatadioptricCamera
+    T_camera_patch : pinocchio.SE3 or array_like (4, 4)
+        Pose of the patch in the camera frame, ``m_bar = R O + t``.
+    target : Target
+    supersample : int
+        Canvas pixels per frame pixel along each axis (1-16).
+    background : None, float or array_like (h, w)
+        ``None``: :func:`default_background`; a number: a uniform grey; an image.
+    noise_sigma : float
+        Standard deviation of the additive Gaussian noise, grey levels.
+    blur_sigma : float
+        Standard deviation of a Gaussian blur, frame pixels (0: none).
+    exposure : float
+        Gain applied to the image (after the blur, before the noise).
+    rng : numpy.random.Generator or int, optional
+        Source of the noise (a seed, or fresh entropy when ``None``).
+
+    Returns
+    -------
+    numpy.ndarray, shape (h, w), uint8
+
+    Raises
+    ------
+    ConfigError
+        A bad rendering parameter (supersample, sigmas, exposure, background, rng) or a
+        target that is not a :class:`Target`.
+    InvalidMeasurementError
+        A malformed pose.
+    """
+    if not isinstance(target, Target):
+        raise ConfigError(f"render: target must be a Target, got {type(target).__name__}")
+    if isinstance(supersample, bool) or not isinstance(supersample, int | np.integer) \
+            or not 1 <= supersample <= 16:
+        raise ConfigError(f"render: supersample must be an integer in [1, 16], got "
+                          f"{supersample!r}")
+    k = int(supersample)
+    noise_sigma = _number(noise_sigma, "noise_sigma", 0.0, 255.0)
+    blur_sigma = _number(blur_sigma, "blur_sigma", 0.0, 100.0)
+    exposure = _number(exposure, "exposure", 0.0, 100.0, lo_open=True)
+    if rng is not None and not isinstance(rng, np.random.Generator | int | np.integer):
+        raise ConfigError(f"render: rng must be a numpy Generator or a seed, got {rng!r}")
+    R, t = pose_matrix(T_camera_patch)
+    w, h = camera.resolution
+    img = _background_image(background, w, h)
+
+    front = float(-(R[:, 2] @ t)) > 0.0  # the camera on the patch's +z side
+    layer = _layers(target)["front" if front else "back"]
+    catadioptric = getattr(camera, "model", "pinhole") == "catadioptric"
+    in_front = np.all((target.extent @ R.T + t)[:, 2] > 1e-9)
+    warp = _warp_pinhole if in_front and not catadioptric else _warp_rays
+    block = warp(camera, R, t, target, layer, k, w, h)
+    if block is not None:
+        canvas, (u0, v0, u1, v1) = block
+        if k > 1:
+            canvas = cv2.resize(canvas, (u1 - u0 + 1, v1 - v0 + 1), interpolation=cv2.INTER_AREA)
+        canvas = canvas.astype(np.float32)
+        roi = img[v0:v1 + 1, u0:u1 + 1]
+        roi *= 1.0 - canvas[..., 1] / _ONE
+        roi += canvas[..., 0] / 256.0
+    if catadioptric:  # black beyond the mirror's rim
+        Ai = camera.A_inv
+        vs = np.arange(h, dtype=float)[:, None]
+        mx = Ai[0, 0] * np.arange(w, dtype=float)[None, :] + Ai[0, 1] * vs + Ai[0, 2]
+        my = Ai[1, 1] * vs + Ai[1, 2]
+        img[np.hypot(mx, my) > camera.rim_radius] = 0.0
+    if blur_sigma > 0.0:
+        img = cv2.GaussianBlur(img, (0, 0), blur_sigma, borderType=cv2.BORDER_REFLECT)
+    if exposure != 1.0:
+        img *= exposure
+    if noise_sigma > 0.0:
+        gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        img += gen.normal(0.0, noise_sigma, img.shape).astype(np.float32)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def _background_image(background, w: int, h: int) -> np.ndarray:
+    """A writable float32 copy of the background."""
+    if background is None:
+        return default_background((w, h)).copy()
+    if isinstance(background, numbers.Real):
+        g = _number(background, "background", 0.0, 255.0)
+        return np.full((h, w), g, np.float32)
+    try:
+        b = np.asarray(background)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"render: bad background: {exc}") from exc
+    if b.shape != (h, w) or b.dtype.kind not in "fiu":
+        raise ConfigError(f"render: background must be a ({h}, {w}) grey image, got shape "
+                          f"{b.shape} of dtype {b.dtype}")
+    b = b.astype(np.float32)
+    if not np.all(np.isfinite(b)):
+        raise ConfigError("render: background has NaN or inf")
+    return b
