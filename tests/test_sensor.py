@@ -122,3 +122,24 @@ def test_missing_desired_video_is_a_typed_error(tmp_path) -> None:
     with pytest.raises(VideoIOError):
         run_scenario("arm-tracking", robot="ur5", out=tmp_path / "r", progress=False,
                      replay=False, desired_video=str(tmp_path / "none.avi"))
+
+
+def test_live_view_shows_the_camera_image() -> None:
+    """A live Meshcat server gets the current rendered frame on a plane in the camera's
+    frustum (a child of the camera node), as a PNG texture."""
+    from armservo.scenarios import REGISTRY, ScenarioOptions
+    from armservo.sim.loop import run_closed_loop
+    from armservo.viewer.session import ViewerSession
+
+    b = REGISTRY["arm-tracking"].build(ScenarioOptions(
+        robot="ur5", duration=0.3, sensor=SensorOptions(features="detect", fps=30.0)))
+    v = ViewerSession(b, live=True)
+    try:
+        r = run_closed_loop(b.plant, b.camera, b.controller, 0.3, 1e-3, on_tick=v.on_tick,
+                            progress=False, sensor=b.sensor)
+        assert r.status == "finished"
+        html = v.scene.vis.static_html()
+        assert html.count("data:image/png") == 1  # the current frame, replaced in place
+        assert v._next_image > 0.25  # refreshed at IMAGE_RATE_HZ during the run
+    finally:
+        v.close()

@@ -273,6 +273,39 @@ class ServoScene(ReplayRecorder):
         self.vis[path].set_object(geom, material)
         self.vis[path].set_transform(T @ local)
 
+    def set_camera_image(self, name: str, image: np.ndarray, A: np.ndarray,
+                         depth: float) -> None:
+        """Show a camera's current frame on a plane in its frustum, ``depth`` along its
+        optical axis (a child of the camera's node: it moves with it).
+
+        Parameters
+        ----------
+        name : str
+            A camera added with :meth:`add_camera`.
+        image : numpy.ndarray
+            ``uint8`` grey or BGR frame.
+        A : numpy.ndarray
+            The camera's intrinsics: the plane spans the image exactly at ``depth``.
+        depth : float
+            m.
+        """
+        import cv2
+
+        h, w = image.shape[:2]
+        # a thin box: the camera sees its -z face, whose texture three.js lays out turned
+        # by pi (u along -x, v along -y), so the frame is sent turned by pi too
+        ok, png = cv2.imencode(".png", np.ascontiguousarray(image[::-1, ::-1]))
+        if not ok:
+            return
+        fx, fy, cx, cy = A[0, 0], A[1, 1], A[0, 2], A[1, 2]
+        T = np.eye(4)
+        T[:3, 3] = [depth * ((w - 1) / 2 - cx) / fx, depth * ((h - 1) / 2 - cy) / fy, depth]
+        node = self.vis[self._nodes[name]]["image"]
+        node.set_object(mg.Box([depth * w / fx, depth * h / fy, 1e-4]),
+                        mg.MeshBasicMaterial(map=mg.ImageTexture(image=mg.PngImage(
+                            png.tobytes()))))
+        node.set_transform(T)
+
     def add_camera(
         self,
         name: str,

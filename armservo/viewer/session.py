@@ -14,6 +14,7 @@ __all__ = ["ViewerSession"]
 _CAMERA_COLOR = 0xD62728
 _DESIRED_COLOR = 0x2CA02C
 _REFERENCE_COLOR = 0x7F7F7F
+IMAGE_RATE_HZ = 4.0  # the live camera image in the frustum
 
 
 class ViewerSession:
@@ -90,6 +91,10 @@ class ViewerSession:
             self.scene.set_view(centre * 1.8 + np.array([0.0, 0.0, 1.0]))
         self._next_t = 0.0
         self._period = 1.0 / self.scene.replay_rate_hz
+        # with rendered frames: the camera's current image in its frustum, at a few Hz
+        self.sensor = getattr(built, "sensor", None)
+        self._cam = (cam.A, 0.8 * depth)
+        self._next_image = 0.0
 
     def _poses(self, t: float, plant) -> dict[str, pin.SE3]:
         k = int(np.clip(np.searchsorted(self._dtimes, t), 0, len(self._dposes) - 1))
@@ -109,6 +114,15 @@ class ViewerSession:
         self.scene.record(t, plant.q, poses)
         if self.scene.live:
             self.scene.update(plant.q, poses)
+            self.show_camera_image(t)  # live only: the replay keeps poses, not images
+
+    def show_camera_image(self, t: float) -> None:
+        """The sensor's last rendered frame on the image plane (``IMAGE_RATE_HZ``)."""
+        frame = getattr(self.sensor, "last_frame", None)
+        if frame is None or t + 1e-12 < self._next_image:
+            return
+        self._next_image = t + 1.0 / IMAGE_RATE_HZ
+        self.scene.set_camera_image("camera", frame, *self._cam)
 
     def export(self, path: Path, log) -> Path:
         """Write the self-contained replay HTML with the controlled frame's path."""
