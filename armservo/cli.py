@@ -60,9 +60,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 3 if status.startswith(("stopped", "infeasible")) else 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line, like the typed ones."""
+
+    def error(self, message: str):  # noqa: D401
+        self.exit(2, f"armservo: error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``armservo`` command."""
-    p = argparse.ArgumentParser(prog="armservo", description=__doc__)
+    p = _Parser(prog="armservo", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser("scenarios", help="list the scenarios").set_defaults(func=_cmd_scenarios)
     sub.add_parser("robots", help="list the shipped robot configs").set_defaults(

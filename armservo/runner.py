@@ -393,9 +393,17 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
     if replay or not headless:
         from armservo.viewer.session import ViewerSession
 
-        viewer = ViewerSession(built, live=not headless, server=server)
     files = {"summary": "summary.json", "signals": "signals/"}
     lost: list[str] = []
+    if replay or not headless:
+        try:
+            viewer = ViewerSession(built, live=not headless, server=server)
+        except Exception as err:  # a viewer that cannot draw must not cost the run
+            if not headless:
+                raise
+            print(f"armservo: the replay viewer failed ({type(err).__name__}: {err}); "
+                  "running without it", file=sys.stderr)
+            lost.append("replay")
     failure: OutputError | None = None
     try:
         t0 = time.perf_counter()
@@ -502,8 +510,13 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
                               f"signals ({kept_ticks(writer.rows)}); lost: "
                               f"{', '.join(dict.fromkeys(lost)) or 'nothing else'}") from failure
         if verbose:
+            px = summary["final_pixel_error_px"]
             print(f"{built.name}: {summary['status']}; final pixel error "
-                  f"{summary['final_pixel_error_px']} px")
+                  f"{'n/a' if px is None else f'{px:.4g}'} px")
+            if summary.get("twist_shortfall_ticks"):
+                print(f"the resolver gave up part of the twist on "
+                      f"{summary['twist_shortfall_ticks']} ticks (twist_shortfall_ratio "
+                      f"{summary['twist_shortfall_ratio']:.3g}; joint bounds or obstacles)")
             print(f"results: {folder.path.resolve()}")
             if "replay" in files:
                 print(f"replay:  {(folder / 'replay.html').resolve()}")

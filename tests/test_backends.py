@@ -194,16 +194,17 @@ def test_cli_scene_and_backend(tmp_path) -> None:
                      'position = [0.5, -0.5, 0.1]\n')
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "armservo.cli", "run", "arm-regulation", "--headless",
-           "--no-replay", "--quiet", "--duration", "1", "--scene", str(scene),
-           "--out", str(out), "--json"]
+           "--quiet", "--duration", "1", "--scene", str(scene), "--out", str(out), "--json"]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     s = json.loads(p.stdout.strip().splitlines()[-1])
     assert s["obstacles"] == ["crate"] and s["resolver"] == "pinocchio"
+    assert s["files"]["replay"] == "replay.html" and "lost" not in s  # the crate drawn
     assert math.isfinite(s["min_collision_distance_m"]) and s["min_collision_distance_m"] > 0.1
     bad = subprocess.run(cmd[:-3] + ["--resolver", "drake"], capture_output=True, text=True,
                          timeout=600)
     assert bad.returncode == 2 and "invalid choice" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and bad.stderr.startswith("armservo: error")
 
 
 def test_obstacle_name_must_be_a_node_name() -> None:

@@ -194,7 +194,8 @@ def scene_from_dict(data: dict[str, Any], where: str = "scene") -> Scene:
         raise ConfigError(f"{where}: [collision]: {err}") from err
     obstacles = []
     for i, o in enumerate(data.get("obstacle", [])):
-        w = f"{where}: obstacle {i}"
+        label = o.get("name", "unnamed") if isinstance(o, dict) else repr(o)
+        w = f"{where}: [[obstacle]] number {i + 1} ({label})"
         if not isinstance(o, dict) or "shape" not in o:
             raise ConfigError(f"{w}: needs a shape")
         shape = o["shape"]
@@ -210,7 +211,7 @@ def scene_from_dict(data: dict[str, Any], where: str = "scene") -> Scene:
             np.array([o[k] for k in _SIZE_KEYS[shape]], dtype=float)
         pose = pin.SE3(pin.rpy.rpyToMatrix(*_vector(o, "rpy", 3, [0, 0, 0], w)),
                        _vector(o, "position", 3, [0, 0, 0], w))
-        color = tuple(_vector(o, "color", 4, [0.55, 0.45, 0.35, 0.9], w))
+        color = tuple(float(c) for c in _vector(o, "color", 4, [0.55, 0.45, 0.35, 0.9], w))
         obstacles.append(Obstacle(str(o.get("name", f"{shape}{i}")), shape,
                                   tuple(float(x) for x in dims), pose, color))
     return Scene(tuple(obstacles), settings)

@@ -255,9 +255,9 @@ class ServoScene(ReplayRecorder):
         obstacle : armservo.robot.obstacles.Obstacle
         """
         path = self._register(f"obstacle_{obstacle.name}", f"{ROOT}/obstacles/{obstacle.name}")
-        r, g, b, a = obstacle.color
+        r, g, b, a = (float(c) for c in obstacle.color)  # plain floats: msgpack
         color = (int(255 * r) << 16) | (int(255 * g) << 8) | int(255 * b)
-        material = mg.MeshLambertMaterial(color=color, opacity=a, transparent=a < 1.0)
+        material = mg.MeshLambertMaterial(color=color, opacity=a, transparent=bool(a < 1.0))
         T = as_matrix(obstacle.pose)
         local = np.eye(4)
         if obstacle.shape == "box":
