@@ -458,6 +458,8 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
             summary["status"] = "converged"
         if failure is not None:
             lost.append("plots")
+        elif sampled is not None and writer.rows == 0:
+            summary["plots"] = []  # stopped at tick 0: nothing to plot
         elif sampled is not None:
             try:
                 z_star = built.extra_summary.get("z_star_true")
@@ -470,7 +472,7 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
             except RunInterrupted:
                 lost.append("plots")
         if viewer is not None and replay:
-            if intr.pending() or failure is not None or sampled is None:
+            if intr.pending() or failure is not None or sampled is None or writer.rows == 0:
                 lost.append("replay")
             else:
                 try:
