@@ -34,6 +34,7 @@ from armservo.geometry.homography import check_features
 from armservo.geometry.linalg3 import adjugate, cross, det3, dot
 from armservo.geometry.projective import ReferenceHomography, _homogeneous, homogeneous
 from armservo.geometry.vanishing import (
+    TRACE_TOL,
     VanishingRotation,
     double_eigenvalue,
     similar_rotation_axis,
@@ -128,7 +129,7 @@ def _pair(p_ref, p_cur) -> tuple[np.ndarray, np.ndarray]:
 
 def _check_trace(R_bar: np.ndarray) -> None:
     tr = float(np.trace(R_bar))
-    if not -1.0 - 1e-6 <= tr <= 3.0 + 1e-6:
+    if not -1.0 - TRACE_TOL <= tr <= 3.0 + TRACE_TOL:
         raise DecompositionError(
             f"tr(R_bar) = {tr:.6g} outside [-1, 3]: the vanishing points are not related "
             "by a rotation (7-8)")

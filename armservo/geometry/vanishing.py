@@ -64,13 +64,17 @@ __all__ = [
     "QuaternionEstimator",
 ]
 
-TRACE_TOL = 1e-6
-"""``tr(R_hat)`` may leave ``[-1, 3]`` by this much (round-off) before ``R_hat`` counts as
-not similar to a rotation."""
+TRACE_TOL = 5e-2
+"""``tr(R_hat)`` may leave ``[-1, 3]`` by this much before ``R_hat`` counts as not similar
+to a rotation: measured vanishing points put ``tr`` a little above 3 near convergence
+(3.0006 at 1 px of noise); ``q0`` is then clamped to 1."""
 
-RANK_ONE_TOL = 1e-6
+RANK_ONE_TOL = 2e-2
 """``W - mu I`` must be of rank one to this relative tolerance (``|adj(W - mu I)| <=
-RANK_ONE_TOL |W|^2``), else the feature and vanishing-point homographies disagree."""
+RANK_ONE_TOL |W|^2``), else the feature and vanishing-point homographies disagree. Loose
+on purpose: measured pixels make ``W`` only nearly similar to ``(I + a n^T) mu`` (at
+1e-6, 1e-4 px of pixel noise already stopped Chapter 6 and 1e-5 px Chapter 7); a matrix
+with three distinct eigenvalues such as diag(1, 2, 3) is 0.08 away."""
 
 
 def vanishing_pixels(A: np.ndarray, R: np.ndarray, directions: np.ndarray,
@@ -164,7 +168,7 @@ def similar_rotation_axis(Rs: np.ndarray) -> tuple[int, float, float, np.ndarray
     tr = Rs[0, 0] + Rs[1, 1] + Rs[2, 2]
     if tr > 3.0 + TRACE_TOL or tr < -1.0 - TRACE_TOL:
         return st.NOT_ROTATION, 1.0, 0.0, u
-    q0 = 0.5 * math.sqrt(max(1.0 + tr, 0.0))  # (6-22), (7-16)
+    q0 = 0.5 * math.sqrt(min(max(1.0 + tr, 0.0), 4.0))  # (6-22), (7-16)
     C = adjugate(Rs - np.eye(3))
     s = 0.5 * math.sqrt(min(max(C[0, 0] + C[1, 1] + C[2, 2], 0.0), 4.0))  # (6-23), (7-17)
     best, bn = -1, 0.0
@@ -210,7 +214,7 @@ def double_eigenvalue(W: np.ndarray) -> tuple[int, float]:
     D = 0.5 * ((W[0, 0] - W[1, 1]) ** 2 + (W[0, 0] - W[2, 2]) ** 2 + (W[1, 1] - W[2, 2]) ** 2) \
         + 3.0 * (W[0, 1] * W[1, 0] + W[0, 2] * W[2, 0] + W[1, 2] * W[2, 1])
     size2 = np.sum(W * W)
-    if D < -1e-8 * size2:
+    if D < -RANK_ONE_TOL * size2:  # complex roots beyond measurement noise
         return st.INCONSISTENT, 0.0
     r = math.sqrt(max(D, 0.0))
     best, mu = np.inf, 0.0
