@@ -16,7 +16,7 @@ DATA = np.load(Path(__file__).with_name("data") / "reference_trajectories.npz")
 
 
 # scenarios added after the reference (issue 10's arm-obstacle has no pre-compiled twin)
-LATER = {"arm-obstacle"}
+LATER = {"arm-obstacle", "ch3-experiment", "ch3-experiment-regulation"}
 
 
 def test_every_earlier_scenario_has_a_reference():

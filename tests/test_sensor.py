@@ -146,16 +146,16 @@ def test_live_view_shows_the_camera_image() -> None:
 
 
 def test_a_run_stopped_at_tick_0_still_writes_its_summary(tmp_path) -> None:
-    """Chapter 6's vanishing-point homography must agree with the points' to 1e-6: with
-    0.25 px of noise the first tick already fails. The run stops with the reason, and the
-    folder says so (no plots to draw, no traceback)."""
+    """30 px of noise makes Chapter 6's vanishing-point and feature homographies
+    inconsistent on the first tick. The run stops with the reason, and the folder says so
+    (no plots to draw, no traceback)."""
     import json
 
     from armservo.runner import run_scenario
 
     out = tmp_path / "r"
     s = run_scenario("arm-calibration-error", robot="ur5", out=out, progress=False,
-                     sensor=SensorOptions(pixel_noise=0.25))
+                     sensor=SensorOptions(pixel_noise=30.0))
     assert s["status"].startswith("stopped: DecompositionError"), s["status"]
     assert s["ticks"] == 0 and s["plots"] == []
     assert json.loads((out / "summary.json").read_text())["status"] == s["status"]

@@ -156,3 +156,17 @@ _register("arm-uncalibrated", "arm", 12.0,
     config's A, the controller is given none (only bounds on its elements) and uses four
     vanishing points; gains satisfy (7-26).""")
 
+# --- Section 3.6: the experiment on a model of the test bed (scenarios/experiment.py) -------
+from armservo.scenarios import experiment as _x  # noqa: E402  (needs laws, model above)
+
+_register("ch3-experiment", "free-flying", _x.DURATION_TRACKING, lambda o: _x.rig_3_6(False),
+          _x.LAW_TRACKING, """
+    Section 3.6.2: camera-in-hand tracking on a model of the virtual-reality test bed. A
+    camera films the screen that shows the virtual camera's view (G_cs of 3.6.1), KLT
+    tracks the features at 20 frames/s with 50 ms latency and noisy 8-bit frames; the
+    desired trajectory is a recorded FFV1 video tracked the same way (printed A, G_cs and
+    gains; free-flying virtual camera).""")
+_register("ch3-experiment-regulation", "free-flying", _x.DURATION_REGULATION,
+          lambda o: _x.rig_3_6(True), _x.LAW_REGULATION, """
+    Section 3.6.3: regulation on the same test bed to one desired set image, which is also
+    the reference (printed regulation gains).""")

@@ -129,24 +129,33 @@ class Sensor:
         of the measurement the controller used."""
         return {"p_true": (n, 2), "measurement_age": ()}
 
+    def frame(self, t: float, T_wc: pin.SE3, T_body: pin.SE3) -> np.ndarray:
+        """The camera frame exposed at ``t`` (the simulator's side: true poses)."""
+        from armservo.vision.render import render
+
+        T_cp = T_wc.inverse() * self.patch_pose(t, T_body)
+        return render(self.camera, T_cp, self.target, noise_sigma=self.options.image_noise,
+                      rng=self.rng)
+
+    def measured(self, uv: np.ndarray) -> np.ndarray:
+        """The controller's pixels from the features found in a frame (the same here)."""
+        return uv
+
     def _expose(self, t: float, T_wc: pin.SE3, T_body: pin.SE3, p_true: np.ndarray):
         o = self.options
         if o.features == "exact":
             m = p_true.copy()
         else:
-            from armservo.vision.render import render
-
-            T_cp = T_wc.inverse() * self.patch_pose(t, T_body)
-            frame = render(self.camera, T_cp, self.target, noise_sigma=o.image_noise,
-                           rng=self.rng)
+            frame = self.frame(t, T_wc, T_body)
             self.last_frame = frame
             try:
-                m = self.tracker.track(frame) if self.tracker is not None \
+                uv = self.tracker.track(frame) if self.tracker is not None \
                     else self.detector.detect(frame)
             except Exception:
                 self._write(frame, None, t)  # the frame that lost them, in the video
                 raise
-            self._write(frame, m, t)
+            self._write(frame, uv, t)
+            m = self.measured(uv)
         if o.pixel_noise:
             m = m + self.rng.normal(scale=o.pixel_noise, size=m.shape)
         self.frames += 1
