@@ -1,4 +1,5 @@
-"""Command line: ``armservo scenarios | robots | run SCENARIO [...]``."""
+"""Command line: ``armservo scenarios | robots | run SCENARIO | compare SCENARIO |
+sweep SPEC [...]``."""
 
 from __future__ import annotations
 
@@ -49,7 +50,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                            sensor=SensorOptions(args.features, args.fps, args.latency,
                                                 args.pixel_noise, args.image_noise,
                                                 args.seed),
-                           desired_video=args.desired_video)
+                           desired_video=args.desired_video, controller=args.controller)
     if args.json:
         print(json.dumps(summary))
     status = summary["status"]
@@ -111,6 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a video of the target whose frames are the desired images")
     r.add_argument("--no-collision", action="store_true",
                    help="do not avoid the obstacles (their distances are still reported)")
+    r.add_argument("--controller", default="hu",
+                   help="hu (the scenario's law, default) or a baseline on the same rig: "
+                        "ibvs, pbvs, 2.5d")
     r.add_argument("--quaternion-sign", type=int, choices=(1, -1), default=1,
                    help="Chapter 6 sign choice of the quaternion estimate")
     r.add_argument("--motion-scale", type=float, default=1.0,
@@ -119,6 +123,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print the summary as JSON")
     r.set_defaults(func=_cmd_run)
+    from armservo import compare, sweep  # light modules: their work imports lazily
+
+    c = sub.add_parser("compare", help="run one rig with several controllers and compare them")
+    compare.add_arguments(c)
+    c.set_defaults(func=compare.command)
+    w = sub.add_parser("sweep", help="run a sweep spec (TOML) on local cores or a Dask cluster")
+    sweep.add_arguments(w)
+    w.set_defaults(func=sweep.command)
     return p
 
 

@@ -214,7 +214,7 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
                  wait: bool = False, resolver: str | None = None,
                  secondary: str | None = None, collision: bool = True,
                  scene: str | Path | None = None, sensor: SensorOptions | None = None,
-                 desired_video: str | Path | None = None) -> dict:
+                 desired_video: str | Path | None = None, controller: str = "hu") -> dict:
     """Build, run and record one scenario.
 
     Parameters
@@ -265,6 +265,9 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
         frames, ``"klt"``), ``fps``, ``latency``, ``pixel_noise``, ``image_noise``.
     desired_video : path, optional
         A video of the target whose frames are the desired images (teach by showing).
+    controller : str
+        ``"hu"``, the scenario's own law, or a classical baseline on the same rig
+        (``"ibvs"``, ``"pbvs"``, ``"2.5d"``: :mod:`armservo.scenarios.baselines`).
 
     Returns
     -------
@@ -288,7 +291,8 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
     options = _options(robot, duration, dt, solver, quaternion_sign, motion_scale,
                        resolver=resolver, secondary=secondary, collision=collision,
                        scene=None if scene is None else str(scene), sensor=sensor,
-                       desired_video=None if desired_video is None else str(desired_video))
+                       desired_video=None if desired_video is None else str(desired_video),
+                       controller=controller)
     scenario.validate(options)
     if not (isinstance(speed, int | float) and math.isfinite(speed) and speed >= 0):
         raise ConfigError(f"speed must be a finite number >= 0 (0: as fast as it runs), "
@@ -296,7 +300,8 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
     folder = _folder(out, name, overwrite)
     head = {"scenario": name, "robot": robot or ("ur5" if scenario.kind == "arm"
                                                  else "free-flying"),
-            "status": "running", "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "controller": controller, "status": "running",
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "folder": str(folder.path.resolve())}
     folder.write_summary(head, provisional=True)
     server = None

@@ -31,8 +31,10 @@ __all__ = ["REGISTRY", "Scenario", "ScenarioOptions", "BuiltScenario", "wrong_in
 REGISTRY: dict[str, Scenario] = {}
 
 
-def _register(name: str, kind: str, duration: float, rig, law, description: str) -> None:
-    REGISTRY[name] = Scenario(name, " ".join(description.split()), kind, duration, rig, law)
+def _register(name: str, kind: str, duration: float, rig, law, description: str,
+              baselines: bool = False) -> None:
+    REGISTRY[name] = Scenario(name, " ".join(description.split()), kind, duration, rig, law,
+                              baselines)
 
 
 def wrong_intrinsics(A: np.ndarray, focal_factors=(1.15, 0.87), principal_shift=(18.0, -14.0),
@@ -53,10 +55,10 @@ _ch3 = laws.camera_in_hand(TrackingGains(g35["K_w"], g35["K_v"], g35["gamma"]),
                            P.SECTION_3_5.other["z_star_hat0"])
 _register("ch3-tracking", "free-flying", 10.0, lambda o: P.rig_3_5(False), _ch3, """
     Section 3.5: camera-in-hand quaternion tracking of a desired image sequence that turns
-    the plane more than 360 deg (free-flying camera, printed poses and gains).""")
+    the plane more than 360 deg (free-flying camera, printed poses and gains).""", baselines=True)
 _register("ch3-regulation", "free-flying", 10.0, lambda o: P.rig_3_5(True), _ch3, """
     Section 3.5 poses with a constant desired image (p_d(0)): regulation as the special
-    case of tracking (free-flying camera).""")
+    case of tracking (free-flying camera).""", baselines=True)
 _register("ch3-eye-to-hand", "free-flying", 10.0, lambda o: P.rig_3_4(),
           laws.camera_to_hand(TrackingGains(g35["K_w"], g35["K_v"], g35["gamma"]),
                               g35["Gamma"], P.SECTION_3_5.other["z_star_hat0"],
@@ -68,15 +70,15 @@ _arm3 = laws.camera_in_hand(TrackingGains(2.0, 4.0, 2e-3), 0.7 * IN_HAND.distanc
 _register("arm-tracking", "arm", 10.0, lambda o: camera_in_hand_rig(o), _arm3, """
     Chapter 3 camera-in-hand tracking on a robot arm: a desired image sequence recorded
     along a taught task-space motion is tracked from another start through the QP
-    resolver.""")
+    resolver.""", baselines=True)
 _register("arm-obstacle", "arm", 10.0, lambda o: obstacle_rig(o), _arm3, """
     Chapter 3 camera-in-hand tracking of a reach that sweeps the elbow, with a pole
     standing where the elbow would end up: the resolver keeps the robot d_min (2 cm) from
-    it (--no-collision: it does not), through the null space on a redundant arm.""")
+    it (--no-collision: it does not), through the null space on a redundant arm.""", baselines=True)
 _register("arm-regulation", "arm", 10.0, lambda o: camera_in_hand_rig(o, regulation=True),
           _arm3, """
     Chapter 3 regulation on a robot arm: one recorded desired image, reached from another
-    start through the QP resolver.""")
+    start through the QP resolver.""", baselines=True)
 _register("arm-eye-to-hand", "arm", 10.0, lambda o: eye_to_hand_rig(o),
           laws.camera_to_hand(TrackingGains(2.0, 4.0, 2e-3), 4e-4, 0.7 * EYE_TO_HAND.distance,
                               lambda s: 0.5 * s), """

@@ -21,6 +21,7 @@ from armservo.robot import VelocityResolver
 from armservo.robot.backends import make_resolver
 from armservo.robot.ik import follow_poses, reach_pose
 from armservo.robot.obstacles import Scene, load_scene
+from armservo.scenarios.baselines import check_controller, law_for
 from armservo.scenarios.model import (
     BuiltScenario,
     Rig,
@@ -199,6 +200,7 @@ def validate(options: ScenarioOptions, scenario: Scenario) -> tuple[float, float
             f"{scenario.name}: its desired motion never rests, and its desired images and "
             f"poses are recorded beforehand; at most {MAX_UNRESTING_DURATION:g} s, got "
             f"{duration:g} s")
+    check_controller(scenario, options.controller)
     s = options.motion_scale
     if not (math.isfinite(s) and s > 0.0):
         raise ConfigError(f"motion_scale must be positive, got {s}")
@@ -307,7 +309,8 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
     rig, info = scenario.rig(options)
     teaching = teach(rig, duration, dt, progress)
     _desired_from_video(rig, info, teaching, options)
-    controller = scenario.law.controller(teaching, options)
+    law = law_for(scenario, options.controller)
+    controller = law.controller(teaching, options)
     scene = None
     if rig.arm is None:
         body = FreeBody(rig.start)
@@ -333,7 +336,8 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
         if rig.directions is not None:
             initial.update(p_v=teaching.p0[nf:][order].tolist(),
                            p_v_star=teaching.images[0][nf:][order].tolist())
-    extra = {**info.get("summary", {}), **scenario.law.summary(teaching, controller)}
+    extra = {**info.get("summary", {}), **law.summary(teaching, controller),
+             "controller": options.controller}
     if "printed_pixels" in extra:  # largest distance per list to the printed pixels
         extra["printed_pixel_residual_px"] = {
             k: float(np.max(np.linalg.norm(np.array(initial[k]) - np.array(v), axis=1)))
@@ -358,7 +362,7 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
         desired_times=teaching.times, fixed_camera_pose=fixed, teaching_camera=teacher,
         obstacles=() if scene is None else scene.obstacles)
     return BuiltScenario(scenario.name, plant, rig.view.camera, controller, duration, dt,
-                         teaching, scenario.law, robot_name, rig.converge_px, initial, extra,
+                         teaching, law, robot_name, rig.converge_px, initial, extra,
                          description, info.get("pixel_groups"), nf,
                          None if scene is None else _collision_model(robot, scene),
                          _sensor(rig, info, options, dt))

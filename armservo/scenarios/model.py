@@ -60,6 +60,10 @@ class ScenarioOptions:
         exact projections at every tick.
     desired_video : str or None
         A video whose frames are the desired images (teach by showing).
+    controller : str
+        ``"hu"`` (the scenario's own law, from the dissertation) or a classical baseline
+        on the same rig (``"ibvs"``, ``"pbvs"``, ``"2.5d"``; see
+        :mod:`armservo.scenarios.baselines`).
     """
 
     robot: str | None = None
@@ -74,6 +78,7 @@ class ScenarioOptions:
     scene: str | None = None
     sensor: SensorOptions | None = None
     desired_video: str | None = None
+    controller: str = "hu"
 
 
 @dataclass(frozen=True)
@@ -283,6 +288,7 @@ class Scenario:
     default_duration: float
     rig: Callable[[ScenarioOptions], tuple]
     law: Law
+    baselines: bool = False  # the classical laws run on this rig (camera in hand, points)
 
     def validate(self, options: ScenarioOptions) -> tuple[float, float]:
         """The duration and dt these options give, or a :class:`ConfigError` (see
