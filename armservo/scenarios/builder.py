@@ -337,7 +337,10 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
             initial.update(p_v=teaching.p0[nf:][order].tolist(),
                            p_v_star=teaching.images[0][nf:][order].tolist())
     extra = {**info.get("summary", {}), **law.summary(teaching, controller),
-             "controller": options.controller}
+             "controller": options.controller, "feature_rows": nf,
+             "image_size": [int(x) for x in getattr(rig.view.camera, "resolution", (0, 0))]}
+    if rig.camera_on_body and rig.world_points is not None:  # camera-to-target distance
+        extra["target_points_world"] = np.asarray(rig.world_points).tolist()
     if "printed_pixels" in extra:  # largest distance per list to the printed pixels
         extra["printed_pixel_residual_px"] = {
             k: float(np.max(np.linalg.norm(np.array(initial[k]) - np.array(v), axis=1)))
