@@ -50,7 +50,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
                            sensor=SensorOptions(args.features, args.fps, args.latency,
                                                 args.pixel_noise, args.image_noise,
                                                 args.seed),
-                           desired_video=args.desired_video, controller=args.controller)
+                           desired_video=args.desired_video, controller=args.controller,
+                           start_scale=args.start_scale,
+                           calibration_error=args.calibration_error,
+                           gains=_gains(args.gain))
     if args.json:
         print(json.dumps(summary))
     status = summary["status"]
@@ -59,6 +62,30 @@ def _cmd_run(args: argparse.Namespace) -> int:
               f"{summary.get('folder')}", file=sys.stderr)
         return exit_status(getattr(signal, summary.get("signal", "SIGINT")))
     return 3 if status.startswith(("stopped", "infeasible")) else 0
+
+
+def _gains(items: list[str] | None) -> dict:
+    """``NAME=VALUE`` items (VALUE a number or comma-separated numbers) as a dict.
+
+    Raises
+    ------
+    ConfigError
+        An item that is not ``NAME=numbers``.
+    """
+    from armservo.errors import ConfigError
+
+    out: dict = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        try:
+            nums = [float(x) for x in value.split(",")]
+        except ValueError:
+            nums = []
+        if not sep or not name or not nums:
+            raise ConfigError(f"--gain takes NAME=VALUE (VALUE a number or numbers separated "
+                              f"by commas), got {item!r}")
+        out[name] = nums[0] if len(nums) == 1 else nums
+    return out
 
 
 class _Parser(argparse.ArgumentParser):
@@ -115,6 +142,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--controller", default="hu",
                    help="hu (the scenario's law, default) or a baseline on the same rig: "
                         "ibvs, pbvs, 2.5d")
+    r.add_argument("--start-scale", type=float, default=1.0,
+                   help="scale of the start offset only (arm scenarios; 0: start on the "
+                        "desired path)")
+    r.add_argument("--calibration-error", type=float, default=None,
+                   help="Chapter 6: k of A_hat = A + k (A_hat0 - A) (default 1)")
+    r.add_argument("--gain", action="append", default=None, metavar="NAME=VALUE",
+                   help="a gain of the law, e.g. K_v=6 or K_w=2,2,3 (repeatable)")
     r.add_argument("--quaternion-sign", type=int, choices=(1, -1), default=1,
                    help="Chapter 6 sign choice of the quaternion estimate")
     r.add_argument("--motion-scale", type=float, default=1.0,

@@ -1,17 +1,518 @@
-"""``armservo compare``: one rig, several controllers (placeholder, being written)."""
+"""``armservo compare``: one rig, several controllers, side by side.
+
+Every controller runs through :func:`armservo.runner.run_scenario` with the same options
+(start, desired sequence, resolver, sensor); only ``controller`` differs. Each run's folder
+is ``DIR/<controller>/``. The comparison folder ``DIR`` gets ``comparison.csv``,
+``comparison.md``, ``comparison.json`` and the plots ``image_trajectories.png``,
+``error_norm.png`` and ``camera_paths.png`` (:mod:`armservo.sim.compare_plots`).
+
+This module imports only :mod:`argparse` at the top: the command line builds its parser
+from it.
+"""
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 
-__all__ = ["add_arguments", "command"]
+__all__ = ["COLUMNS", "SETTLE_PX", "Comparison", "compare", "metrics", "add_arguments",
+           "command"]
+
+COLUMNS = ("controller", "status", "final_px", "max_px", "rms_px", "settling_time_s",
+           "camera_path_m", "max_qd_rad_s", "joint_bound_active_ticks", "min_sigma_J",
+           "min_image_margin_px", "distance_growth", "final_distance_ratio", "wall_s", "folder")
+"""The columns of a comparison row, in order."""
+
+SETTLE_PX = 1.0
+"""The pixel error the settling time waits for, px."""
+
+# run_scenario's options that compare sets itself
+_RESERVED = ("name", "out", "controller", "overwrite", "headless", "wait", "speed", "verbose")
+
+_HEADERS = {"controller": "controller", "status": "status", "final_px": "final (px)",
+            "max_px": "max (px)", "rms_px": "RMS (px)", "settling_time_s": "settling (s)",
+            "camera_path_m": "camera path (m)", "max_qd_rad_s": "max qd (rad/s)",
+            "joint_bound_active_ticks": "joint-bound ticks", "min_sigma_J": "min sigma(J)",
+            "min_image_margin_px": "min image margin (px)",
+            "distance_growth": "distance growth (x)",
+            "final_distance_ratio": "final distance (x)", "wall_s": "wall (s)",
+            "folder": "folder"}
+
+
+@dataclass
+class Comparison:
+    """The result of :func:`compare`.
+
+    Attributes
+    ----------
+    rows : list of dict
+        One row per controller, keys :data:`COLUMNS`.
+    folder : pathlib.Path
+        The comparison folder.
+    files : dict of str to pathlib.Path
+        The files written in it: ``csv``, ``markdown``, ``json`` and the plots.
+    scenario : str
+        The scenario.
+    options : dict
+        The run options every controller got (JSON values).
+    warnings : list of str
+        Anything that makes the comparison doubtful (e.g. different starts).
+    """
+
+    rows: list[dict]
+    folder: Path
+    files: dict = field(default_factory=dict)
+    scenario: str = ""
+    options: dict = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _num(x) -> float | None:
+    import math
+
+    if x is None or isinstance(x, bool):
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def pixel_error(signals: dict, feature_rows: int | None = None):
+    """Per tick, the largest true pixel error over the feature points, px.
+
+    Parameters
+    ----------
+    signals : dict
+        ``p`` or ``p_true`` (n, rows, 2) and ``p_d`` (n, rows, 2).
+    feature_rows : int, optional
+        Rows of ``p`` that are feature points (default: all).
+
+    Returns
+    -------
+    numpy.ndarray
+        (n,); NaN where a pixel is not finite.
+    """
+    import numpy as np
+
+    p = signals["p_true"] if "p_true" in signals else signals["p"]
+    nf = p.shape[1] if feature_rows is None else int(feature_rows)
+    d = np.linalg.norm(p[:, :nf] - signals["p_d"][:, :nf], axis=2)
+    return np.max(d, axis=1) if nf else np.full(len(p), np.nan)
+
+
+def metrics(summary: dict, signals: dict, settle_px: float = SETTLE_PX) -> dict:
+    """One comparison row from a run's summary and signals.
+
+    Parameters
+    ----------
+    summary : dict
+        The run's ``summary.json``.
+    signals : dict
+        Its signals (:func:`armservo.load_signals`); empty for a run that never started.
+    settle_px : float
+        The error the settling time waits for, px.
+
+    Returns
+    -------
+    dict
+        Keys :data:`COLUMNS`; None where the run has no such quantity. ``folder`` is the
+        summary's (:func:`compare` makes it relative).
+    """
+    import numpy as np
+
+    row = dict.fromkeys(COLUMNS)
+    ticks = summary.get("joint_limit_active_ticks")
+    row.update(controller=summary.get("controller", "hu"), status=summary.get("status"),
+               final_px=_num(summary.get("final_pixel_error_px")),
+               max_px=_num(summary.get("max_pixel_error_px")),
+               joint_bound_active_ticks=None if ticks is None else int(ticks),
+               min_sigma_J=_num(summary.get("min_sigma_min")),
+               wall_s=_num(summary.get("wall_time_s")), folder=summary.get("folder"))
+    t = signals.get("t")
+    if t is None or len(t) == 0:
+        return row
+    err = pixel_error(signals, summary.get("feature_rows"))
+    ok = np.isfinite(err)
+    if ok.any():
+        row["rms_px"] = _num(np.sqrt(np.mean(err[ok] ** 2)))
+    bad = np.flatnonzero(~(err <= settle_px))  # NaN is not settled
+    if bad.size == 0:
+        row["settling_time_s"] = float(t[0])
+    elif bad[-1] < len(t) - 1:
+        row["settling_time_s"] = float(t[bad[-1] + 1])
+    pos = signals["camera_pose"][:, :3] if "camera_pose" in signals else None
+    if pos is not None:
+        row["camera_path_m"] = _num(np.nansum(np.linalg.norm(np.diff(pos, axis=0), axis=1)))
+    if "qd" in signals and signals["qd"].size:
+        row["max_qd_rad_s"] = _num(np.nanmax(np.abs(signals["qd"])))
+    size = summary.get("image_size")
+    if size and min(size) > 0:
+        p = signals["p_true"] if "p_true" in signals else signals["p"]
+        p = p[:, :summary.get("feature_rows", p.shape[1])]
+        w, h = size
+        m = np.minimum(np.minimum(p[..., 0], w - p[..., 0]), np.minimum(p[..., 1], h - p[..., 1]))
+        if np.isfinite(m).any():
+            row["min_image_margin_px"] = max(0.0, float(np.nanmin(m)))
+    target = summary.get("target_points_world")
+    if target and pos is not None:
+        d = np.linalg.norm(pos - np.mean(np.asarray(target, dtype=float), axis=0), axis=1)
+        if np.isfinite(d[0]) and d[0] > 0:
+            row["distance_growth"] = _num(np.nanmax(d) / d[0])
+            row["final_distance_ratio"] = _num(d[-1] / d[0])
+    return row
+
+
+def _names(controllers) -> list[str]:
+    from armservo.scenarios.baselines import CONTROLLERS
+
+    if controllers is None:
+        return list(CONTROLLERS)
+    return [controllers] if isinstance(controllers, str) else list(controllers)
+
+
+def _check(scenario: str, names: list[str], run_options: dict) -> None:
+    """Every ConfigError a run would raise for its options, before any runs."""
+    import dataclasses
+    import inspect
+
+    from armservo.errors import ConfigError, UnknownScenarioError
+    from armservo.runner import run_scenario
+    from armservo.scenarios import REGISTRY, ScenarioOptions
+    from armservo.scenarios.baselines import CONTROLLERS, check_controller
+
+    params = inspect.signature(run_scenario).parameters
+    for k in run_options:
+        if k in _RESERVED:
+            raise TypeError(f"compare() sets {k!r} itself")
+        if k not in params:
+            raise TypeError(f"compare() got an unexpected option {k!r}")
+    if scenario not in REGISTRY:
+        raise UnknownScenarioError(
+            f"unknown scenario {scenario!r}; known: {', '.join(sorted(REGISTRY))}")
+    sc = REGISTRY[scenario]
+    if not names:
+        raise ConfigError("no controllers to compare")
+    for n in names:
+        if n not in CONTROLLERS:
+            check_controller(sc, n)  # the unknown name's error
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ConfigError(f"controller named more than once: {', '.join(dup)}")
+    fields = {f.name for f in dataclasses.fields(ScenarioOptions)}
+    opts = {k: (str(v) if k in ("scene", "desired_video") and v is not None else v)
+            for k, v in run_options.items() if k in fields}
+    for n in names:
+        sc.validate(ScenarioOptions(**{**opts, "controller": n}))  # check_controller too
+    robot = run_options.get("robot")
+    if sc.kind == "arm" and robot is not None:
+        from armservo.robot import load_robot_config
+
+        load_robot_config(robot)  # an unknown robot: one error, not one per controller
+
+
+def _jsonable(options: dict) -> dict:
+    import dataclasses
+
+    out = {}
+    for k, v in options.items():
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            v = dataclasses.asdict(v)
+        elif isinstance(v, Path):
+            v = str(v)
+        out[k] = v
+    return out
+
+
+def _error_row(name: str, err: BaseException) -> dict:
+    row = dict.fromkeys(COLUMNS)
+    msg = " ".join(str(err).split())
+    row.update(controller=name, status=f"error: {type(err).__name__}: {msg}")
+    return row
+
+
+def _mark_provisional(sub: Path, status: str) -> None:
+    """A run folder whose summary still says ``running`` (the run raised): say why."""
+    import contextlib
+    import json
+
+    path = sub / "summary.json"
+    with contextlib.suppress(OSError, ValueError):
+        s = json.loads(path.read_text())
+        if s.get("status") == "running":
+            path.write_text(json.dumps({**s, "status": status}, indent=2))
+
+
+def _plot_data(summary: dict, signals: dict) -> dict:
+    from armservo.sim.compare_plots import downsample
+
+    if len(signals.get("t", ())) == 0:
+        return {}
+    nf = summary.get("feature_rows")
+    p = signals["p_true"] if "p_true" in signals else signals["p"]
+    p = p[:, :p.shape[1] if nf is None else nf]
+    out = {"t": downsample(signals["t"]), "err": downsample(pixel_error(signals, nf)),
+           "p": downsample(p), "p_d_final": signals["p_d"][-1, :p.shape[1]]}
+    if "camera_pose" in signals:
+        out["cam"] = downsample(signals["camera_pose"][:, :3])
+    return out
+
+
+def _line(row: dict) -> str:
+    px, wall = row["final_px"], row["wall_s"]
+    return (f"{row['controller']:>6s}: {row['status']}; final "
+            f"{'n/a' if px is None else f'{px:.4g}'} px; wall "
+            f"{'n/a' if wall is None else f'{wall:.3g}'} s")
+
+
+def compare(scenario: str, controllers: Sequence[str] | None = None,
+            out: str | Path | None = None, *, overwrite: bool = False, verbose: bool = False,
+            **run_options) -> Comparison:
+    """Run one scenario with several controllers and compare them.
+
+    Parameters
+    ----------
+    scenario : str
+        A key of :data:`armservo.scenarios.REGISTRY`.
+    controllers : sequence of str, optional
+        Names of :data:`armservo.scenarios.baselines.CONTROLLERS` (default: all of them).
+    out : path, optional
+        The comparison folder, new or empty (default a fresh
+        ``runs/compare/<scenario>/YYYYMMDD-HHMMSS``).
+    overwrite : bool
+        Empty a non-empty ``out`` first instead of refusing it.
+    verbose : bool
+        Print one line per controller as it finishes.
+    **run_options
+        Options of :func:`armservo.runner.run_scenario`, the same for every controller
+        (``replay`` and ``progress`` default to False here).
+
+    Returns
+    -------
+    Comparison
+        A run that stops or is infeasible keeps its row (``status`` says why); one that
+        raises has ``status = "error: Type: message"``. After an interrupted run the
+        others are not run (``status = "not run: interrupted"``).
+
+    Raises
+    ------
+    ConfigError
+        Unknown scenario, unknown or repeated controller, a baseline on a scenario
+        without baselines, invalid options; before anything runs.
+    OutputError
+        The comparison folder cannot be created or written.
+    TypeError
+        An option run_scenario does not have, or one compare sets itself.
+    """
+    import json
+    import time
+
+    from armservo.runner import run_scenario
+    from armservo.scenarios import REGISTRY
+    from armservo.sim.record import RunFolder, load_signals
+
+    names = _names(controllers)
+    _check(scenario, names, run_options)
+    opts = {"replay": False, "progress": False, **run_options}
+    folder = (RunFolder(out, overwrite) if out is not None
+              else RunFolder.fresh(Path("runs") / "compare", scenario)).path
+    date = time.strftime("%Y-%m-%d %H:%M:%S")
+    rows, runs, summaries, warnings = [], {}, [], []
+    interrupted = False
+    for name in names:
+        if interrupted:
+            rows.append({**dict.fromkeys(COLUMNS), "controller": name,
+                         "status": "not run: interrupted"})
+            continue
+        sub = folder / name
+        try:
+            summary = run_scenario(scenario, out=sub, controller=name, headless=True,
+                                   verbose=False, **opts)
+        except Exception as err:  # recorded; the other controllers still run
+            row = _error_row(name, err)
+            _mark_provisional(sub, row["status"])
+        else:
+            signals = load_signals(sub) if (sub / "signals").is_dir() else {}
+            row = metrics(summary, signals)
+            runs[name] = _plot_data(summary, signals)
+            summaries.append(summary)
+            interrupted = summary.get("status") in ("interrupted", "aborted")
+        row["folder"] = name if sub.exists() else None
+        rows.append(row)
+        if verbose:
+            print(_line(row), flush=True)
+    if len(summaries) > 1:
+        import numpy as np
+
+        first = summaries[0].get("initial_pixels", {}).get("p")
+        for s in summaries[1:]:
+            p = s.get("initial_pixels", {}).get("p")
+            if first is not None and p is not None and (
+                    np.shape(p) != np.shape(first) or np.max(np.abs(np.subtract(p, first))) > 1e-6):
+                warnings.append(f"{s.get('controller')} started from other pixels than "
+                                f"{summaries[0].get('controller')}")
+    sc = REGISTRY[scenario]
+    robot = next((s["robot"] for s in summaries if "robot" in s),
+                 opts.get("robot") or ("ur5" if sc.kind == "arm" else "free-flying"))
+    meta = {"scenario": scenario, "robot": robot, "date": date, "controllers": names,
+            "options": _jsonable({k: v for k, v in opts.items() if k != "progress"})}
+    files = _write_tables(folder, rows, meta, warnings)
+    ref = summaries[0] if summaries else {}
+    try:
+        from armservo.sim.compare_plots import write_compare_plots
+
+        files.update(write_compare_plots(folder, runs, ref.get("image_size") or None,
+                                         ref.get("target_points_world"), scenario, SETTLE_PX))
+    except Exception as err:  # the tables are already written
+        warnings.append(f"the plots failed: {type(err).__name__}: {err}")
+    doc = {**meta, "columns": list(COLUMNS), "rows": rows, "warnings": warnings,
+           "files": {k: v.name for k, v in files.items()}}
+    files["json"] = folder / "comparison.json"
+    doc["files"]["json"] = "comparison.json"
+    files["json"].write_text(json.dumps(doc, indent=2, allow_nan=False))
+    return Comparison(rows, folder, files, scenario, meta["options"], warnings)
+
+
+def _fmt(x) -> str:
+    """3 significant digits, without exponents between 1e-3 and 1e6."""
+    import math
+
+    if x is None:
+        return "–"
+    if isinstance(x, bool) or isinstance(x, int):
+        return str(x)
+    if isinstance(x, float):
+        if x == 0 or not math.isfinite(x):
+            return f"{x:g}"
+        e = math.floor(math.log10(abs(x)))
+        if -3 <= e < 6:
+            return f"{x:.{max(0, 2 - e)}f}" if e < 3 else f"{round(x, 2 - e):.0f}"
+        return f"{x:.2e}"
+    return str(x).replace("|", "\\|")
+
+
+def _write_tables(folder: Path, rows: list[dict], meta: dict, warnings: list[str]) -> dict:
+    import csv
+
+    csv_path, md_path = folder / "comparison.csv", folder / "comparison.md"
+    with open(csv_path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(COLUMNS)
+        for r in rows:
+            w.writerow(["" if r[c] is None else r[c] for c in COLUMNS])
+    opts = []
+    for k, v in meta["options"].items():
+        if isinstance(v, dict):  # the sensor: its fields
+            opts += [f"{k2}={v2}" for k2, v2 in v.items()]
+        elif v is not None:
+            opts.append(f"{k}={v}")
+    lines = [f"**{meta['scenario']}** on **{meta['robot']}**, {meta['date']}; options: "
+             f"{', '.join(opts) or 'defaults'}", "",
+             "| " + " | ".join(_HEADERS[c] for c in COLUMNS) + " |",
+             "|" + "|".join("---" if c in ("controller", "status", "folder") else "---:"
+                            for c in COLUMNS) + "|"]
+    lines += ["| " + " | ".join(_fmt(r[c]) for c in COLUMNS) + " |" for r in rows]
+    lines += ["", f"Pixel errors are true ones, the largest over the feature points; settling: "
+                  f"the first time after which it stays <= {SETTLE_PX:g} px; distances: camera "
+                  "to the target's centroid, over their initial value."]
+    lines += [f"Warning: {w}" for w in warnings]
+    md_path.write_text("\n".join(lines) + "\n")
+    return {"csv": csv_path, "markdown": md_path}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of ``armservo compare``."""
+    """The options of ``armservo compare``.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The subcommand's parser.
+    """
     p.add_argument("scenario")
+    p.add_argument("--controllers", default=None,
+                   help="comma-separated controllers, e.g. hu,ibvs,pbvs,2.5d (default: all)")
+    p.add_argument("--robot", default=None, help="shipped robot name or a robot TOML file")
+    p.add_argument("--out", default=None,
+                   help="comparison folder, new or empty (default "
+                        "runs/compare/SCENARIO/YYYYMMDD-HHMMSS)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="empty a non-empty --out first instead of refusing it")
+    p.add_argument("--duration", type=float, default=None, help="seconds")
+    p.add_argument("--dt", type=float, default=1e-3, help="control period, s")
+    p.add_argument("--solver", default="daqp", help="QP solver of the resolver")
+    p.add_argument("--resolver", choices=("pinocchio", "mink"), default=None,
+                   help="resolver backend (default: the robot config's)")
+    p.add_argument("--secondary", choices=("posture", "margin", "none"), default=None,
+                   help="null-space objective on arms with more than 6 joints")
+    p.add_argument("--scene", default=None, help="a TOML scene file of obstacles")
+    p.add_argument("--no-collision", action="store_true",
+                   help="do not avoid the obstacles (their distances are still reported)")
+    p.add_argument("--features", choices=("exact", "detect", "klt"), default="exact",
+                   help="exact projections, or features detected (KLT-tracked) in frames")
+    p.add_argument("--fps", type=float, default=None, help="camera frame rate")
+    p.add_argument("--latency", type=float, default=0.0,
+                   help="s from a frame's exposure to the controller")
+    p.add_argument("--pixel-noise", type=float, default=0.0,
+                   help="Gaussian noise on the measured features, px")
+    p.add_argument("--image-noise", type=float, default=0.0,
+                   help="Gaussian noise on the rendered frames, grey levels")
+    p.add_argument("--seed", type=int, default=0, help="seed of the noise")
+    p.add_argument("--desired-video", default=None,
+                   help="a video of the target whose frames are the desired images")
+    p.add_argument("--motion-scale", type=float, default=1.0,
+                   help="scale of the taught motion and the start offset (arm scenarios)")
+    p.add_argument("--replay", action="store_true", help="export each run's replay HTML")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--headless", action="store_true",
+                   help="accepted for symmetry with run: compare always runs headless")
 
 
 def command(args: argparse.Namespace) -> int:
-    """Run ``armservo compare``."""
-    raise NotImplementedError
+    """Run ``armservo compare``.
+
+    Returns
+    -------
+    int
+        0 when every controller ran (whatever its status), 3 when one raised, the
+        signal's status (130, 143) when interrupted. A ConfigError raises (exit 2).
+    """
+    from armservo.errors import ConfigError
+    from armservo.sim.sensor import SensorOptions
+
+    names = None
+    if args.controllers is not None:
+        names = [n.strip() for n in args.controllers.split(",")]
+        if not all(names):
+            raise ConfigError(f"--controllers {args.controllers!r}: an empty name")
+    sensor = SensorOptions(args.features, args.fps, args.latency, args.pixel_noise,
+                           args.image_noise, args.seed)
+    result = compare(args.scenario, names, out=args.out, overwrite=args.overwrite,
+                     verbose=True, robot=args.robot, duration=args.duration, dt=args.dt,
+                     solver=args.solver, resolver=args.resolver, secondary=args.secondary,
+                     collision=not args.no_collision, scene=args.scene, sensor=sensor,
+                     desired_video=args.desired_video, motion_scale=args.motion_scale,
+                     replay=args.replay, progress=not args.quiet)
+    for w in result.warnings:
+        print(f"armservo: warning: {w}")
+    print(f"results: {result.folder.resolve()}")
+    print(f"table:   {result.files['markdown'].resolve()}")
+    statuses = [r["status"] or "" for r in result.rows]
+    for s, r in zip(statuses, result.rows, strict=True):
+        if s == "interrupted":
+            import signal
+
+            from armservo.interrupts import exit_status
+
+            sig = json_signal(result.folder / r["folder"]) if r["folder"] else "SIGINT"
+            return exit_status(getattr(signal, sig, signal.SIGINT))
+    return 3 if any(s.startswith("error:") for s in statuses) else 0
+
+
+def json_signal(run_folder: Path) -> str:
+    """The signal name in a run folder's summary (``SIGINT`` if none)."""
+    import json
+
+    try:
+        return json.loads((run_folder / "summary.json").read_text()).get("signal", "SIGINT")
+    except (OSError, ValueError):
+        return "SIGINT"

@@ -196,6 +196,22 @@ def _options(robot, duration, dt, solver, quaternion_sign, motion_scale, **more
                            quaternion_sign=quaternion_sign, motion_scale=motion_scale, **more)
 
 
+def freeze_gains(gains: dict | None) -> tuple:
+    """``{name: value}`` as sorted ``(name, value)`` pairs, lists as tuples (hashable).
+
+    Raises
+    ------
+    ConfigError
+        A name that is not a string.
+    """
+    if not gains:
+        return ()
+    if not isinstance(gains, dict) or not all(isinstance(k, str) for k in gains):
+        raise ConfigError(f"gains must map names to values, got {gains!r}")
+    return tuple(sorted((k, tuple(v) if isinstance(v, list | tuple | np.ndarray) else v)
+                        for k, v in gains.items()))
+
+
 def _folder(out, name: str, overwrite: bool) -> RunFolder:
     if isinstance(out, RunFolder):
         return out
@@ -214,7 +230,9 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
                  wait: bool = False, resolver: str | None = None,
                  secondary: str | None = None, collision: bool = True,
                  scene: str | Path | None = None, sensor: SensorOptions | None = None,
-                 desired_video: str | Path | None = None, controller: str = "hu") -> dict:
+                 desired_video: str | Path | None = None, controller: str = "hu",
+                 start_scale: float = 1.0, calibration_error: float | None = None,
+                 gains: dict | None = None) -> dict:
     """Build, run and record one scenario.
 
     Parameters
@@ -268,6 +286,13 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
     controller : str
         ``"hu"``, the scenario's own law, or a classical baseline on the same rig
         (``"ibvs"``, ``"pbvs"``, ``"2.5d"``: :mod:`armservo.scenarios.baselines`).
+    start_scale : float
+        Scales the start offset of arm scenarios only (0: start on the desired path).
+    calibration_error : float, optional
+        Chapter 6: ``k`` of ``A_hat = A + k (A_hat0 - A)``; default the scenario's (1).
+    gains : dict, optional
+        The law's gains by name (``K_w``, ``K_v``, ``gamma``, ``z_star_hat0``, ...; an
+        unknown name is a ConfigError that lists the law's).
 
     Returns
     -------
@@ -292,7 +317,8 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
                        resolver=resolver, secondary=secondary, collision=collision,
                        scene=None if scene is None else str(scene), sensor=sensor,
                        desired_video=None if desired_video is None else str(desired_video),
-                       controller=controller)
+                       controller=controller, start_scale=start_scale,
+                       calibration_error=calibration_error, gains=freeze_gains(gains))
     scenario.validate(options)
     if not (isinstance(speed, int | float) and math.isfinite(speed) and speed >= 0):
         raise ConfigError(f"speed must be a finite number >= 0 (0: as fast as it runs), "

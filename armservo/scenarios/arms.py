@@ -141,13 +141,17 @@ def _scaled(w: Workspace, v: tuple, ut: float, beta: float, scale: float) -> np.
     return scale * x * k
 
 
-def _motion(w: Workspace, ut: float, beta: float, scale: float, axes: np.ndarray):
+def _motion(w: Workspace, ut: float, beta: float, options: ScenarioOptions, axes: np.ndarray):
+    """The teaching motion (``motion_scale``) and the start offset (``motion_scale`` times
+    ``start_scale``)."""
+    scale = options.motion_scale
     d_end = _scaled(w, w.end, ut, beta, scale)
     d_mid = _scaled(w, w.mid, ut, beta, scale)
     motion = Motion(displacement=smooth_displacement(d_end, d_mid, w.move_time),
                     span=w.move_time, axes=axes)
     X = pin.SE3(axes, np.zeros(3))
-    offset = X * pin.exp6(pin.Motion(_scaled(w, w.start, ut, beta, scale))) * X.inverse()
+    d_start = _scaled(w, w.start, ut, beta, scale * options.start_scale)
+    offset = X * pin.exp6(pin.Motion(d_start)) * X.inverse()
     return motion, offset
 
 
@@ -169,7 +173,7 @@ def camera_in_hand_rig(options: ScenarioOptions, camera_fn=pinhole_from_config,
     if directions_home is not None:
         d = np.array(directions_home, float) * [math.tan(beta), math.tan(beta), 1.0]
         D = d @ T_home.rotation.T
-    motion, offset = _motion(w, ut, beta, options.motion_scale, np.eye(3))
+    motion, offset = _motion(w, ut, beta, options, np.eye(3))
     rig = Rig(reference=T_home, desired_start=T_home, start=T_home * offset, motion=motion,
               view=View(camera, CameraMount(on_body=pin.SE3.Identity())), world_points=O,
               directions=D, arm=ArmSpec(robot, fid, robot.q_home), frame_rate=w.frame_rate,
@@ -187,7 +191,7 @@ def eye_to_hand_rig(options: ScenarioOptions, w: Workspace = EYE_TO_HAND) -> tup
     beta = min(camera.view_half_angle(), math.radians(35.0))
     ut = w.distance * math.tan(beta)
     axes = T_ps.rotation.T @ T_wc.rotation  # the camera's axes, seen from the patch
-    motion, offset = _motion(w, ut, beta, options.motion_scale, axes)
+    motion, offset = _motion(w, ut, beta, options, axes)
     rig = Rig(reference=T_ps, desired_start=T_ps, start=T_ps * offset, motion=motion,
               view=View(camera, CameraMount.fixed(T_wc)),
               body_points=square_patch(w.patch_fraction * ut).points,
@@ -237,7 +241,7 @@ def daisy_chain_rig(options: ScenarioOptions, shape: np.ndarray, w: Workspace = 
     eye = T_home.act(np.array(c.ref_eye))
     aim = c.ref_target_weight * T_home.translation + (1 - c.ref_target_weight) * T_star.translation
     T_ref = look_at(eye, aim, up=up)
-    motion, offset = _motion(w, 1.0, 1.0, options.motion_scale, np.eye(3))
+    motion, offset = _motion(w, 1.0, 1.0, options, np.eye(3))
     cam1 = PinholeCamera(c.A1, c.resolution1)
     cam2 = PinholeCamera(c.A2, c.resolution2)
     # the reference F* is pi*: p* is pi* in I_R (pi and pi* share their points)

@@ -21,9 +21,10 @@ from armservo.robot import VelocityResolver
 from armservo.robot.backends import make_resolver
 from armservo.robot.ik import follow_poses, reach_pose
 from armservo.robot.obstacles import Scene, load_scene
-from armservo.scenarios.baselines import check_controller, law_for
+from armservo.scenarios.baselines import law_for
 from armservo.scenarios.model import (
     BuiltScenario,
+    Law,
     Rig,
     Scenario,
     ScenarioOptions,
@@ -173,6 +174,26 @@ MAX_UNRESTING_DURATION = 3600.0
 ones): its desired images and per-tick poses are recorded before the run."""
 
 
+def run_law(scenario: Scenario, options: ScenarioOptions) -> Law:
+    """The law a run uses: the controller chosen (:func:`law_for`), retuned with the
+    options' ``gains`` and ``calibration_error``.
+
+    Raises
+    ------
+    ConfigError
+        An unknown controller or gain name, a gain value the law refuses, or a
+        calibration error on a law without one.
+    """
+    law = law_for(scenario, options.controller)
+    over = dict(options.gains)
+    if options.calibration_error is not None:
+        if "calibration_error" not in law.tunable:
+            raise ConfigError(f"{scenario.name} ({options.controller}): calibration_error "
+                              "applies to the Chapter 6 scenarios")
+        over["calibration_error"] = options.calibration_error
+    return law.retuned(over)
+
+
 def validate(options: ScenarioOptions, scenario: Scenario) -> tuple[float, float]:
     """The run's duration and dt, checked before anything runs.
 
@@ -200,7 +221,13 @@ def validate(options: ScenarioOptions, scenario: Scenario) -> tuple[float, float
             f"{scenario.name}: its desired motion never rests, and its desired images and "
             f"poses are recorded beforehand; at most {MAX_UNRESTING_DURATION:g} s, got "
             f"{duration:g} s")
-    check_controller(scenario, options.controller)
+    run_law(scenario, options)  # the controller, its gains and calibration error
+    k = options.start_scale
+    if not (isinstance(k, int | float) and math.isfinite(k) and k >= 0.0):
+        raise ConfigError(f"start_scale must be a finite number >= 0, got {k!r}")
+    if scenario.kind == "free-flying" and k != 1.0:
+        raise ConfigError(f"{scenario.name} reproduces printed poses: start_scale applies to "
+                          "the arm scenarios only")
     s = options.motion_scale
     if not (math.isfinite(s) and s > 0.0):
         raise ConfigError(f"motion_scale must be positive, got {s}")
@@ -309,7 +336,7 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
     rig, info = scenario.rig(options)
     teaching = teach(rig, duration, dt, progress)
     _desired_from_video(rig, info, teaching, options)
-    law = law_for(scenario, options.controller)
+    law = run_law(scenario, options)
     controller = law.controller(teaching, options)
     scene = None
     if rig.arm is None:
@@ -337,7 +364,8 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
             initial.update(p_v=teaching.p0[nf:][order].tolist(),
                            p_v_star=teaching.images[0][nf:][order].tolist())
     extra = {**info.get("summary", {}), **law.summary(teaching, controller),
-             "controller": options.controller, "feature_rows": nf,
+             "controller": options.controller, "gains": dict(options.gains),
+             "calibration_error": options.calibration_error, "feature_rows": nf,
              "image_size": [int(x) for x in getattr(rig.view.camera, "resolution", (0, 0))]}
     if rig.camera_on_body and rig.world_points is not None:  # camera-to-target distance
         extra["target_points_world"] = np.asarray(rig.world_points).tolist()
@@ -346,7 +374,8 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
             k: float(np.max(np.linalg.norm(np.array(initial[k]) - np.array(v), axis=1)))
             for k, v in extra["printed_pixels"].items() if k in initial}
     if rig.arm is not None:
-        extra.update(solver=options.solver, motion_scale=options.motion_scale)
+        extra.update(solver=options.solver, motion_scale=options.motion_scale,
+                     start_scale=options.start_scale)
         extra.update(resolver=body.resolver.backend,
                      secondary_objective=getattr(body.resolver.secondary, "kind", "none"))
         if scene is not None:

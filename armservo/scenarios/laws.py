@@ -8,6 +8,7 @@ tick used, and the law's Lyapunov function.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import partial
 
 import numpy as np
@@ -91,8 +92,11 @@ def _tracker(teach, options, gains: TrackingGains, z_hat0: float):
 
 def camera_in_hand(gains: TrackingGains, z_hat0: float) -> Law:
     """Section 3.3: (3-19), (3-21), (3-22), checked by V of (3-26)."""
+    def tune(K_w=gains.K_w, K_v=gains.K_v, gamma=gains.gamma, z_star_hat0=z_hat0):
+        return camera_in_hand(TrackingGains(K_w, K_v, gamma), z_star_hat0)
+
     return Law(partial(_tracker, gains=gains, z_hat0=z_hat0),
-               partial(_truth_in_hand, gamma=gains.gamma, pixels=True), _summary_z)
+               partial(_truth_in_hand, gamma=gains.gamma, pixels=True), _summary_z, tune)
 
 
 # --- Section 3.4: camera to hand -------------------------------------------------------------
@@ -135,9 +139,12 @@ def _summary_3_4(teach, ctrl) -> dict:
 def camera_to_hand(gains: TrackingGains, Gamma, z_hat0: float, s_hat0) -> Law:
     """Section 3.4: (3-37)-(3-40), checked by V of (3-45). ``s_hat0`` may be a function
     of the true ``s_i`` (the arm scenario starts from half of it)."""
+    def tune(K_w=gains.K_w, K_v=gains.K_v, gamma=gains.gamma, Gamma=Gamma, z_star_hat0=z_hat0):
+        return camera_to_hand(TrackingGains(K_w, K_v, gamma), Gamma, z_star_hat0, s_hat0)
+
     return Law(partial(_camera_to_hand, gains=gains, Gamma=Gamma, z_hat0=z_hat0, s_hat0=s_hat0),
                partial(_truth_3_45, gamma=gains.gamma, Gamma=np.asarray(Gamma, float)),
-               _summary_3_4)
+               _summary_3_4, tune)
 
 
 # --- Chapter 4: daisy chaining ------------------------------------------------------------------
@@ -184,8 +191,11 @@ def _summary_4(teach, ctrl) -> dict:
 def daisy_chain(gains: TrackingGains, z_hat0: float | None) -> Law:
     """Chapter 4: (4-52), (4-54), (4-55), checked by V of (4-59). ``z_hat0`` None: from
     the reference image and the known ``s_i``."""
+    def tune(K_w=gains.K_w, K_v=gains.K_v, gamma=gains.gamma, z_star_hat0=z_hat0):
+        return daisy_chain(TrackingGains(K_w, K_v, gamma), z_star_hat0)
+
     return Law(partial(_daisy, gains=gains, z_hat0=z_hat0), partial(_truth_4_59, gamma=gains.gamma),
-               _summary_4)
+               _summary_4, tune)
 
 
 # --- Chapter 5: catadioptric --------------------------------------------------------------------
@@ -203,8 +213,11 @@ def _summary_5(teach, ctrl) -> dict:
 
 def catadioptric(gains: TrackingGains, z_hat0: float) -> Law:
     """Chapter 5: (5-35), (5-37), (5-38), checked by V of (5-42)."""
+    def tune(K_w=gains.K_w, K_v=gains.K_v, gamma=gains.gamma, z_star_hat0=z_hat0):
+        return catadioptric(TrackingGains(K_w, K_v, gamma), z_star_hat0)
+
     return Law(partial(_catadioptric, gains=gains, z_hat0=z_hat0),
-               partial(_truth_in_hand, gamma=gains.gamma, pixels=False), _summary_5)
+               partial(_truth_in_hand, gamma=gains.gamma, pixels=False), _summary_5, tune)
 
 
 # --- Chapter 6: calibration error ---------------------------------------------------------------
@@ -246,8 +259,28 @@ def _summary_6(teach, ctrl) -> dict:
 
 def calibration_error(gains: CalibrationErrorGains, A_hat) -> Law:
     """Chapter 6: (6-33), (6-36), checked by V of (6-44). ``A_hat`` may be a function of
-    the true ``A`` (the arm scenario's deliberately wrong guess)."""
-    return Law(partial(_ch6, gains=gains, A_hat=A_hat), _truth_6_44, _summary_6)
+    the true ``A`` (the arm scenario's deliberately wrong guess).
+
+    Tunable: ``K_w``, ``K_v`` and ``calibration_error``, the factor ``k`` of
+    ``A_hat(k) = A + k (A_hat - A)``."""
+    def tune(K_w=gains.K_w, K_v=gains.K_v, calibration_error=1.0):
+        k = float(calibration_error)
+
+        def A_hat_k(A):
+            return A + k * (np.asarray(A_hat(A) if callable(A_hat) else A_hat, float) - A)
+
+        law = calibration_error_law(CalibrationErrorGains(K_w, K_v), A_hat_k)
+        return replace(law, tune=partial(_tune_from, tune, k))
+
+    return Law(partial(_ch6, gains=gains, A_hat=A_hat), _truth_6_44, _summary_6, tune)
+
+
+calibration_error_law = calibration_error
+
+
+def _tune_from(tune, k: float, **over):
+    """A retuned Chapter 6 law retunes from the scenario's ``A_hat`` (``k`` kept)."""
+    return tune(**{"calibration_error": k, **over})
 
 
 # --- Chapter 7: uncalibrated --------------------------------------------------------------

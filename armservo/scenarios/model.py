@@ -60,6 +60,15 @@ class ScenarioOptions:
         exact projections at every tick.
     desired_video : str or None
         A video whose frames are the desired images (teach by showing).
+    start_scale : float
+        Scales the start offset of the arm scenarios only (0: start on the desired
+        trajectory); the convergence-basin parameter.
+    calibration_error : float or None
+        Chapter 6: the factor ``k`` of ``A_hat = A + k (A_hat0 - A)`` (0 the exact ``A``,
+        1 the scenario's error); None: the scenario's.
+    gains : tuple of (str, value)
+        Overrides of the law's gains and estimates by name (see ``Law.tune``), e.g.
+        ``(("K_v", 6.0),)``.
     controller : str
         ``"hu"`` (the scenario's own law, from the dissertation) or a classical baseline
         on the same rig (``"ibvs"``, ``"pbvs"``, ``"2.5d"``; see
@@ -78,6 +87,9 @@ class ScenarioOptions:
     scene: str | None = None
     sensor: SensorOptions | None = None
     desired_video: str | None = None
+    start_scale: float = 1.0
+    calibration_error: float | None = None
+    gains: tuple = ()
     controller: str = "hu"
 
 
@@ -207,11 +219,46 @@ class Law:
         computed after the run from the logged states and estimates of each tick.
     summary : callable
         ``(teaching, controller) -> dict`` of summary extras.
+    tune : callable or None
+        ``(**overrides) -> Law``: the same law with other gains (the keyword names are the
+        tunable ones); None: nothing to tune.
     """
 
     controller: Callable[..., Controller]
     truth: Callable[..., dict]
     summary: Callable[..., dict] = lambda teaching, controller: {}
+    tune: Callable[..., Law] | None = None
+
+    @property
+    def tunable(self) -> tuple[str, ...]:
+        """The names :meth:`retuned` accepts."""
+        import inspect
+
+        return () if self.tune is None else tuple(inspect.signature(self.tune).parameters)
+
+    def retuned(self, overrides: dict) -> Law:
+        """This law with the gains ``overrides``.
+
+        Raises
+        ------
+        ConfigError
+            A name the law does not have (the message lists the ones it has), or a value
+            the law refuses (``GainConditionError``).
+        """
+        from armservo.errors import ConfigError
+
+        if not overrides:
+            return self
+        bad = sorted(set(overrides) - set(self.tunable))
+        if bad:
+            raise ConfigError(f"unknown gain(s) {', '.join(bad)} for this law; tunable: "
+                              f"{', '.join(self.tunable) or 'none'}")
+        try:
+            return self.tune(**overrides)
+        except (TypeError, ValueError) as err:
+            if isinstance(err, ConfigError):
+                raise
+            raise ConfigError(f"invalid gains {overrides}: {err}") from err
 
 
 @dataclass
