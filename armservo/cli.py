@@ -9,7 +9,7 @@ import sys
 
 from armservo.errors import ArmservoError
 
-__all__ = ["main"]
+__all__ = ["main", "build_parser", "parse_gains"]
 
 
 def _cmd_scenarios(_: argparse.Namespace) -> int:
@@ -53,7 +53,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                            desired_video=args.desired_video, controller=args.controller,
                            start_scale=args.start_scale,
                            calibration_error=args.calibration_error,
-                           gains=_gains(args.gain))
+                           gains=parse_gains(args.gain))
     if args.json:
         print(json.dumps(summary))
     status = summary["status"]
@@ -64,7 +64,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 3 if status.startswith(("stopped", "infeasible")) else 0
 
 
-def _gains(items: list[str] | None) -> dict:
+def parse_gains(items: list[str] | None) -> dict:
     """``NAME=VALUE`` items (VALUE a number or comma-separated numbers) as a dict.
 
     Raises

@@ -17,8 +17,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["COLUMNS", "SETTLE_PX", "Comparison", "compare", "metrics", "add_arguments",
-           "command"]
+__all__ = ["COLUMNS", "SETTLE_PX", "Comparison", "compare", "metrics", "pixel_error",
+           "add_arguments", "command"]
 
 COLUMNS = ("controller", "status", "final_px", "max_px", "rms_px", "settling_time_s",
            "camera_path_m", "max_qd_rad_s", "joint_bound_active_ticks", "min_sigma_J",
@@ -59,6 +59,8 @@ class Comparison:
         The run options every controller got (JSON values).
     warnings : list of str
         Anything that makes the comparison doubtful (e.g. different starts).
+    signal : str or None
+        The signal that interrupted a run (``"SIGINT"``, ``"SIGTERM"``), if one did.
     """
 
     rows: list[dict]
@@ -67,6 +69,7 @@ class Comparison:
     scenario: str = ""
     options: dict = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    signal: str | None = None
 
 
 def _num(x) -> float | None:
@@ -117,7 +120,9 @@ def metrics(summary: dict, signals: dict, settle_px: float = SETTLE_PX) -> dict:
     -------
     dict
         Keys :data:`COLUMNS`; None where the run has no such quantity. ``folder`` is the
-        summary's (:func:`compare` makes it relative).
+        summary's (:func:`compare` makes it relative). The bound ticks, the image margin
+        and the distances are the summary's (:class:`armservo.runner.RunStats`); the RMS
+        and settling time, the camera path and the largest ``|qd|`` come from the signals.
     """
     import numpy as np
 
@@ -128,6 +133,9 @@ def metrics(summary: dict, signals: dict, settle_px: float = SETTLE_PX) -> dict:
                max_px=_num(summary.get("max_pixel_error_px")),
                joint_bound_active_ticks=None if ticks is None else int(ticks),
                min_sigma_J=_num(summary.get("min_sigma_min")),
+               min_image_margin_px=_num(summary.get("min_image_margin_px")),
+               distance_growth=_num(summary.get("camera_target_distance_growth")),
+               final_distance_ratio=_num(summary.get("final_camera_target_distance_ratio")),
                wall_s=_num(summary.get("wall_time_s")), folder=summary.get("folder"))
     t = signals.get("t")
     if t is None or len(t) == 0:
@@ -146,20 +154,6 @@ def metrics(summary: dict, signals: dict, settle_px: float = SETTLE_PX) -> dict:
         row["camera_path_m"] = _num(np.nansum(np.linalg.norm(np.diff(pos, axis=0), axis=1)))
     if "qd" in signals and signals["qd"].size:
         row["max_qd_rad_s"] = _num(np.nanmax(np.abs(signals["qd"])))
-    size = summary.get("image_size")
-    if size and min(size) > 0:
-        p = signals["p_true"] if "p_true" in signals else signals["p"]
-        p = p[:, :summary.get("feature_rows", p.shape[1])]
-        w, h = size
-        m = np.minimum(np.minimum(p[..., 0], w - p[..., 0]), np.minimum(p[..., 1], h - p[..., 1]))
-        if np.isfinite(m).any():
-            row["min_image_margin_px"] = max(0.0, float(np.nanmin(m)))
-    target = summary.get("target_points_world")
-    if target and pos is not None:
-        d = np.linalg.norm(pos - np.mean(np.asarray(target, dtype=float), axis=0), axis=1)
-        if np.isfinite(d[0]) and d[0] > 0:
-            row["distance_growth"] = _num(np.nanmax(d) / d[0])
-            row["final_distance_ratio"] = _num(d[-1] / d[0])
     return row
 
 
@@ -177,15 +171,16 @@ def _check(scenario: str, names: list[str], run_options: dict) -> None:
     import inspect
 
     from armservo.errors import ConfigError, UnknownScenarioError
-    from armservo.runner import run_scenario
+    from armservo.runner import freeze_gains, run_scenario
     from armservo.scenarios import REGISTRY, ScenarioOptions
     from armservo.scenarios.baselines import CONTROLLERS, check_controller
 
     params = inspect.signature(run_scenario).parameters
+    anything = any(p.kind is p.VAR_KEYWORD for p in params.values())
     for k in run_options:
         if k in _RESERVED:
             raise TypeError(f"compare() sets {k!r} itself")
-        if k not in params:
+        if k not in params and not anything:
             raise TypeError(f"compare() got an unexpected option {k!r}")
     if scenario not in REGISTRY:
         raise UnknownScenarioError(
@@ -199,16 +194,26 @@ def _check(scenario: str, names: list[str], run_options: dict) -> None:
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ConfigError(f"controller named more than once: {', '.join(dup)}")
-    fields = {f.name for f in dataclasses.fields(ScenarioOptions)}
-    opts = {k: (str(v) if k in ("scene", "desired_video") and v is not None else v)
-            for k, v in run_options.items() if k in fields}
     for n in names:
-        sc.validate(ScenarioOptions(**{**opts, "controller": n}))  # check_controller too
+        check_controller(sc, n)
     robot = run_options.get("robot")
     if sc.kind == "arm" and robot is not None:
         from armservo.robot import load_robot_config
 
         load_robot_config(robot)  # an unknown robot: one error, not one per controller
+    fields = {f.name for f in dataclasses.fields(ScenarioOptions)}
+    opts = {k: (str(v) if k in ("scene", "desired_video") and v is not None else v)
+            for k, v in run_options.items() if k in fields}
+    if "gains" in opts:
+        opts["gains"] = freeze_gains(opts["gains"])
+    errors = []
+    for n in names:
+        try:
+            sc.validate(ScenarioOptions(**{**opts, "controller": n}))
+        except ConfigError as err:
+            errors.append(err)
+    if len(errors) == len(names):  # nothing would run: refuse; else their rows say why
+        raise errors[0]
 
 
 def _jsonable(options: dict) -> dict:
@@ -260,6 +265,8 @@ def _plot_data(summary: dict, signals: dict) -> dict:
 
 def _line(row: dict) -> str:
     px, wall = row["final_px"], row["wall_s"]
+    if wall is None:  # raised, or never ran
+        return f"{row['controller']:>6s}: {row['status']}"
     return (f"{row['controller']:>6s}: {row['status']}; final "
             f"{'n/a' if px is None else f'{px:.4g}'} px; wall "
             f"{'n/a' if wall is None else f'{wall:.3g}'} s")
@@ -297,8 +304,9 @@ def compare(scenario: str, controllers: Sequence[str] | None = None,
     Raises
     ------
     ConfigError
-        Unknown scenario, unknown or repeated controller, a baseline on a scenario
-        without baselines, invalid options; before anything runs.
+        Before anything runs: unknown scenario, robot or controller, a repeated one, a
+        baseline on a scenario without baselines, or options no controller accepts (the
+        controllers that refuse options others accept get an error row).
     OutputError
         The comparison folder cannot be created or written.
     TypeError
@@ -307,6 +315,7 @@ def compare(scenario: str, controllers: Sequence[str] | None = None,
     import json
     import time
 
+    from armservo.errors import OutputError
     from armservo.runner import run_scenario
     from armservo.scenarios import REGISTRY
     from armservo.sim.record import RunFolder, load_signals
@@ -318,9 +327,9 @@ def compare(scenario: str, controllers: Sequence[str] | None = None,
               else RunFolder.fresh(Path("runs") / "compare", scenario)).path
     date = time.strftime("%Y-%m-%d %H:%M:%S")
     rows, runs, summaries, warnings = [], {}, [], []
-    interrupted = False
+    signal = None
     for name in names:
-        if interrupted:
+        if signal is not None:
             rows.append({**dict.fromkeys(COLUMNS), "controller": name,
                          "status": "not run: interrupted"})
             continue
@@ -336,7 +345,8 @@ def compare(scenario: str, controllers: Sequence[str] | None = None,
             row = metrics(summary, signals)
             runs[name] = _plot_data(summary, signals)
             summaries.append(summary)
-            interrupted = summary.get("status") in ("interrupted", "aborted")
+            if summary.get("status") == "interrupted":
+                signal = summary.get("signal", "SIGINT")
         row["folder"] = name if sub.exists() else None
         rows.append(row)
         if verbose:
@@ -356,7 +366,10 @@ def compare(scenario: str, controllers: Sequence[str] | None = None,
                  opts.get("robot") or ("ur5" if sc.kind == "arm" else "free-flying"))
     meta = {"scenario": scenario, "robot": robot, "date": date, "controllers": names,
             "options": _jsonable({k: v for k, v in opts.items() if k != "progress"})}
-    files = _write_tables(folder, rows, meta, warnings)
+    try:
+        files = _write_tables(folder, rows, meta, warnings)
+    except OSError as err:
+        raise OutputError(f"cannot write the comparison in {folder}: {err}") from err
     ref = summaries[0] if summaries else {}
     try:
         from armservo.sim.compare_plots import write_compare_plots
@@ -369,8 +382,11 @@ def compare(scenario: str, controllers: Sequence[str] | None = None,
            "files": {k: v.name for k, v in files.items()}}
     files["json"] = folder / "comparison.json"
     doc["files"]["json"] = "comparison.json"
-    files["json"].write_text(json.dumps(doc, indent=2, allow_nan=False))
-    return Comparison(rows, folder, files, scenario, meta["options"], warnings)
+    try:
+        files["json"].write_text(json.dumps(doc, indent=2, allow_nan=False))
+    except OSError as err:
+        raise OutputError(f"cannot write {files['json']}: {err} (the tables are kept)") from err
+    return Comparison(rows, folder, files, scenario, meta["options"], warnings, signal)
 
 
 def _fmt(x) -> str:
@@ -384,6 +400,7 @@ def _fmt(x) -> str:
     if isinstance(x, float):
         if x == 0 or not math.isfinite(x):
             return f"{x:g}"
+        x = float(f"{x:.2e}")  # rounded first: 9.996 -> 10.0
         e = math.floor(math.log10(abs(x)))
         if -3 <= e < 6:
             return f"{x:.{max(0, 2 - e)}f}" if e < 3 else f"{round(x, 2 - e):.0f}"
@@ -393,6 +410,7 @@ def _fmt(x) -> str:
 
 def _write_tables(folder: Path, rows: list[dict], meta: dict, warnings: list[str]) -> dict:
     import csv
+    import dataclasses
 
     csv_path, md_path = folder / "comparison.csv", folder / "comparison.md"
     with open(csv_path, "w", newline="") as f:
@@ -400,11 +418,15 @@ def _write_tables(folder: Path, rows: list[dict], meta: dict, warnings: list[str
         w.writerow(COLUMNS)
         for r in rows:
             w.writerow(["" if r[c] is None else r[c] for c in COLUMNS])
-    opts = []
+    from armservo.sim.sensor import SensorOptions
+
+    opts, ideal = [], dataclasses.asdict(SensorOptions())
     for k, v in meta["options"].items():
-        if isinstance(v, dict):  # the sensor: its fields
+        if k == "sensor" and isinstance(v, dict):  # its features and what is not the default
+            opts += [f"{k2}={v2}" for k2, v2 in v.items() if k2 == "features" or v2 != ideal[k2]]
+        elif isinstance(v, dict):
             opts += [f"{k2}={v2}" for k2, v2 in v.items()]
-        elif v is not None:
+        elif v is not None and k != "replay":
             opts.append(f"{k}={v}")
     lines = [f"**{meta['scenario']}** on **{meta['robot']}**, {meta['date']}; options: "
              f"{', '.join(opts) or 'defaults'}", "",
@@ -461,6 +483,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="a video of the target whose frames are the desired images")
     p.add_argument("--motion-scale", type=float, default=1.0,
                    help="scale of the taught motion and the start offset (arm scenarios)")
+    p.add_argument("--start-scale", type=float, default=1.0,
+                   help="scale of the start offset only (arm scenarios)")
+    p.add_argument("--calibration-error", type=float, default=None,
+                   help="Chapter 6: k of A_hat = A + k (A_hat0 - A)")
+    p.add_argument("--gain", action="append", default=None, metavar="NAME=VALUE",
+                   help="a gain of the laws, e.g. K_v=6 (repeatable; the same for every "
+                        "controller)")
     p.add_argument("--replay", action="store_true", help="export each run's replay HTML")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--headless", action="store_true",
@@ -476,6 +505,9 @@ def command(args: argparse.Namespace) -> int:
         0 when every controller ran (whatever its status), 3 when one raised, the
         signal's status (130, 143) when interrupted. A ConfigError raises (exit 2).
     """
+    import sys
+
+    from armservo.cli import parse_gains
     from armservo.errors import ConfigError
     from armservo.sim.sensor import SensorOptions
 
@@ -491,28 +523,18 @@ def command(args: argparse.Namespace) -> int:
                      solver=args.solver, resolver=args.resolver, secondary=args.secondary,
                      collision=not args.no_collision, scene=args.scene, sensor=sensor,
                      desired_video=args.desired_video, motion_scale=args.motion_scale,
-                     replay=args.replay, progress=not args.quiet)
+                     start_scale=args.start_scale, calibration_error=args.calibration_error,
+                     gains=parse_gains(args.gain), replay=args.replay, progress=not args.quiet)
     for w in result.warnings:
         print(f"armservo: warning: {w}")
     print(f"results: {result.folder.resolve()}")
     print(f"table:   {result.files['markdown'].resolve()}")
-    statuses = [r["status"] or "" for r in result.rows]
-    for s, r in zip(statuses, result.rows, strict=True):
-        if s == "interrupted":
-            import signal
+    if result.signal is not None:
+        import signal
 
-            from armservo.interrupts import exit_status
+        from armservo.interrupts import exit_status
 
-            sig = json_signal(result.folder / r["folder"]) if r["folder"] else "SIGINT"
-            return exit_status(getattr(signal, sig, signal.SIGINT))
-    return 3 if any(s.startswith("error:") for s in statuses) else 0
-
-
-def json_signal(run_folder: Path) -> str:
-    """The signal name in a run folder's summary (``SIGINT`` if none)."""
-    import json
-
-    try:
-        return json.loads((run_folder / "summary.json").read_text()).get("signal", "SIGINT")
-    except (OSError, ValueError):
-        return "SIGINT"
+        print(f"armservo: interrupted ({result.signal})", file=sys.stderr)
+        return exit_status(getattr(signal, result.signal, signal.SIGINT))
+    failed = [r["controller"] for r in result.rows if (r["status"] or "").startswith("error:")]
+    return 3 if failed else 0

@@ -47,8 +47,12 @@ def _f(x) -> float | None:
 class RunStats:
     """The summary's numbers, accumulated chunk by chunk over a run's log."""
 
-    def __init__(self, feature_rows: int, dt: float = 0.0, pairs: list | None = None) -> None:
+    def __init__(self, feature_rows: int, dt: float = 0.0, pairs: list | None = None,
+                 target: np.ndarray | None = None, image_size=None) -> None:
         self.nf, self.dt, self.pairs = feature_rows, dt, pairs
+        self.target, self.image_size = target, image_size  # camera-in-hand geometry
+        self.d0, self.d_max, self.d_min, self.d_last = None, 0.0, math.inf, None
+        self.image_margin = math.inf
         self.margin, self.dist, self.dist_tick, self.dist_pair = math.inf, math.inf, None, None
         self.tw_max, self.tw_sum, self.tw_ticks, self.tw_norm = 0.0, 0.0, 0, 0.0
         self.ticks, self.t_last = 0, 0.0
@@ -76,6 +80,18 @@ class RunStats:
                           else -math.inf)
         self.last = {"px": err[-1], "q_tilde": log["q_tilde"][-1], "e": log["e"][-1],
                      "z_hat": log["z_hat"][-1]}
+        if self.image_size is not None and min(self.image_size) > 0:
+            W, H = self.image_size
+            f = p[:, :self.nf]
+            m = np.minimum(np.minimum(f[..., 0], W - f[..., 0]),
+                           np.minimum(f[..., 1], H - f[..., 1]))
+            if np.isfinite(m).any():
+                self.image_margin = min(self.image_margin, max(0.0, float(np.nanmin(m))))
+        if self.target is not None:  # the camera's distance to the target's centroid
+            d = np.linalg.norm(log["camera_pose"][:, :3] - self.target, axis=1)
+            self.d0 = float(d[0]) if self.d0 is None else self.d0
+            self.d_max, self.d_last = max(self.d_max, float(d.max())), float(d[-1])
+            self.d_min = min(self.d_min, float(d.min()))
         if "joint_limit_violation" in log:
             v = log["joint_limit_violation"]
             v = v[np.isfinite(v)]
@@ -160,7 +176,14 @@ class RunStats:
                 s["lyapunov_increase_ticks"] = self.inc
                 s["lyapunov_increase_with_active_bound_ticks"] = self.inc_act
                 s["joint_limit_made_lyapunov_increase"] = self.inc_act > 0
-                s["joint_limit_active_ticks"] = self.act - int(self.last_act)
+        if self.has_act:
+            s["joint_limit_active_ticks"] = self.act - int(self.last_act)
+        if math.isfinite(self.image_margin):
+            s["min_image_margin_px"] = self.image_margin  # of the true feature pixels
+        if self.d0:
+            s["camera_target_distance_growth"] = self.d_max / self.d0  # peak over start
+            s["camera_target_distance_min_ratio"] = self.d_min / self.d0
+            s["final_camera_target_distance_ratio"] = self.d_last / self.d0
         return s
 
 
@@ -232,7 +255,7 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
                  scene: str | Path | None = None, sensor: SensorOptions | None = None,
                  desired_video: str | Path | None = None, controller: str = "hu",
                  start_scale: float = 1.0, calibration_error: float | None = None,
-                 gains: dict | None = None) -> dict:
+                 gains: dict | None = None, plots: bool = True) -> dict:
     """Build, run and record one scenario.
 
     Parameters
@@ -293,6 +316,8 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
     gains : dict, optional
         The law's gains by name (``K_w``, ``K_v``, ``gamma``, ``z_star_hat0``, ...; an
         unknown name is a ConfigError that lists the law's).
+    plots : bool
+        Write the PNG plots (False: the summary and signals only, e.g. in sweeps).
 
     Returns
     -------
@@ -351,7 +376,8 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
             return summary
         return run_built(built, folder, headless=headless, progress=progress, replay=replay,
                          verbose=verbose, compiling=compiling, speed=speed,
-                         interrupts=intr, server=server, wait=wait, head=head)
+                         interrupts=intr, server=server, wait=wait, head=head,
+                         plots=plots)
 
 
 def _signame(signum: int) -> str:
@@ -390,12 +416,12 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
               progress: bool = True, replay: bool = True, verbose: bool = False,
               compiling: CompileWatch | None = None, overwrite: bool = False,
               speed: float = 1.0, interrupts: Interrupts | None = None, server=None,
-              wait: bool = False, head: dict | None = None) -> dict:
+              wait: bool = False, head: dict | None = None, plots: bool = True) -> dict:
     """Run an already built scenario and write its folder (see :func:`run_scenario`).
 
     ``compiling``: the watch whose compile seconds the summary reports; ``interrupts``:
     the signal handling of the caller (else one is installed here); ``server``: a
-    running loopback Meshcat server for the live view.
+    running loopback Meshcat server for the live view; ``plots``: write the PNG plots.
 
     Raises
     ------
@@ -411,7 +437,7 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
     if interrupts is None:
         with Interrupts(on_abort=lambda s: _aborted(folder, head, s)) as intr:
             return run_built(built, folder, headless, progress, replay, verbose, compiling,
-                             False, speed, intr, server, wait, head)
+                             False, speed, intr, server, wait, head, plots)
     intr = interrupts
     proto = SignalLog(1, log_shapes(built.plant, built.controller, built.sensor))
     try:
@@ -456,8 +482,12 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
         wall = time.perf_counter() - t0
         if isinstance(result.error, OutputError):
             failure = result.error
+        ex = built.extra_summary
+        target = ex.get("target_points_world")
         stats = RunStats(built.feature_rows, built.dt,
-                         None if built.collision is None else built.collision.pair_names)
+                         None if built.collision is None else built.collision.pair_names,
+                         None if target is None else np.mean(target, axis=0),
+                         ex.get("image_size"))
         sampled = None
         try:
             sampled = _post(built, result, writer, stats)
@@ -487,10 +517,14 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
         if result.status == "finished" and summary["final_pixel_error_px"] is not None \
                 and summary["final_pixel_error_px"] <= built.converge_px:
             summary["status"] = "converged"
+        if built.outcome is not None:
+            summary["outcome"] = built.outcome(summary)
         if failure is not None:
             lost.append("plots")
         elif sampled is not None and writer.rows == 0:
             summary["plots"] = []  # stopped at tick 0: nothing to plot
+        elif sampled is not None and not plots:
+            summary["plots"] = []  # not asked for
         elif sampled is not None:
             try:
                 z_star = built.extra_summary.get("z_star_true")

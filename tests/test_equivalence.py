@@ -15,8 +15,10 @@ from armservo.scenarios import REGISTRY
 DATA = np.load(Path(__file__).with_name("data") / "reference_trajectories.npz")
 
 
-# scenarios added after the reference (issue 10's arm-obstacle has no pre-compiled twin)
-LATER = {"arm-obstacle", "ch3-experiment", "ch3-experiment-regulation"}
+# scenarios added after the reference (issue 10's arm-obstacle has no pre-compiled twin;
+# issue 12's failure cases are checked by tests/test_baselines.py)
+LATER = {"arm-obstacle", "ch3-experiment", "ch3-experiment-regulation", "rotation-180",
+         "large-rotation-offaxis"}
 
 
 def test_every_earlier_scenario_has_a_reference():

@@ -23,13 +23,15 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from armservo import status as st
 from armservo._jit import kernel
 from armservo.errors import GainConditionError, InvalidMeasurementError
 from armservo.geometry.camera import COORDINATE_LIMIT, as_array, as_pixels, as_scalar
 from armservo.geometry.linalg3 import dot, mv
 from armservo.geometry.rotations import error_quaternion_3_5, rotation_2_15
 
-__all__ = ["ServoOutput", "Controller", "ServoController", "TrackingGains", "positive_gains",
+__all__ = ["ServoOutput", "Controller", "ServoController", "KernelController", "TrackingGains",
+           "positive_gains", "positive_scalars",
            "minimal_error_quaternion", "angular_velocity_3_19", "depth_update",
            "check_time"]
 
@@ -181,6 +183,34 @@ class ServoController:
         return {}
 
 
+class KernelController(ServoController):
+    """A controller whose tick is one compiled step: ``kernel(p, t, dt, *kernel_args)``
+    returns a status and writes ``out`` = twist (6), ``e`` (3), ``q~`` (4), the ``z_hat``
+    used (1), ``p_d`` (2N); its state changes only when the step succeeds. The loop's
+    compiled path calls the same kernel.
+
+    Subclasses set ``kernel`` (a staticmethod), ``kernel_args``, ``out``, ``n_rows`` and
+    ``where`` (the law's name in errors), and may override :meth:`_explain`.
+    """
+
+    where = "controller"
+    kernel_args: tuple = ()
+    out: np.ndarray
+
+    def _explain(self, p: np.ndarray) -> None:
+        """Raise the typed error of a failed step with its detail (default: nothing; the
+        status's own error follows)."""
+
+    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        status = self.kernel(p, t, dt, *self.kernel_args)
+        if status != st.OK:
+            self._explain(p)
+            st.raise_for(status, self.where)
+        o, n = self.out, p.shape[0]
+        return ServoOutput(o[0:6].copy(), o[6:9].copy(), o[9:13].copy(), float(o[13]),
+                           o[14:14 + 2 * n].reshape(n, 2).copy())
+
+
 def _within(v: np.ndarray | float, limit: float) -> bool:
     """``|v| <= limit`` everywhere (False for NaN)."""
     if isinstance(v, float):
@@ -204,6 +234,23 @@ def positive_gains(x, n: int, name: str) -> np.ndarray:
     if np.any(v <= 0.0):
         raise GainConditionError(f"{name} must be positive, got {v}")
     return v
+
+
+def positive_scalars(*named: tuple) -> tuple[float, ...]:
+    """Each ``(value, name)`` as a positive finite float.
+
+    Raises
+    ------
+    GainConditionError
+        A value that is not a positive finite real number.
+    """
+    out = []
+    for x, name in named:
+        v = as_scalar(x, name, error=GainConditionError)
+        if v <= 0.0:
+            raise GainConditionError(f"{name} must be positive, got {v}")
+        out.append(v)
+    return tuple(out)
 
 
 @dataclass(frozen=True)

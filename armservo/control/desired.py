@@ -18,10 +18,15 @@ from armservo._jit import kernel
 from armservo.control.spline import SmoothSignal, sample_cubic
 from armservo.errors import InvalidMeasurementError
 from armservo.geometry.camera import as_array, as_index, as_scalar
-from armservo.geometry.homography import EuclideanReconstructor, check_features
+from armservo.geometry.homography import (
+    EuclideanReconstructor,
+    check_features,
+    estimate_reference_normal,
+)
 from armservo.geometry.rotations import angular_velocity_3_14, quaternion_from_rotation
 
-__all__ = ["DesiredSample", "DesiredImageTrajectory", "continuous_quaternions",
+__all__ = ["DesiredSample", "DesiredImageTrajectory", "desired_from_images",
+           "continuous_quaternions",
            "desired_rotation_3_14", "desired_3_7", "sample_views"]
 
 
@@ -165,3 +170,22 @@ class DesiredImageTrajectory:
         sig = self._signal
         return DesiredSample(*desired_3_7(sig.times, sig.coef, sig.h, t, self.n_points,
                                           self.feature))
+
+
+def desired_from_images(A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
+                        images: np.ndarray, p0: np.ndarray, views=(), feature: int = 0
+                        ) -> tuple[EuclideanReconstructor, DesiredImageTrajectory]:
+    """The reconstructor against ``p*`` and the fitted desired trajectory, from measurable
+    signals only: the normal ``n*`` is the one shared by the first image ``p0``, the
+    desired images and the other taught ``views`` (``estimate_reference_normal``).
+
+    Raises
+    ------
+    GeometryError, InvalidMeasurementError
+        See :func:`~armservo.geometry.homography.estimate_reference_normal` and
+        :class:`DesiredImageTrajectory`.
+    """
+    normal = estimate_reference_normal(A, p_star, [p0, *sample_views(images), *views])
+    rec = EuclideanReconstructor(A, p_star, normal)
+    return rec, DesiredImageTrajectory(times, images, EuclideanReconstructor(A, p_star, normal),
+                                       feature)

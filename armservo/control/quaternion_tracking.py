@@ -18,19 +18,18 @@ import numpy as np
 from armservo import status as st
 from armservo._jit import kernel
 from armservo.control.base import (
-    ServoController,
+    KernelController,
     ServoOutput,
     TrackingGains,
     angular_velocity_3_19,
     depth_update,
     minimal_error_quaternion,
 )
-from armservo.control.desired import DesiredImageTrajectory, desired_3_7, sample_views
+from armservo.control.desired import DesiredImageTrajectory, desired_3_7, desired_from_images
 from armservo.errors import ConfigError
 from armservo.geometry.camera import as_matrix3, as_scalar, as_vector, normalize_2_6
 from armservo.geometry.homography import (
     EuclideanReconstructor,
-    estimate_reference_normal,
     features_status,
     reconstruct_2_4,
 )
@@ -121,7 +120,7 @@ def step_3_3(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_ref: np.ndar
     return st.OK
 
 
-class CameraInHandTracker(ServoController):
+class CameraInHandTracker(KernelController):
     """Adaptive tracking controller (3-19), (3-21) with the update law (3-22).
 
     Regulation is the case of a desired trajectory with one image. Each tick is one
@@ -146,6 +145,7 @@ class CameraInHandTracker(ServoController):
 
     _state_names = ("state", "geo", "rec")  # the kernel changes state and geo[5] on success
     _estimate_names = ("state",)
+    where = "tracker (3-21)"
 
     def __init__(self, reconstructor: EuclideanReconstructor, desired: DesiredImageTrajectory,
                  gains: TrackingGains, z_star_hat0: float):
@@ -185,28 +185,21 @@ class CameraInHandTracker(ServoController):
     @classmethod
     def from_images(cls, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
                     images: np.ndarray, p0: np.ndarray, gains: TrackingGains,
-                    z_star_hat0: float) -> CameraInHandTracker:
+                    z_star_hat0: float, views=()) -> CameraInHandTracker:
         """The tracker from measurable signals only: the normal ``n*`` is the one shared by
-        the first image ``p0`` and the desired images (:func:`estimate_reference_normal`).
+        the first image ``p0``, the desired images and the other taught ``views``
+        (:func:`estimate_reference_normal`).
         """
-        normal = estimate_reference_normal(A, p_star, [p0, *sample_views(images)])
-        desired = DesiredImageTrajectory(times, images, EuclideanReconstructor(A, p_star, normal))
-        return cls(EuclideanReconstructor(A, p_star, normal), desired, gains, z_star_hat0)
+        rec, desired = desired_from_images(A, p_star, times, images, p0, views)
+        return cls(rec, desired, gains, z_star_hat0)
 
     def reset(self) -> None:
         """Restore the initial depth estimate and forget the decomposition history."""
         self.state[:] = (self.z_hat0, 0.0)
         self.rec.reset()
 
-    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        # p is (N, 2) float64, contiguous and finite (ServoController.update)
-        status = step_3_3(p, t, dt, *self.kernel_args)
-        if status != st.OK:
-            self.rec.reconstruct(p)  # the typed error with its detail (rec is restored)
-            st.raise_for(status, "tracker (3-21)")
-        o, n = self.out, self.desired.n_points
-        return ServoOutput(o[0:6].copy(), o[6:9].copy(), o[9:13].copy(), float(o[13]),
-                           o[14:14 + 2 * n].reshape(n, 2).copy())
+    def _explain(self, p: np.ndarray) -> None:
+        self.rec.reconstruct(p)  # the typed error with its detail (rec is restored)
 
 
 def lyapunov_3_26(q_tilde: np.ndarray, e: np.ndarray, z_tilde: np.ndarray, z_star: float,

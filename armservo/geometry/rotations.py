@@ -34,6 +34,7 @@ __all__ = [
     "error_quaternion_3_5",
     "quaternion_rate_3_12",
     "angular_velocity_3_14",
+    "theta_u",
     "rotation_from_quaternion",
     "quaternion_from_rotation",
     "error_quaternion",
@@ -126,6 +127,17 @@ def quaternion_rate_3_12(q: np.ndarray, w: np.ndarray) -> np.ndarray:
 def angular_velocity_3_14(q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
     """``w = 2 (q0 qv_dot - qv q0_dot) - 2 qv^x qv_dot``, (3-14)."""
     return 2.0 * (q[0] * q_dot[1:] - q[1:] * q_dot[0]) - 2.0 * cross(q[1:], q_dot[1:])
+
+
+@kernel
+def theta_u(q: np.ndarray) -> np.ndarray:
+    """``theta u``, the rotation vector of ``R(q)^T`` for the (2-15) quaternion ``q``
+    (``q_v = sin(theta/2) u``; the shorter way, ``theta <= pi``)."""
+    qv = q[1:] if q[0] >= 0.0 else -q[1:]
+    s = math.sqrt(dot(qv, qv))
+    if s < 1e-8:  # theta / sin(theta / 2) -> 2
+        return 2.0 * qv
+    return (2.0 * math.atan2(s, abs(q[0])) / s) * qv
 
 
 # --- validating wrappers -------------------------------------------------------------

@@ -7,6 +7,8 @@ task space (:mod:`~armservo.scenarios.arms`).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from armservo.control.base import TrackingGains
@@ -22,6 +24,7 @@ from armservo.scenarios.arms import (
     daisy_chain_rig,
     eye_to_hand_rig,
     obstacle_rig,
+    turned_start_rig,
 )
 from armservo.scenarios.model import BuiltScenario, Scenario, ScenarioOptions
 
@@ -66,6 +69,8 @@ _register("ch3-eye-to-hand", "free-flying", 10.0, lambda o: P.rig_3_4(),
     Section 3.4 camera-to-hand tracking: a fixed camera watches the patch on a free-flying
     object, which tracks a desired image sequence (adaptive z* and s_i estimates).""")
 
+# 70 deg about (0, cos 30, sin 30) in the goal camera, through the target (0.45 m)
+_OFFAXIS, _OFFAXIS_ANGLE, _OFFAXIS_PIVOT = (0.0, 0.866, 0.5), math.radians(70.0), 0.45
 _arm3 = laws.camera_in_hand(TrackingGains(2.0, 4.0, 2e-3), 0.7 * IN_HAND.distance)
 _register("arm-tracking", "arm", 10.0, lambda o: camera_in_hand_rig(o), _arm3, """
     Chapter 3 camera-in-hand tracking on a robot arm: a desired image sequence recorded
@@ -84,6 +89,19 @@ _register("arm-eye-to-hand", "arm", 10.0, lambda o: eye_to_hand_rig(o),
                               lambda s: 0.5 * s), """
     Section 3.4 on a robot arm: the patch rides on the end effector, a fixed camera films
     it, and the QP resolves the patch frame's body twist.""")
+
+# --- the classical failure cases (Chaumette 1998), for comparisons ----------------------
+_register("rotation-180", "arm", 10.0,
+          lambda o: turned_start_rig(o, (0.0, 0.0, 1.0), math.pi), _arm3, """
+    Regulation from the goal turned by 180 deg about the optical axis (Chaumette 1998):
+    IBVS on points retreats the camera along its axis (the points converge to the image
+    centre), while Hu's quaternion law and PBVS turn in place; --controller picks the
+    law.""", baselines=True)
+_register("large-rotation-offaxis", "arm", 10.0,
+          lambda o: turned_start_rig(o, _OFFAXIS, _OFFAXIS_ANGLE, _OFFAXIS_PIVOT), _arm3, """
+    Regulation from the goal turned by a large angle about an axis off the optical axis:
+    PBVS moves the camera on a straight line and lets the features drift to the image
+    border, while IBVS moves them on straight lines in the image.""", baselines=True)
 
 # --- Chapter 4 -------------------------------------------------------------------------------
 g47 = P.SECTION_4_7.gains

@@ -15,7 +15,7 @@ its workspace runs the same scenario:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pinocchio as pin
@@ -33,7 +33,8 @@ from armservo.sim.scene import look_at, square_patch
 
 __all__ = ["Workspace", "IN_HAND", "EYE_TO_HAND", "DAISY", "pinhole_from_config",
            "catadioptric_from_config", "daisy_initial_pixels", "camera_in_hand_rig",
-           "eye_to_hand_rig", "daisy_chain_rig", "add_patch_frame", "obstacle_rig", "elbow_pole"]
+           "eye_to_hand_rig", "turned_start_rig", "turn_outcome", "daisy_chain_rig",
+           "add_patch_frame", "obstacle_rig", "elbow_pole"]
 
 
 @dataclass(frozen=True)
@@ -180,6 +181,54 @@ def camera_in_hand_rig(options: ScenarioOptions, camera_fn=pinhole_from_config,
               regulation=regulation, converge_px=converge_px)
     return rig, {"target_pose": T_target, "summary": {"target_distance_m": w.distance,
                                                       "view_half_angle_deg": math.degrees(beta)}}
+
+
+# a short taught translation: the goal differs from the reference (the normal n* is seen)
+TURN = Workspace(patch_fraction=0.2, end=(0.2, -0.2, 0.1, 0.0, 0.0, 0.0),
+                 mid=(0.06, 0.1, -0.05, 0.08, -0.06, 0.1), start=(0.0,) * 6, move_time=2.0)
+
+
+def turned_start_rig(options: ScenarioOptions, axis, angle: float, pivot: float = 0.0,
+                     w: Workspace = TURN) -> tuple:
+    """Regulation to a goal from the goal camera turned by ``angle`` (rad, times
+    ``start_scale``) about ``axis`` (in the goal camera's axes) through the point
+    ``pivot`` (m) along its optical axis: the classical failure cases of IBVS and PBVS.
+    """
+    rig, info = camera_in_hand_rig(options, w=w, regulation=True)
+    T_goal = rig.desired_start * pin.exp6(pin.Motion(rig.motion.displacement(w.move_time)))
+    c = np.array([0.0, 0.0, pivot])
+    u = np.asarray(axis, float) / np.linalg.norm(axis)
+    R = pin.exp3(u * angle * options.start_scale * options.motion_scale)
+    turn = pin.SE3(R, c - R @ c)  # about the line through c
+    info["summary"].update(turn_axis=u.tolist(), turn_angle_deg=math.degrees(angle),
+                           turn_pivot_m=pivot)
+    info["outcome"] = turn_outcome
+    return replace(rig, start=T_goal * turn), info
+
+
+def turn_outcome(summary: dict) -> str:
+    """What a controller did from a turned start, in words: the camera-to-target
+    distance (peak and final over the start) and the features' smallest image margin."""
+    growth = summary.get("camera_target_distance_growth")
+    final = summary.get("final_camera_target_distance_ratio")
+    margin = summary.get("min_image_margin_px")
+    status = summary.get("status", "")
+    h = min(summary.get("image_size") or [0])
+    if growth is None or final is None or margin is None:
+        return f"{status}; no camera-to-target distance was recorded"
+    low = summary.get("camera_target_distance_min_ratio", final)
+    if growth > 1.5:
+        words = [f"retreated along the optical axis to {growth:.2f}x the start distance"]
+    else:
+        words = [f"kept the camera within {max(growth - 1.0, 1.0 - low):.0%} of its start "
+                 "distance to the target"]
+    if "OutOfView" in status:
+        words.append("lost a feature out of the image")
+    elif margin < 0.05 * h:
+        words.append(f"let a feature come within {margin:.1f} px of the border")
+    else:
+        words.append(f"kept the features {margin:.0f} px inside the image")
+    return f"{summary.get('controller', '?')}: {status.split(':')[0]}; " + ", ".join(words)
 
 
 def eye_to_hand_rig(options: ScenarioOptions, w: Workspace = EYE_TO_HAND) -> tuple:

@@ -165,8 +165,12 @@ def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teach
     vec = np.array([pin.SE3ToXYZQUAT(T) for T in poses])
     desired = vec[-1:] if rig.regulation else vec
     frames = vec[np.minimum(idx, held)]
-    return Teaching(rig, times, images, p_star, p0, desired, frames, q0, dt,
-                    {"q_teach_end": q_end})
+    info: dict = {"q_teach_end": q_end}
+    if rig.regulation and n_move >= 3:  # views along the taught motion (the normal n*)
+        info["views"] = [_image_checked(rig, rig.teacher, pose(k), k * dt, "teaching",
+                                        "a taught image", margin)
+                         for k in (n_move // 3, 2 * n_move // 3)]
+    return Teaching(rig, times, images, p_star, p0, desired, frames, q0, dt, info)
 
 
 MAX_UNRESTING_DURATION = 3600.0
@@ -397,4 +401,4 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
                          teaching, law, robot_name, rig.converge_px, initial, extra,
                          description, info.get("pixel_groups"), nf,
                          None if scene is None else _collision_model(robot, scene),
-                         _sensor(rig, info, options, dt))
+                         _sensor(rig, info, options, dt), info.get("outcome"))

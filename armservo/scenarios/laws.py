@@ -37,7 +37,7 @@ from armservo.geometry.vanishing import calibration_error_matrix
 from armservo.scenarios.model import Law
 from armservo.sim.truth import Poses, continuous, error_quaternions, project_pinhole, quaternions
 
-__all__ = ["camera_in_hand", "camera_to_hand", "daisy_chain", "catadioptric",
+__all__ = ["true_errors_in_hand", "camera_in_hand", "camera_to_hand", "daisy_chain", "catadioptric",
            "calibration_error", "uncalibrated"]
 
 
@@ -61,18 +61,26 @@ def _normalized_error(m, md) -> np.ndarray:
                             np.log(m[:, 2] / md[:, 2])))
 
 
-def _truth_in_hand(teach, ctrl, log, gamma: float, pixels: bool) -> dict:
-    """V of (3-26) (``pixels``) or (5-42): the camera, the desired and the reference
-    camera, and the controlled feature seen from each."""
+def true_errors_in_hand(teach, i: int, log, pixels: bool = True) -> tuple:
+    """``(q~, e, z_i*)`` of a camera-in-hand run from the logged poses: the rotation error
+    (3-5) between the camera and the desired camera, and the error of feature ``i``,
+    (3-6) in pixels (``pixels``) or (5-24) in normalized coordinates."""
     rig = teach.rig
     mount = rig.view.mount.on_body
     cam = Poses(log["camera_pose"])
     des = _desired(teach, log, len(cam)).compose(mount)
     ref = Poses.of(rig.reference * mount)
-    P = rig.world_points[ctrl.i]
+    P = rig.world_points[i]
     m, md, z_star = cam.points(P), des.points(P), float(ref.points(P)[0, 2])
     qt = error_quaternions(quaternions(cam.rotation_of(ref)), quaternions(des.rotation_of(ref)))
     e = _pixel_error(rig.view.camera.A, m, md) if pixels else _normalized_error(m, md)
+    return qt, e, z_star
+
+
+def _truth_in_hand(teach, ctrl, log, gamma: float, pixels: bool) -> dict:
+    """V of (3-26) (``pixels``) or (5-42): the camera, the desired and the reference
+    camera, and the controlled feature seen from each."""
+    qt, e, z_star = true_errors_in_hand(teach, ctrl.i, log, pixels)
     return {"V": lyapunov_3_26(qt, e, z_star - log["z_hat"], z_star, gamma),
             "q_tilde_true": qt, "e_true": e}
 
@@ -87,7 +95,8 @@ def _summary_z(teach, ctrl) -> dict:
 # --- Section 3.3: camera in hand ------------------------------------------------------------
 def _tracker(teach, options, gains: TrackingGains, z_hat0: float):
     return CameraInHandTracker.from_images(teach.rig.view.camera.A, teach.p_star, teach.times,
-                                           teach.images, teach.p0, gains, z_hat0)
+                                           teach.images, teach.p0, gains, z_hat0,
+                                           teach.info.get("views", ()))
 
 
 def camera_in_hand(gains: TrackingGains, z_hat0: float) -> Law:

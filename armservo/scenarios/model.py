@@ -289,6 +289,8 @@ class BuiltScenario:
         Measures the robot's distances to the obstacles after the run (ground truth).
     sensor : Sensor or None
         The camera as a sensor (None: exact projections at every tick).
+    outcome : callable or None
+        ``summary -> str``: what happened in the run, in words (the failure cases).
     """
 
     name: str
@@ -308,6 +310,7 @@ class BuiltScenario:
     feature_rows: int = 0
     collision: object | None = None
     sensor: object | None = None
+    outcome: Callable[[dict], str] | None = None
 
     def truth(self, log) -> dict:
         """Ground-truth signals of a run's log (checks only)."""

@@ -53,6 +53,11 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
+def _legend(ax, **kw) -> None:
+    if ax.get_legend_handles_labels()[0]:  # not on a plot with nothing drawn
+        ax.legend(fontsize=8, **kw)
+
+
 def _colours(n: int) -> list:
     from matplotlib import colormaps
 
@@ -87,7 +92,7 @@ def _image_trajectories(path: Path, runs: dict[str, dict], image_size, title: st
     ax.set_xlabel("u [px]")
     ax.set_ylabel("v [px]")
     ax.set_title(f"{title}: image trajectories (o start, x end)")
-    ax.legend(fontsize=8, loc="best")
+    _legend(ax, loc="best")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return _save(fig, path)
@@ -103,7 +108,7 @@ def _error_norm(path: Path, runs: dict[str, dict], title: str, settle_px: float)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("largest pixel error [px]")
     ax.set_title(f"{title}: pixel error (true, largest over the points)")
-    ax.legend(fontsize=8)
+    _legend(ax)
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
     return _save(fig, path)
@@ -127,12 +132,16 @@ def _camera_paths(path: Path, runs: dict[str, dict], target, title: str) -> Path
     if pts:
         allp = np.concatenate(pts)
         lo, hi = np.nanmin(allp, 0), np.nanmax(allp, 0)
-        ax.set_box_aspect(np.maximum(hi - lo, 1e-3 * max(float(np.max(hi - lo)), 1e-9)))
+        mid, half = (lo + hi) / 2, max(float(np.max(hi - lo)) / 2, 1e-3) * 1.05
+        ax.set_xlim(mid[0] - half, mid[0] + half)  # a cube: equal scales
+        ax.set_ylim(mid[1] - half, mid[1] + half)
+        ax.set_zlim(mid[2] - half, mid[2] + half)
+        ax.set_box_aspect((1, 1, 1))
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     ax.set_title(f"{title}: camera paths (o start, x end)")
-    ax.legend(fontsize=8)
+    _legend(ax)
     return _save(fig, path)
 
 
