@@ -22,8 +22,10 @@ __all__ = ["COLUMNS", "SETTLE_PX", "Comparison", "compare", "metrics", "pixel_er
 
 COLUMNS = ("controller", "status", "final_px", "max_px", "rms_px", "settling_time_s",
            "camera_path_m", "max_qd_rad_s", "joint_bound_active_ticks", "min_sigma_J",
-           "min_image_margin_px", "distance_growth", "final_distance_ratio", "wall_s", "folder")
-"""The columns of a comparison row, in order."""
+           "min_image_margin_px", "distance_growth", "final_distance_ratio", "wall_s", "folder",
+           "outcome")
+"""The columns of a comparison row, in order (``outcome``: the scenario's words for what
+happened, on the failure cases; listed under the Markdown table)."""
 
 SETTLE_PX = 1.0
 """The pixel error the settling time waits for, px."""
@@ -38,7 +40,7 @@ _HEADERS = {"controller": "controller", "status": "status", "final_px": "final (
             "min_image_margin_px": "min image margin (px)",
             "distance_growth": "distance growth (x)",
             "final_distance_ratio": "final distance (x)", "wall_s": "wall (s)",
-            "folder": "folder"}
+            "folder": "folder", "outcome": "outcome"}
 
 
 @dataclass
@@ -136,7 +138,8 @@ def metrics(summary: dict, signals: dict, settle_px: float = SETTLE_PX) -> dict:
                min_image_margin_px=_num(summary.get("min_image_margin_px")),
                distance_growth=_num(summary.get("camera_target_distance_growth")),
                final_distance_ratio=_num(summary.get("final_camera_target_distance_ratio")),
-               wall_s=_num(summary.get("wall_time_s")), folder=summary.get("folder"))
+               wall_s=_num(summary.get("wall_time_s")), folder=summary.get("folder"),
+               outcome=summary.get("outcome"))
     t = signals.get("t")
     if t is None or len(t) == 0:
         return row
@@ -430,10 +433,13 @@ def _write_tables(folder: Path, rows: list[dict], meta: dict, warnings: list[str
             opts.append(f"{k}={v}")
     lines = [f"**{meta['scenario']}** on **{meta['robot']}**, {meta['date']}; options: "
              f"{', '.join(opts) or 'defaults'}", "",
-             "| " + " | ".join(_HEADERS[c] for c in COLUMNS) + " |",
+             "| " + " | ".join(_HEADERS[c] for c in COLUMNS[:-1]) + " |",
              "|" + "|".join("---" if c in ("controller", "status", "folder") else "---:"
-                            for c in COLUMNS) + "|"]
-    lines += ["| " + " | ".join(_fmt(r[c]) for c in COLUMNS) + " |" for r in rows]
+                            for c in COLUMNS[:-1]) + "|"]
+    lines += ["| " + " | ".join(_fmt(r[c]) for c in COLUMNS[:-1]) + " |" for r in rows]
+    outcomes = [r["outcome"] for r in rows if r.get("outcome")]
+    if outcomes:
+        lines += ["", *(f"- {o}" for o in outcomes)]
     lines += ["", f"Pixel errors are true ones, the largest over the feature points; settling: "
                   f"the first time after which it stays <= {SETTLE_PX:g} px; distances: camera "
                   "to the target's centroid, over their initial value."]

@@ -91,14 +91,16 @@ _register("arm-eye-to-hand", "arm", 10.0, lambda o: eye_to_hand_rig(o),
     it, and the QP resolves the patch frame's body twist.""")
 
 # --- the classical failure cases (Chaumette 1998), for comparisons ----------------------
+# gamma 2e-4: from a 70 deg start, the arm scenarios' 2e-3 swings z_hat below 0 for 0.3 s
+_turn = laws.camera_in_hand(TrackingGains(2.0, 4.0, 2e-4), 0.7 * IN_HAND.distance)
 _register("rotation-180", "arm", 10.0,
-          lambda o: turned_start_rig(o, (0.0, 0.0, 1.0), math.pi), _arm3, """
+          lambda o: turned_start_rig(o, (0.0, 0.0, 1.0), math.pi), _turn, """
     Regulation from the goal turned by 180 deg about the optical axis (Chaumette 1998):
     IBVS on points retreats the camera along its axis (the points converge to the image
     centre), while Hu's quaternion law and PBVS turn in place; --controller picks the
     law.""", baselines=True)
 _register("large-rotation-offaxis", "arm", 10.0,
-          lambda o: turned_start_rig(o, _OFFAXIS, _OFFAXIS_ANGLE, _OFFAXIS_PIVOT), _arm3, """
+          lambda o: turned_start_rig(o, _OFFAXIS, _OFFAXIS_ANGLE, _OFFAXIS_PIVOT), _turn, """
     Regulation from the goal turned by a large angle about an axis off the optical axis:
     PBVS moves the camera on a straight line and lets the features drift to the image
     border, while IBVS moves them on straight lines in the image.""", baselines=True)
