@@ -8,8 +8,9 @@ import json
 import sys
 
 from armservo.errors import ArmservoError
+from armservo.options import add_run_options, run_options
 
-__all__ = ["main", "build_parser", "parse_gains"]
+__all__ = ["main", "build_parser"]
 
 
 def _cmd_scenarios(_: argparse.Namespace) -> int:
@@ -37,23 +38,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     from armservo.interrupts import exit_status
     from armservo.runner import run_scenario
-    from armservo.sim.sensor import SensorOptions
 
-    summary = run_scenario(args.scenario, robot=args.robot, duration=args.duration,
-                           out=args.out, headless=args.headless, progress=not args.quiet,
-                           replay=not args.no_replay, dt=args.dt, solver=args.solver,
-                           quaternion_sign=args.quaternion_sign,
-                           motion_scale=args.motion_scale, verbose=True,
+    summary = run_scenario(args.scenario, out=args.out, headless=args.headless,
+                           progress=not args.quiet, replay=not args.no_replay, verbose=True,
                            overwrite=args.overwrite, speed=args.speed, wait=True,
-                           resolver=args.resolver, secondary=args.secondary,
-                           collision=not args.no_collision, scene=args.scene,
-                           sensor=SensorOptions(args.features, args.fps, args.latency,
-                                                args.pixel_noise, args.image_noise,
-                                                args.seed),
-                           desired_video=args.desired_video, controller=args.controller,
-                           start_scale=args.start_scale,
-                           calibration_error=args.calibration_error,
-                           gains=parse_gains(args.gain))
+                           controller=args.controller, **run_options(args))
     if args.json:
         print(json.dumps(summary))
     status = summary["status"]
@@ -62,30 +51,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
               f"{summary.get('folder')}", file=sys.stderr)
         return exit_status(getattr(signal, summary.get("signal", "SIGINT")))
     return 3 if status.startswith(("stopped", "infeasible")) else 0
-
-
-def parse_gains(items: list[str] | None) -> dict:
-    """``NAME=VALUE`` items (VALUE a number or comma-separated numbers) as a dict.
-
-    Raises
-    ------
-    ConfigError
-        An item that is not ``NAME=numbers``.
-    """
-    from armservo.errors import ConfigError
-
-    out: dict = {}
-    for item in items or ():
-        name, sep, value = item.partition("=")
-        try:
-            nums = [float(x) for x in value.split(",")]
-        except ValueError:
-            nums = []
-        if not sep or not name or not nums:
-            raise ConfigError(f"--gain takes NAME=VALUE (VALUE a number or numbers separated "
-                              f"by commas), got {item!r}")
-        out[name] = nums[0] if len(nums) == 1 else nums
-    return out
 
 
 class _Parser(argparse.ArgumentParser):
@@ -104,8 +69,6 @@ def build_parser() -> argparse.ArgumentParser:
         func=_cmd_robots)
     r = sub.add_parser("run", help="run a scenario and write its folder")
     r.add_argument("scenario")
-    r.add_argument("--robot", default=None, help="shipped robot name or a robot TOML file")
-    r.add_argument("--duration", type=float, default=None, help="seconds")
     r.add_argument("--headless", action="store_true", help="open nothing, wait for no viewer")
     r.add_argument("--out", default=None,
                    help="output folder, new or empty (default runs/SCENARIO/YYYYMMDD-HHMMSS,"
@@ -114,45 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="empty a non-empty --out first instead of refusing it")
     r.add_argument("--speed", type=float, default=1.0,
                    help="live view: multiple of real time (0: as fast as it runs)")
-    r.add_argument("--dt", type=float, default=1e-3, help="control period, s")
-    r.add_argument("--solver", default="daqp", help="QP solver of the resolver")
-    r.add_argument("--resolver", choices=("pinocchio", "mink"), default=None,
-                   help="resolver backend (default: the robot config's, pinocchio)")
-    r.add_argument("--secondary", choices=("posture", "margin", "none"), default=None,
-                   help="null-space objective on arms with more than 6 joints (default: "
-                        "the robot config's, posture)")
-    r.add_argument("--scene", default=None,
-                   help="a TOML scene file of obstacles (boxes, cylinders, spheres, planes)")
-    r.add_argument("--features", choices=("exact", "detect", "klt"), default="exact",
-                   help="exact projections, or X-corners detected (or KLT-tracked) in "
-                        "rendered camera frames")
-    r.add_argument("--fps", type=float, default=None,
-                   help="camera frame rate (default: a measurement every tick)")
-    r.add_argument("--latency", type=float, default=0.0,
-                   help="s from a frame's exposure to the controller")
-    r.add_argument("--pixel-noise", type=float, default=0.0,
-                   help="Gaussian noise on the measured features, px")
-    r.add_argument("--image-noise", type=float, default=0.0,
-                   help="Gaussian noise on the rendered frames, grey levels")
-    r.add_argument("--seed", type=int, default=0, help="seed of the noise")
-    r.add_argument("--desired-video", default=None,
-                   help="a video of the target whose frames are the desired images")
-    r.add_argument("--no-collision", action="store_true",
-                   help="do not avoid the obstacles (their distances are still reported)")
     r.add_argument("--controller", default="hu",
                    help="hu (the scenario's law, default) or a baseline on the same rig: "
                         "ibvs, pbvs, 2.5d")
-    r.add_argument("--start-scale", type=float, default=1.0,
-                   help="scale of the start offset only (arm scenarios; 0: start on the "
-                        "desired path)")
-    r.add_argument("--calibration-error", type=float, default=None,
-                   help="Chapter 6: k of A_hat = A + k (A_hat0 - A) (default 1)")
-    r.add_argument("--gain", action="append", default=None, metavar="NAME=VALUE",
-                   help="a gain of the law, e.g. K_v=6 or K_w=2,2,3 (repeatable)")
-    r.add_argument("--quaternion-sign", type=int, choices=(1, -1), default=1,
-                   help="Chapter 6 sign choice of the quaternion estimate")
-    r.add_argument("--motion-scale", type=float, default=1.0,
-                   help="scale of the taught motion and the start offset (arm scenarios)")
+    add_run_options(r)
     r.add_argument("--no-replay", action="store_true", help="skip the replay HTML")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print the summary as JSON")

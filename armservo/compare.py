@@ -17,6 +17,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from armservo.options import add_run_options, run_options
+
 __all__ = ["COLUMNS", "SETTLE_PX", "Comparison", "compare", "metrics", "pixel_error",
            "add_arguments", "command"]
 
@@ -459,43 +461,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario")
     p.add_argument("--controllers", default=None,
                    help="comma-separated controllers, e.g. hu,ibvs,pbvs,2.5d (default: all)")
-    p.add_argument("--robot", default=None, help="shipped robot name or a robot TOML file")
     p.add_argument("--out", default=None,
                    help="comparison folder, new or empty (default "
                         "runs/compare/SCENARIO/YYYYMMDD-HHMMSS)")
     p.add_argument("--overwrite", action="store_true",
                    help="empty a non-empty --out first instead of refusing it")
-    p.add_argument("--duration", type=float, default=None, help="seconds")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period, s")
-    p.add_argument("--solver", default="daqp", help="QP solver of the resolver")
-    p.add_argument("--resolver", choices=("pinocchio", "mink"), default=None,
-                   help="resolver backend (default: the robot config's)")
-    p.add_argument("--secondary", choices=("posture", "margin", "none"), default=None,
-                   help="null-space objective on arms with more than 6 joints")
-    p.add_argument("--scene", default=None, help="a TOML scene file of obstacles")
-    p.add_argument("--no-collision", action="store_true",
-                   help="do not avoid the obstacles (their distances are still reported)")
-    p.add_argument("--features", choices=("exact", "detect", "klt"), default="exact",
-                   help="exact projections, or features detected (KLT-tracked) in frames")
-    p.add_argument("--fps", type=float, default=None, help="camera frame rate")
-    p.add_argument("--latency", type=float, default=0.0,
-                   help="s from a frame's exposure to the controller")
-    p.add_argument("--pixel-noise", type=float, default=0.0,
-                   help="Gaussian noise on the measured features, px")
-    p.add_argument("--image-noise", type=float, default=0.0,
-                   help="Gaussian noise on the rendered frames, grey levels")
-    p.add_argument("--seed", type=int, default=0, help="seed of the noise")
-    p.add_argument("--desired-video", default=None,
-                   help="a video of the target whose frames are the desired images")
-    p.add_argument("--motion-scale", type=float, default=1.0,
-                   help="scale of the taught motion and the start offset (arm scenarios)")
-    p.add_argument("--start-scale", type=float, default=1.0,
-                   help="scale of the start offset only (arm scenarios)")
-    p.add_argument("--calibration-error", type=float, default=None,
-                   help="Chapter 6: k of A_hat = A + k (A_hat0 - A)")
-    p.add_argument("--gain", action="append", default=None, metavar="NAME=VALUE",
-                   help="a gain of the laws, e.g. K_v=6 (repeatable; the same for every "
-                        "controller)")
+    add_run_options(p)
     p.add_argument("--replay", action="store_true", help="export each run's replay HTML")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--headless", action="store_true",
@@ -513,24 +484,16 @@ def command(args: argparse.Namespace) -> int:
     """
     import sys
 
-    from armservo.cli import parse_gains
     from armservo.errors import ConfigError
-    from armservo.sim.sensor import SensorOptions
 
     names = None
     if args.controllers is not None:
         names = [n.strip() for n in args.controllers.split(",")]
         if not all(names):
             raise ConfigError(f"--controllers {args.controllers!r}: an empty name")
-    sensor = SensorOptions(args.features, args.fps, args.latency, args.pixel_noise,
-                           args.image_noise, args.seed)
     result = compare(args.scenario, names, out=args.out, overwrite=args.overwrite,
-                     verbose=True, robot=args.robot, duration=args.duration, dt=args.dt,
-                     solver=args.solver, resolver=args.resolver, secondary=args.secondary,
-                     collision=not args.no_collision, scene=args.scene, sensor=sensor,
-                     desired_video=args.desired_video, motion_scale=args.motion_scale,
-                     start_scale=args.start_scale, calibration_error=args.calibration_error,
-                     gains=parse_gains(args.gain), replay=args.replay, progress=not args.quiet)
+                     verbose=True, replay=args.replay, progress=not args.quiet,
+                     **run_options(args))
     for w in result.warnings:
         print(f"armservo: warning: {w}")
     print(f"results: {result.folder.resolve()}")
