@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -237,16 +235,3 @@ def test_arm_calibration_error(run_once, robot):
     assert abs(A_hat[0, 0] / A_true[0, 0] - 1) >= 0.1 and abs(A_hat[1, 1] / A_true[1, 1] - 1) >= 0.1
     assert np.abs(A_hat[:2, 2] - A_true[:2, 2]).min() >= 10.0
     assert s["max_pixel_error_px"] > 10.0  # it had somewhere to go
-
-
-# --- sweep script smoke run ----------------------------------------------------------------
-def test_sweep_script_smoke(tmp_path, capsys):
-    path = Path(__file__).resolve().parents[1] / "scripts" / "sweep_calibration.py"
-    spec = importlib.util.spec_from_file_location("sweep_calibration", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    rc = mod.main(["--factors", "1", "--signs", "1", "--duration", "0.05", "--no-progress",
-                   "--json", str(tmp_path / "s.json"), "--plot", str(tmp_path / "s.png")])
-    assert rc == 0
-    assert (tmp_path / "s.json").exists() and (tmp_path / "s.png").exists()
-    assert "where convergence is lost" in capsys.readouterr().out

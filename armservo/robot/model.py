@@ -33,6 +33,25 @@ LIMIT_INFINITY = 1e10
 UNIT_NORM_TOL = 1e-6
 
 
+_LOADED: dict[tuple, tuple] = {}  # per process: a parsed model, copied for every robot
+
+
+def _load_models(cfg: RobotConfig) -> tuple:
+    """Copies of the full model, visual and collision geometry of ``cfg``'s source: parsed
+    once per process (a URDF with its meshes takes 0.4-1 s; a copy 50 us). A URDF file
+    is parsed again when it changes."""
+    if cfg.source == "example-robot-data":
+        key: tuple = ("erd", cfg.erd_name)
+    else:
+        urdf = Path(cfg.urdf)  # type: ignore[arg-type]
+        stamp = urdf.stat().st_mtime_ns if urdf.is_file() else None
+        key = ("urdf", str(urdf.resolve()), stamp, tuple(map(str, cfg.package_dirs)))
+    if key not in _LOADED:
+        rw = _load_wrapper(cfg)
+        _LOADED[key] = (rw.model, rw.visual_model, rw.collision_model)
+    return tuple(m.copy() for m in _LOADED[key])
+
+
 def _load_wrapper(cfg: RobotConfig) -> pinocchio.RobotWrapper:
     """Load the full (unreduced) model, visual and collision geometry."""
     if cfg.source == "example-robot-data":
@@ -314,8 +333,7 @@ class Robot:
             If ``home`` has the wrong length, a (cos, sin) pair off the unit circle by more
             than ``UNIT_NORM_TOL``, or lies outside the position limits.
         """
-        rw = _load_wrapper(cfg)
-        model, visual, collision = rw.model, rw.visual_model, rw.collision_model
+        model, visual, collision = _load_models(cfg)
         if cfg.locked_joints:
             ids = []
             for jname in cfg.locked_joints:

@@ -1,0 +1,426 @@
+"""Where a sweep's runs execute, and the loop that records them as they finish.
+
+- :class:`LocalPool`: a :class:`concurrent.futures.ProcessPoolExecutor` of long-lived
+  spawned workers (one process runs many runs; the numba kernels load once per worker).
+  A worker that dies breaks the pool: the runs it held are resubmitted to a fresh pool
+  (three times at most), the others carry on.
+- :class:`DaskCluster`: a :class:`distributed.Client` on an existing scheduler
+  (``tcp://HOST:PORT``) or on a :class:`distributed.LocalCluster` it starts. Dask
+  reschedules the runs of a lost worker itself; a run that kills its workers
+  (``KilledWorker``) is reported as lost, not recorded.
+
+:func:`execute` submits the missing runs, appends each finished row to ``rows.jsonl``
+(:class:`~armservo.sweep.results.RowStore`) at once, and rewrites the tables now and
+then. SIGINT and SIGTERM stop it: in-flight runs are dropped (not recorded), the
+workers end, the tables are written, and the exit status is 128 + the signal.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from armservo.errors import ArmservoError
+
+__all__ = ["run_task", "LocalPool", "DaskCluster", "ClusterError", "execute", "BLAS_ENV"]
+
+BLAS_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+"""One BLAS thread per worker, as Dask's nanny sets it: no oversubscription, and the
+same arithmetic on the pool and on Dask."""
+
+_TABLE_EVERY_S = 15.0
+_MAX_RESTARTS = 3
+
+
+def _plain(v):
+    """A summary value as JSON-able data (numpy scalars and arrays as Python ones)."""
+    if hasattr(v, "tolist"):
+        return v.tolist()
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_plain(x) for x in v]
+    return v
+
+
+def run_task(task: dict) -> dict:
+    """Run one sweep run in this process and return its result (never raises for a run
+    that fails: its error is in the result).
+
+    Parameters
+    ----------
+    task : dict
+        ``run_id``, ``argv`` (``armservo run`` arguments), ``record`` (summary keys),
+        ``keep`` (keep the folder, with plots), ``run_dir`` (the kept folder), ``scratch``
+        (parent folder of a temporary run folder; None: the system's).
+
+    Returns
+    -------
+    dict
+        ``run_id``, ``status``, ``error``, ``traceback``, ``metrics``, ``version``,
+        ``wall_s``, ``finished_at``, ``interrupted`` (stopped by a signal: not a result).
+    """
+    import shutil
+    import tempfile
+    import traceback
+
+    import armservo
+    from armservo.errors import RunInterrupted
+    from armservo.sweep.spec import parse_run_args, run_kwargs
+
+    t0 = time.perf_counter()
+    out = {"run_id": task["run_id"], "status": None, "error": None, "traceback": None,
+           "metrics": {}, "version": armservo.__version__, "interrupted": False}
+    tmp = None
+    if task.get("run_dir"):
+        folder = Path(task["run_dir"])
+    else:
+        if task.get("scratch"):
+            Path(task["scratch"]).mkdir(parents=True, exist_ok=True)
+        tmp = tempfile.mkdtemp(prefix=f"{task['run_id']}-", dir=task.get("scratch"))
+        folder = Path(tmp) / "run"
+    try:
+        from armservo.runner import run_scenario
+
+        args = parse_run_args(list(task["argv"]))
+        summary = run_scenario(args.scenario, out=folder, headless=True, progress=False,
+                               replay=False, verbose=False, overwrite=True,
+                               plots=bool(task.get("keep")), **run_kwargs(args))
+        out["status"] = str(summary.get("status"))
+        out["interrupted"] = out["status"] in ("interrupted", "aborted")
+        out["metrics"] = {k: _plain(summary.get(k)) for k in task["record"]}
+    except RunInterrupted:
+        out.update(status="interrupted", interrupted=True)
+    except Exception as err:  # a run that raises is a row with its error
+        msg = f"{type(err).__name__}: {err}"
+        out.update(status=f"error: {msg}", error=msg, traceback=traceback.format_exc())
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    out["wall_s"] = round(time.perf_counter() - t0, 4)
+    out["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+    return out
+
+
+def _worker_init() -> None:
+    """Pool workers leave SIGINT and SIGTERM to the parent (a run in progress still
+    stops on them: its result is then dropped)."""
+    from tqdm import tqdm
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # tqdm's default lock is a multiprocessing semaphore, which a killed worker leaks
+    tqdm.set_lock(threading.RLock())
+
+
+@contextlib.contextmanager
+def _env(values: dict):
+    """``os.environ`` with ``values`` set where unset (the children inherit it)."""
+    old = {k: os.environ.get(k) for k in values}
+    for k, v in values.items():
+        os.environ.setdefault(k, v)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+class ClusterError(ArmservoError):
+    """The Dask scheduler cannot be reached or the cluster cannot start."""
+
+
+class LocalPool:
+    """Runs on this machine: a pool of ``workers`` spawned processes.
+
+    Parameters
+    ----------
+    workers : int, optional
+        Processes (default: every core).
+    """
+
+    restartable = True
+
+    def __init__(self, workers: int | None = None) -> None:
+        self.workers = max(1, int(workers or os.cpu_count() or 1))
+        self.description = f"{self.workers} local process{'es' * (self.workers > 1)}"
+        self.pool = None
+        self.env = None
+        self.start()
+
+    def start(self) -> None:
+        """A fresh pool (after a worker died, the old one is broken)."""
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.env = contextlib.ExitStack()
+        self.env.enter_context(_env(BLAS_ENV))  # workers spawn on demand: while it lives
+        self.pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
+                                        initializer=_worker_init)
+
+    def submit(self, task: dict):
+        """A future of :func:`run_task` ``(task)``."""
+        return self.pool.submit(run_task, task)
+
+    def is_lost(self, err: BaseException) -> bool:
+        """The run was lost with its worker (not a result of the run)."""
+        from concurrent.futures import CancelledError
+        from concurrent.futures.process import BrokenProcessPool
+
+        return isinstance(err, BrokenProcessPool | CancelledError)
+
+    def restart(self) -> None:
+        """Replace a broken pool."""
+        self.shutdown(kill=True)
+        self.start()
+
+    def shutdown(self, kill: bool = False) -> None:
+        """End the pool; ``kill``: now, dropping the runs in progress."""
+        if self.pool is None:
+            return
+        pool, self.pool = self.pool, None
+        self.env.close()
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=not kill, cancel_futures=True)
+        if kill:
+            for p in procs:
+                with contextlib.suppress(Exception):
+                    p.kill()
+            for p in procs:
+                with contextlib.suppress(Exception):
+                    p.join(10)
+            with contextlib.suppress(Exception):
+                pool.shutdown(wait=True)  # joins its thread, closes its queues
+
+
+class DaskCluster:
+    """Runs on a Dask distributed cluster.
+
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a running scheduler, e.g. ``tcp://10.0.0.5:8786``.
+    local : int, optional
+        Start a :class:`distributed.LocalCluster` of this many single-threaded worker
+        processes instead.
+    """
+
+    restartable = False
+
+    def __init__(self, scheduler: str | None = None, local: int | None = None) -> None:
+        import logging
+
+        from distributed import Client, LocalCluster
+
+        self.cluster = None
+        try:
+            if local is not None:
+                self.cluster = LocalCluster(n_workers=int(local), threads_per_worker=1,
+                                            processes=True, dashboard_address=None,
+                                            silence_logs=logging.ERROR)
+                self.client = Client(self.cluster)
+                self.description = f"a Dask LocalCluster of {int(local)} workers"
+            else:
+                self.client = Client(scheduler, timeout="30s")
+                n = len(self.client.scheduler_info().get("workers", {}))
+                self.description = f"the Dask cluster at {scheduler} ({n} workers now)"
+        except (OSError, TimeoutError, ValueError) as err:
+            if self.cluster is not None:
+                self.cluster.close()
+            where = f"a LocalCluster of {local}" if local is not None else scheduler
+            raise ClusterError(f"cannot run on {where}: {type(err).__name__}: {err}") from err
+        self.workers = max(1, int(local or 0) or
+                           len(self.client.scheduler_info().get("workers", {})))
+        self.token = os.urandom(4).hex()
+        self.futures: list = []
+
+    def submit(self, task: dict):
+        """A Dask future of :func:`run_task` ``(task)``."""
+        f = self.client.submit(run_task, task, key=f"armservo-run-{task['run_id']}-"
+                               f"{self.token}", pure=False)
+        self.futures.append(f)
+        return f
+
+    def is_lost(self, err: BaseException) -> bool:
+        """The run was lost with its workers or the connection."""
+        from concurrent.futures import CancelledError
+
+        from distributed.comm.core import CommClosedError
+        from distributed.scheduler import KilledWorker
+
+        return isinstance(err, KilledWorker | CancelledError | CommClosedError)
+
+    def restart(self) -> None:  # pragma: no cover - not restartable
+        raise NotImplementedError
+
+    def shutdown(self, kill: bool = False) -> None:
+        """Cancel what is left and close the client (and the local cluster)."""
+        with contextlib.suppress(Exception):
+            if kill and self.futures:
+                self.client.cancel(self.futures, force=True)
+        with contextlib.suppress(Exception):
+            self.client.close()
+        if self.cluster is not None:
+            with contextlib.suppress(Exception):
+                self.cluster.close()
+
+
+class _Stop:
+    """SIGINT/SIGTERM in the parent: the first asks the loop to stop; a second one
+    raises KeyboardInterrupt."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self.old: dict = {}
+
+    def __enter__(self) -> _Stop:
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self.old[s] = signal.signal(s, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for s, old in self.old.items():
+            signal.signal(s, old)
+
+    def _handle(self, signum: int, frame) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+
+def execute(spec, runs: list, out: Path, executor, store, done_before: int = 0,
+            progress: bool = True, on_tables=None) -> dict:
+    """Run ``runs`` (the missing ones of ``spec``) on ``executor`` and record each.
+
+    Parameters
+    ----------
+    spec : SweepSpec
+    runs : list of Run
+        The runs to do.
+    out : Path
+        The sweep folder.
+    executor : LocalPool or DaskCluster
+    store : RowStore
+        Where each finished row is appended at once.
+    done_before : int
+        Runs of the sweep recorded before (for the progress bar).
+    progress : bool
+        A progress bar with an ETA on stderr.
+    on_tables : callable, optional
+        ``on_tables()`` rewrites the tables (every 15 s and at the end).
+
+    Returns
+    -------
+    dict
+        ``done`` (rows recorded), ``lost`` (runs lost with their workers), ``signal``
+        (the signal that stopped it, or None).
+    """
+    from tqdm import tqdm
+
+    from armservo.sweep.results import make_row
+
+    scratch = None if isinstance(executor, DaskCluster) else str(out / ".tmp")
+    tasks = {r.run_id: {"run_id": r.run_id, "argv": list(r.argv), "record": list(spec.record),
+                        "keep": spec.keep_runs,
+                        "run_dir": str(out / "runs" / r.run_id) if spec.keep_runs else None,
+                        "scratch": scratch} for r in runs}
+    by_id = {r.run_id: r for r in runs}
+    results: queue.Queue = queue.Queue()
+    pending: dict = {}  # run_id -> generation of the pool it went to
+    gen = [0]
+    lost: list[str] = []
+    counts: dict = {}
+
+    def submit(rid: str) -> None:
+        pending[rid] = gen[0]
+        fut = executor.submit(tasks[rid])
+        fut.add_done_callback(lambda f, rid=rid, g=gen[0]: results.put((rid, g, f)))
+
+    bar = tqdm(total=done_before + len(runs), initial=done_before, unit="run", desc=spec.name,
+               disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
+    stop = _Stop()
+    done = 0
+    broken: list[str] = []
+
+    def take(rid: str, g: int, fut) -> None:
+        nonlocal done, broken
+        if pending.get(rid) != g:
+            return  # a stale future of a replaced pool
+        err = fut.exception() if not fut.cancelled() else _cancelled()
+        if err is not None and executor.is_lost(err):
+            del pending[rid]
+            broken.append(rid)
+            if stop.signum is None and not any(v == g for v in pending.values()):
+                if executor.restartable and gen[0] < _MAX_RESTARTS:  # the pool's last one
+                    print(f"armservo: a worker was lost; restarting the pool and "
+                          f"resubmitting {len(broken)} run(s)", file=sys.stderr)
+                    executor.restart()
+                    gen[0] += 1
+                    for b in broken:
+                        submit(b)
+                else:
+                    lost.extend(broken)
+                broken = []
+            return
+        del pending[rid]
+        res = fut.result() if err is None else _failed(rid, err)
+        if res.get("interrupted"):
+            if stop.signum is None:  # a signal to the worker only: run it again
+                submit(rid)
+            return
+        row = make_row(by_id[rid], res, spec)
+        store.append(row)
+        done += 1
+        counts[row["outcome"]] = counts.get(row["outcome"], 0) + 1
+        bar.set_postfix(counts, refresh=False)
+        bar.update()
+
+    last_tables = time.monotonic()
+    with stop:
+        try:
+            for r in runs:
+                submit(r.run_id)
+            while pending and stop.signum is None:
+                try:
+                    take(*results.get(timeout=0.2))
+                except queue.Empty:
+                    continue
+                if on_tables is not None and time.monotonic() - last_tables > _TABLE_EVERY_S:
+                    on_tables()
+                    last_tables = time.monotonic()
+            while True:  # stopping: keep the runs that finished meanwhile
+                try:
+                    take(*results.get_nowait())
+                except queue.Empty:
+                    break
+        finally:
+            bar.close()
+            executor.shutdown(kill=bool(pending) or stop.signum is not None)
+    lost += broken
+    return {"done": done, "lost": lost, "signal": stop.signum, "dropped": len(pending)}
+
+
+def _cancelled() -> BaseException:
+    from concurrent.futures import CancelledError
+
+    return CancelledError()
+
+
+def _failed(rid: str, err: BaseException) -> dict:
+    """The result of a run whose task itself failed (not in the run: e.g. pickling)."""
+    import armservo
+
+    msg = f"{type(err).__name__}: {err}"
+    return {"run_id": rid, "status": f"error: {msg}", "error": msg, "traceback": None,
+            "metrics": {}, "version": armservo.__version__, "interrupted": False,
+            "wall_s": None, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")}
