@@ -4,6 +4,7 @@ sweep SPEC [...]``."""
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 
@@ -57,13 +58,16 @@ class _Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line, like the typed ones."""
 
     def error(self, message: str):  # noqa: D401
-        self.exit(2, f"armservo: error: {self.prog}: {message} (see {self.prog} --help)\n")
+        where = "" if self.prog == "armservo" else f"{self.prog}: "
+        self.exit(2, f"armservo: error: UsageError: {where}{message} (see {self.prog} "
+                     "--help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``armservo`` command."""
-    p = _Parser(prog="armservo", description=__doc__)
+    p = _Parser(prog="armservo", description=__doc__, allow_abbrev=False)
     sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser = functools.partial(sub.add_parser, allow_abbrev=False)  # no prefixes
     sub.add_parser("scenarios", help="list the scenarios").set_defaults(func=_cmd_scenarios)
     sub.add_parser("robots", help="list the shipped robot configs").set_defaults(
         func=_cmd_robots)

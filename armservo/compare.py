@@ -203,9 +203,9 @@ def _check(scenario: str, names: list[str], run_options: dict) -> None:
         check_controller(sc, n)
     robot = run_options.get("robot")
     if sc.kind == "arm" and robot is not None:
-        from armservo.robot import load_robot_config
+        from armservo.robot import load_robot
 
-        load_robot_config(robot)  # an unknown robot: one error, not one per controller
+        load_robot(robot).require_full_twist()  # one error, not one per controller
     fields = {f.name for f in dataclasses.fields(ScenarioOptions)}
     opts = {k: (str(v) if k in ("scene", "desired_video") and v is not None else v)
             for k, v in run_options.items() if k in fields}
@@ -219,6 +219,12 @@ def _check(scenario: str, names: list[str], run_options: dict) -> None:
             errors.append(err)
     if len(errors) == len(names):  # nothing would run: refuse; else their rows say why
         raise errors[0]
+
+
+def _announce(message: str) -> None:
+    import sys
+
+    print(message, file=sys.stderr, flush=True)
 
 
 def _jsonable(options: dict) -> dict:
@@ -262,7 +268,8 @@ def _plot_data(summary: dict, signals: dict) -> dict:
     p = signals["p_true"] if "p_true" in signals else signals["p"]
     p = p[:, :p.shape[1] if nf is None else nf]
     out = {"t": downsample(signals["t"]), "err": downsample(pixel_error(signals, nf)),
-           "p": downsample(p), "p_d_final": signals["p_d"][-1, :p.shape[1]]}
+           "p": downsample(p), "p_d_final": signals["p_d"][-1, :p.shape[1]],
+           "stopped": str(summary.get("status", "")).startswith("stopped")}
     if "camera_pose" in signals:
         out["cam"] = downsample(signals["camera_pose"][:, :3])
     return out
@@ -320,6 +327,7 @@ def compare(scenario: str, controllers: Sequence[str] | None = None,
     import json
     import time
 
+    from armservo._jit import CompileWatch
     from armservo.errors import OutputError
     from armservo.runner import run_scenario
     from armservo.scenarios import REGISTRY
@@ -340,8 +348,9 @@ def compare(scenario: str, controllers: Sequence[str] | None = None,
             continue
         sub = folder / name
         try:
-            summary = run_scenario(scenario, out=sub, controller=name, headless=True,
-                                   verbose=False, **opts)
+            with CompileWatch(_announce if verbose else None):  # a first run compiles
+                summary = run_scenario(scenario, out=sub, controller=name, headless=True,
+                                       verbose=False, **opts)
         except Exception as err:  # recorded; the other controllers still run
             row = _error_row(name, err)
             _mark_provisional(sub, row["status"])

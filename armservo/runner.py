@@ -517,6 +517,8 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
         if result.status == "finished" and summary["final_pixel_error_px"] is not None \
                 and summary["final_pixel_error_px"] <= built.converge_px:
             summary["status"] = "converged"
+        if "OutOfView" in summary["status"] and "min_image_margin_px" in summary:
+            summary["min_image_margin_px"] = 0.0  # the tick that left was not logged
         if built.outcome is not None:
             summary["outcome"] = built.outcome(summary)
         if failure is not None:

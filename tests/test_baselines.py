@@ -161,7 +161,7 @@ def test_rotation_180(tmp_path):
     assert hu["camera_target_distance_growth"] <= 1.1
     assert hu["camera_target_distance_min_ratio"] >= 0.9
     assert ibvs["camera_target_distance_growth"] > 1.5 or ibvs["status"].startswith("stopped")
-    assert "retreated" in ibvs["outcome"] and "kept the camera within" in hu["outcome"]
+    assert "backed the camera away" in ibvs["outcome"] and "kept the camera within" in hu["outcome"]
 
 
 def test_large_rotation_offaxis(tmp_path):

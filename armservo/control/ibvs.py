@@ -82,7 +82,8 @@ def step_ibvs(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_ref: np.nda
     plane basis ``(a1, a2, n*)``; the desired channels ``u (N), v (N), -ln alpha_d (N),
     q_d (4)``; ``par``: ``h, lambda, interaction, i``; ``z_ref``: the estimates of
     ``z*_j``. ``out``: the twist, ``e`` of point ``i`` (``x, y`` and ``ln z_i / z_di``),
-    ``q~`` (3-5) of the homography (logged only), NaN, ``p_d``. Returns a status.
+    ``q~`` (3-5) of the homography (logged only), the fixed ``z*_i`` estimate, ``p_d``.
+    Returns a status.
     """
     n = p.shape[0]
     A_inv = geo[1]
@@ -117,7 +118,7 @@ def step_ibvs(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_ref: np.nda
     out[0:6] = v
     out[6], out[7], out[8] = e[2 * i], e[2 * i + 1], math.log(Z[i] / Z_d[i])
     out[9:13] = minimal_error_quaternion(quaternion_2_20(R), q_d)
-    out[13] = np.nan
+    out[13] = z_ref[i]  # the fixed estimate of z*_i
     out[14:14 + 2 * n] = p_d.ravel()
     return st.OK
 

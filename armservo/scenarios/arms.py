@@ -217,11 +217,14 @@ def turn_outcome(summary: dict) -> str:
     if growth is None or final is None or margin is None:
         return f"{status}; no camera-to-target distance was recorded"
     low = summary.get("camera_target_distance_min_ratio", final)
+    dev = max(growth - 1.0, 1.0 - low)
     if growth > 1.5:
-        words = [f"retreated along the optical axis to {growth:.2f}x the start distance"]
+        words = [f"backed the camera away from the target to {growth:.2f}x its start "
+                 "distance"]
     else:
-        words = [f"kept the camera within {max(growth - 1.0, 1.0 - low):.0%} of its start "
-                 "distance to the target"]
+        words = [f"kept the camera within {dev:.2%} of its start distance to the target"
+                 if dev < 0.01 else
+                 f"kept the camera within {dev:.0%} of its start distance to the target"]
     if "OutOfView" in status:
         words.append("lost a feature out of the image")
     elif margin < 0.05 * h:

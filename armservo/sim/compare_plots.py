@@ -65,22 +65,30 @@ def _colours(n: int) -> list:
     return [cmap(k % 10) for k in range(n)]
 
 
+_STYLES = ("-", "--", "-.", ":")  # one per controller: curves that coincide stay visible
+
+
+def _style(k: int) -> str:
+    return _STYLES[k % len(_STYLES)]
+
+
 def _image_trajectories(path: Path, runs: dict[str, dict], image_size, title: str) -> Path:
     fig, ax = _figure((7.5, 6.2))
     desired = None
-    for (name, r), c in zip(runs.items(), _colours(len(runs)), strict=True):
+    for j, ((name, r), c) in enumerate(zip(runs.items(), _colours(len(runs)), strict=True)):
         p = r.get("p")
         if p is None or len(p) == 0:
             continue
         for k in range(p.shape[1]):
-            ax.plot(p[:, k, 0], p[:, k, 1], color=c, lw=1.2, label=name if k == 0 else None)
-        ax.plot(p[0, :, 0], p[0, :, 1], "o", color=c, mfc="none", ms=7)
-        ax.plot(p[-1, :, 0], p[-1, :, 1], "x", color=c, ms=8, mew=2)
+            ax.plot(p[:, k, 0], p[:, k, 1], _style(j), color=c, lw=1.2, zorder=2,
+                    label=name if k == 0 else None)
+        ax.plot(p[0, :, 0], p[0, :, 1], "o", color=c, mfc="none", ms=7 + 2 * j, zorder=3)
+        ax.plot(p[-1, :, 0], p[-1, :, 1], "x", color=c, ms=8, mew=2, zorder=4)
         if desired is None and r.get("p_d_final") is not None:
             desired = r["p_d_final"]
-    if desired is not None:
-        ax.plot(desired[:, 0], desired[:, 1], "*", color="k", ms=12, mfc="none",
-                label="desired (final)")
+    if desired is not None:  # under the end markers
+        ax.plot(desired[:, 0], desired[:, 1], "*", color="0.45", ms=16, mfc="none",
+                zorder=1, label="desired (final)")
     if image_size:
         w, h = image_size
         ax.plot([0, w, w, 0, 0], [0, 0, h, h, 0], "k-", lw=1.0)
@@ -100,10 +108,14 @@ def _image_trajectories(path: Path, runs: dict[str, dict], image_size, title: st
 
 def _error_norm(path: Path, runs: dict[str, dict], title: str, settle_px: float) -> Path:
     fig, ax = _figure((7.5, 4.5))
-    for (name, r), c in zip(runs.items(), _colours(len(runs)), strict=True):
+    for j, ((name, r), c) in enumerate(zip(runs.items(), _colours(len(runs)), strict=True)):
         if r.get("err") is None or len(r["err"]) == 0:
             continue
-        ax.semilogy(r["t"], np.maximum(r["err"], _FLOOR_PX), color=c, lw=1.2, label=name)
+        err = np.maximum(r["err"], _FLOOR_PX)
+        ax.semilogy(r["t"], err, _style(j), color=c, lw=1.4,
+                    label=name + (" (stopped)" if r.get("stopped") else ""))
+        if r.get("stopped"):
+            ax.plot(r["t"][-1], err[-1], "x", color=c, ms=10, mew=2)
     ax.axhline(settle_px, color="k", ls="--", lw=0.8, label=f"{settle_px:g} px")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("largest pixel error [px]")

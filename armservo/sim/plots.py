@@ -85,17 +85,18 @@ def write_plots(out: Path, log, groups: dict[str, tuple[int, int]] | None = None
         _stack(out / "angular_velocity.png", t, sig("twist")[:, 3:], ["w1", "w2", "w3"],
                "Angular velocity input w_c(t)", "rad/s"),
     ]
-    fig, ax = _figure(figsize=(7, 3))
-    ax.plot(t, sig("z_hat"), lw=1.2, label="z*-hat (estimate)")
-    if z_star is not None:
-        ax.axhline(z_star, color="k", ls="--", lw=1.0, label=f"z* = {z_star:.4g} m (true)")
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("[m]")
-    ax.set_title("Adaptive estimate of z1*")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.subplots_adjust(left=0.12, right=0.97, top=0.9, bottom=0.16)
-    files.append(_save(fig, out / "depth_estimate.png"))
+    if np.isfinite(sig("z_hat")).any():  # a law with a depth estimate
+        fig, ax = _figure(figsize=(7, 3))
+        ax.plot(t, sig("z_hat"), lw=1.2, label="z*-hat (estimate)")
+        if z_star is not None:
+            ax.axhline(z_star, color="k", ls="--", lw=1.0, label=f"z* = {z_star:.4g} m (true)")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("[m]")
+        ax.set_title("Adaptive estimate of z1*")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        fig.subplots_adjust(left=0.12, right=0.97, top=0.9, bottom=0.16)
+        files.append(_save(fig, out / "depth_estimate.png"))
     p, pd = sig("p"), sig("p_d")
     for name, (a, b) in (groups or {"": (0, p.shape[1])}).items():
         fname = f"pixels_{name}.png" if name else "pixels.png"
