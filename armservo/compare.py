@@ -22,7 +22,8 @@ from armservo.options import add_run_options, run_options
 __all__ = ["COLUMNS", "SETTLE_PX", "Comparison", "compare", "metrics", "pixel_error",
            "add_arguments", "command"]
 
-COLUMNS = ("controller", "status", "final_px", "max_px", "rms_px", "settling_time_s",
+COLUMNS = ("controller", "status", "final_px", "max_px", "rms_px", "steady_rms_px",
+           "settling_time_s",
            "camera_path_m", "max_qd_rad_s", "joint_bound_active_ticks", "min_sigma_J",
            "min_image_margin_px", "distance_growth", "final_distance_ratio", "wall_s", "folder",
            "outcome")
@@ -36,7 +37,8 @@ SETTLE_PX = 1.0
 _RESERVED = ("name", "out", "controller", "overwrite", "headless", "wait", "speed", "verbose")
 
 _HEADERS = {"controller": "controller", "status": "status", "final_px": "final (px)",
-            "max_px": "max (px)", "rms_px": "RMS (px)", "settling_time_s": "settling (s)",
+            "max_px": "max (px)", "rms_px": "RMS (px)",
+            "steady_rms_px": "RMS last 3 s (px)", "settling_time_s": "settling (s)",
             "camera_path_m": "camera path (m)", "max_qd_rad_s": "max qd (rad/s)",
             "joint_bound_active_ticks": "joint-bound ticks", "min_sigma_J": "min sigma(J)",
             "min_image_margin_px": "min image margin (px)",
@@ -135,6 +137,7 @@ def metrics(summary: dict, signals: dict, settle_px: float = SETTLE_PX) -> dict:
     row.update(controller=summary.get("controller", "hu"), status=summary.get("status"),
                final_px=_num(summary.get("final_pixel_error_px")),
                max_px=_num(summary.get("max_pixel_error_px")),
+               steady_rms_px=_num(summary.get("steady_state_rms_px")),
                joint_bound_active_ticks=None if ticks is None else int(ticks),
                min_sigma_J=_num(summary.get("min_sigma_min")),
                min_image_margin_px=_num(summary.get("min_image_margin_px")),

@@ -37,6 +37,7 @@ from armservo.sim.sensor import SensorOptions
 __all__ = ["run_scenario", "run_built", "RunStats"]
 
 _PLOT_POINTS = 2000  # rows kept for the plots and the replay's path
+STEADY_S = 3.0  # the steady-state window of the summary: the run's last 3 s
 
 
 def _f(x) -> float | None:
@@ -53,6 +54,9 @@ class RunStats:
         self.target, self.image_size = target, image_size  # camera-in-hand geometry
         self.d0, self.d_max, self.d_min, self.d_last = None, 0.0, math.inf, None
         self.image_margin = math.inf
+        k = max(1, round(STEADY_S / dt)) if dt else 1
+        self.tail_ms, self.tail_max = np.zeros(0), np.zeros(0)  # the last STEADY_S
+        self.tail_n = k
         self.margin, self.dist, self.dist_tick, self.dist_pair = math.inf, math.inf, None, None
         self.tw_max, self.tw_sum, self.tw_ticks, self.tw_norm = 0.0, 0.0, 0, 0.0
         self.ticks, self.t_last = 0, 0.0
@@ -75,7 +79,10 @@ class RunStats:
         self.ticks += n
         self.t_last = float(log["t"][-1])
         p = log["p_true"] if "p_true" in log else log["p"]  # true pixels, not the measured
-        err = np.linalg.norm(p[:, :self.nf] - log["p_d"][:, :self.nf], axis=2).max(1)
+        d = np.linalg.norm(p[:, :self.nf] - log["p_d"][:, :self.nf], axis=2)  # (n, points)
+        err = d.max(1)
+        self.tail_ms = np.r_[self.tail_ms, (d * d).mean(1)][-self.tail_n:]
+        self.tail_max = np.r_[self.tail_max, err][-self.tail_n:]
         self.max_px = max(self.max_px, float(np.nanmax(err)) if np.isfinite(err).any()
                           else -math.inf)
         self.last = {"px": err[-1], "q_tilde": log["q_tilde"][-1], "e": log["e"][-1],
@@ -178,6 +185,10 @@ class RunStats:
                 s["joint_limit_made_lyapunov_increase"] = self.inc_act > 0
         if self.has_act:
             s["joint_limit_active_ticks"] = self.act - int(self.last_act)
+        if self.tail_ms.size and self.nf:  # sqrt(mean |p - p_d|^2) over points and ticks
+            s["steady_state_rms_px"] = _f(np.sqrt(np.mean(self.tail_ms)))
+            s["steady_state_max_px"] = _f(np.max(self.tail_max))
+            s["steady_state_window_s"] = (self.tail_ms.size - 1) * self.dt
         if math.isfinite(self.image_margin):
             s["min_image_margin_px"] = self.image_margin  # of the true feature pixels
         if self.d0:

@@ -58,9 +58,9 @@ class _Log(dict):
         self.n, self.base = len(sig["t"]), 0
 
 
-def _with_stats(summary: dict, sig: dict) -> dict:
+def _with_stats(summary: dict, sig: dict, dt: float = 0.1) -> dict:
     """The summary with the numbers RunStats derives from the signals."""
-    stats = armservo.runner.RunStats(summary["feature_rows"], 0.1, None,
+    stats = armservo.runner.RunStats(summary["feature_rows"], dt, None,
                                      np.mean(summary["target_points_world"], axis=0),
                                      summary["image_size"])
     sig = {"q_tilde": np.zeros((len(sig["t"]), 4)), "e": np.zeros((len(sig["t"]), 3)),
@@ -84,6 +84,13 @@ def test_metrics_known_answers():
     assert row["distance_growth"] == pytest.approx(2.0)
     assert row["final_distance_ratio"] == pytest.approx(1.5)
     assert row["wall_s"] == 1.25 and row["folder"] == "/somewhere"
+    # the steady state: sqrt(mean |p - p_d|^2) over the 4 points and the ticks of the last
+    # 3 s (the whole run at dt = 0.1; its last 3 ticks at dt = 1)
+    assert row["steady_rms_px"] == pytest.approx(math.sqrt(np.mean(ERR ** 2 / 4)))
+    late = _with_stats(summary, sig, dt=1.0)
+    assert late["steady_state_rms_px"] == pytest.approx(math.sqrt(np.mean(ERR[-3:] ** 2 / 4)))
+    assert late["steady_state_max_px"] == pytest.approx(0.5)
+    assert late["steady_state_window_s"] == pytest.approx(2.0)
 
 
 def test_metrics_measured_pixels_without_truth_and_free_flying():
