@@ -96,6 +96,33 @@ def _check_following(run, phase: str, dt: float) -> None:
             "bound(s) active", _REMEDY)
 
 
+_TAUGHT: dict[str, object] = {}  # per process: the arm's following of a taught path
+_TAUGHT_KEEP = 8
+
+
+def _follow_taught(arm, q_d0: np.ndarray, path: list, dt: float):
+    """:func:`follow_poses` of the taught path, remembered per process: runs that differ
+    only in their start, camera or gains (a sweep) teach the same path. The key is the
+    robot's config, limits and frame, ``q_d0``, every pose of the path and ``dt``; the
+    result is shared (read only)."""
+    import hashlib
+
+    robot = arm.robot
+    h = hashlib.sha256()
+    h.update(repr((robot.config, robot.nq, arm.frame_id, dt)).encode())
+    for a in (robot.q_lim, robot.v_max, q_d0,
+              robot.model.frames[arm.frame_id].placement.homogeneous,
+              np.stack([T.homogeneous for T in path])):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    key = h.hexdigest()
+    if key not in _TAUGHT:
+        if len(_TAUGHT) >= _TAUGHT_KEEP:
+            _TAUGHT.pop(next(iter(_TAUGHT)))
+        _TAUGHT[key] = follow_poses(robot, arm.frame_id, q_d0, path, dt,
+                                    VelocityResolver(robot, arm.frame_id, dt))
+    return _TAUGHT[key]
+
+
 def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teaching:
     """Record the desired image sequence, the reference image and the start.
 
@@ -130,11 +157,10 @@ def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teach
                                    f"and {math.degrees(er):.3f} deg out of reach", _REMEDY)
         n_follow = min(n_path, n_move + 1)  # one held step after the motion
         path = [rig.desired_start * rel[min(k, n_move)] for k in range(n_follow + 1)]
-        run = follow_poses(arm.robot, arm.frame_id, q_d0, path, dt,
-                           VelocityResolver(arm.robot, arm.frame_id, dt))
+        run = _follow_taught(arm, q_d0, path, dt)
         _check_following(run, "teaching", dt)
         poses = run.poses
-        q_end = run.q[-1]
+        q_end = run.q[-1].copy()
     held = len(poses) - 1  # ticks after this one hold its pose
 
     def pose(k: int) -> pin.SE3:
