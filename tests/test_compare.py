@@ -12,9 +12,11 @@ import pytest
 
 import armservo.runner
 from armservo import cli, load_signals
-from armservo.compare import COLUMNS, _fmt, compare, metrics
+from armservo.compare import COLUMNS, compare, metrics
 from armservo.errors import ConfigError
 from armservo.sim.compare_plots import downsample
+from armservo.sim.compare_table import fmt as _fmt
+from armservo.sim.stats import RunStats
 
 # --- metrics on hand-built signals --------------------------------------------------------
 
@@ -60,7 +62,7 @@ class _Log(dict):
 
 def _with_stats(summary: dict, sig: dict, dt: float = 0.1) -> dict:
     """The summary with the numbers RunStats derives from the signals."""
-    stats = armservo.runner.RunStats(summary["feature_rows"], dt, None,
+    stats = RunStats(summary["feature_rows"], dt, None,
                                      np.mean(summary["target_points_world"], axis=0),
                                      summary["image_size"])
     sig = {"q_tilde": np.zeros((len(sig["t"]), 4)), "e": np.zeros((len(sig["t"]), 3)),

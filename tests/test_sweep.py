@@ -21,7 +21,8 @@ from armservo.cli import main as cli_main
 from armservo.errors import ConfigError
 from armservo.sweep import run_sweep
 from armservo.sweep.results import VOLATILE_COLUMNS, RowStore
-from armservo.sweep.spec import SweepSpecError, load_spec, spec_from_dict, validate_runs
+from armservo.sweep.runs import validate_runs
+from armservo.sweep.spec import SweepSpecError, load_spec, spec_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples" / "sweeps"
@@ -164,13 +165,11 @@ def test_row_store_drops_a_torn_line(tmp_path):
 def local_smoke(tmp_path_factory):
     """The 16-run smoke sweep on the local pool (2 processes)."""
     out = tmp_path_factory.mktemp("sweep") / "local"
-    t0 = time.perf_counter()
-    res = run_sweep(SMOKE, out, workers=2, progress=False)
-    return out, res, time.perf_counter() - t0
+    return out, run_sweep(SMOKE, out, workers=2, progress=False)
 
 
 def test_local_pool_sweep(local_smoke):
-    out, res, _ = local_smoke
+    out, res = local_smoke
     assert res["status"] == 0 and res["ran"] == 16
     rows = _rows(out)
     assert len(rows) == 16 and len({r["run_id"] for r in rows}) == 16
@@ -197,7 +196,7 @@ def test_local_pool_sweep(local_smoke):
 
 
 def test_dask_local_cluster_gives_identical_rows(local_smoke, tmp_path):
-    out, _, _ = local_smoke
+    out, _ = local_smoke
     res = run_sweep(SMOKE, tmp_path / "dask", local_cluster=2, progress=False)
     assert res["status"] == 0 and res["ran"] == 16
     assert _strip(_rows(tmp_path / "dask")) == _strip(_rows(out))

@@ -108,7 +108,8 @@ def run_sweep(spec, out: str | Path | None = None, workers: int | None = None,
     from armservo.sweep.execute import DaskCluster, LocalPool, execute
     from armservo.sweep.report import write_plots, write_summary
     from armservo.sweep.results import RowStore, lock, write_tables
-    from armservo.sweep.spec import SweepSpec, load_spec, validate_runs
+    from armservo.sweep.runs import validate_runs
+    from armservo.sweep.spec import SweepSpec, load_spec
 
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec)

@@ -72,7 +72,7 @@ def run_task(task: dict) -> dict:
 
     import armservo
     from armservo.errors import RunInterrupted
-    from armservo.sweep.spec import parse_run_args, run_kwargs
+    from armservo.sweep.runs import parse_run_args, run_kwargs
 
     t0 = time.perf_counter()
     out = {"run_id": task["run_id"], "status": None, "error": None, "traceback": None,

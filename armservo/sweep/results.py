@@ -115,7 +115,7 @@ class RowStore:
 
 def make_row(run, result: dict, spec) -> dict:
     """The stored row of a finished run: the run's identity and its result."""
-    from armservo.sweep.spec import _canon
+    from armservo.sweep.spec import canon as _canon
 
     status = str(result.get("status"))
     return {"run_id": run.run_id, "index": run.index, "scenario": run.scenario,
