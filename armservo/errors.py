@@ -39,6 +39,11 @@ class DecompositionError(GeometryError):
     """No physically valid solution of the homography decomposition."""
 
 
+class SingularInteractionError(GeometryError):
+    """An interaction matrix (or another matrix a law inverts) is singular or so badly
+    conditioned that its inverse would command an unbounded velocity."""
+
+
 # --- configuration ----------------------------------------------------------------
 class ConfigError(ArmservoError, ValueError):
     """A configuration file or parameter is invalid."""
@@ -82,6 +87,30 @@ class GainConditionError(ConfigError):
     """Controller gains violate a sufficient condition of the stability analysis."""
 
 
+class WorkLimitError(ConfigError):
+    """The work asked for exceeds a stated limit (ticks per run, runs per sweep, pixels per
+    image); the message names the limit and the value asked for."""
+
+
+class SingularConfigurationError(ConfigError):
+    """A configuration (a robot's home) where the controlled frame's Jacobian is singular.
+
+    Attributes
+    ----------
+    sigma_min : float
+        The smallest singular value of the frame's body Jacobian.
+    threshold : float
+        The singularity threshold it fell below.
+    joints : tuple of str
+        The joints that move most along the singular direction.
+    """
+
+    def __init__(self, message: str, sigma_min: float = float("nan"),
+                 threshold: float = float("nan"), joints: tuple[str, ...] = ()):
+        self.sigma_min, self.threshold, self.joints = sigma_min, threshold, tuple(joints)
+        super().__init__(message)
+
+
 # --- robot and resolver -------------------------------------------------------------
 class ResolverError(ArmservoError, RuntimeError):
     """The QP velocity resolver failed."""
@@ -89,6 +118,11 @@ class ResolverError(ArmservoError, RuntimeError):
 
 class InfeasibleQPError(ResolverError):
     """The velocity QP has no feasible solution (e.g. a joint already outside its limits)."""
+
+
+class InvalidRobotInputError(ArmservoError, ValueError):
+    """A configuration, velocity, twist or time step given to the robot layer is not a
+    finite array of the right shape (a string, a short array, NaN or inf)."""
 
 
 class JointLimitError(ArmservoError, ValueError):
@@ -122,6 +156,12 @@ class FeasibilityError(ArmservoError):
 class OutputError(ArmservoError, OSError):
     """The run folder cannot be created or written (a file in the way, read-only, disk
     full, a non-empty folder without ``overwrite``). The message says what was kept."""
+
+
+class UnsafeOutputPathError(OutputError):
+    """An output path that armservo refuses to write or empty: an empty path, ``.``,
+    ``..``, the home folder, a file system root, or a folder that holds no armservo run
+    (``--overwrite`` only ever removes a folder whose summary marks it as a run)."""
 
 
 class RunInterrupted(ArmservoError):

@@ -2,7 +2,10 @@
 
 The reference (``tests/data/reference_trajectories.npz``, every 50th tick of each
 scenario at its default duration, arm scenarios on the UR5) was recorded by
-``scripts/make_reference_trajectories.py`` at the tag ``issue7-reference``.
+``scripts/make_reference_trajectories.py`` at the tag ``issue7-reference``, and recorded
+again after the first knot's rate was fixed (issue 17: the first tick now has its
+feedforward; ch3-tracking moved by up to 0.98 px at t = 0.1 s, ch3-eye-to-hand 1.35 px,
+ch5-catadioptric 0.05 px, the arm scenarios below 4e-7 px, the regulation ones not at all).
 """
 
 from pathlib import Path
@@ -15,14 +18,13 @@ from armservo.scenarios import REGISTRY
 DATA = np.load(Path(__file__).with_name("data") / "reference_trajectories.npz")
 
 
-# scenarios added after the reference (issue 10's arm-obstacle has no pre-compiled twin;
-# issue 12's failure cases are checked by tests/test_baselines.py)
-LATER = {"arm-obstacle", "ch3-experiment", "ch3-experiment-regulation", "rotation-180",
-         "large-rotation-offaxis"}
+# the test-bed scenarios (30 s of rendered frames each) are checked by
+# tests/test_experiment.py
+LATER = {"ch3-experiment", "ch3-experiment-regulation"}
 
 
-def test_every_earlier_scenario_has_a_reference():
-    assert set(REGISTRY) - set(DATA.files) == LATER
+def test_every_scenario_has_a_reference():
+    assert set(REGISTRY) <= set(DATA.files)
 
 
 @pytest.mark.parametrize("name", sorted(set(REGISTRY) - LATER))

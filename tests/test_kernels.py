@@ -545,13 +545,45 @@ def case_sample_cubic(rng):
     h = float(steps[0]) if np.ptp(steps) < 1e-12 else 0.0
     t = rng.uniform(x[0] - 0.5, x[-1] + 0.5)
     y, yd = sample_cubic(x, np.ascontiguousarray(cs.c.transpose(1, 0, 2)), h, t)
-    if t <= x[0]:
+    if t < x[0]:
         want = np.r_[Y[0], np.zeros(Y.shape[1])]
-    elif t >= x[-1]:
+    elif t > x[-1]:
         want = np.r_[cs(x[-1]), np.zeros(Y.shape[1])]
     else:
         want = np.r_[cs(t), cs(t, 1)]
     return np.r_[y, yd], want
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_the_rate_at_every_knot_is_the_splines_own(seed):
+    """At each knot, the first and the last included, the rate equals a central finite
+    difference of the spline inside its span (one-sided at the ends); before the fix the
+    first knot gave a zero rate (no feedforward on the first tick)."""
+    rng = np.random.default_rng(seed)
+    x, Y = spline_data(rng, 2)
+    coef = fit_cubic(x, Y, x.size >= 4)
+    steps = np.diff(x)
+    h = float(steps[0]) if np.ptp(steps) < 1e-12 else 0.0
+    eps = 1e-6
+    for k, t in enumerate(x):
+        y, yd = sample_cubic(x, coef, h, t)
+        lo = t if k == 0 else t - eps
+        hi = t if k == x.size - 1 else t + eps
+        if k in (0, x.size - 1):  # one-sided, second order, inside the span
+            d = eps if k == 0 else -eps
+            f0 = sample_cubic(x, coef, h, t)[0]
+            f1 = sample_cubic(x, coef, h, t + d)[0]
+            f2 = sample_cubic(x, coef, h, t + 2 * d)[0]
+            fd = (-3 * f0 + 4 * f1 - f2) / (2 * d)
+        else:
+            fd = (sample_cubic(x, coef, h, hi)[0] - sample_cubic(x, coef, h, lo)[0]) / (hi - lo)
+        np.testing.assert_allclose(y, Y[k], rtol=0, atol=1e-12)
+        scale = 1.0 + np.abs(fd).max()
+        assert np.abs(yd - fd).max() <= 1e-5 * scale, (k, yd, fd)
+        assert np.abs(yd).max() > 0 or np.abs(fd).max() < 1e-9
+    # strictly outside: held, zero rate
+    for t in (x[0] - 1e-9, x[-1] + 1e-9):
+        assert np.all(sample_cubic(x, coef, h, t)[1] == 0.0)
 
 
 # --- the QP velocity resolver -------------------------------------------------------------

@@ -114,8 +114,9 @@ class DesiredImageTrajectory:
         Maps each reconstructed rotation before its quaternion is taken (camera-to-hand
         uses ``R_bar_d -> R_d^T R*``, Section 3.4.1).
 
-    Outside ``[times[0], times[-1]]`` the first or the last sample is held with zero
-    rates: zero feedforward (:meth:`sample`).
+    Strictly outside ``[times[0], times[-1]]`` the first or the last sample is held with
+    zero rates: zero feedforward (:meth:`sample`). At the knots, the first included, the
+    feedforward is the spline's rate.
 
     Raises
     ------

@@ -2,7 +2,8 @@
 
 Cubic splines through samples taken at a camera rate, evaluated with their first
 derivative at any control instant by a compiled kernel. Outside the sampled span the
-signal is held: the end value, a zero rate.
+signal is held: the end value, a zero rate. The knots themselves are inside: the rate at
+the first and the last knot is the spline's own (the feedforward of the first tick).
 """
 
 from __future__ import annotations
@@ -76,20 +77,23 @@ def sample_cubic(times: np.ndarray, coef: np.ndarray, h: float,
         The uniform knot spacing, or 0 when the spacing varies (then a search).
     t : float
 
-    Outside ``[times[0], times[-1]]`` the end value is held with a zero rate.
+    Strictly outside ``[times[0], times[-1]]`` the end value is held with a zero rate;
+    at the knots (the first and the last included) the rate is the spline's.
     """
     K = times.shape[0]
     C = coef.shape[2]
     y, yd = np.empty(C), np.zeros(C)
-    if t <= times[0]:
+    if t < times[0]:
         y[:] = coef[0, 3]
         return y, yd
-    if t >= times[K - 1]:
+    if t > times[K - 1]:
         c = coef[K - 2]
         s = times[K - 1] - times[K - 2]
         y[:] = ((c[0] * s + c[1]) * s + c[2]) * s + c[3]
         return y, yd
-    if h > 0.0:
+    if t == times[K - 1]:
+        k = K - 2
+    elif h > 0.0:
         k = min(int((t - times[0]) / h), K - 2)
     else:
         k = int(np.searchsorted(times, t, side="right")) - 1
@@ -137,7 +141,8 @@ class SmoothSignal:
         self.h = float(steps.mean()) if np.ptp(steps) < 1e-9 * steps.mean() else 0.0
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(y(t), y_dot(t))``; outside the sampled span the end value with a zero rate.
+        """``(y(t), y_dot(t))``; strictly outside the sampled span the end value with a zero
+        rate (the knots are inside).
 
         Raises
         ------
