@@ -565,18 +565,16 @@ def test_the_rate_at_every_knot_is_the_splines_own(seed):
     steps = np.diff(x)
     h = float(steps[0]) if np.ptp(steps) < 1e-12 else 0.0
     eps = 1e-6
+    def f(t):
+        return sample_cubic(x, coef, h, t)[0]
+
     for k, t in enumerate(x):
         y, yd = sample_cubic(x, coef, h, t)
-        lo = t if k == 0 else t - eps
-        hi = t if k == x.size - 1 else t + eps
         if k in (0, x.size - 1):  # one-sided, second order, inside the span
             d = eps if k == 0 else -eps
-            f0 = sample_cubic(x, coef, h, t)[0]
-            f1 = sample_cubic(x, coef, h, t + d)[0]
-            f2 = sample_cubic(x, coef, h, t + 2 * d)[0]
-            fd = (-3 * f0 + 4 * f1 - f2) / (2 * d)
+            fd = (-3 * f(t) + 4 * f(t + d) - f(t + 2 * d)) / (2 * d)
         else:
-            fd = (sample_cubic(x, coef, h, hi)[0] - sample_cubic(x, coef, h, lo)[0]) / (hi - lo)
+            fd = (f(t + eps) - f(t - eps)) / (2 * eps)
         np.testing.assert_allclose(y, Y[k], rtol=0, atol=1e-12)
         scale = 1.0 + np.abs(fd).max()
         assert np.abs(yd - fd).max() <= 1e-5 * scale, (k, yd, fd)
