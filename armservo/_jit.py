@@ -5,13 +5,14 @@ cached on disk in a user cache folder named by a hash of the sources that define
 kernels (:func:`cache_location`; under ``NUMBA_CACHE_DIR`` when set). Numba keys its
 cache on the modification time of the file that defines a kernel only, so a kernel would
 keep an old copy of a kernel it calls from another file; the hash makes any change to a
-kernel module start a fresh cache (a change elsewhere keeps it: kernels call only
-kernels). The package folder may be read-only.
-:class:`CompileWatch` times the compiles of a block of work (cache loads are not
-compiles) and says once that it is compiling. ``ARMSERVO_NO_JIT=1`` runs the same
-functions as plain Python (for debugging and coverage). Kernels take and return arrays
-and numbers only; an error is a status code (:mod:`armservo.status`) that a Python
-wrapper turns into the typed error.
+kernel module start a fresh cache (a change elsewhere, e.g. to the loop or the runner
+that only call kernels, keeps it: kernels call only kernels). The package folder may be
+read-only. :func:`preload` compiles or loads a kernel for given argument types without
+calling it (a run loads its kernels before its loop). :class:`CompileWatch` times the
+compiles of a block of work (cache loads are not compiles) and says once that it is
+compiling. ``ARMSERVO_NO_JIT=1`` runs the same functions as plain Python (for debugging
+and coverage). Kernels take and return arrays and numbers only; an error is a status code
+(:mod:`armservo.status`) that a Python wrapper turns into the typed error.
 """
 
 from __future__ import annotations
@@ -23,17 +24,23 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["kernel", "entry_point", "JIT_ENABLED", "CompileWatch", "cache_location"]
+__all__ = ["kernel", "entry_point", "preload", "JIT_ENABLED", "CompileWatch", "cache_location"]
 
 JIT_ENABLED = os.environ.get("ARMSERVO_NO_JIT", "") not in ("1", "true", "yes")
 
 
-def _source_hash() -> str:
-    """A hash of the kernel modules and of every armservo module they import (their
-    constants are compiled in), transitively."""
-    root = Path(__file__).resolve().parent
+# "from armservo._jit import ... kernel ..." (parenthesized too): a module that defines kernels
+_DEFINES_KERNELS = re.compile(rb"^\s*from armservo\._jit import \(?[\w\s,]*\bkernel\b", re.M)
+
+
+def _source_hash(root: Path | None = None) -> str:
+    """A hash of the kernel modules (those that import :func:`kernel`) and of every
+    armservo module they import (their constants are compiled in), transitively, in the
+    package folder ``root`` (default this one). A module that only calls kernels (the
+    loop, the runner) is not in it."""
+    root = Path(__file__).resolve().parent if root is None else Path(root)
     texts = {p: p.read_bytes() for p in root.rglob("*.py")}
-    todo = [p for p, t in texts.items() if p.name == "_jit.py" or b"armservo._jit import" in t]
+    todo = [p for p, t in texts.items() if p.name == "_jit.py" or _DEFINES_KERNELS.search(t)]
     seen: set[Path] = set()
     while todo:
         p = todo.pop()
@@ -102,6 +109,11 @@ if JIT_ENABLED:
             return lambda f: _njit(**opts)(f)
         return _njit(**opts)(fn)
 
+    def preload(fn, *args) -> None:
+        """Compile ``fn`` for the types of ``args``, or load it from the disk cache,
+        without calling it (nothing is done when it is already loaded)."""
+        fn.compile(tuple(fn.typeof_pyval(a) for a in args))
+
     def entry_point(fn, *args):
         """``fn`` compiled for the types of ``args``, called without numba's type dispatch
         (about 25 ns an argument). Nothing is checked on a call: use it only where every
@@ -114,6 +126,9 @@ if JIT_ENABLED:
         return fn.overloads[types].entry_point
 
 else:  # pragma: no cover - exercised with ARMSERVO_NO_JIT=1
+
+    def preload(fn, *args) -> None:
+        """Nothing to compile (``ARMSERVO_NO_JIT=1``)."""
 
     def entry_point(fn, *args):
         """``fn`` itself (``ARMSERVO_NO_JIT=1``)."""

@@ -37,13 +37,17 @@ def _cmd_robots(_: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     import signal
 
+    from armservo.scenarios.catalog import check_run_args
+
+    check_run_args(args)  # a typo or a bad value before any heavy import
     from armservo.interrupts import exit_status
     from armservo.runner import run_scenario
 
     summary = run_scenario(args.scenario, out=args.out, headless=args.headless,
                            progress=not args.quiet, replay=not args.no_replay, verbose=True,
                            overwrite=args.overwrite, speed=args.speed, wait=True,
-                           controller=args.controller, **run_options(args))
+                           controller=args.controller, plots=not args.no_plots,
+                           **run_options(args))
     if args.json:
         print(json.dumps(summary))
     status = summary["status"]
@@ -86,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "ibvs, pbvs, 2.5d")
     add_run_options(r)
     r.add_argument("--no-replay", action="store_true", help="skip the replay HTML")
+    r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print the summary as JSON")
     r.set_defaults(func=_cmd_run)
@@ -102,15 +107,30 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``armservo`` console script."""
-    args = build_parser().parse_args(argv)
+    from armservo.errors import RunInterrupted
+    from armservo.interrupts import Interrupts, exit_status
+
+    early = Interrupts()  # first: SIGINT and SIGTERM raise RunInterrupted until a run
+    early.__enter__()     # installs its own handling (nothing written yet)
     try:
+        args = build_parser().parse_args(argv)
+        if args.command != "run":  # compare and sweep handle their signals themselves
+            early.__exit__()
         return args.func(args)
+    except RunInterrupted as err:  # before any folder existed: nothing written
+        import signal
+
+        print(f"armservo: interrupted ({signal.Signals(err.signum).name}) before the run "
+              "folder was created; nothing written", file=sys.stderr)
+        return exit_status(err.signum)
     except ArmservoError as err:
         print(f"armservo: error: {type(err).__name__}: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # before or after a run's own handling
         print("armservo: interrupted", file=sys.stderr)
         return 130
+    finally:
+        early.__exit__()
 
 
 if __name__ == "__main__":

@@ -71,6 +71,7 @@ def _check(scenario: str, names: list[str], run_options: dict) -> None:
     import inspect
 
     from armservo.errors import ConfigError, UnknownScenarioError
+    from armservo.inputs import check_desired_video, check_scene_file
     from armservo.runner import freeze_gains, run_scenario
     from armservo.scenarios import REGISTRY, ScenarioOptions
     from armservo.scenarios.baselines import CONTROLLERS, check_controller
@@ -96,6 +97,9 @@ def _check(scenario: str, names: list[str], run_options: dict) -> None:
         raise ConfigError(f"controller named more than once: {', '.join(dup)}")
     for n in names:
         check_controller(sc, n)
+    for key, check in (("scene", check_scene_file), ("desired_video", check_desired_video)):
+        if run_options.get(key) is not None:
+            check(run_options[key])  # one error, before any controller runs
     robot = run_options.get("robot")
     if sc.kind == "arm" and robot is not None:
         from armservo.robot import load_robot

@@ -1,9 +1,12 @@
 """SIGINT and SIGTERM during a run: stop cleanly, lose nothing.
 
-The first signal asks the loop to stop after the tick it is in (the arm stops, the folder
-is written, the summary says ``"interrupted"``); outside the loop it raises
-:class:`~armservo.errors.RunInterrupted` where the program is. A second signal aborts at
-once (exit status 128 + signal), after a last word to ``on_abort``.
+Two modes. While a run folder exists (:attr:`Interrupts.in_loop` set by the runner, from
+the folder's creation to the final summary) the first signal is only recorded: the loop
+stops the arm after the tick it is in, the post-processing stops at its next step, and
+the summary says ``"interrupted"``. Otherwise (start-up, imports, teaching: nothing
+written yet) it raises :class:`~armservo.errors.RunInterrupted` where the program is, and
+the command exits 128 + signal with one line. A second signal aborts at once (exit status
+128 + signal), after a last word to ``on_abort``.
 """
 
 from __future__ import annotations
@@ -40,8 +43,8 @@ class Interrupts:
     signum : int or None
         The first signal received.
     in_loop : bool
-        Set while the control loop runs: the signal is then only recorded, and the loop
-        polls :meth:`pending` between blocks of ticks.
+        Set while a run folder exists (the loop, the post-processing): the signal is
+        then only recorded, and the loop and the post-processing poll :meth:`pending`.
     """
 
     def __init__(self, on_abort: Callable[[int], None] | None = None) -> None:

@@ -86,8 +86,10 @@ def parse_gains(items: list[str] | None) -> dict:
     Raises
     ------
     ConfigError
-        An item that is not ``NAME=numbers``.
+        An item that is not ``NAME=numbers``, or a number that is not finite.
     """
+    import math
+
     from armservo.errors import ConfigError
 
     out: dict = {}
@@ -100,5 +102,7 @@ def parse_gains(items: list[str] | None) -> dict:
         if not sep or not name or not nums:
             raise ConfigError(f"--gain takes NAME=VALUE (VALUE a number or numbers separated "
                               f"by commas), got {item!r}")
+        if not all(math.isfinite(x) for x in nums):
+            raise ConfigError(f"--gain {item!r}: a gain must be finite")
         out[name] = nums[0] if len(nums) == 1 else nums
     return out

@@ -1,16 +1,17 @@
 """Run a scenario and write its folder: ``summary.json``, ``signals/``, plots, replay.
 
-The folder is written so that a fault loses as little as possible
-(:mod:`armservo.sim.record`): a provisional summary first, the log in chunks during the
-run, the ground truth and the summary after it. SIGINT and SIGTERM stop the arm and
-still write the folder (:mod:`armservo.interrupts`); a folder that cannot be written is
-an :class:`~armservo.errors.OutputError` that says what was kept.
+Everything a run needs is validated and built (the teaching phase included) before its
+folder is created or an earlier run in it removed. From then on the folder is written so
+that a fault loses as little as possible (:mod:`armservo.sim.record`): a provisional
+summary first, the log in chunks during the run, the ground truth and the summary after
+it. SIGINT and SIGTERM are only recorded while the folder exists: the loop stops the
+arm, the post-processing stops, and the summary says ``"interrupted"`` and what was kept
+(:mod:`armservo.interrupts`); every other exit finalizes the summary too (``error: ...``).
 """
 
 from __future__ import annotations
 
-import math
-import shutil
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -26,45 +27,16 @@ from armservo.errors import (
     UnknownScenarioError,
 )
 from armservo.interrupts import Interrupts
-from armservo.robot.redundancy import joint_limit_margin
+from armservo.run_limits import check_run_options
 from armservo.scenarios import REGISTRY, ScenarioOptions
 from armservo.sim.log import SignalLog
-from armservo.sim.loop import RunResult, log_shapes, run_closed_loop
-from armservo.sim.plots import write_plots
-from armservo.sim.record import ChunkWriter, RunFolder, iter_chunks, kept_ticks
+from armservo.sim.loop import log_shapes
+from armservo.sim.record import ChunkWriter, RunFolder
+from armservo.sim.run import loop_and_post, report, signame
 from armservo.sim.sensor import SensorOptions
 from armservo.sim.stats import RunStats
 
 __all__ = ["run_scenario", "run_built", "RunStats"]
-
-_PLOT_POINTS = 2000  # rows kept for the plots and the replay's path
-
-
-class _Sampled:
-    """Every ``stride``-th row of a run (and its last), for the plots and the replay."""
-
-    def __init__(self, stride: int) -> None:
-        self.stride = max(1, int(stride))
-        self.parts: dict[str, list[np.ndarray]] = {}
-        self.data: dict[str, np.ndarray] = {}
-
-    def add(self, log, last: bool) -> None:
-        k = np.flatnonzero((log.base + np.arange(log.n)) % self.stride == 0)
-        if last and (k.size == 0 or k[-1] != log.n - 1):
-            k = np.r_[k, log.n - 1]
-        for name in log.names():
-            self.parts.setdefault(name, []).append(log[name][k])
-
-    def close(self) -> _Sampled:
-        self.data = {k: np.concatenate(v) for k, v in self.parts.items()}
-        return self
-
-    def __getitem__(self, name: str) -> np.ndarray:
-        return self.data[name]
-
-    def __contains__(self, name: str) -> bool:
-        return name in self.data
-
 
 def _options(robot, duration, dt, solver, quaternion_sign, motion_scale, **more
              ) -> ScenarioOptions:
@@ -94,8 +66,24 @@ def _folder(out, name: str, overwrite: bool) -> RunFolder:
     return RunFolder(out, overwrite) if out is not None else RunFolder.fresh("runs", name)
 
 
+def _check_folder(out, name: str, overwrite: bool) -> None:
+    """Everything the folder needs, before anything is built, created or removed."""
+    if isinstance(out, RunFolder):
+        return
+    RunFolder.check(Path("runs") / name / ".new" if out is None else out, overwrite)
+
+
 def _say(verbose: bool):
     return (lambda msg: print(msg, file=sys.stderr, flush=True)) if verbose else None
+
+
+def _aborter(ctx: dict):
+    """``on_abort``: the last word before a second signal ends the process."""
+    def abort(signum: int) -> None:
+        print(f"armservo: aborted ({signame(signum)})", file=sys.stderr, flush=True)
+        if "folder" in ctx:
+            _aborted(ctx["folder"], ctx["head"], signum)
+    return abort
 
 
 def run_scenario(name: str, robot: str | None = None, duration: float | None = None,
@@ -178,12 +166,17 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
         The summary also written to ``summary.json``. A scenario that cannot run on
         this robot and camera has ``status = "infeasible: ..."`` and the phase, time,
         quantity and remedy of the :class:`~armservo.errors.FeasibilityError`; a run
-        stopped by SIGINT or SIGTERM has ``status = "interrupted"``.
+        stopped by SIGINT or SIGTERM (in the loop, or after it: the post-processing
+        stops and the summary lists what was ``kept``) has ``status = "interrupted"``.
 
     Raises
     ------
     ConfigError
-        Invalid options, before anything runs.
+        Invalid options (a :class:`~armservo.errors.WorkLimitError` for too much work),
+        found before the folder is created or emptied; one found later is raised after
+        the summary says ``status: "error: <Type>: <message>"``.
+    RunInterrupted
+        A signal before the folder was created (nothing written, nothing removed).
     OutputError
         The folder cannot be created or written (the message says what was kept).
     """
@@ -191,6 +184,8 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
         raise UnknownScenarioError(
             f"unknown scenario {name!r}; known: {', '.join(sorted(REGISTRY))}")
     scenario = REGISTRY[name]
+    check_run_options(scenario.default_duration if duration is None else duration, dt,
+                      sensor, speed, motion_scale, start_scale, calibration_error, gains)
     options = _options(robot, duration, dt, solver, quaternion_sign, motion_scale,
                        resolver=resolver, secondary=secondary, collision=collision,
                        scene=None if scene is None else str(scene), sensor=sensor,
@@ -198,45 +193,46 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
                        controller=controller, start_scale=start_scale,
                        calibration_error=calibration_error, gains=freeze_gains(gains))
     scenario.validate(options)
-    if not (isinstance(speed, int | float) and math.isfinite(speed) and speed >= 0):
-        raise ConfigError(f"speed must be a finite number >= 0 (0: as fast as it runs), "
-                          f"got {speed!r}")
-    folder = _folder(out, name, overwrite)
-    head = {"scenario": name, "robot": robot or ("ur5" if scenario.kind == "arm"
-                                                 else "free-flying"),
-            "controller": controller, "status": "running",
-            "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
-            "folder": str(folder.path.resolve())}
-    folder.write_summary(head, provisional=True)
+    _check_folder(out, name, overwrite)
+    started = time.strftime("%Y-%m-%dT%H:%M:%S")
+    ctx: dict = {}
     server = None
-    if not headless:  # the viewer first: its address before the teaching phase
-        from armservo.viewer.server import start_loopback_server
-
-        server = start_loopback_server()
-        print(f"Meshcat viewer: {server[2]}", flush=True)
-    with Interrupts(on_abort=lambda s: _aborted(folder, head, s)) as intr, \
+    with Interrupts(on_abort=_aborter(ctx)) as intr, \
             CompileWatch(_say(verbose)) as compiling:
+        try:  # a signal here raises RunInterrupted: nothing is written yet
+            if not headless:  # the viewer first: its address before the teaching phase
+                from armservo.viewer.server import start_loopback_server
+
+                server = start_loopback_server()
+                print(f"Meshcat viewer: {server[2]}", flush=True)
+            infeasible = None
+            try:  # builds and checks all of it: robot, frames, scene, solver, law, gains
+                built = scenario.build(options, progress=progress)
+            except FeasibilityError as err:
+                built, infeasible = None, err
+            intr.in_loop = True  # from here on a signal is only recorded
+            folder = _folder(out, name, overwrite)
+        except BaseException:
+            _stop_server(server)
+            raise
+        head = {"scenario": name, "robot": robot or ("ur5" if scenario.kind == "arm"
+                                                     else "free-flying"),
+                "controller": controller, "status": "running", "started": started,
+                "folder": str(folder.path.resolve())}
+        ctx.update(folder=folder, head=head)
+        if infeasible is not None:
+            _stop_server(server)
+            with _finalizing(folder, head):
+                return _infeasible(folder, head, motion_scale, infeasible, verbose)
         try:
-            built = scenario.build(options, progress=progress)
-        except FeasibilityError as err:
+            folder.write_summary(head, provisional=True)
+        except BaseException:
             _stop_server(server)
-            return _infeasible(folder, head, motion_scale, err, verbose)
-        except RunInterrupted as err:
-            _stop_server(server)
-            summary = {**head, "status": "interrupted", "signal": _signame(err.signum),
-                       "phase": "teaching", "files": {"summary": "summary.json"}}
-            folder.write_summary(summary)
-            return summary
+            raise
         return run_built(built, folder, headless=headless, progress=progress, replay=replay,
                          verbose=verbose, compiling=compiling, speed=speed,
                          interrupts=intr, server=server, wait=wait, head=head,
                          plots=plots)
-
-
-def _signame(signum: int) -> str:
-    import signal
-
-    return signal.Signals(signum).name
 
 
 def _stop_server(server) -> None:
@@ -247,9 +243,28 @@ def _stop_server(server) -> None:
 
 
 def _aborted(folder: RunFolder, head: dict, signum: int) -> None:
-    folder.write_summary({**head, "status": "aborted", "signal": _signame(signum),
+    folder.write_summary({**head, "status": "aborted", "signal": signame(signum),
                           "note": "a second signal ended the process at once; the signals "
                                   "written so far are in signals/"})
+
+
+@contextlib.contextmanager
+def _finalizing(folder: RunFolder, head: dict):
+    """Whatever ends the block, the summary is final: an exception that escapes before a
+    final summary was written is recorded as ``error: <Type>: <message>`` (or
+    ``interrupted``), then raised."""
+    try:
+        yield
+    except BaseException as err:
+        if not folder.finalized:
+            if isinstance(err, RunInterrupted | KeyboardInterrupt):
+                signum = getattr(err, "signum", 2)
+                status = {"status": "interrupted", "signal": signame(signum)}
+            else:
+                status = {"status": f"error: {type(err).__name__}: {err}"}
+            with contextlib.suppress(Exception):
+                folder.write_summary({**head, **status})
+        raise
 
 
 def _infeasible(folder: RunFolder, head: dict, motion_scale: float, err: FeasibilityError,
@@ -258,7 +273,7 @@ def _infeasible(folder: RunFolder, head: dict, motion_scale: float, err: Feasibi
     summary = {**head, "status": f"infeasible: FeasibilityError: {err}", "phase": err.phase,
                "time_s": err.time, "quantity": err.quantity, "remedy": err.remedy,
                "motion_scale": motion_scale, "files": {"summary": "summary.json"}}
-    folder.write_summary(summary)
+    summary = folder.write_summary(summary)
     if verbose:
         print(f"{head['scenario']}: {summary['status']}")
         print(f"results: {folder.path.resolve()}")
@@ -281,170 +296,74 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
     OutputError
         The folder cannot be written; the message says what was kept.
     """
-    folder = _folder(out, built.name, overwrite)
-    if head is None:
-        head = {"scenario": built.name, "robot": built.robot_name, "status": "running",
-                "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                "folder": str(folder.path.resolve())}
-        folder.write_summary(head, provisional=True)
     if interrupts is None:
-        with Interrupts(on_abort=lambda s: _aborted(folder, head, s)) as intr:
+        ctx: dict = {}
+        with Interrupts(on_abort=_aborter(ctx)) as intr:
+            intr.in_loop = True
+            folder = _folder(out, built.name, overwrite)
+            if head is None:
+                head = _head(built, folder)
+            ctx.update(folder=folder, head=head)
             return run_built(built, folder, headless, progress, replay, verbose, compiling,
                              False, speed, intr, server, wait, head, plots)
-    intr = interrupts
-    proto = SignalLog(1, log_shapes(built.plant, built.controller, built.sensor))
+    interrupts.in_loop = True  # the folder exists: a signal is only recorded
     try:
-        writer = ChunkWriter(folder / "signals", proto.columns_meta, proto.width)
-    except OutputError as err:  # before the run: nothing ran
-        folder.write_summary({**head, "status": f"stopped: OutputError: {err}", "ticks": 0})
+        folder = _folder(out, built.name, overwrite)
+        if head is None:
+            head = _head(built, folder)
+    except BaseException:
+        _stop_server(server)
         raise
+    with _finalizing(folder, head):
+        return _run(built, folder, head, headless, progress, replay, verbose, compiling,
+                    speed, interrupts, server, wait, plots)
 
+
+def _head(built, folder: RunFolder) -> dict:
+    head = {"scenario": built.name, "robot": built.robot_name,
+            "controller": built.extra_summary.get("controller", "hu"), "status": "running",
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "folder": str(folder.path.resolve())}
+    folder.write_summary(head, provisional=True)
+    return head
+
+
+def _run(built, folder: RunFolder, head: dict, headless: bool, progress: bool,
+         replay: bool, verbose: bool, compiling: CompileWatch | None, speed: float,
+         intr: Interrupts, server, wait: bool, plots: bool) -> dict:
     viewer = None
-    if replay or not headless:
-        from armservo.viewer.session import ViewerSession
-
-    files = {"summary": "summary.json", "signals": "signals/"}
-    lost: list[str] = []
-    if replay or not headless:
-        try:
-            viewer = ViewerSession(built, live=not headless, server=server)
-        except Exception as err:  # a viewer that cannot draw must not cost the run
-            if not headless:
-                raise
-            print(f"armservo: the replay viewer failed ({type(err).__name__}: {err}); "
-                  "running without it", file=sys.stderr)
-            lost.append("replay")
-    failure: OutputError | None = None
     try:
-        t0 = time.perf_counter()
-        intr.in_loop = True
+        proto = SignalLog(1, log_shapes(built.plant, built.controller, built.sensor))
         try:
-            if built.sensor is not None and built.sensor.options.features != "exact":
-                built.sensor.record(folder.path / "camera.mp4")
-            result = run_closed_loop(built.plant, built.camera, built.controller,
-                                     built.duration, built.dt,
-                                     on_tick=viewer.on_tick if viewer else None,
-                                     progress=progress, label=built.name, sink=writer.write,
-                                     should_stop=intr.pending,
-                                     speed=speed if not headless else None,
-                                     sensor=built.sensor)
-        finally:
-            intr.in_loop = False
-            if built.sensor is not None:
-                built.sensor.close()
-        wall = time.perf_counter() - t0
-        if isinstance(result.error, OutputError):
-            failure = result.error
-        ex = built.extra_summary
-        target = ex.get("target_points_world")
-        stats = RunStats(built.feature_rows, built.dt,
-                         None if built.collision is None else built.collision.pair_names,
-                         None if target is None else np.mean(target, axis=0),
-                         ex.get("image_size"))
-        sampled = None
-        try:
-            sampled = _post(built, result, writer, stats)
-        except OutputError as err:
-            failure = failure or err
-            lost += ["truth (V, true errors)", "plots"]
-        except RunInterrupted:
-            lost += ["truth (V, true errors)", "plots"]
-        resolver = getattr(built.plant.body, "resolver", None)
-        if resolver is not None:
-            result.extra.update(solver=resolver.solver,
-                                solver_fallback_ticks=resolver.fallback_ticks,
-                                singularity_threshold=resolver.singularity_threshold)
-            if hasattr(resolver, "report"):
-                result.extra["resolver_report"] = resolver.report()
-        if built.sensor is not None:
-            result.extra.update(built.sensor.summary())
-        summary = {**head, "robot": built.robot_name, "status": result.status,
-                   "dt_s": result.dt, "wall_time_s": wall,
-                   **stats.summary(), "initial_pixels": built.initial_pixels,
-                   **built.extra_summary, **result.extra, "converge_px": built.converge_px}
-        summary["ticks"] = writer.rows  # what the signals hold, whatever the post-step did
-        if writer.rows:
-            summary["duration_s"] = (writer.rows - 1) * built.dt
-        if isinstance(result.error, RunInterrupted):
-            summary["signal"] = _signame(result.error.signum)
-        if result.status == "finished" and summary["final_pixel_error_px"] is not None \
-                and summary["final_pixel_error_px"] <= built.converge_px:
-            summary["status"] = "converged"
-        if "OutOfView" in summary["status"] and "min_image_margin_px" in summary:
-            summary["min_image_margin_px"] = 0.0  # the tick that left was not logged
-        if built.outcome is not None:
-            summary["outcome"] = built.outcome(summary)
-        if failure is not None:
-            lost.append("plots")
-        elif sampled is not None and writer.rows == 0:
-            summary["plots"] = []  # stopped at tick 0: nothing to plot
-        elif sampled is not None and not plots:
-            summary["plots"] = []  # not asked for
-        elif sampled is not None:
+            writer = ChunkWriter(folder / "signals", proto.columns_meta, proto.width)
+        except OutputError as err:  # before the run: nothing ran
+            folder.write_summary({**head, "status": f"stopped: OutputError: {err}",
+                                  "ticks": 0})
+            raise OutputError(f"{err}; kept in {folder.path}: summary.json (no tick ran)"
+                              ) from err
+        files = {"summary": "summary.json", "signals": "signals/"}
+        lost: list[str] = []
+        if (replay or not headless) and not intr.pending():
+            from armservo.viewer.session import ViewerSession
+
             try:
-                z_star = built.extra_summary.get("z_star_true")
-                summary["plots"] = [p.name for p in write_plots(
-                    folder.path, sampled, built.pixel_groups,
-                    z_star if isinstance(z_star, float) else None)]
-            except OSError as err:
-                failure = OutputError(f"cannot write the plots: {err}")
-                lost.append("plots")
-            except RunInterrupted:
-                lost.append("plots")
-        if viewer is not None and replay:
-            if intr.pending() or failure is not None or sampled is None or writer.rows == 0:
+                viewer = ViewerSession(built, live=not headless, server=server)
+            except Exception as err:  # a viewer that cannot draw must not cost the run
+                if not headless:
+                    raise
+                print(f"armservo: the replay viewer failed ({type(err).__name__}: {err}); "
+                      "running without it", file=sys.stderr)
                 lost.append("replay")
-            else:
-                try:
-                    viewer.export(folder / "replay.html", sampled)
-                    files["replay"] = "replay.html"
-                except OSError as err:
-                    failure = OutputError(f"cannot write the replay: {err}")
-                    lost.append("replay")
-                except RunInterrupted:
-                    lost.append("replay")
-        filmed = built.teaching.info.get("desired_video_file")
-        if filmed is not None:
-            try:
-                shutil.move(str(filmed), folder.path / Path(filmed).name)
-                files["desired_video"] = Path(filmed).name
-            except OSError:
-                lost.append("desired video")
-        for k in ("desired_video", "desired_video_residual_px"):
-            if k in built.teaching.info:
-                summary[k] = built.teaching.info[k]
-        video = getattr(built.sensor, "video_path", None)
-        if video is not None:
-            files["camera_video"] = str(Path(video).relative_to(folder.path))
-        summary["files"] = files
-        if lost:
-            summary["lost"] = lost
-        if compiling is not None:
-            summary["compile_s"] = round(compiling.seconds, 3)  # 0 once the kernels are cached
-            if verbose and compiling.count:
-                print(f"compiled {compiling.count} kernels in {compiling.seconds:.1f} s",
-                      file=sys.stderr)
-        if failure is not None:
-            summary["output_error"] = str(failure)
-        folder.write_summary(summary)  # never missing: in place on a full disk
-        if failure is not None:
-            raise OutputError(f"{failure}; kept in {folder.path}: summary.json and the "
-                              f"signals ({kept_ticks(writer.rows)}); lost: "
-                              f"{', '.join(dict.fromkeys(lost)) or 'nothing else'}") from failure
+        elif server is not None:
+            _stop_server(server)  # interrupted before the viewer was drawn
+        summary = loop_and_post(built, folder, head, writer, viewer, files, lost, headless,
+                                progress, replay, compiling, speed, intr, plots)
         if verbose:
-            px = summary["final_pixel_error_px"]
-            print(f"{built.name}: {summary['status']}; final pixel error "
-                  f"{'n/a' if px is None else f'{px:.4g}'} px")
-            if summary.get("twist_shortfall_ticks"):
-                print(f"the resolver gave up part of the twist on "
-                      f"{summary['twist_shortfall_ticks']} ticks (twist_shortfall_ratio "
-                      f"{summary['twist_shortfall_ratio']:.3g}; joint bounds or obstacles)")
-            print(f"results: {folder.path.resolve()}")
-            if "replay" in files:
-                print(f"replay:  {(folder / 'replay.html').resolve()}")
+            report(built, folder, summary, files, compiling)
         if viewer is not None and not headless:
             viewer.show_recording()
             if wait and sys.stdin.isatty() and not intr.pending():
+                intr.in_loop = False  # Ctrl-C (or SIGTERM) ends the wait
                 _wait_for_enter(viewer.url)
         return summary
     finally:
@@ -459,62 +378,3 @@ def _wait_for_enter(url: str | None) -> None:
         input()
     except (EOFError, KeyboardInterrupt, RunInterrupted):
         pass
-
-
-def _sigma_min(arm, q: np.ndarray) -> np.ndarray:
-    """The smallest singular value of the controlled frame's body Jacobian at each q."""
-    import pinocchio as pin
-
-    robot, data, fid = arm
-    J = np.array([pin.computeFrameJacobian(robot.model, data, qk, fid, pin.LOCAL) for qk in q])
-    return np.linalg.svd(J, compute_uv=False)[:, -1] if len(q) else np.zeros(0)
-
-
-def _closest(model, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The smallest signed distance between the robot and the obstacles (and its own
-    links) at each q, and the index of the pair (``model.pairs``) that reached it."""
-    d, idx = np.empty(len(q)), np.empty(len(q))
-    for k, qk in enumerate(q):
-        dist = model.distances(qk)
-        i = int(np.argmin(dist))
-        d[k], idx[k] = dist[i], i
-    return d, idx
-
-
-def _post(built, result: RunResult, writer: ChunkWriter, stats: RunStats) -> _Sampled:
-    """Ground truth, chunk by chunk, after the run: written beside the log, folded into
-    the summary's numbers and sampled for the plots."""
-    meta = SignalLog(1, log_shapes(built.plant, built.controller, built.sensor)).columns_meta
-    sampled = _Sampled(math.ceil(max(writer.rows, 1) / _PLOT_POINTS))
-    body = built.plant.body
-    arm = (body.robot, body.robot.model.createData(), body.frame_id) \
-        if hasattr(body, "robot") else None
-    truth_writer, base, prev = None, 0, {}
-    chunks = list(range(writer.chunks))
-    for i, rows in zip(chunks, iter_chunks(writer.folder), strict=False):
-        log = SignalLog.of_rows(rows, meta, base)
-        log.prev = prev
-        for key, values in built.truth(log).items():  # ground truth, checks only
-            log.add(key, values)
-        if arm is not None:
-            log.add("sigma_min", _sigma_min(arm, log["q"]))
-            log.add("joint_limit_margin", np.array([joint_limit_margin(body.robot, q)
-                                                    for q in log["q"]]))
-        if built.collision is not None:
-            d, pair = _closest(built.collision, log["q"])
-            log.add("collision_distance", d)
-            log.add("collision_pair", pair)
-        if log.extra:
-            block = np.column_stack([v.reshape(log.n, -1) for v in log.extra.values()])
-            if truth_writer is None:
-                cols, c = {}, 0
-                for k, v in log.extra.items():
-                    cols[k] = (c, v.shape[1:])
-                    c += math.prod(v.shape[1:])
-                truth_writer = ChunkWriter(writer.folder, cols, c, prefix="truth")
-            truth_writer.write(block, base)
-            prev = {k: v[-1] for k, v in log.extra.items()}
-        stats.add(log)
-        sampled.add(log, last=i == writer.chunks - 1)
-        base += log.n
-    return sampled.close()

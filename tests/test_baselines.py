@@ -9,7 +9,13 @@ import pinocchio as pin
 import pytest
 from scipy.spatial.transform import Rotation
 
-from armservo.control.ibvs import ibvs_velocity, interaction_point, interaction_points
+from armservo.control.ibvs import (
+    SIGMA_DAMP,
+    SIGMA_STOP,
+    ibvs_velocity,
+    interaction_point,
+    interaction_points,
+)
 from armservo.control.pbvs import feedforward_twist, pbvs_velocity
 from armservo.control.vs_2_5d import interaction_2_5d, velocity_2_5d
 from armservo.errors import (
@@ -17,6 +23,7 @@ from armservo.errors import (
     DegenerateFeaturesError,
     GainConditionError,
     InvalidMeasurementError,
+    SingularInteractionError,
 )
 from armservo.geometry.planar_pose import planar_pose, target_frame
 from armservo.geometry.rotations import quaternion_2_20, rotation_2_15, theta_u
@@ -75,8 +82,40 @@ def test_ibvs_law_is_the_printed_one():
         np.testing.assert_allclose(L, L_np, rtol=1e-14, atol=1e-14)
         e, sd, lam = RNG.normal(size=8), RNG.normal(size=8), RNG.uniform(0.1, 5.0)
         v = ibvs_velocity(L, e, sd, lam)  # v = -lambda L^+ e + L^+ s_d_dot
-        np.testing.assert_allclose(v, np.linalg.lstsq(L_np, -lam * e + sd, rcond=None)[0],
-                                   rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(v, _damped_pinv(L_np) @ (-lam * e + sd), rtol=1e-9,
+                                   atol=1e-10)
+        if np.linalg.cond(L_np) < 0.1 / SIGMA_DAMP:  # well conditioned: the plain L^+
+            np.testing.assert_allclose(v, np.linalg.lstsq(L_np, -lam * e + sd,
+                                                          rcond=None)[0],
+                                       rtol=1e-9, atol=1e-10)
+
+
+def _damped_pinv(L: np.ndarray) -> np.ndarray:
+    """``L^+`` with ``1 / s`` replaced by ``s / tau^2`` below ``tau = SIGMA_DAMP s_max``."""
+    U, s, Vt = np.linalg.svd(L, full_matrices=False)
+    tau = SIGMA_DAMP * s[0]
+    return Vt.T @ np.diag(np.where(s >= tau, 1.0 / np.maximum(s, tau), s / tau ** 2)) @ U.T
+
+
+def test_ibvs_inverse_is_damped_only_where_l_is_nearly_singular():
+    """A rank-deficient L plus a tiny perturbation: the plain L^+ amplifies the
+    perturbed direction by 1 / sigma; the damped one by at most 1 / (SIGMA_DAMP s_max)."""
+    m = np.array([[0.1, 0.1, 1.0], [-0.1, 0.1, 1.0], [-0.1, -0.1, 1.0], [0.1, -0.1, 1.0]])
+    L_cur = interaction_points(m, np.ones(4))
+    m_rot = m.copy()
+    m_rot[:, :2] *= -1.0  # the same square turned by 180 deg: the mean L loses rank
+    L = 0.5 * (L_cur + interaction_points(m_rot, np.ones(4)))
+    s = np.linalg.svd(L, compute_uv=False)
+    assert s[-1] / s[0] < 1e-12  # singular
+    L = L + 1e-9 * RNG.normal(size=L.shape)
+    e = RNG.normal(size=8) * 0.05
+    plain = np.linalg.pinv(L) @ (-1.5 * e)
+    v = ibvs_velocity(L, e, np.zeros(8), 1.5)
+    np.testing.assert_allclose(v, _damped_pinv(L) @ (-1.5 * e), rtol=1e-9, atol=1e-12)
+    s = np.linalg.svd(L, compute_uv=False)
+    assert np.linalg.norm(plain) > 1e5  # what the undamped law would command
+    assert np.linalg.norm(v) <= np.linalg.norm(1.5 * e) / (SIGMA_DAMP * s[0]) + 1e-12
+    assert np.linalg.norm(v) < 10.0
 
 
 def test_2_5d_law_is_the_printed_one():
@@ -162,6 +201,32 @@ def test_rotation_180(tmp_path):
     assert hu["camera_target_distance_min_ratio"] >= 0.9
     assert ibvs["camera_target_distance_growth"] > 1.5 or ibvs["status"].startswith("stopped")
     assert "backed the camera away" in ibvs["outcome"] and "kept the camera within" in hu["outcome"]
+
+
+V_BOUND = 10.0  # m/s
+
+
+@pytest.mark.parametrize("interaction", [1, 2])
+def test_ibvs_desired_or_mean_l_at_180_deg_is_bounded_or_a_typed_stop(interaction):
+    """Before the damped inverse the mean L at 180 deg commanded 156 m/s and 539 rad/s
+    on the second tick: now every commanded twist is below V_BOUND, or the run stops
+    with SingularInteractionError (the mean L at tick 0: sigma ratio ~1e-16)."""
+    from armservo.sim.loop import run_closed_loop
+
+    b = REGISTRY["rotation-180"].build(ScenarioOptions(
+        robot="ur5", controller="ibvs", gains=(("interaction", interaction),)))
+    r = run_closed_loop(b.plant, b.camera, b.controller, b.duration, b.dt, progress=False)
+    tw = r.log["twist"]
+    if len(tw):
+        assert float(np.linalg.norm(tw[:, :3], axis=1).max()) < V_BOUND
+        assert float(np.linalg.norm(tw[:, 3:], axis=1).max()) < V_BOUND  # rad/s
+    assert not r.status.startswith("stopped") or "OutOfView" in r.status \
+        or "SingularInteractionError" in r.status, r.status
+    if interaction == 2:  # exactly singular at the start
+        assert r.status.startswith("stopped: SingularInteractionError"), r.status
+        assert str(SIGMA_STOP) in r.status or f"{SIGMA_STOP:g}" in r.status
+        with pytest.raises(SingularInteractionError, match="sigma_min"):
+            b.controller.update(b.teaching.p0, 0.0, 1e-3)
 
 
 def test_large_rotation_offaxis(tmp_path):

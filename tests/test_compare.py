@@ -218,6 +218,9 @@ def test_compare_settling_on_a_converging_run(tmp_path):
     (["no-such-scenario"], "unknown scenario 'no-such-scenario'"),
     (["arm-regulation", "--robot", "no-such-robot"], "unknown robot 'no-such-robot'"),
     (["ch3-regulation", "--duration", "-1"], "duration must be a finite number > 0"),
+    (["arm-regulation", "--scene", "missing.toml"], "scene: no such file: missing.toml"),
+    (["arm-regulation", "--desired-video", "missing.avi"],
+     "desired_video: no such video file or folder of frames: missing.avi"),
 ])
 def test_cli_refuses_before_running(tmp_path, capsys, argv, message):
     out = tmp_path / "never"

@@ -112,7 +112,7 @@ def tmpfs(tmp_path):
         subprocess.run(["umount", str(d)], check=False)
 
 
-@pytest.mark.parametrize("size, min_ticks", [("64k", 0), ("1m", 1000)])
+@pytest.mark.parametrize("size, min_ticks", [("4k", 0), ("64k", 0), ("1m", 1000)])
 def test_a_full_disk_is_a_typed_error_that_keeps_the_summary_and_the_signals(tmpfs, size,
                                                                               min_ticks):
     out = tmpfs(size) / "run"

@@ -81,6 +81,8 @@ BAD_PIXELS = {
     "-inf": lambda p: with_value(p, 0, 1, -np.inf),
     "huge": lambda p: with_value(p, 3, 0, 1e300),
     "beyond the limit": lambda p: with_value(p, 3, 0, 2.0 * COORDINATE_LIMIT),
+    "masked point": lambda p: np.ma.masked_array(p, mask=np.arange(p.size).reshape(p.shape)
+                                                 // 2 == 1),  # np.asarray drops the mask
 }
 
 
@@ -120,6 +122,19 @@ def test_every_controller_refuses_malformed_pixels_and_is_unchanged(fx, name, ba
     with pytest.raises(InvalidMeasurementError):
         c.update(BAD_PIXELS[bad](p), 0.01, DT)
     assert same(c.update(p, 0.02, DT), twin.update(p, 0.02, DT))
+
+
+def test_masked_pixels_name_the_masked_points_and_an_empty_mask_is_plain_data(fx):
+    p = fx.values["p"]
+    mask = np.zeros(p.shape, bool)
+    mask[1, 0] = mask[3, :] = True
+    with pytest.raises(InvalidMeasurementError, match=r"points \[2, 4\] .* masked"):
+        as_pixels(np.ma.masked_array(p, mask=mask))
+    with pytest.raises(InvalidMeasurementError, match="masked"):
+        as_scalar(np.ma.masked, "t")
+    np.testing.assert_array_equal(as_pixels(np.ma.masked_array(p)), p)
+    c, twin, _ = pair(fx, "CameraInHandTracker")
+    assert same(c.update(np.ma.masked_array(p, mask=False), 0.0, DT), twin.update(p, 0.0, DT))
 
 
 def test_lists_and_homogeneous_rows_are_the_same_pixels(fx):

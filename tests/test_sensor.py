@@ -4,6 +4,7 @@ tracking, frame rate, latency and noise, end to end on the UR5."""
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
 import pinocchio as pin
@@ -110,9 +111,96 @@ def test_desired_video_round_trip(run_once) -> None:
     video = str(filmed.out / "desired.avi")
     shown = run_once("arm-tracking", robot="ur5", duration=3.0, desired_video=video)
     assert shown.summary["desired_video"] == video
-    # the file's frame rate (33 ms frames stored as 30.3 fps) rounds the frame times
+    # frames at exactly k / 30 s, stored as 30/1 fps: the same desired sequence (before,
+    # 33 ms frames stored as 30.303 fps differed by up to 0.2 px)
     gap = np.linalg.norm(shown.log["p_d"] - filmed.log["p_d"], axis=2)
-    assert gap.max() <= 0.2
+    assert gap.max() <= 1e-6
+
+
+def _decoded(path):
+    import av
+
+    with av.open(str(path)) as c:
+        st = c.streams.video[0]
+        info = (st.codec_context.name, st.codec_context.pix_fmt, st.average_rate)
+        return info, [f.to_ndarray(format="bgr24") for f in c.decode(video=0)]
+
+
+def test_desired_video_is_stored_at_the_camera_rate(run_once) -> None:
+    import cv2
+
+    r = run_once("arm-tracking", robot="ur5", duration=3.0,
+                 sensor=SensorOptions(features="detect", fps=30.0))
+    (codec, _, rate), frames = _decoded(r.out / "desired.avi")
+    assert codec == "ffv1" and rate == Fraction(30, 1)
+    cap = cv2.VideoCapture(str(r.out / "desired.avi"))
+    assert cap.get(cv2.CAP_PROP_FPS) == 30.0
+    cap.release()
+    assert len(frames) > 90 and frames[0].shape == (480, 640, 3)
+
+
+def test_camera_video_is_h264_with_the_desired_marks_from_frame_0(run_once) -> None:
+    """Browsers play H.264 (yuv420p); frame 0 shows the desired (red) marks too."""
+    r = run_once("arm-tracking", robot="ur5", duration=3.0,
+                 sensor=SensorOptions(features="detect", fps=30.0))
+    (codec, pix, rate), frames = _decoded(r.out / "camera.mp4")
+    assert (codec, pix, rate) == ("h264", "yuv420p", Fraction(30, 1))
+    assert len(frames) == r.summary["frames"] == 91
+    assert frames[0].shape == (480, 640, 3)
+    red = frames[0][..., 2].astype(int) - frames[0][..., 1]
+    for u, v in np.rint(r.log["p_d"][0]).astype(int):  # a red cross at each desired point
+        assert red[v - 2:v + 3, u - 2:u + 3].max() > 80, (u, v)
+    assert not list(r.out.glob("*.partial"))
+
+
+def test_a_detect_run_writes_nothing_outside_its_folder(tmp_path, monkeypatch) -> None:
+    """No armservo-desired-* folder in the temporary folder (the desired video is filmed
+    in memory and saved in the run folder)."""
+    import tempfile
+
+    from armservo.runner import run_scenario
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    out = tmp_path / "r"
+    s = run_scenario("arm-tracking", robot="ur5", duration=0.1, out=out, progress=False,
+                     replay=False, plots=False, sensor=SensorOptions(features="detect",
+                                                                     fps=30.0))
+    assert s["files"]["desired_video"] == "desired.avi"
+    assert list(tmp.iterdir()) == []
+    assert {p.name for p in out.iterdir()} >= {"desired.avi", "camera.mp4", "summary.json"}
+    assert not list(out.glob("*.partial"))
+
+
+def _patch():
+    pts = np.array([[0.05, 0.05, 0.0], [-0.05, 0.05, 0.0], [-0.05, -0.05, 0.0],
+                    [0.05, -0.05, 0.0]])
+    return pts, lambda t, T_body: T_body
+
+
+@pytest.mark.parametrize("size", [(200_000, 200_000), (4097, 480), (640, 5000)])
+def test_rendered_features_refuse_a_huge_image_before_allocating(size) -> None:
+    """200000 x 200000 px tried to allocate 149 GiB; the limit is 4096 x 4096 px (the
+    renderer supersamples 4x)."""
+    from armservo.errors import WorkLimitError
+    from armservo.vision.render import render
+    from armservo.vision.target import Target
+
+    A = np.array([[800.0, 0, 320], [0, 800, 240], [0, 0, 1]])
+    cam = PinholeCamera(A, size)
+    with pytest.raises(WorkLimitError, match="4096x4096"):
+        Sensor(cam, SensorOptions(features="detect"), 1e-3, _patch())
+    with pytest.raises(WorkLimitError, match="4096x4096"):
+        render(cam, _facing(0.5), Target(_patch()[0]))
+    assert Sensor(PinholeCamera(A, (4096, 480)), SensorOptions(features="detect"), 1e-3,
+                  _patch()).target is not None
+
+
+def _facing(z: float) -> np.ndarray:
+    T = np.eye(4)
+    T[2, 3] = z
+    return T
 
 
 def test_missing_desired_video_is_a_typed_error(tmp_path) -> None:

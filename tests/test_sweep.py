@@ -145,16 +145,19 @@ def test_random_samples_are_seeded():
     assert validate_runs(make(1))
 
 
-def test_row_store_drops_a_torn_line(tmp_path):
+def test_row_store_sets_a_torn_line_aside(tmp_path):
+    row = {"status": "finished", "outcome": "finished", "metrics": {}}
     store = RowStore(tmp_path)
-    store.append({"run_id": "a", "x": 1})
-    store.append({"run_id": "b", "x": 2})
+    store.append({**row, "run_id": "a", "x": 1})
+    store.append({**row, "run_id": "b", "x": 2})
     store.close()
     with open(store.path, "a") as fh:
         fh.write('{"run_id": "c", "x"')  # killed mid-write
     again = RowStore(tmp_path)
     assert list(again.load()) == ["a", "b"]
-    again.append({"run_id": "c", "x": 3})
+    assert again.problems == ["line 3: a torn last line (killed mid-write?): not JSON"]
+    assert again.quarantine.read_text() == '{"run_id": "c", "x"\n'  # kept, not dropped
+    again.append({**row, "run_id": "c", "x": 3})
     again.close()
     assert [json.loads(x)["run_id"] for x in store.path.read_text().splitlines()] == \
         ["a", "b", "c"]

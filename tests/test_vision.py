@@ -365,6 +365,27 @@ def test_video_round_trip(target, tmp_path):
             assert np.abs(det.detect(img) - uv).max() <= 0.2
 
 
+def test_a_video_keeps_its_final_name_free_until_closed(tmp_path):
+    """A killed writer leaves ``<name>.partial``, never a half file under the final name;
+    H.264 at odd sizes is padded to even ones; the rate is stored exactly."""
+    import av
+
+    rng = np.random.default_rng(3)
+    path = tmp_path / "camera.mp4"
+    w = VideoWriter(path, fps=30.0)
+    for _ in range(60):  # past the encoder's lookahead: packets on disk
+        w.write(rng.integers(0, 255, (47, 63, 3), dtype=np.uint8))
+    assert w.path.name == "camera.mp4.partial" and w.path.stat().st_size > 0
+    assert not path.exists()
+    w.close()
+    assert path.is_file() and not (tmp_path / "camera.mp4.partial").exists()
+    with av.open(str(path)) as c:
+        st = c.streams.video[0]
+        assert (st.codec_context.name, st.codec_context.pix_fmt) == ("h264", "yuv420p")
+        assert (st.width, st.height, st.average_rate) == (64, 48, 30)
+        assert len(list(c.decode(video=0))) == 60
+
+
 def test_overlay_and_video_errors(target, tmp_path):
     cam = pinhole()
     T = facing(0.45)

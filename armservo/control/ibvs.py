@@ -12,6 +12,10 @@ and the law imposes ``e_dot = -lambda e``::
 
     v_c = -lambda L^+ e + L^+ s_d_dot
 
+``L^+`` is the pseudo-inverse with its small singular values damped (:data:`SIGMA_DAMP`),
+so a nearly singular ``L`` cannot command an unbounded twist; an ``L`` whose conditioning
+is hopeless (:data:`SIGMA_STOP`) stops the run with a typed error.
+
 ``L`` is built at the current points and depths, at the desired ones, or is their mean
 (ViSP's ``CURRENT``, ``DESIRED``, ``MEAN``). The depths come from measurable signals:
 the homography of each view against ``p*`` gives ``alpha_j = z*_j / z_j`` (2-4), and a
@@ -30,22 +34,28 @@ from armservo import status as st
 from armservo._jit import kernel
 from armservo.control.base import (
     KernelController,
+    ServoOutput,
     minimal_error_quaternion,
     positive_scalars,
 )
 from armservo.control.desired import desired_from_images
 from armservo.control.spline import SmoothSignal, sample_cubic
-from armservo.errors import ConfigError
+from armservo.errors import ConfigError, SingularInteractionError
 from armservo.geometry.camera import normalize_2_6
 from armservo.geometry.homography import reconstruct_2_4
 from armservo.geometry.linalg3 import all_finite, mv
 from armservo.geometry.rotations import quaternion_2_20
 
-__all__ = ["INTERACTION", "interaction_point", "interaction_points", "ibvs_velocity",
-           "step_ibvs", "IBVSController"]
+__all__ = ["INTERACTION", "SIGMA_DAMP", "SIGMA_STOP", "interaction_point",
+           "interaction_points", "damped_solve", "ibvs_velocity", "step_ibvs",
+           "IBVSController"]
 
 INTERACTION = {"current": 0, "desired": 1, "mean": 2}
 """Where ``L`` is evaluated (ViSP's three choices)."""
+
+SINGULAR_INTERACTION = 101
+"""The status of :func:`step_ibvs` for a singular ``L`` (:data:`SIGMA_STOP`); the
+controller raises :class:`~armservo.errors.SingularInteractionError`."""
 
 
 @kernel
@@ -66,10 +76,40 @@ def interaction_points(m: np.ndarray, Z: np.ndarray) -> np.ndarray:
     return L
 
 
+SIGMA_DAMP = 1e-4
+"""Singular values of ``L`` below ``SIGMA_DAMP * sigma_max`` are damped: ``1 / sigma``
+becomes ``sigma / (SIGMA_DAMP sigma_max)^2`` (continuous at the threshold, 0 at 0), so no
+direction is amplified more than ``1 / (SIGMA_DAMP sigma_max)``. Above it the inverse is
+the plain pseudo-inverse."""
+
+SIGMA_STOP = 1e-6
+"""``sigma_min / sigma_max`` below this: ``L`` is singular (e.g. the mean ``L`` at a
+rotation of exactly 180 deg about the optical axis); the tick stops with
+:class:`~armservo.errors.SingularInteractionError`."""
+
+
+@kernel
+def damped_solve(U: np.ndarray, s: np.ndarray, Vt: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``L^+ r`` from the thin SVD ``L = U diag(s) Vt``, the singular values below
+    ``SIGMA_DAMP s[0]`` damped (:data:`SIGMA_DAMP`; a zero ``L`` gives zero)."""
+    c = U.T @ r
+    tau = SIGMA_DAMP * s[0]
+    for k in range(s.shape[0]):
+        if s[k] >= tau and s[k] > 0.0:
+            c[k] /= s[k]
+        elif tau > 0.0:
+            c[k] *= s[k] / (tau * tau)
+        else:
+            c[k] = 0.0
+    return Vt.T @ c
+
+
 @kernel
 def ibvs_velocity(L: np.ndarray, e: np.ndarray, s_d_dot: np.ndarray, lam: float) -> np.ndarray:
-    """``v_c = -lambda L^+ e + L^+ s_d_dot``: ``e_dot = -lambda e`` for ``e = s - s_d``."""
-    return np.linalg.pinv(L) @ (-lam * e + s_d_dot)
+    """``v_c = -lambda L^+ e + L^+ s_d_dot``: ``e_dot = -lambda e`` for ``e = s - s_d``
+    (``L`` finite; ``L^+`` of :func:`damped_solve`)."""
+    U, s, Vt = np.linalg.svd(L, False)
+    return damped_solve(U, s, Vt, -lam * e + s_d_dot)
 
 
 @kernel
@@ -83,7 +123,8 @@ def step_ibvs(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_ref: np.nda
     q_d (4)``; ``par``: ``h, lambda, interaction, i``; ``z_ref``: the estimates of
     ``z*_j``. ``out``: the twist, ``e`` of point ``i`` (``x, y`` and ``ln z_i / z_di``),
     ``q~`` (3-5) of the homography (logged only), the fixed ``z*_i`` estimate, ``p_d``.
-    Returns a status.
+    Returns a status: :data:`SINGULAR_INTERACTION` when ``L`` is singular
+    (:data:`SIGMA_STOP`; then ``out[13]`` holds its ``sigma_min / sigma_max``).
     """
     n = p.shape[0]
     A_inv = geo[1]
@@ -111,7 +152,14 @@ def step_ibvs(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_ref: np.nda
         L = interaction_points(m_d, Z_d)
     else:
         L = 0.5 * (interaction_points(m, Z) + interaction_points(m_d, Z_d))
-    v = ibvs_velocity(L, e, s_d_dot, lam)
+    if not all_finite(L.ravel()):
+        return st.NONFINITE
+    U, sv, Vt = np.linalg.svd(L, False)
+    ratio = sv[-1] / sv[0] if sv[0] > 0.0 else 0.0
+    if not ratio >= SIGMA_STOP:
+        out[13] = ratio  # for the message
+        return SINGULAR_INTERACTION
+    v = damped_solve(U, sv, Vt, -lam * e + s_d_dot)  # ibvs_velocity, its SVD reused
     if not all_finite(v):
         return st.NONFINITE
     q_d = y[3 * n:3 * n + 4] / math.sqrt((y[3 * n:3 * n + 4] ** 2).sum())
@@ -196,6 +244,22 @@ class IBVSController(KernelController):
 
     def _explain(self, p: np.ndarray) -> None:
         self.rec.reconstruct(p)
+
+    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
+        """The kernel's tick; a singular ``L`` raises :class:`SingularInteractionError`."""
+        status = self.kernel(p, t, dt, *self.kernel_args)
+        if status == SINGULAR_INTERACTION:
+            raise SingularInteractionError(
+                f"IBVS: the {self.interaction} interaction matrix L is singular: "
+                f"sigma_min / sigma_max = {self.out[13]:.3g} < {SIGMA_STOP:g} (as the mean L "
+                f"at a rotation of 180 deg about the optical axis); use "
+                f"interaction=current or another controller")
+        if status != st.OK:
+            self._explain(p)
+            st.raise_for(status, self.where)
+        o, n = self.out, p.shape[0]
+        return ServoOutput(o[0:6].copy(), o[6:9].copy(), o[9:13].copy(), float(o[13]),
+                           o[14:14 + 2 * n].reshape(n, 2).copy())
 
     def reset(self) -> None:
         """Nothing to reset: IBVS has no estimates."""

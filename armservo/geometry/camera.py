@@ -74,6 +74,23 @@ def _max_abs(a: np.ndarray):
     return np.maximum.reduce(np.abs(a), axis=None)
 
 
+def _unmasked(x: np.ma.MaskedArray, name: str, error: type[Exception]) -> np.ndarray:
+    """The data of a masked array with nothing masked; a masked entry is refused (a
+    missing feature is not a measurement): the error names the points (rows, from 1)."""
+    mask = np.ma.getmaskarray(x)
+    if not mask.any():
+        return np.ma.getdata(x)
+    if mask.ndim >= 2:
+        rows = np.flatnonzero(mask.reshape(mask.shape[0], -1).any(axis=1)) + 1
+        where = f"points {rows.tolist()} (rows, from 1) are masked"
+    elif mask.ndim == 1:
+        where = f"entries {(np.flatnonzero(mask) + 1).tolist()} (from 1) are masked"
+    else:
+        where = "the value is masked"
+    raise error(f"{name}: {where}: a missing feature is not a measurement (pass only the "
+                f"points seen, or unmask them)")
+
+
 def as_array(x, name: str, *, ndim: int | None = None, limit: float = COORDINATE_LIMIT,
              error: type[Exception] = InvalidMeasurementError) -> np.ndarray:
     """An array-like as a C-contiguous float64 array of finite, bounded real numbers.
@@ -100,11 +117,14 @@ def as_array(x, name: str, *, ndim: int | None = None, limit: float = COORDINATE
     ------
     InvalidMeasurementError
         (or ``error``) Strings, objects, booleans, complex numbers, ragged lists, the wrong
-        number of dimensions, NaN, inf or a magnitude above ``limit``.
+        number of dimensions, NaN, inf or a magnitude above ``limit``; a masked array with
+        masked entries (the message names the points).
     """
     if type(x) is np.ndarray and x.dtype is _F64:
         a = x
     else:
+        if isinstance(x, np.ma.MaskedArray):  # np.asarray would drop the mask
+            x = _unmasked(x, name, error)
         try:
             a = np.asarray(x)
         except (TypeError, ValueError, OverflowError) as exc:  # ragged nested lists
@@ -225,6 +245,8 @@ def as_scalar(x, name: str, *, positive: bool = False,
     if type(x) is float:  # the common case, without numpy
         v = x
     else:
+        if isinstance(x, np.ma.MaskedArray):
+            x = _unmasked(x, name, error)
         try:
             a = np.asarray(x)
         except (TypeError, ValueError, OverflowError) as exc:

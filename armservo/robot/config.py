@@ -608,8 +608,8 @@ def load_robot_config(name_or_path: str | Path) -> RobotConfig:
     UnknownRobotError
         If it is neither a shipped name nor an existing file.
     ConfigError
-        If the file is not valid TOML, or a key is missing, unknown or of the wrong type
-        (the message names the key and the file).
+        If the file is not valid TOML (or not text), or a key is missing, unknown or of
+        the wrong type (the message names the key and the file).
     CameraParameterError
         If the camera intrinsics are invalid.
     """
@@ -628,7 +628,10 @@ def load_robot_config(name_or_path: str | Path) -> RobotConfig:
         with path.open("rb") as fh:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: invalid TOML: {exc}") from exc
+        raise ConfigError(f"{path}: invalid TOML: {' '.join(str(exc).split())}") from None
+    except UnicodeDecodeError as exc:  # a binary file
+        raise ConfigError(f"{path}: not a TOML text file (not UTF-8: byte {exc.start} is"
+                          f" {exc.object[exc.start:exc.start + 1]!r})") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc}") from exc
     return _parse(data, path)

@@ -20,7 +20,7 @@ from armservo.robot.integrator import integrate
 from armservo.robot.model import Robot
 from armservo.robot.resolver import VelocityResolver
 
-__all__ = ["PathFollowing", "follow_poses", "reach_pose", "pose_error"]
+__all__ = ["PathFollowing", "follow_poses", "reach_pose", "reach_pose_run", "pose_error"]
 
 
 def pose_error(T: pin.SE3, T_d: pin.SE3) -> tuple[float, float]:
@@ -119,6 +119,14 @@ def reach_pose(robot: Robot, frame_id: int, q0: np.ndarray, T_goal: pin.SE3,
     translation_error, rotation_error : float
         What is left, m and rad.
     """
+    return reach_pose_run(robot, frame_id, q0, T_goal, duration, dt, polish, tol)[:3]
+
+
+def reach_pose_run(robot: Robot, frame_id: int, q0: np.ndarray, T_goal: pin.SE3,
+                   duration: float = 2.0, dt: float = 1e-2, polish: int = 200,
+                   tol: float = 1e-10) -> tuple[np.ndarray, float, float, PathFollowing]:
+    """:func:`reach_pose`, and the :class:`PathFollowing` of the way there (its ``q``
+    every ``dt``), for messages about the path."""
     robot.forward(q0)
     T0 = robot.frame_pose(frame_id)
     delta = pin.log6(T0.actInv(T_goal)).vector
@@ -130,4 +138,5 @@ def reach_pose(robot: Robot, frame_id: int, q0: np.ndarray, T_goal: pin.SE3,
     run = follow_poses(robot, frame_id, q0, path, dt, res)
     done = np.flatnonzero(run.translation_error + run.rotation_error < tol)
     k = int(done[done > n][0]) if np.any(done > n) else len(path) - 1
-    return run.q[k].copy(), float(run.translation_error[k]), float(run.rotation_error[k])
+    return (run.q[k].copy(), float(run.translation_error[k]), float(run.rotation_error[k]),
+            run)

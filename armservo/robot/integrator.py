@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio
 
+from armservo.errors import InvalidRobotInputError
+from armservo.robot.inputs import bounded, check_dt, check_vector, describe
 from armservo.robot.limits import clamp
 from armservo.robot.model import Robot
 
@@ -43,8 +45,27 @@ def integrate(
     -------
     numpy.ndarray
         The new configuration (``out`` if given).
+
+    Raises
+    ------
+    InvalidRobotInputError
+        If ``q`` (nq) or ``qd`` (nv) is not an array of finite numbers of the right
+        shape, ``dt`` is not a finite number > 0, ``out`` is not a writeable float64
+        array of shape (nq,), or the step overflows (a non-finite result). Checked before
+        anything is written: ``out`` (and ``q``) stay as they were.
     """
-    q_next = pinocchio.integrate(robot.model, q, np.asarray(qd, dtype=float) * dt)
+    q = check_vector(q, robot.nq, "q")
+    qd = check_vector(qd, robot.nv, "qd")
+    dt = check_dt(dt)
+    if out is not None and not (type(out) is np.ndarray and out.dtype == np.float64
+                                and out.shape == (robot.nq,) and out.flags.writeable):
+        raise InvalidRobotInputError(
+            f"out must be a writeable float64 array of shape ({robot.nq},), got {describe(out)}")
+    q_next = pinocchio.integrate(robot.model, q, qd * dt)
+    if not bounded(q_next):  # overflow of qd dt
+        raise InvalidRobotInputError(
+            f"the step qd dt does not give a finite configuration (max |qd| dt ="
+            f" {float(np.max(np.abs(qd))) * dt:.3g}); q was left as it was")
     out = q_next if out is None else out
     clamp(q_next, out, robot.q_lim)
     return out

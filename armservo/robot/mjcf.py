@@ -40,6 +40,7 @@ import pinocchio as pin
 
 from armservo.errors import ConfigError
 from armservo.robot.config import example_robot_data_share
+from armservo.robot.messages import one_line, quiet_mujoco
 from armservo.robot.model import CAMERA_FRAME_NAME, Robot
 from armservo.robot.obstacles import Obstacle, Scene
 
@@ -137,7 +138,8 @@ def _urdf_spec(robot: Robot):
     try:
         return mujoco.MjSpec.from_string(text)
     except Exception as exc:  # mujoco raises ValueError with its own message
-        raise ConfigError(f"{robot.config.name}: MuJoCo cannot read the URDF: {exc}") from exc
+        raise ConfigError(one_line(f"{robot.config.name}: MuJoCo cannot read the URDF"
+                                   f" {urdf_path(robot)}: {exc}")) from None
 
 
 def _add_collision_geoms(spec, robot: Robot) -> list[str]:
@@ -311,12 +313,14 @@ def build_mujoco(robot: Robot, scene: Scene | None = None,
     """
     import mujoco
 
+    quiet_mujoco()  # warnings logged, no MUJOCO_LOG.TXT in the working folder
     mjcf = getattr(robot.config, "mjcf", None)
     if mjcf is not None:
         try:
             spec = mujoco.MjSpec.from_file(str(mjcf))
         except Exception as exc:
-            raise ConfigError(f"{robot.config.name}: MuJoCo cannot read {mjcf}: {exc}") from exc
+            raise ConfigError(one_line(f"{robot.config.name}: MuJoCo cannot read {mjcf}:"
+                                       f" {exc}")) from None
         _name_unnamed_geoms(spec)
         robot_geoms = None
     else:
@@ -330,8 +334,8 @@ def build_mujoco(robot: Robot, scene: Scene | None = None,
     try:
         model = spec.compile()
     except Exception as exc:
-        raise ConfigError(f"{robot.config.name}: MuJoCo cannot compile the model: {exc}") \
-            from exc
+        raise ConfigError(one_line(f"{robot.config.name}: MuJoCo cannot compile the model"
+                                   f" ({mjcf or urdf_path(robot)}): {exc}")) from None
     if robot_geoms is None:  # an MJCF file: every colliding geom off the worldbody
         robot_geoms = [model.geom(g).name for g in range(model.ngeom)
                        if model.geom_bodyid[g] != 0

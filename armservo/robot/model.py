@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,17 +12,22 @@ import pinocchio
 from armservo.errors import (
     AmbiguousFrameError,
     ConfigError,
+    InvalidRobotInputError,
     JointLimitError,
     UnderactuatedRobotError,
     UnknownFrameError,
 )
+from armservo.robot.conditioning import check_home_conditioning
 from armservo.robot.config import (
     RobotConfig,
     example_robot_data_share,
     frame_type,
     load_robot_config,
 )
+from armservo.robot.inputs import check_vector, describe
 from armservo.robot.limits import limit_violation
+from armservo.robot.messages import capture_stderr, first_error_line, one_line
+from armservo.robot.singularity import SINGULARITY_THRESHOLD
 
 __all__ = ["CAMERA_FRAME_NAME", "LIMIT_INFINITY", "UNIT_NORM_TOL", "Robot", "find_frame",
            "load_robot"]
@@ -68,10 +74,19 @@ def _load_wrapper(cfg: RobotConfig) -> pinocchio.RobotWrapper:
     if not urdf.is_file():
         raise ConfigError(f"{cfg.path or cfg.name}: model.urdf: file not found: {urdf}")
     dirs = [str(p) for p in cfg.package_dirs] or [str(example_robot_data_share())]
-    try:
-        return pinocchio.RobotWrapper.BuildFromURDF(str(urdf), package_dirs=dirs)
-    except (ValueError, RuntimeError) as exc:
-        raise ConfigError(f"{cfg.path or cfg.name}: cannot load URDF {urdf}: {exc}") from exc
+    rw, failure = None, None
+    with capture_stderr() as printed:  # urdfdom prints its parse errors on fd 2
+        try:
+            rw = pinocchio.RobotWrapper.BuildFromURDF(str(urdf), package_dirs=dirs)
+        except (ValueError, RuntimeError) as exc:
+            failure = exc
+    if rw is not None:
+        if printed and printed[0]:
+            sys.stderr.write(printed[0])  # the parser's warnings, as before
+        return rw
+    detail = first_error_line(printed[0] if printed else "")
+    raise ConfigError(one_line(f"{cfg.path or cfg.name}: cannot load URDF {urdf}: {failure}"
+                               + (f" ({detail})" if detail else ""))) from None
 
 
 def _reference_configuration(model: pinocchio.Model) -> np.ndarray:
@@ -160,6 +175,16 @@ _UNIT_PARTS = {
 }
 
 
+def _numeric(x: object) -> bool:
+    """Whether ``x`` converts to an array of real numbers (not a string or booleans)."""
+    if x is None or isinstance(x, str | bytes):
+        return False
+    try:
+        return np.asarray(x).dtype.kind in "iuf"
+    except (TypeError, ValueError):
+        return False
+
+
 def _unit_part(jm: pinocchio.JointModel) -> tuple[int, int] | None:
     if jm.nq == 2 and jm.nv == 1:  # continuous (revolute unbounded): (cos, sin)
         return (0, 2)
@@ -208,6 +233,7 @@ class Robot:
         model: pinocchio.Model,
         visual_model: pinocchio.GeometryModel,
         collision_model: pinocchio.GeometryModel,
+        singularity_threshold: float = SINGULARITY_THRESHOLD,
     ) -> None:
         self.config = config
         where = str(config.path or config.name)
@@ -301,16 +327,21 @@ class Robot:
             raise JointLimitError(f"{where}: model.home is outside the position limits: {out}")
         self.q_home = home
         self.forward(self.q_home)
+        check_home_conditioning(self, singularity_threshold)  # SingularConfigurationError
 
     # --- construction ------------------------------------------------------------
     @classmethod
-    def from_config(cls, cfg: RobotConfig) -> Robot:
+    def from_config(cls, cfg: RobotConfig,
+                    singularity_threshold: float = SINGULARITY_THRESHOLD) -> Robot:
         """Load and reduce the model described by a config.
 
         Parameters
         ----------
         cfg : RobotConfig
             The robot config.
+        singularity_threshold : float
+            A home where ``sigma_min`` of the camera frame's or the end effector's body
+            Jacobian is below this is refused (0: not checked); default the resolver's.
 
         Returns
         -------
@@ -332,6 +363,9 @@ class Robot:
         JointLimitError
             If ``home`` has the wrong length, a (cos, sin) pair off the unit circle by more
             than ``UNIT_NORM_TOL``, or lies outside the position limits.
+        SingularConfigurationError
+            If ``home`` is singular (:func:`~armservo.robot.conditioning.check_home_conditioning`:
+            ``sigma_min``, the threshold and the joints involved).
         """
         model, visual, collision = _load_models(cfg)
         if cfg.locked_joints:
@@ -347,7 +381,7 @@ class Robot:
             model, (visual, collision) = pinocchio.buildReducedModel(
                 model, [visual, collision], ids, q_ref
             )
-        return cls(cfg, model, visual, collision)
+        return cls(cfg, model, visual, collision, singularity_threshold)
 
     # --- configurations --------------------------------------------------------------
     def _home_configuration(self, home: np.ndarray, where: str) -> np.ndarray:
@@ -405,15 +439,21 @@ class Robot:
 
         Raises
         ------
+        InvalidRobotInputError
+            If ``angles`` is not finite numbers.
         JointLimitError
             If the length is wrong, or a joint has more than one degree of freedom (a
             free-flyer or spherical joint needs a full q).
         """
+        if not _numeric(angles):
+            raise InvalidRobotInputError(f"angles must be {len(self.joint_names)} finite"
+                                         f" numbers, got {describe(angles)}")
         a = np.asarray(angles, dtype=float).reshape(-1)
         if a.size != len(self.joint_names):
             raise JointLimitError(
                 f"expected {len(self.joint_names)} joint angles, got {a.size}"
             )
+        a = check_vector(a, a.size, "angles")
         q = np.zeros(self.nq)
         for j in range(1, self.model.njoints):
             jm, x = self.model.joints[j], float(a[j - 1])
@@ -446,9 +486,7 @@ class Robot:
         JointLimitError
             If a joint has more than one degree of freedom.
         """
-        q = np.asarray(q, dtype=float)
-        if q.shape != (self.nq,):
-            raise ValueError(f"q must have shape ({self.nq},), got {q.shape}")
+        q = check_vector(q, self.nq, "q")
         out = np.zeros(len(self.joint_names))
         for j in range(1, self.model.njoints):
             jm = self.model.joints[j]
@@ -519,7 +557,13 @@ class Robot:
         ----------
         q : numpy.ndarray
             Configuration, length nq.
+
+        Raises
+        ------
+        InvalidRobotInputError
+            If ``q`` is not nq finite numbers (the data are then left as they were).
         """
+        q = check_vector(q, self.nq, "q")
         pinocchio.computeJointJacobians(self.model, self.data, q)
         pinocchio.updateFramePlacements(self.model, self.data)
 
@@ -535,8 +579,13 @@ class Robot:
         -------
         pinocchio.SE3
             world -> frame.
+
+        Raises
+        ------
+        UnknownFrameError
+            If ``frame_id`` is not a frame id of the model.
         """
-        return pinocchio.SE3(self.data.oMf[frame_id])
+        return pinocchio.SE3(self.data.oMf[self._frame_index(frame_id)])
 
     def camera_pose(self) -> pinocchio.SE3:
         """Return the world pose of the camera frame, as of the last :meth:`forward`.
@@ -564,13 +613,23 @@ class Robot:
             6 x nv matrix J with ``(v, w) = J qd``, the frame's twist expressed in the
             frame itself (``pinocchio.LOCAL``), linear part first.
         """
-        if not 0 <= frame_id < self.model.nframes:
-            raise UnknownFrameError(f"frame id {frame_id} out of range [0, {self.model.nframes})")
-        J = pinocchio.getFrameJacobian(self.model, self.data, frame_id, pinocchio.LOCAL)
+        J = pinocchio.getFrameJacobian(self.model, self.data, self._frame_index(frame_id),
+                                       pinocchio.LOCAL)
         if out is None:
             return J
+        if not (isinstance(out, np.ndarray) and out.shape == J.shape and out.flags.writeable):
+            raise InvalidRobotInputError(
+                f"out must be a writeable array of shape {J.shape}, got {describe(out)}")
         out[...] = J
         return out
+
+    def _frame_index(self, frame_id: object) -> int:
+        """``frame_id`` as an int in range, or UnknownFrameError."""
+        if isinstance(frame_id, bool) or not isinstance(frame_id, int | np.integer) \
+                or not 0 <= frame_id < self.model.nframes:
+            raise UnknownFrameError(f"frame id {describe(frame_id)} is not one of the model's"
+                                    f" [0, {self.model.nframes})")
+        return int(frame_id)
 
     def add_frame(self, name: str, parent_frame: str | int, placement: pinocchio.SE3) -> int:
         """Add an operational frame fixed to ``parent_frame`` (e.g. a patch on the tool).
@@ -613,9 +672,7 @@ class Robot:
         float
             Largest excess over the bounded joints, rad (or m); 0.0 if within limits.
         """
-        q = np.asarray(q, dtype=float)
-        if q.shape != (self.nq,):
-            raise ValueError(f"q must have shape ({self.nq},), got {q.shape}")
+        q = check_vector(q, self.nq, "q")
         return float(limit_violation(np.ascontiguousarray(q), self.q_lim))
 
     def __repr__(self) -> str:
@@ -625,16 +682,31 @@ class Robot:
         )
 
 
-def load_robot(name_or_path: str | Path) -> Robot:
+def load_robot(name_or_path: str | Path,
+               singularity_threshold: float = SINGULARITY_THRESHOLD) -> Robot:
     """Load a robot from a shipped config name (e.g. ``"ur5"``) or a TOML file.
+
+    Loading is the full validation of a robot option: the TOML (readable, UTF-8, every
+    key known and typed, ``[camera]`` present, the URDF file there), the model (the
+    URDF or example-robot-data robot parses, the locked joints and the frames exist),
+    the home (its length, within the limits, not singular). Every failure is a
+    :class:`~armservo.errors.ConfigError` (one line) and nothing is written.
 
     Parameters
     ----------
     name_or_path : str or pathlib.Path
         See :func:`armservo.robot.config.load_robot_config`.
+    singularity_threshold : float
+        See :meth:`Robot.from_config`.
 
     Returns
     -------
     Robot
+
+    Raises
+    ------
+    UnknownRobotError, ConfigError, CameraParameterError, UnknownFrameError,
+    AmbiguousFrameError, JointLimitError, SingularConfigurationError
+        See :func:`~armservo.robot.config.load_robot_config` and :meth:`Robot.from_config`.
     """
-    return Robot.from_config(load_robot_config(name_or_path))
+    return Robot.from_config(load_robot_config(name_or_path), singularity_threshold)

@@ -231,5 +231,8 @@ def load_scene(path: str | Path) -> Scene:
     except OSError as err:
         raise ConfigError(f"cannot read the scene file {p}: {err}") from err
     except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{p}: not valid TOML: {err}") from err
+        raise ConfigError(f"{p}: not valid TOML: {' '.join(str(err).split())}") from None
+    except UnicodeDecodeError as err:  # a binary file
+        raise ConfigError(f"{p}: not a TOML text file (not UTF-8: byte {err.start} is"
+                          f" {err.object[err.start:err.start + 1]!r})") from None
     return scene_from_dict(data, str(p))

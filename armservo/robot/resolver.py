@@ -30,8 +30,9 @@ import numpy as np
 import pinocchio as pin
 
 from armservo._jit import entry_point, kernel
-from armservo.errors import ConfigError, InfeasibleQPError, ResolverError
+from armservo.errors import ConfigError, InfeasibleQPError, InvalidRobotInputError, ResolverError
 from armservo.geometry.linalg3 import matvec
+from armservo.robot.inputs import MAX_MAGNITUDE, check_vector
 from armservo.robot.model import Robot
 from armservo.robot.singularity import (
     SINGULARITY_DAMPING,
@@ -41,8 +42,9 @@ from armservo.robot.singularity import (
     singularity_damping,
 )
 
-__all__ = ["ACTIVE_TOLERANCE", "SINGULARITY_DAMPING", "SINGULARITY_THRESHOLD", "ResolverResult",
-           "VelocityResolver", "available_solvers"]
+__all__ = ["ACTIVE_TOLERANCE", "SINGULARITY_DAMPING", "SINGULARITY_THRESHOLD",
+           "InvalidResolverInputError", "ResolverResult", "VelocityResolver",
+           "available_solvers"]
 
 # a bound counts as active when qd is within this of it
 ACTIVE_TOLERANCE = 1e-9
@@ -57,6 +59,7 @@ OSQP_DEFAULTS: dict[str, Any] = {
 }
 _GENERIC_PREFIX = "qpsolvers:"
 _ND, _F8, _S6 = np.ndarray, np.dtype(np.float64), (6,)
+_ZERO6 = np.zeros(6)
 _joint_jacobians, _frame_jacobian, _LOCAL = (pin.computeJointJacobians, pin.getFrameJacobian,
                                              pin.LOCAL)
 
@@ -77,6 +80,42 @@ _joint_jacobians, _frame_jacobian, _LOCAL = (pin.computeJointJacobians, pin.getF
 # (the layout before) is still filled up to the number of active bounds.
 _WD_OUT = 19  # wd[19:22]: what the singularity damping did this tick
 R_EXTRA = 11  # R has 3 nv + R_EXTRA slots
+
+
+class InvalidResolverInputError(InvalidRobotInputError, ResolverError):
+    """A q, twist or ``out`` given to :meth:`VelocityResolver.solve` or
+    :meth:`VelocityResolver.bounds` that is not a finite array of the right shape (or
+    a ``ResolverResult`` of the right size). Both an
+    :class:`~armservo.errors.InvalidRobotInputError` (a ``ValueError``) and a
+    :class:`~armservo.errors.ResolverError`, as these were before."""
+
+
+# check_tick's codes
+_OK, _BAD_Q, _BAD_TWIST, _INFEASIBLE = 0, 1, 2, 3
+
+
+@kernel
+def check_tick(q: np.ndarray, twist: np.ndarray, wd: np.ndarray, P: np.ndarray) -> int:
+    """Whether a tick can be set up, writing nothing: 1 if ``q`` is not finite (or
+    beyond ``MAX_MAGNITUDE``), 2 the same for ``twist``, 3 if the bounds of
+    :func:`qp_setup` would be infeasible (``lb > ub``, the same arithmetic), else 0."""
+    for i in range(q.shape[0]):
+        if not -MAX_MAGNITUDE <= q[i] <= MAX_MAGNITUDE:  # NaN too
+            return _BAD_Q
+    for r in range(6):
+        if not -MAX_MAGNITUDE <= twist[r] <= MAX_MAGNITUDE:
+            return _BAD_TWIST
+    nv = P.shape[1]
+    k_q_min, k_q_max, v_max, q_index = P[nv + 3], P[nv + 4], P[nv + 5], P[nv + 6]
+    k = wd[7]
+    for a in range(nv):
+        i = int(q_index[a])
+        if i >= 0:
+            lb = max(-v_max[a], k_q_min[a] - k * q[i])
+            ub = min(v_max[a], k_q_max[a] - k * q[i])
+            if not lb <= ub:
+                return _INFEASIBLE
+    return _OK
 
 
 @kernel
@@ -449,8 +488,10 @@ class VelocityResolver:
         self._setup = entry_point(qp_setup, J0, any_layout[:6], any_layout[:robot.nq],
                                   self.wd, self.P)
         self._post = entry_point(qp_post, x0, self.P, self.wd, self._R)
+        self._check = entry_point(check_tick, any_layout[:robot.nq], any_layout[:6], self.wd,
+                                  self.P)
         self._hot = (robot.model, robot.data, self.frame_id, self._setup, self._post, self.wd,
-                     self.P, self._R)
+                     self.P, self._R, self._check)
 
         import daqp
 
@@ -589,7 +630,14 @@ class VelocityResolver:
     def _raise_infeasible(self, q: np.ndarray) -> None:
         if not np.isfinite(q).all():
             raise ResolverError(f"q is not finite: {q}")
-        bad = np.flatnonzero(~(self.ub - self.lb >= 0.0))
+        # the bounds of qp_setup, recomputed (check_tick refuses before writing them)
+        nv, k = self.nv, self.k
+        k_min, k_max, v_max, idx = self.P[nv + 3], self.P[nv + 4], self.P[nv + 5], \
+            self.P[nv + 6].astype(int)
+        qi = np.where(idx >= 0, np.asarray(q, dtype=float)[np.maximum(idx, 0)], 0.0)
+        lb = np.where(idx >= 0, np.maximum(-v_max, k_min - k * qi), -v_max)
+        ub = np.where(idx >= 0, np.minimum(v_max, k_max - k * qi), v_max)
+        bad = np.flatnonzero(~(ub - lb >= 0.0))
         names = [self.robot.v_names[i] for i in bad]
         raise InfeasibleQPError(
             f"velocity bounds are infeasible (lb > ub) for joints {names}: q is outside its"
@@ -612,11 +660,15 @@ class VelocityResolver:
 
         Raises
         ------
+        InvalidResolverInputError
+            If ``q`` is not nq finite numbers (nothing is written then).
         InfeasibleQPError
             If ``lb > ub`` somewhere: ``q`` is outside a position limit by more than one
             step can recover (joint names in the message).
         """
         q = self._as_q(q)
+        if self._check(q, _ZERO6, self.wd, self.P) != _OK:  # before writing anything
+            self._reject(q, _ZERO6)
         # the first 16 slots of wd: the bounds only, no singularity test on the zero J
         if not qp_setup(np.zeros((6, self.nv)), np.zeros(6), q, self.wd[:16], self.P):
             self._raise_infeasible(q)
@@ -624,17 +676,22 @@ class VelocityResolver:
 
     # --- main ----------------------------------------------------------------------------
     def _coerce(self, q: np.ndarray, twist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        q = self._as_q(q)
-        twist = np.asarray(twist, dtype=float)
-        if twist.shape != _S6:
-            raise ResolverError(f"twist must have shape (6,), got {twist.shape}")
-        return q, twist
+        return self._as_q(q), check_vector(twist, 6, "twist", InvalidResolverInputError)
 
     def _as_q(self, q: np.ndarray) -> np.ndarray:
-        q = np.asarray(q, dtype=float)
-        if q.shape != self._qshape:
-            raise ResolverError(f"q must have shape {self._qshape}, got {q.shape}")
-        return q
+        return check_vector(q, self._qshape[0], "q", InvalidResolverInputError)
+
+    def _reject(self, q: np.ndarray, twist: np.ndarray) -> None:
+        """Raise the error of a tick :func:`check_tick` refused."""
+        self._as_q(q)  # not finite
+        check_vector(twist, 6, "twist", InvalidResolverInputError)
+        self._raise_infeasible(q)
+
+    def _check_out(self, out: object) -> None:
+        if type(out) is not ResolverResult or out.nv != self.nv:
+            raise InvalidResolverInputError(
+                f"out must be a ResolverResult of {self.nv} joints (ResolverResult.empty("
+                f"{self.nv})), got {type(out).__name__}")
 
     def solve(
         self,
@@ -668,8 +725,14 @@ class VelocityResolver:
 
         Raises
         ------
+        InvalidResolverInputError
+            (an ``InvalidRobotInputError`` and a ``ResolverError``) If ``q`` or ``twist``
+            is not numbers, has the wrong shape, is not finite (or beyond
+            ``MAX_MAGNITUDE``), or ``out`` is not a ``ResolverResult`` of nv joints. Checked
+            before anything is touched: the robot's data, the solver's warm start and
+            ``out`` stay as they were.
         ResolverError
-            If ``q`` or ``twist`` has the wrong shape or is not finite, or the solver fails.
+            If the solver fails.
         InfeasibleQPError
             If ``q`` is outside its position limits by more than one step can recover
             (``lb > ub``), or the solver reports infeasibility.
@@ -677,7 +740,11 @@ class VelocityResolver:
         if (type(q) is not _ND or type(twist) is not _ND or q.dtype is not _F8
                 or twist.dtype is not _F8 or q.shape != self._qshape or twist.shape != _S6):
             q, twist = self._coerce(q, twist)
-        model, data, fid, setup, post, wd, P, R = self._hot
+        model, data, fid, setup, post, wd, P, R, check = self._hot
+        if out is not None and (type(out) is not ResolverResult or out.nv != self.nv):
+            self._check_out(out)
+        if check(q, twist, wd, P) != _OK:  # before touching the robot's data or a solver
+            self._reject(q, twist)
         if forward:
             _joint_jacobians(model, data, q)
         J = _frame_jacobian(model, data, fid, _LOCAL)

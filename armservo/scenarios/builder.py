@@ -19,7 +19,8 @@ from tqdm import tqdm
 from armservo.errors import ArmservoError, ConfigError, FeasibilityError
 from armservo.robot import VelocityResolver
 from armservo.robot.backends import make_resolver
-from armservo.robot.ik import follow_poses, reach_pose
+from armservo.robot.conditioning import with_path_sigma_min
+from armservo.robot.ik import follow_poses, reach_pose_run
 from armservo.robot.obstacles import Scene, load_scene
 from armservo.scenarios.baselines import law_for
 from armservo.scenarios.model import (
@@ -96,6 +97,12 @@ def _check_following(run, phase: str, dt: float) -> None:
             "bound(s) active", _REMEDY)
 
 
+def _with_sigma(err: FeasibilityError, arm, qs: np.ndarray, dt: float,
+                what: str) -> FeasibilityError:
+    """``err`` with the smallest ``sigma_min`` along the arm's path ``qs``."""
+    return with_path_sigma_min(err, arm.robot, arm.frame_id, qs, dt, what)
+
+
 _TAUGHT: dict[str, object] = {}  # per process: the arm's following of a taught path
 _TAUGHT_KEEP = 8
 
@@ -151,14 +158,20 @@ def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teach
         poses = [rig.desired_start * T for T in rel]
     else:
         arm = rig.arm
-        q_d0, et, er = reach_pose(arm.robot, arm.frame_id, arm.q_home, rig.desired_start)
+        q_d0, et, er, way = reach_pose_run(arm.robot, arm.frame_id, arm.q_home,
+                                           rig.desired_start)
         if et > IK_TOLERANCE[0] or er > IK_TOLERANCE[1]:
-            raise FeasibilityError("teaching", 0.0, f"the desired start is {1e3 * et:.2f} mm "
-                                   f"and {math.degrees(er):.3f} deg out of reach", _REMEDY)
+            raise _with_sigma(FeasibilityError(
+                "teaching", 0.0, f"the desired start is {1e3 * et:.2f} mm and "
+                f"{math.degrees(er):.3f} deg out of reach", _REMEDY), arm, way.q, 1e-2,
+                "way from home to the desired start")
         n_follow = min(n_path, n_move + 1)  # one held step after the motion
         path = [rig.desired_start * rel[min(k, n_move)] for k in range(n_follow + 1)]
         run = _follow_taught(arm, q_d0, path, dt)
-        _check_following(run, "teaching", dt)
+        try:
+            _check_following(run, "teaching", dt)
+        except FeasibilityError as err:
+            raise _with_sigma(err, arm, run.q, dt, "taught path") from None
         poses = run.poses
         q_end = run.q[-1].copy()
     held = len(poses) - 1  # ticks after this one hold its pose
@@ -171,19 +184,26 @@ def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teach
     n_images = n_path if n_move == n_path else min(n_path, n_move + int(round(1.5 / dt)))
     idx = [n_path] if rig.regulation else list(range(0, n_images + 1, step))
     times = np.array([0.0]) if rig.regulation else np.array(idx) * dt
-    images = np.array([_image_checked(rig, rig.teacher, pose(k), k * dt, "teaching",
-                                      "a desired image", margin)
-                       for k in tqdm(idx, desc="teaching", unit="image", leave=False,
-                                     disable=not progress or len(idx) < 300,
-                                     mininterval=0.5)])
+    try:
+        images = np.array([_image_checked(rig, rig.teacher, pose(k), k * dt, "teaching",
+                                          "a desired image", margin)
+                           for k in tqdm(idx, desc="teaching", unit="image", leave=False,
+                                         disable=not progress or len(idx) < 300,
+                                         mininterval=0.5)])
+    except FeasibilityError as err:
+        if rig.arm is None:
+            raise
+        raise _with_sigma(err, rig.arm, run.q, dt, "taught path") from None
     # the start
     T0 = rig.start
     if rig.arm is not None:
         arm = rig.arm
-        q0, et, er = reach_pose(arm.robot, arm.frame_id, arm.q_home, rig.start)
+        q0, et, er, way = reach_pose_run(arm.robot, arm.frame_id, arm.q_home, rig.start)
         if et > IK_TOLERANCE[0] or er > IK_TOLERANCE[1]:
-            raise FeasibilityError("start", None, f"the start pose is {1e3 * et:.2f} mm and "
-                                   f"{math.degrees(er):.3f} deg out of reach", _REMEDY)
+            raise _with_sigma(FeasibilityError(
+                "start", None, f"the start pose is {1e3 * et:.2f} mm and "
+                f"{math.degrees(er):.3f} deg out of reach", _REMEDY), arm, way.q, 1e-2,
+                "way from home to the start")
         arm.robot.forward(q0)
         T0 = arm.robot.frame_pose(arm.frame_id)
     p0 = _image_checked(rig, rig.view, T0, 0.0, "start", "the first image", margin,
@@ -318,11 +338,12 @@ def _desired_from_video(rig, info: dict, teaching, options: ScenarioOptions) -> 
         return
     if patch is None:
         return  # the Sensor refuses it with the reason
-    video = film_teaching(rig, teaching, patch)
-    _, images = desired_from_video(video, rig, patch)
+    video = film_teaching(rig, teaching, patch)  # in memory; the runner saves it
+    times, images = desired_from_video(video, rig, patch)
     teaching.info["desired_video_file"] = video
     teaching.info["desired_video_residual_px"] = float(
-        np.max(np.linalg.norm(images - teaching.images, axis=2)))
+        np.max(np.linalg.norm(images - video.exact, axis=2)))
+    teaching.times, teaching.frame_poses = times, video.frame_poses  # frames at k / fps
     teaching.images = images  # measured from the video, not the exact projections
 
 

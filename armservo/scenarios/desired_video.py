@@ -1,9 +1,12 @@
 """A video as the desired trajectory (teach by showing).
 
-With rendered features, the teaching phase films its desired images: each frame of the
-desired motion is rendered from the teaching camera and written to a lossless video
-(``desired.avi``, FFV1). The desired image sequence is then *measured* from that file,
-frame by frame, with the same corner detector the run uses. ``--desired-video FILE``
+With rendered features, the teaching phase films its desired images: the desired motion
+is rendered from the teaching camera at the camera's frame rate (frame ``k`` at exactly
+``k / fps``, the poses interpolated between ticks) and encoded, in memory, as a lossless
+video (FFV1 in an ``.avi``, the rate stored as ``fps/1``). The desired image sequence is
+then *measured* from that video, frame by frame, with the same corner detector the run
+uses; the runner writes the file into the run folder (``desired.avi``,
+:meth:`FilmedTeaching.save`): nothing is written outside it. ``--desired-video FILE``
 takes a user's video instead: its frames, at the file's frame rate from t = 0, are the
 desired images.
 """
@@ -11,7 +14,7 @@ desired images.
 from __future__ import annotations
 
 import math
-import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -21,7 +24,7 @@ import pinocchio as pin
 from armservo.errors import ConfigError
 from armservo.vision.errors import VideoIOError
 
-__all__ = ["SMOOTHING_WINDOW", "film_teaching", "desired_from_video"]
+__all__ = ["SMOOTHING_WINDOW", "FilmedTeaching", "film_teaching", "desired_from_video"]
 
 SMOOTHING_WINDOW = 9
 """Frames of the Savitzky-Golay cubic fit of the detected desired images: the
@@ -36,43 +39,105 @@ def _detector(rig, patch):
     return CornerDetector(Target(patch[0]), rig.teacher.camera)
 
 
-def film_teaching(rig, teaching, patch, path: str | Path | None = None) -> Path:
-    """Render the desired images of a teaching phase into a lossless video.
+@dataclass
+class FilmedTeaching:
+    """The desired video of a teaching phase, held in memory until the run folder exists.
+
+    Attributes
+    ----------
+    data : bytes
+        The encoded file (FFV1, lossless, in an ``.avi``).
+    name : str
+        Its file name in the run folder.
+    fps : float
+        The camera's frame rate (stored exactly in the file).
+    times : numpy.ndarray, shape (K,)
+        ``k / fps``.
+    frame_poses : numpy.ndarray, shape (K, 7)
+        The controlled frame (XYZQUAT) at those times.
+    exact : numpy.ndarray, shape (K, N, 2)
+        The exact projections of the feature points at those times (ground truth).
+    """
+
+    data: bytes
+    name: str
+    fps: float
+    times: np.ndarray
+    frame_poses: np.ndarray
+    exact: np.ndarray
+
+    def frames(self):
+        """The decoded grey frames, in order (an iterator)."""
+        from armservo.vision.video import decode_video
+
+        return decode_video(self.data)
+
+    def save(self, folder: str | Path) -> Path:
+        """Write the file into ``folder`` (through ``<name>.partial``, then renamed).
+
+        Raises
+        ------
+        VideoIOError
+            It cannot be written (no file is left under the final name).
+        """
+        from armservo.vision.video import write_bytes_atomic
+
+        return write_bytes_atomic(Path(folder) / self.name, self.data)
+
+
+def _pose_at(poses: np.ndarray, dt: float, t: float) -> pin.SE3:
+    """The pose at ``t`` between the per-tick poses (XYZQUAT), held after the last."""
+    f = t / dt
+    i = min(int(math.floor(f + 1e-9)), len(poses) - 1)
+    a = min(max(f - i, 0.0), 1.0)
+    T0 = pin.XYZQUATToSE3(poses[i])
+    if i + 1 >= len(poses) or a < 1e-9:
+        return T0
+    T1 = pin.XYZQUATToSE3(poses[i + 1])
+    return T0 * pin.exp6(a * pin.log6(T0.inverse() * T1))
+
+
+def film_teaching(rig, teaching, patch) -> FilmedTeaching:
+    """Render the desired images of a teaching phase into a lossless video, in memory.
 
     Parameters
     ----------
     rig : Rig
+        Its ``frame_rate`` is the video's.
     teaching : Teaching
-        Its ``frame_poses`` (the controlled frame at the image times) and ``times``.
+        Its ``desired_poses`` (the controlled frame at every tick), ``dt`` and
+        ``times`` (the span filmed: ``0`` to ``times[-1]``).
     patch : tuple
         ``(points_patch, patch_pose)`` (:func:`armservo.scenarios.builder.sensor_patch`).
-    path : path, optional
-        Default: a temporary ``desired.avi``.
 
     Returns
     -------
-    pathlib.Path
-        Where the frames went.
+    FilmedTeaching
     """
     from armservo.vision.render import render
     from armservo.vision.target import Target
-    from armservo.vision.video import write_video
+    from armservo.vision.video import encode_video
 
     target = Target(patch[0])
     cam = rig.teacher.camera
-    if path is None:
-        path = Path(tempfile.mkdtemp(prefix="armservo-desired-")) / "desired.avi"
-    times = np.asarray(teaching.times)
-    fps = 1.0 / float(np.median(np.diff(times))) if len(times) > 1 else 30.0
+    fps = float(rig.frame_rate)
+    span = float(teaching.times[-1]) if len(teaching.times) else 0.0
+    times = np.arange(int(math.floor(span * fps + 1e-9)) + 1) / fps
+    bodies = [_pose_at(teaching.desired_poses, teaching.dt, float(t)) for t in times]
+    points = np.asarray(patch[0], float)  # in the patch frame
+    exact = []
 
     def frames():
-        for t, v in zip(times, teaching.frame_poses, strict=True):
-            T_body = pin.XYZQUATToSE3(v)
+        for t, T_body in zip(times, bodies, strict=True):
             T_wc = rig.teacher.mount.pose(float(t), T_body)
-            yield render(cam, T_wc.inverse() * patch[1](float(t), T_body), target,
-                         rng=int(1e3 * t))
+            T_cp = T_wc.inverse() * patch[1](float(t), T_body)
+            exact.append(cam.project(points @ T_cp.rotation.T + T_cp.translation,
+                                     check_bounds=False))
+            yield render(cam, T_cp, target, rng=int(1e3 * t))
 
-    return write_video(path, frames(), fps=fps)
+    data = encode_video(frames(), fps=fps)
+    return FilmedTeaching(data, "desired.avi", fps, times,
+                          np.array([pin.SE3ToXYZQUAT(T) for T in bodies]), np.array(exact))
 
 
 def desired_from_video(path: str | Path, rig, patch, fps: float | None = None
@@ -81,8 +146,9 @@ def desired_from_video(path: str | Path, rig, patch, fps: float | None = None
 
     Parameters
     ----------
-    path : path
-        A video file or a folder of PNG frames.
+    path : path or FilmedTeaching
+        A video file, a folder of PNG frames, or a video filmed in memory (its own
+        times).
     rig : Rig
         Its teaching camera measures the frames.
     patch : tuple
@@ -105,12 +171,14 @@ def desired_from_video(path: str | Path, rig, patch, fps: float | None = None
     FeatureLostError
         A frame does not show the target (the message names the frame).
     """
-    from armservo.vision.errors import FeatureLostError
     from armservo.vision.video import read_video
 
     if patch is None:
         raise ConfigError("a desired video shows a planar patch of feature points; this "
                           "scenario's features are not one")
+    if isinstance(path, FilmedTeaching):  # filmed in memory
+        return path.times.copy(), _measure(path.frames(), path.name, rig, patch,
+                                           len(path.times))
     path = Path(path)
     if fps is None:
         fps = 30.0
@@ -120,18 +188,29 @@ def desired_from_video(path: str | Path, rig, patch, fps: float | None = None
             cap.release()
     if not (math.isfinite(fps) and fps > 0):
         raise ConfigError(f"the desired video's frame rate must be > 0, got {fps}")
+    images = _measure(read_video(path), path, rig, patch)
+    return np.arange(len(images)) / fps, images
+
+
+def _measure(frames, name, rig, patch, expected: int | None = None) -> np.ndarray:
+    """The corners detected in each frame, fitted by a local cubic (K, N, 2)."""
+    from armservo.vision.errors import FeatureLostError
+
     det = _detector(rig, patch)
     images = []
-    for k, frame in enumerate(read_video(path)):
+    for k, frame in enumerate(frames):
         try:
             images.append(det.detect(frame))
         except FeatureLostError as err:
-            raise FeatureLostError(f"desired video {path}, frame {k}: {err}") from err
+            raise FeatureLostError(f"desired video {name}, frame {k}: {err}") from err
     if not images:
-        raise VideoIOError(f"desired video {path}: no frames")
+        raise VideoIOError(f"desired video {name}: no frames")
+    if expected is not None and len(images) != expected:
+        raise VideoIOError(f"desired video {name}: {len(images)} frames decoded of "
+                           f"{expected}")
     images = np.array(images)
     if len(images) >= SMOOTHING_WINDOW:  # a local cubic fit through the detection noise
         from scipy.signal import savgol_filter
 
         images = savgol_filter(images, SMOOTHING_WINDOW, 3, axis=0, mode="interp")
-    return np.arange(len(images)) / fps, images
+    return images

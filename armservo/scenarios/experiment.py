@@ -60,13 +60,11 @@ It is filled by the law's truth after the run (the summary dict is the controlle
 from __future__ import annotations
 
 import math
-import tempfile
 from functools import partial
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-from scipy.signal import savgol_filter
 
 from armservo.control.base import TrackingGains
 from armservo.control.desired import DesiredImageTrajectory, sample_views
@@ -191,8 +189,8 @@ def desired_from_video(teaching, bed: TestBed = TESTBED, folder: str | Path | No
     """Replace the teaching's exact desired pixels by those of a recorded video.
 
     Renders the desired frames on the test bed (the simulator's side, from the desired
-    poses), writes them to ``desired.avi`` (FFV1, lossless) in ``folder`` (a temporary
-    folder when None), reads it back and tracks the features. The tracked pixels are
+    poses), encodes them as ``desired.avi`` (FFV1, lossless) in memory (written into
+    ``folder`` when given), decodes it and tracks the features. The tracked pixels are
     smoothed offline (a cubic Savitzky-Golay filter of ``smoothing`` frames; 0 or 1:
     none) and become ``teaching.images``; ``teaching.p_star`` is the first tracked image
     (the reference, 3.6.2) and ``teaching.p0`` is detected in a rendered frame of the
@@ -217,7 +215,7 @@ def desired_from_video(teaching, bed: TestBed = TESTBED, folder: str | Path | No
         in the video or the start frame.
     """
     from armservo.vision.target import Target
-    from armservo.vision.video import read_video, write_video
+    from armservo.vision.video import decode_video, encode_video, write_bytes_atomic
 
     rig = teaching.rig
     for k, p in enumerate(teaching.images):  # the camera films only part of the screen
@@ -232,11 +230,11 @@ def desired_from_video(teaching, bed: TestBed = TESTBED, folder: str | Path | No
     poses = [pin.XYZQUATToSE3(v) * mount for v in teaching.frame_poses]
     rng = np.random.default_rng(_VIDEO_SEED)
     frames = (bed.frame(T.inverse(), target, rng) for T in poses)
-    with tempfile.TemporaryDirectory(prefix="armservo-desired-") as tmp:
-        path = Path(folder if folder is not None else tmp) / "desired.avi"
-        written = write_video(path, frames, fps=rig.frame_rate)
-        images, detections = _track_frames(read_video(written), bed, target,
-                                           "the desired video", teaching.times)
+    data = encode_video(frames, fps=rig.frame_rate)  # lossless, in memory
+    if folder is not None:
+        write_bytes_atomic(Path(folder) / "desired.avi", data)
+    images, detections = _track_frames(decode_video(data), bed, target,
+                                       "the desired video", teaching.times)
     if len(images) != len(poses):
         raise FeasibilityError("teaching", None, f"the desired video gave {len(images)} of "
                                f"{len(poses)} frames", "another codec or a PNG folder")
@@ -245,6 +243,8 @@ def desired_from_video(teaching, bed: TestBed = TESTBED, folder: str | Path | No
     p0, _ = _track_frames([start], bed, target, "the start frame", [0.0])
     smoothed = images
     if smoothing > 1 and len(images) >= smoothing:
+        from scipy.signal import savgol_filter  # lazily: 20 % of a run's start-up
+
         smoothed = savgol_filter(images, smoothing, 3, axis=0, mode="interp")
     err = np.linalg.norm(images - teaching.images, axis=2)
     err_s = np.linalg.norm(smoothed - teaching.images, axis=2)
@@ -252,7 +252,7 @@ def desired_from_video(teaching, bed: TestBed = TESTBED, folder: str | Path | No
                               "p0": teaching.p0}
     teaching.info["tracked"] = images
     teaching.images, teaching.p_star, teaching.p0 = smoothed, images[0].copy(), p0[0]
-    return {"frames": len(images), "container": written.suffix or "png folder",
+    return {"frames": len(images), "container": ".avi",
             "detections": detections, "rms_px": float(np.sqrt(np.mean(err ** 2))),
             "max_px": float(err.max()),
             "smoothing_frames": int(smoothing) if smoothed is not images else 0,

@@ -10,7 +10,9 @@ A controller with a compiled step (``kernel``, ``kernel_args``, ``out``), a pinh
 camera and a camera on the body or fixed run the compiled tick of
 :mod:`armservo.sim.tick`; everything else runs the same kernels one Python call at a
 time. A tick that fails is replayed through the Python path, which raises the typed
-error with its detail.
+error with its detail. :func:`load_kernels` (called by :func:`run_closed_loop` before
+its first tick) compiles or loads from the cache the kernels of a run, so that none is
+loaded inside the loop.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import pinocchio as pin
 from tqdm import tqdm
 
 from armservo import status as st
-from armservo._jit import entry_point
+from armservo._jit import entry_point, preload
 from armservo.control.quaternion_tracking import step_3_3
 from armservo.errors import (
     ArmservoError,
@@ -38,8 +40,8 @@ from armservo.sim import tick as K
 from armservo.sim.log import SignalLog
 from armservo.sim.plants import ArmBody, FreeBody, ServoPlant
 
-__all__ = ["RunResult", "CompiledTick", "run_closed_loop", "measure", "se3_to_vec",
-           "log_shapes"]
+__all__ = ["RunResult", "CompiledTick", "run_closed_loop", "load_kernels", "measure",
+           "se3_to_vec", "log_shapes"]
 
 
 def se3_to_vec(T: pin.SE3) -> np.ndarray:
@@ -207,6 +209,27 @@ class CompiledTick:
                         entry_point(K.clamp, np.zeros(q.shape[0]), q, self.q_lim))
         return self._ep
 
+    def load(self) -> None:
+        """Compile, or load from the cache, every kernel :meth:`run` calls, for the types
+        of this run's buffers (nothing is called: no state changes)."""
+        log, c, lay, k, t = self.log, self.controller, self.lay, 0, 0.0
+        buf = log.buffer
+        if self.path is not None:
+            self.path(0.0)  # the camera's path: whatever it evaluates
+        if self.arm:
+            self._entry_points()
+            preload(K.idle, buf, k, lay, self.q.shape[0])
+            if self.fused:
+                return
+            J, M_body = np.zeros((6, self.robot.nv)), np.eye(4)
+        else:
+            J, M_body = self.J0, self.M_body
+            preload(K.se3_integrate, M_body, c.out[0:6], t)
+        preload(K.sense, buf, k, t, lay, M_body, self.M_cam, self.pts, self.cam, self.p,
+                self.q, self.q_lim)
+        preload(c.kernel, self.p, t, t, *c.kernel_args)
+        preload(K.command, buf, k, lay, c.out, J, self.q, *self.qp)
+
     def _run_arm(self, k0, k1, n, dt, timer):
         log, lay, pts, cam, p, q, q_lim = self.log, self.lay, self.pts, self.cam, self.p, \
             self.q, self.q_lim
@@ -270,6 +293,37 @@ def log_shapes(plant, controller, sensor=None) -> dict[str, tuple[int, ...]]:
     return shapes
 
 
+def load_kernels(plant, camera, controller, sensor=None, dt: float = 1e-3) -> None:
+    """Compile, or load from the disk cache, the kernels a run of ``plant``, ``camera``
+    and ``controller`` calls in its loop, before the loop: the compiled tick's, or on the
+    Python path the projection's and the controller's (its own kernel, else one update
+    from the exact pixels of tick 0, its state restored as after a rejected sample).
+    Leaves every state as it was.
+
+    Parameters
+    ----------
+    plant, camera, controller, sensor, dt
+        As :func:`run_closed_loop`.
+    """
+    if sensor is None and CompiledTick.supports(plant, camera, controller):
+        CompiledTick(plant, camera, controller,
+                     SignalLog(1, log_shapes(plant, controller))).load()
+        return
+    T_wc, X, D = plant.sense(0.0)  # as log_shapes: the state of tick 0
+    try:
+        p = np.ascontiguousarray(measure(camera, T_wc, X, D), dtype=float)
+        if hasattr(controller, "kernel") and hasattr(controller, "kernel_args"):
+            preload(controller.kernel, p, 0.0, float(dt), *controller.kernel_args)
+        elif hasattr(controller, "_snapshot") and hasattr(controller, "_restore"):
+            snap = controller._snapshot()
+            try:
+                controller.update(p, 0.0, float(dt))
+            finally:
+                controller._restore(snap)
+    except ArmservoError:  # the first tick says why, with its detail
+        pass
+
+
 def run_closed_loop(plant, camera, controller, duration: float, dt: float,
                     on_tick: Callable[[float, object], None] | None = None,
                     progress: bool = True, label: str = "servo",
@@ -319,6 +373,10 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
     log = SignalLog(cap, log_shapes(plant, controller, sensor), sink)
     fast = CompiledTick(plant, camera, controller, log) \
         if sensor is None and CompiledTick.supports(plant, camera, controller) else None
+    if fast is not None:
+        fast.load()  # no kernel loads inside the loop (nothing to do once loaded)
+    else:
+        load_kernels(plant, camera, controller, sensor, dt)
     every = max(1, int(round(on_tick_every / dt)))
     block = every if (on_tick is not None or speed) else 256
     status, error = "finished", None

@@ -29,6 +29,7 @@ from armservo.errors import ConfigError
 __all__ = ["FEATURE_MODES", "SensorOptions", "Sensor"]
 
 FEATURE_MODES = ("exact", "detect", "klt")
+SUPERSAMPLE = 4  # canvas pixels per frame pixel of the rendered frames
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,9 @@ class Sensor:
     ------
     ConfigError
         Rendered features without a planar patch (e.g. vanishing points).
+    WorkLimitError
+        Rendered features of an image above the renderer's limit (4096 x 4096 px,
+        :func:`~armservo.vision.render.check_render_size`).
     """
 
     def __init__(self, camera, options: SensorOptions, dt: float, patch=None):
@@ -106,7 +110,8 @@ class Sensor:
         self.frames, self.sq, self.n_px, self.max_err = 0, 0.0, 0, 0.0
         self.detector = self.tracker = None
         self.last_frame: np.ndarray | None = None
-        self.desired: np.ndarray | None = None  # the controller's last p_d (for the video)
+        self._desired: np.ndarray | None = None  # the controller's last p_d (for the video)
+        self._pending: tuple | None = None  # (frame, measured, t): waits for its p_d
         self.video = None
         self.video_path = None
         if options.features != "exact":
@@ -116,7 +121,10 @@ class Sensor:
                     "points; this scenario's features are not one (vanishing points, or "
                     "no patch): use --features exact")
             from armservo.vision.features import CornerDetector, KLTTracker
+            from armservo.vision.render import check_render_size
             from armservo.vision.target import Target
+
+            check_render_size(camera.resolution, SUPERSAMPLE)  # before any allocation
 
             points, self.patch_pose = patch
             self.target = Target(points)
@@ -134,8 +142,8 @@ class Sensor:
         from armservo.vision.render import render
 
         T_cp = T_wc.inverse() * self.patch_pose(t, T_body)
-        return render(self.camera, T_cp, self.target, noise_sigma=self.options.image_noise,
-                      rng=self.rng)
+        return render(self.camera, T_cp, self.target, supersample=SUPERSAMPLE,
+                      noise_sigma=self.options.image_noise, rng=self.rng)
 
     def measured(self, uv: np.ndarray) -> np.ndarray:
         """The controller's pixels from the features found in a frame (the same here)."""
@@ -148,13 +156,15 @@ class Sensor:
         else:
             frame = self.frame(t, T_wc, T_body)
             self.last_frame = frame
+            self._flush()
             try:
                 uv = self.tracker.track(frame) if self.tracker is not None \
                     else self.detector.detect(frame)
             except Exception:
-                self._write(frame, None, t)  # the frame that lost them, in the video
+                self._pending = (frame, None, t)  # the frame that lost them, in the video
                 raise
-            self._write(frame, uv, t)
+            if self.video is not None:  # written once this tick's p_d is known
+                self._pending = (frame, uv, t)
             m = self.measured(uv)
         if o.pixel_noise:
             m = m + self.rng.normal(scale=o.pixel_noise, size=m.shape)
@@ -173,19 +183,40 @@ class Sensor:
 
             self.video = VideoWriter(path, fps=self.options.fps or 30.0)
 
-    def _write(self, frame: np.ndarray, measured, t: float) -> None:
+    @property
+    def desired(self) -> np.ndarray | None:
+        """The controller's last desired pixels: set by the loop after each controller
+        tick, it completes the video frame exposed at that tick (frame 0 included)."""
+        return self._desired
+
+    @desired.setter
+    def desired(self, p_d: np.ndarray | None) -> None:
+        self._desired = p_d
+        self._flush()
+
+    def _flush(self) -> None:
+        """Write the pending frame with the desired pixels known now."""
+        if self._pending is None:
+            return
+        frame, measured, t = self._pending
+        self._pending = None
         if self.video is None:
             return
         from armservo.vision.video import overlay
 
-        self.video.write(overlay(frame, measured, self.desired, text=f"t = {t:.3f} s"))
+        self.video.write(overlay(frame, measured, self._desired, text=f"t = {t:.3f} s"))
 
     def close(self) -> None:
-        """Finish the video, if any."""
+        """Finish the video, if any (the last frame with the last desired pixels), and
+        rename it into place (:class:`~armservo.vision.video.VideoWriter`)."""
         if self.video is not None:
-            self.video.close()
-            self.video_path = self.video.path  # after a codec fallback, where it went
-            self.video = None
+            try:
+                self._flush()
+            finally:
+                video, self.video = self.video, None
+                video.close()
+                # after a codec fallback, where it went; None when no frame was written
+                self.video_path = video.path if video.count else None
 
     def __call__(self, t: float, T_wc: pin.SE3, T_body: pin.SE3, p_true: np.ndarray
                  ) -> tuple[np.ndarray, dict]:

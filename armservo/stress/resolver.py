@@ -33,7 +33,7 @@ import pinocchio as pin
 from armservo.errors import ArmservoError
 from armservo.robot import ResolverResult, Robot, VelocityResolver, integrate, load_robot
 
-__all__ = ["resolver_episodes"]
+__all__ = ["fuzz_robot_inputs", "resolver_episodes"]
 
 _COUNTS = ("episodes", "steps", "position_violations", "velocity_violations",
            "untyped_errors", "typed_errors", "nan_outputs", "fallback_ticks",
@@ -133,4 +133,181 @@ def resolver_episodes(robot_name: str, solver: str, n_episodes: int, seed: int =
             q = integrate(robot, q, out.qd, dt)
             counts["position_violations"] += robot.limit_violation(q) > 0.0
         counts["fallback_ticks"] += res.fallback_ticks
+    return counts
+
+
+# --- fuzzing of the robot layer's public calls ------------------------------------------
+_FUZZ_COUNTS = ("cases", "rejected", "untyped_errors", "nan_outputs", "poisoned")
+
+
+def _mutations(v: np.ndarray, rng: np.random.Generator) -> list:
+    """Bad (and a few odd but valid) variants of a valid vector ``v``."""
+    n = v.size
+    i = int(rng.integers(n))
+    nan, inf = v.copy(), v.copy()
+    nan[i], inf[i] = np.nan, (np.inf if rng.random() < 0.5 else -np.inf)
+    huge = v.copy()
+    huge[i] = 10.0 ** rng.uniform(100.5, 308)
+    return ["abc", "1, 2, 3", None, {"q": 1}, 0.5, np.array(0.5), v[:-1], np.append(v, 0.0),
+            v.reshape(1, -1), np.zeros(0), v + 0j, v > 0, v.astype(str), v.astype(object),
+            [v.tolist(), 1.0], nan, inf, huge, v * 1e200, list(v), v.astype(np.float32),
+            v * 1e-300, np.round(v).astype(int), v[::-1].copy()[::-1]]
+
+
+def _dts(rng: np.random.Generator) -> list:
+    return ["0.01", None, 0.0, -1e-3, math.nan, math.inf, True, np.array([1e-3]), 1e300,
+            1e-3 * (1.0 + rng.random())]
+
+
+def _snapshot(robot: Robot) -> list[np.ndarray]:
+    d = robot.data
+    return [np.array(d.J), np.array([M.homogeneous for M in d.oMf])]
+
+
+def fuzz_robot_inputs(robot_name: str, solver: str, n_cases: int, seed: int = 0,
+                      examples: int = 8) -> dict:
+    """Call the robot layer's public entry points with bad and odd inputs and count what
+    went wrong.
+
+    The entry points: :meth:`VelocityResolver.solve` (q, twist, ``out``),
+    :meth:`VelocityResolver.bounds`, :func:`~armservo.robot.integrate` (q, qd, dt,
+    ``out``), :meth:`Robot.forward`, :meth:`Robot.limit_violation`,
+    :meth:`Robot.joint_angles` and :meth:`Robot.q_from_angles`. Each case replaces one
+    argument of a valid call by a mutation (a string, None, a short, long or 2-D array,
+    complex, booleans, a ragged list, NaN, inf, a huge value, a list, float32, ints, ...;
+    for ``dt`` also 0, negative, a bool, 1e300) and classifies what happens:
+
+    - an exception that is not an :class:`~armservo.errors.ArmservoError`: *untyped*;
+    - an accepted call whose result has NaN or inf: a *NaN output*;
+    - a rejected call that changed anything (the robot's data, ``out``, ``q``), or after
+      which the resolver answers the next valid tick differently from its twin, which
+      never saw the bad call (bit-identical outputs required): *poisoned*.
+
+    Parameters
+    ----------
+    robot_name : str
+        A shipped robot.
+    solver : str
+        The resolver's QP solver (``"daqp"``, ``"osqp"``: its warm start is state).
+    n_cases : int
+        Number of calls.
+    seed : int
+        Seed: the same seed gives the same counts.
+    examples : int
+        How many findings to describe.
+
+    Returns
+    -------
+    dict
+        ``cases``, ``rejected`` (typed errors), ``untyped_errors``, ``nan_outputs``,
+        ``poisoned`` and ``examples`` (a list of strings).
+    """
+    from armservo.errors import ArmservoError as _Typed
+
+    rng = np.random.default_rng(seed)
+    robot, twin_robot = load_robot(robot_name), load_robot(robot_name)
+    dt0 = 1e-3
+    res = VelocityResolver(robot, robot.camera_frame_id, dt0, solver=solver)
+    twin = VelocityResolver(twin_robot, twin_robot.camera_frame_id, dt0, solver=solver)
+    counts: dict = dict.fromkeys(_FUZZ_COUNTS, 0)
+    found: list[str] = []
+    lo, hi = robot.q_min.copy(), robot.q_max.copy()
+    b = robot.bounded_q_idx
+    lo[b], hi[b] = lo[b] + 0.05 * (hi[b] - lo[b]), hi[b] - 0.05 * (hi[b] - lo[b])
+
+    def note(what: str) -> None:
+        if len(found) < examples:
+            found.append(what)
+
+    def valid_state() -> tuple[np.ndarray, np.ndarray]:
+        q = np.clip(robot.q_home + rng.normal(scale=0.2, size=robot.nq), lo, hi)
+        if robot.nq != robot.nv:  # keep the unit parts valid
+            q = pin.integrate(robot.model, robot.q_home, rng.normal(scale=0.2, size=robot.nv))
+            q[b] = np.clip(q[b], lo[b], hi[b])
+        tw = rng.normal(size=6) * 10.0 ** rng.uniform(-6, 2)
+        return q, tw
+
+    for case in range(int(n_cases)):
+        counts["cases"] += 1
+        q, tw = valid_state()
+        qd = rng.normal(size=robot.nv)
+        entry = int(rng.integers(7))
+        out_R = ResolverResult.empty(robot.nv)
+        out_q = q.copy()
+        if entry == 0:  # solve: q, twist or out
+            which = int(rng.integers(3))
+            args = [q, tw, True, out_R]
+            if which < 2:
+                muts = _mutations(args[which], rng)
+                args[which] = muts[int(rng.integers(len(muts)))]
+            else:
+                args[3] = [np.zeros(3), "x", ResolverResult.empty(robot.nv + 1)][
+                    int(rng.integers(3))]
+            call = ("solve", lambda a=args: res.solve(*a), lambda a=args: twin.solve(*a))
+        elif entry == 1:
+            muts = _mutations(q, rng) + [q + 10.0]  # and far outside the limits
+            arg = muts[int(rng.integers(len(muts)))]
+            call = ("bounds", lambda a=arg: res.bounds(a), lambda a=arg: twin.bounds(a))
+        elif entry == 2:  # integrate: q, qd, dt or out
+            which = int(rng.integers(4))
+            args = [q, qd, dt0, out_q]
+            if which == 0:
+                m = _mutations(q, rng)
+            elif which == 1:
+                m = _mutations(qd, rng) + [qd * 1e99]
+            elif which == 2:
+                m = _dts(rng)
+            else:
+                m = [np.zeros(robot.nq, dtype=np.float32), list(q), q[:-1].copy()]
+            args[which] = m[int(rng.integers(len(m)))]
+            call = ("integrate", lambda a=args: integrate(robot, *a), None)
+        else:
+            name = ("forward", "limit_violation", "joint_angles", "q_from_angles")[entry - 3]
+            v = q if name != "q_from_angles" else np.zeros(len(robot.joint_names))
+            muts = _mutations(v, rng)
+            arg = muts[int(rng.integers(len(muts)))]
+            fn = getattr(robot, name)
+            twin_fn = getattr(twin_robot, name)
+            call = (name, lambda a=arg, f=fn: f(a), lambda a=arg, f=twin_fn: f(a))
+        what, act, act_twin = call
+        before = _snapshot(robot)
+        q_before, out_before = out_q.copy(), out_R.R.copy()
+        try:
+            r = act()
+        except _Typed:
+            counts["rejected"] += 1
+            if not all(np.array_equal(x, y, equal_nan=True)
+                       for x, y in zip(before, _snapshot(robot), strict=True)) or \
+                    not np.array_equal(out_q, q_before) or \
+                    not np.array_equal(out_R.R, out_before, equal_nan=True):
+                counts["poisoned"] += 1
+                note(f"case {case}: {what} rejected but changed the robot's data or out")
+        except Exception as exc:  # noqa: BLE001 - counting them is the point
+            counts["untyped_errors"] += 1
+            note(f"case {case}: {what}: untyped {type(exc).__name__}: {exc}")
+            continue
+        else:
+            # a result's sigma_min is NaN when not computed (documented): not counted
+            vals = [r.qd, r.achieved_twist, r.twist_error] if isinstance(r, ResolverResult) \
+                else list(r) if isinstance(r, tuple) else [] if r is None else [r]
+            try:
+                finite = all(np.isfinite(np.asarray(x, dtype=float)).all() for x in vals)
+            except (TypeError, ValueError):
+                finite = True
+            if not finite:
+                counts["nan_outputs"] += 1
+                note(f"case {case}: {what} returned non-finite values")
+            if act_twin is not None:
+                try:
+                    act_twin()  # the twin sees what was accepted
+                except Exception as exc:  # noqa: BLE001
+                    counts["poisoned"] += 1
+                    note(f"case {case}: the twin rejected an accepted {what}: {exc}")
+        # the next valid tick: bit-identical to the twin's
+        q1, tw1 = valid_state()
+        a, b2 = res.solve(q1, tw1), twin.solve(q1, tw1)
+        if not np.array_equal(a.R, b2.R, equal_nan=True):
+            counts["poisoned"] += 1
+            note(f"case {case}: after {what}, the next tick differs from the twin's")
+    counts["examples"] = found
     return counts

@@ -98,26 +98,34 @@ def run_sweep(spec, out: str | Path | None = None, workers: int | None = None,
     Raises
     ------
     SweepSpecError
-        An invalid spec or run, before anything runs.
+        An invalid spec or run (too many runs: ``SweepTooLargeError``), before anything
+        runs.
+    OutputError
+        The folder cannot be created or written (``UnsafeOutputPathError``: a non-empty
+        folder that holds no sweep), before anything runs.
     SweepLockedError
         Another sweep is writing the folder.
     """
     import shutil
     import sys
 
-    from armservo.sweep.execute import DaskCluster, LocalPool, execute
+    from armservo.errors import OutputError
+    from armservo.sweep.execute import LocalPool, execute
+    from armservo.sweep.folder import check_out
     from armservo.sweep.report import write_plots, write_summary
     from armservo.sweep.results import RowStore, lock, write_tables
     from armservo.sweep.runs import validate_runs
-    from armservo.sweep.spec import SweepSpec, load_spec
+    from armservo.sweep.spec import SweepSpec, check_name, load_spec
 
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec)
     runs = validate_runs(spec)
-    folder = Path(out) if out is not None else Path("runs") / "sweep" / spec.name
+    folder = check_out(out if out is not None
+                       else Path("runs") / "sweep" / check_name(spec.name))
     if dry_run:
         store = RowStore(folder)
-        have = store.load() if store.path.exists() else {}
+        have = store.load(repair=False)  # no lock held: read only
+        _warn_rows(store, moved=False)
         todo = sum(r.run_id not in have for r in runs)
         return {"status": 0, "runs": len(runs), "done": len(runs) - todo, "ran": 0,
                 "lost": [], "folder": folder, "rows": [],
@@ -125,9 +133,14 @@ def run_sweep(spec, out: str | Path | None = None, workers: int | None = None,
                            f"{folder}"}
     with lock(folder):
         if spec.source:
-            (folder / "spec.toml").write_text(spec.source)
+            try:
+                (folder / "spec.toml").write_text(spec.source)
+            except OSError as err:
+                raise OutputError(f"cannot write {folder / 'spec.toml'}: {err} (nothing "
+                                  "ran)") from err
         store = RowStore(folder)
         stored = store.load()
+        _warn_rows(store, moved=True)
         ids = {r.run_id for r in runs}
         if retry_errors:
             for rid in [k for k, v in stored.items() if v.get("outcome") == "error"]:
@@ -137,9 +150,13 @@ def run_sweep(spec, out: str | Path | None = None, workers: int | None = None,
         shutil.rmtree(folder / ".tmp", ignore_errors=True)
         res = {"done": 0, "lost": [], "signal": None, "dropped": 0}
         if todo:
-            where = (DaskCluster(scheduler=scheduler) if scheduler else
-                     DaskCluster(local=local_cluster) if local_cluster else
-                     LocalPool(workers))
+            if scheduler or local_cluster:
+                from armservo.sweep.cluster import DaskCluster
+
+                where = (DaskCluster(scheduler=scheduler) if scheduler else
+                         DaskCluster(local=local_cluster))
+            else:
+                where = LocalPool(workers)
             print(f"sweep {spec.name}: {len(runs)} runs, {before} recorded, {len(todo)} to "
                   f"run on {where.description}", file=sys.stderr)
             try:
@@ -177,3 +194,15 @@ def run_sweep(spec, out: str | Path | None = None, workers: int | None = None,
         msg += f"\narmservo: sweep incomplete: {note}"
     return {"status": status, "message": msg, "runs": len(runs), "done": len(rows),
             "ran": res["done"], "lost": res["lost"], "folder": folder, "rows": rows}
+
+
+def _warn_rows(store, moved: bool) -> None:
+    """Say which lines of rows.jsonl were set aside (their runs run again)."""
+    import sys
+
+    if store.problems:
+        where = f"moved to {store.quarantine}" if moved else "skipped (a dry run moves nothing)"
+        print(f"armservo: warning: {store.path}: {len(store.problems)} line(s) that are not "
+              f"rows {where}, their runs count as missing ("
+              + "; ".join(store.problems[:3]) + ("; ..." if len(store.problems) > 3 else "")
+              + ")", file=sys.stderr)

@@ -4,8 +4,10 @@
   spawned workers (one process runs many runs; the numba kernels load once per worker).
   A worker that dies breaks the pool: the runs it held are resubmitted to a fresh pool
   (three times at most), the others carry on.
-- :class:`DaskCluster`: a :class:`distributed.Client` on an existing scheduler
-  (``tcp://HOST:PORT``) or on a :class:`distributed.LocalCluster` it starts. Dask
+  Workers die with the sweep: a worker whose parent is gone (SIGKILL) exits at once
+  (``PR_SET_PDEATHSIG`` on Linux, and a thread that watches the parent's pid).
+- :class:`~armservo.sweep.cluster.DaskCluster`: a :class:`distributed.Client` on an
+  existing scheduler (``tcp://HOST:PORT``) or on a quiet local cluster it starts. Dask
   reschedules the runs of a lost worker itself; a run that kills its workers
   (``KilledWorker``) is reported as lost, not recorded.
 
@@ -26,9 +28,15 @@ import threading
 import time
 from pathlib import Path
 
-from armservo.errors import ArmservoError
+__all__ = ["run_task", "LocalPool", "execute", "die_with_parent", "BLAS_ENV"]
 
-__all__ = ["run_task", "LocalPool", "DaskCluster", "ClusterError", "execute", "BLAS_ENV"]
+
+def __getattr__(name: str):
+    if name in ("DaskCluster", "ClusterError"):  # they import distributed: on demand
+        from armservo.sweep import cluster
+
+        return getattr(cluster, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 BLAS_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
 """One BLAS thread per worker, as Dask's nanny sets it: no oversubscription, and the
@@ -108,15 +116,52 @@ def run_task(task: dict) -> dict:
     return out
 
 
-def _worker_init() -> None:
+_PR_SET_PDEATHSIG = 1
+_WATCH_S = 0.25
+
+
+def _worker_init(parent: int | None = None) -> None:
     """Pool workers leave SIGINT and SIGTERM to the parent (a run in progress still
-    stops on them: its result is then dropped)."""
+    stops on them: its result is then dropped), and die with the parent ``parent``
+    (:func:`die_with_parent`)."""
     from tqdm import tqdm
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if parent is not None:
+        die_with_parent(parent)
     # tqdm's default lock is a multiprocessing semaphore, which a killed worker leaks
     tqdm.set_lock(threading.RLock())
+
+
+def die_with_parent(parent: int) -> None:
+    """End this process when its parent ``parent`` dies (a SIGKILLed sweep leaves no
+    worker behind, nor the resource tracker their pipes keep alive).
+
+    On Linux the kernel sends SIGKILL at the parent's death (``PR_SET_PDEATHSIG``); a
+    daemon thread also polls :func:`os.getppid` (other systems, and a worker busy in
+    code that holds the GIL exits when it lets go).
+
+    Parameters
+    ----------
+    parent : int
+        The pid of the process that started this one.
+    """
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    if os.getppid() != parent:  # died before the line above
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(_WATCH_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="armservo-parent-watch", daemon=True).start()
 
 
 @contextlib.contextmanager
@@ -135,10 +180,6 @@ def _env(values: dict):
                 os.environ[k] = v
 
 
-class ClusterError(ArmservoError):
-    """The Dask scheduler cannot be reached or the cluster cannot start."""
-
-
 class LocalPool:
     """Runs on this machine: a pool of ``workers`` spawned processes.
 
@@ -149,6 +190,7 @@ class LocalPool:
     """
 
     restartable = True
+    local = True  # the runs' temporary folders go to the sweep folder
 
     def __init__(self, workers: int | None = None) -> None:
         self.workers = max(1, int(workers or os.cpu_count() or 1))
@@ -164,8 +206,11 @@ class LocalPool:
 
         self.env = contextlib.ExitStack()
         self.env.enter_context(_env(BLAS_ENV))  # workers spawn on demand: while it lives
+        # workers set PR_SET_PDEATHSIG, which fires when the thread that spawned them
+        # ends: execute() submits to, restarts and shuts the pool in one thread
         self.pool = ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
-                                        initializer=_worker_init)
+                                        initializer=_worker_init,
+                                        initargs=(os.getpid(),))
 
     def submit(self, task: dict):
         """A future of :func:`run_task` ``(task)``."""
@@ -200,78 +245,6 @@ class LocalPool:
                     p.join(10)
             with contextlib.suppress(Exception):
                 pool.shutdown(wait=True)  # joins its thread, closes its queues
-
-
-class DaskCluster:
-    """Runs on a Dask distributed cluster.
-
-    Parameters
-    ----------
-    scheduler : str, optional
-        Address of a running scheduler, e.g. ``tcp://10.0.0.5:8786``.
-    local : int, optional
-        Start a :class:`distributed.LocalCluster` of this many single-threaded worker
-        processes instead.
-    """
-
-    restartable = False
-
-    def __init__(self, scheduler: str | None = None, local: int | None = None) -> None:
-        import logging
-
-        from distributed import Client, LocalCluster
-
-        self.cluster = None
-        try:
-            if local is not None:
-                self.cluster = LocalCluster(n_workers=int(local), threads_per_worker=1,
-                                            processes=True, dashboard_address=None,
-                                            silence_logs=logging.ERROR)
-                self.client = Client(self.cluster)
-                self.description = f"a Dask LocalCluster of {int(local)} workers"
-            else:
-                self.client = Client(scheduler, timeout="30s")
-                n = len(self.client.scheduler_info().get("workers", {}))
-                self.description = f"the Dask cluster at {scheduler} ({n} workers now)"
-        except (OSError, TimeoutError, ValueError) as err:
-            if self.cluster is not None:
-                self.cluster.close()
-            where = f"a LocalCluster of {local}" if local is not None else scheduler
-            raise ClusterError(f"cannot run on {where}: {type(err).__name__}: {err}") from err
-        self.workers = max(1, int(local or 0) or
-                           len(self.client.scheduler_info().get("workers", {})))
-        self.token = os.urandom(4).hex()
-        self.futures: list = []
-
-    def submit(self, task: dict):
-        """A Dask future of :func:`run_task` ``(task)``."""
-        f = self.client.submit(run_task, task, key=f"armservo-run-{task['run_id']}-"
-                               f"{self.token}", pure=False)
-        self.futures.append(f)
-        return f
-
-    def is_lost(self, err: BaseException) -> bool:
-        """The run was lost with its workers or the connection."""
-        from concurrent.futures import CancelledError
-
-        from distributed.comm.core import CommClosedError
-        from distributed.scheduler import KilledWorker
-
-        return isinstance(err, KilledWorker | CancelledError | CommClosedError)
-
-    def restart(self) -> None:  # pragma: no cover - not restartable
-        raise NotImplementedError
-
-    def shutdown(self, kill: bool = False) -> None:
-        """Cancel what is left and close the client (and the local cluster)."""
-        with contextlib.suppress(Exception):
-            if kill and self.futures:
-                self.client.cancel(self.futures, force=True)
-        with contextlib.suppress(Exception):
-            self.client.close()
-        if self.cluster is not None:
-            with contextlib.suppress(Exception):
-                self.cluster.close()
 
 
 class _Stop:
@@ -329,7 +302,7 @@ def execute(spec, runs: list, out: Path, executor, store, done_before: int = 0,
 
     from armservo.sweep.results import make_row
 
-    scratch = None if isinstance(executor, DaskCluster) else str(out / ".tmp")
+    scratch = str(out / ".tmp") if getattr(executor, "local", False) else None
     tasks = {r.run_id: {"run_id": r.run_id, "argv": list(r.argv), "record": list(spec.record),
                         "keep": spec.keep_runs,
                         "run_dir": str(out / "runs" / r.run_id) if spec.keep_runs else None,

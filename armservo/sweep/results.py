@@ -1,8 +1,11 @@
 """A sweep's results: ``rows.jsonl`` as runs finish, ``results.parquet`` and ``.csv``.
 
 ``rows.jsonl`` is the store: the parent appends one JSON line per finished run and
-syncs it to disk, so a sweep killed at any moment keeps every row it reported; a torn
-last line (killed mid-write) is dropped when the store is opened again. The tables are
+syncs it to disk, so a sweep killed at any moment keeps every row it reported. A line
+that is not a row (a torn last line of a killed write, text that is not JSON, a row
+without a string ``run_id`` and ``status`` or whose ``metrics`` is not a table) is moved
+to ``rows.quarantine.jsonl`` when the store is opened again, with a warning: its run
+counts as missing and runs again; nothing is dropped. The tables are
 rebuilt from it (rows of the current spec, in run order), written to a temporary file
 and renamed into place.
 
@@ -20,12 +23,13 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import reprlib
 from pathlib import Path
 
 from armservo.errors import ArmservoError
 
 __all__ = ["RowStore", "SweepLockedError", "make_row", "table_rows", "write_tables",
-           "VOLATILE_COLUMNS", "lock"]
+           "VOLATILE_COLUMNS", "lock", "row_problem"]
 
 VOLATILE_COLUMNS = ("wall_s", "finished_at", "wall_time_s", "compile_s", "started", "folder")
 """Columns that depend on when and where a run ran (wall times, dates, temporary paths)."""
@@ -46,8 +50,14 @@ def lock(folder: Path):
     """
     import fcntl
 
-    folder.mkdir(parents=True, exist_ok=True)
-    fh = open(folder / ".lock", "a+")
+    from armservo.errors import OutputError
+
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fh = open(folder / ".lock", "a+")
+    except OSError as err:
+        raise OutputError(f"cannot create the sweep folder {folder}: {err.strerror or err} "
+                          "(nothing was written)") from err
     try:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -74,28 +84,62 @@ class RowStore:
 
     def __init__(self, folder: str | Path) -> None:
         self.path = Path(folder) / "rows.jsonl"
+        self.quarantine = Path(folder) / "rows.quarantine.jsonl"
         self.rows: dict[str, dict] = {}
+        self.problems: list[str] = []
         self._fh = None
 
-    def load(self) -> dict[str, dict]:
-        """The stored rows by run id (the last of a duplicate wins); a torn last line is
-        cut off the file."""
-        self.rows = {}
+    def load(self, repair: bool = True) -> dict[str, dict]:
+        """The stored rows by run id (the last of a duplicate wins).
+
+        Parameters
+        ----------
+        repair : bool
+            Move the lines that are not rows (:func:`row_problem`, a torn last line) to
+            :attr:`quarantine`, then rewrite ``rows.jsonl`` without them; False: only
+            skip them (a dry run, which holds no lock).
+
+        Returns
+        -------
+        dict
+            Run id -> row. :attr:`problems` describes each line set aside.
+        """
+        self.rows, self.problems = {}, []
         if not self.path.exists():
             return self.rows
         data = self.path.read_bytes()
-        end = data.rfind(b"\n") + 1
-        if end < len(data):  # killed mid-write: the last line is incomplete
-            with open(self.path, "r+b") as fh:
-                fh.truncate(end)
-        for line in data[:end].splitlines():
-            try:
-                row = json.loads(line)
-            except ValueError:
+        good, bad = [], []
+        lines = data.split(b"\n")
+        for i, line in enumerate(lines, 1):
+            if not line.strip():
                 continue
-            if isinstance(row, dict) and isinstance(row.get("run_id"), str):
+            row, why = _parse_row(line)
+            if why is not None and i == len(lines):  # no newline after it
+                why = f"a torn last line (killed mid-write?): {why}"
+            if why is None:
                 self.rows[row["run_id"]] = row
+                good.append(line)
+            else:
+                bad.append(line)
+                self.problems.append(f"line {i}: {why}")
+        if repair and (bad or not data.endswith(b"\n")):
+            self._set_aside(good, bad)
         return self.rows
+
+    def _set_aside(self, good: list[bytes], bad: list[bytes]) -> None:
+        """Append ``bad`` to the quarantine file, then replace rows.jsonl by ``good``
+        (each synced first: a kill in between duplicates a quarantined line at most)."""
+        if bad:
+            with open(self.quarantine, "ab") as fh:
+                fh.write(b"".join(x + b"\n" for x in bad))
+                fh.flush()
+                os.fsync(fh.fileno())
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            fh.write(b"".join(x + b"\n" for x in good))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, self.path)
 
     def append(self, row: dict) -> None:
         """Write ``row`` and sync it to disk."""
@@ -111,6 +155,33 @@ class RowStore:
         if self._fh is not None:
             self._fh.close()
             self._fh = None
+
+
+def row_problem(line: bytes | str) -> str | None:
+    """Why a line of ``rows.jsonl`` is not a row (None when it is one): not JSON, not an
+    object, no string ``run_id``, ``status`` or ``outcome``, or a ``metrics`` that is not
+    a table."""
+    return _parse_row(line)[1]
+
+
+def _parse_row(line: bytes | str) -> tuple[dict | None, str | None]:
+    """``(row, None)``, or ``(None, why)`` for a line that is not a row."""
+    try:
+        row = json.loads(line)
+    except ValueError:  # UnicodeDecodeError too
+        return None, "not JSON"
+    if not isinstance(row, dict):
+        return None, f"a JSON {type(row).__name__}, not an object"
+
+    def what(key: str) -> str:
+        return "missing" if key not in row else reprlib.repr(row[key])
+
+    for key in ("run_id", "status", "outcome"):
+        if not isinstance(row.get(key), str):
+            return None, f"{key} is {what(key)}, not a string"
+    if not isinstance(row.get("metrics"), dict):
+        return None, f"metrics is {what('metrics')}, not a table"
+    return row, None
 
 
 def make_row(run, result: dict, spec) -> dict:

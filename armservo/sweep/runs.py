@@ -5,6 +5,7 @@ by the real parser and each scenario before anything runs (:func:`validate_runs`
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import math
@@ -13,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from armservo.errors import ConfigError
-from armservo.sweep.spec import OPTIONS, SweepSpec, SweepSpecError, canon
+from armservo.sweep.spec import OPTIONS, SweepSpec, SweepSpecError, canon, count_runs
 
 __all__ = ["Run", "expand", "run_identity", "derived_seed", "run_argv", "parse_run_args",
            "run_kwargs", "validate_runs"]
@@ -90,8 +91,18 @@ def _samples(random: dict) -> list[dict]:
 
 
 def expand(spec: SweepSpec) -> list[Run]:
+    """Every run of ``spec``, in order (grid order, then the random samples).
+
+    Raises
+    ------
+    SweepTooLargeError
+        More than :data:`~armservo.sweep.spec.MAX_RUNS` runs (counted first).
+    SweepSpecError
+        Two runs with the same options.
+    """
     from armservo.scenarios import REGISTRY
 
+    count_runs(spec.axes, spec.random)
     keys = list(spec.axes)
     samples = _samples(spec.random) if spec.random else [{}]
     runs, ids = [], {}
@@ -146,6 +157,14 @@ def run_argv(scenario: str, options: dict) -> list[str]:
 
 
 # --- validation ------------------------------------------------------------------------------
+@functools.cache
+def _parser():
+    """The ``armservo`` parser, built once (a parse does not change it)."""
+    from armservo.cli import build_parser
+
+    return build_parser()
+
+
 def parse_run_args(argv) -> object:
     """``argv`` parsed by the ``armservo run`` parser (as the command would be).
 
@@ -157,12 +176,10 @@ def parse_run_args(argv) -> object:
     import contextlib
     import io
 
-    from armservo.cli import build_parser
-
     err = io.StringIO()
     try:
         with contextlib.redirect_stderr(err):
-            return build_parser().parse_args(["run", *argv])
+            return _parser().parse_args(["run", *argv])
     except SystemExit:
         raise SweepSpecError(f"armservo run refuses {shlex.join(argv)}: "
                              f"{err.getvalue().strip()}") from None
@@ -185,14 +202,20 @@ def validate_runs(spec: SweepSpec) -> list[Run]:
     SweepSpecError
         A run its scenario refuses (the message names the run and its command).
     """
+    from armservo.inputs import check_scene_file
     from armservo.robot.config import load_robot_config
     from armservo.runner import freeze_gains
     from armservo.scenarios import REGISTRY, ScenarioOptions
 
     runs = spec.runs()
     robots: dict = {}
+    scenes: set = set()
     seen: set = set()
     for run in runs:
+        scene = run.options["scene"]
+        if scene is not None and scene not in scenes:
+            check_scene_file(scene, SweepSpecError)
+            scenes.add(scene)
         r = run.options["robot"]
         if r is not None and r not in robots:
             try:

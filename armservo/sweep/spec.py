@@ -40,6 +40,11 @@ law does not have, or an option the scenario refuses, fails here too.
 
 Each run is identified by ``run_id``, a short sha256 of the canonical JSON of its
 scenario and of every run option, defaults included (:func:`armservo.sweep.runs.run_identity`).
+
+Limits: a sweep holds at most :data:`MAX_RUNS` runs (100,000), counted from the sizes of
+its axes and ``count`` before any run is expanded (:class:`SweepTooLargeError`). A
+``name`` is one plain folder name (letters, digits, ``_ . + -`` and spaces, at most 100
+characters, not starting with a dot): no path. ``scene`` and ``desired_video`` must exist.
 """
 
 from __future__ import annotations
@@ -51,15 +56,23 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from armservo.errors import ConfigError
+from armservo.errors import ConfigError, WorkLimitError
 from armservo.scenarios.baselines import CONTROLLERS
 
-__all__ = ["SweepSpecError", "SweepSpec", "Opt", "OPTIONS", "DEFAULT_RECORD", "load_spec",
-           "spec_from_dict", "Success", "canon"]
+__all__ = ["SweepSpecError", "SweepTooLargeError", "SweepSpec", "Opt", "OPTIONS",
+           "DEFAULT_RECORD", "MAX_RUNS", "load_spec", "spec_from_dict", "Success", "canon",
+           "check_name", "count_runs"]
+
+MAX_RUNS = 100_000
+"""Runs per sweep: a spec that asks for more is refused before anything is expanded."""
 
 
 class SweepSpecError(ConfigError):
     """A sweep spec is invalid: found before any run starts."""
+
+
+class SweepTooLargeError(SweepSpecError, WorkLimitError):
+    """A spec asks for more than :data:`MAX_RUNS` runs (counted, not expanded)."""
 
 
 @dataclass(frozen=True)
@@ -126,6 +139,44 @@ _RESERVED = {"run_id", "index", "scenario", "robot", "controller", "seed", "stat
              "outcome", "success", "error", "version", "command", "options", "run_dir",
              "wall_s", "finished_at", "traceback"}
 _KEY = re.compile(r"^[A-Za-z_]\w*$")
+_NAME = re.compile(r"^\w[\w .+-]{0,99}$")
+
+
+def check_name(name) -> str:
+    """``name`` if it is a plain folder name (see the module docstring).
+
+    Raises
+    ------
+    SweepSpecError
+        A path (``/``, ``..``), an empty, hidden or too long name, or other characters.
+    """
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or name != name.strip():
+        raise SweepSpecError(
+            f"name must be a plain folder name (letters, digits, '_', '.', '+', '-' and "
+            f"spaces, at most 100 characters, no path), got {name!r} (the default is the "
+            "spec file's name; the default folder runs/sweep/NAME)")
+    return name
+
+
+def count_runs(axes: dict, random: dict | None) -> int:
+    """The number of runs of ``axes`` and ``random`` (product of the axis sizes times
+    ``count``), without expanding them.
+
+    Raises
+    ------
+    SweepTooLargeError
+        More than :data:`MAX_RUNS`.
+    """
+    sizes = [len(v) for v in axes.values()] + ([random["count"]] if random else [])
+    n = math.prod(sizes)
+    if n > MAX_RUNS:
+        what = " x ".join(f"{len(v)} {k}" for k, v in axes.items() if len(v) > 1)
+        if random:
+            what += (" x " if what else "") + f"{random['count']:,} random samples"
+        raise SweepTooLargeError(
+            f"the spec asks for {n:,} runs ({what}); the limit is {MAX_RUNS:,} runs per "
+            "sweep: split it into several specs")
+    return n
 
 
 @dataclass(frozen=True)
@@ -291,7 +342,7 @@ def load_spec(path: str | Path) -> SweepSpec:
     try:
         return spec_from_dict(data, base=p.resolve().parent, name=p.stem, source=text)
     except SweepSpecError as err:
-        raise SweepSpecError(f"{p}: {err}") from err
+        raise type(err)(f"{p}: {err}") from err  # the same type (SweepTooLargeError)
 
 
 def spec_from_dict(data: dict, base: str | Path | None = None, name: str = "sweep",
@@ -342,9 +393,7 @@ def spec_from_dict(data: dict, base: str | Path | None = None, name: str = "swee
         if s not in REGISTRY:
             raise SweepSpecError(f"unknown scenario {s!r}; known: {', '.join(sorted(REGISTRY))}")
     sw.pop("scenarios", None)
-    name = sw.pop("name", name)
-    if not isinstance(name, str) or not name:
-        raise SweepSpecError(f"name must be a non-empty string, got {name!r}")
+    name = check_name(sw.pop("name", name))
     record = sw.pop("record", list(DEFAULT_RECORD))
     if not isinstance(record, list) or not all(isinstance(k, str) and _KEY.match(k)
                                                for k in record):
@@ -364,6 +413,7 @@ def spec_from_dict(data: dict, base: str | Path | None = None, name: str = "swee
             vals = sw.pop(key)
             if not isinstance(vals, list) or not vals:
                 raise SweepSpecError(f"{key} must be a non-empty list, got {vals!r}")
+            _not_huge(key, vals)
             if opt in sw:
                 raise SweepSpecError(f"[sweep] gives both {key} and {opt}; give one")
             axes[opt] = [_check(opt, v, base) for v in vals]
@@ -394,11 +444,13 @@ def spec_from_dict(data: dict, base: str | Path | None = None, name: str = "swee
             if not isinstance(vals, list) or not vals:
                 raise SweepSpecError(f"[grid] {k}: give a non-empty list of values, got "
                                      f"{vals!r}")
+            _not_huge(f"[grid] {k}", vals)
             axes[k] = [_check_param(k, v, base) for v in vals]
     rnd = data.get("random")
     random = None
     if rnd is not None:
         random = _parse_random(rnd, fixed, axes, base)
+    count_runs(axes, random)  # before anything is expanded
     for k, vals in axes.items():
         seen: set = set()
         for v in vals:
@@ -409,6 +461,12 @@ def spec_from_dict(data: dict, base: str | Path | None = None, name: str = "swee
     return SweepSpec(name=name, scenarios=tuple(scens), fixed=fixed, axes=axes,
                      random=random, record=tuple(record), keep_runs=keep, success=success,
                      source=source, base=base)
+
+
+def _not_huge(where: str, vals: list) -> None:
+    if len(vals) > MAX_RUNS:
+        raise SweepTooLargeError(f"{where}: {len(vals):,} values; the limit is {MAX_RUNS:,} "
+                                 "runs per sweep")
 
 
 def _unknown(k: str, where: str) -> str:
@@ -471,6 +529,10 @@ def _check(k: str, v, base: Path):
             p = Path(v).expanduser()
             p = p if p.is_absolute() else base / p
             if opt.path:
+                if not (p.is_file() or (k == "desired_video" and p.is_dir())):
+                    what = "file" if k == "scene" else "video file or folder of frames"
+                    raise SweepSpecError(f"{k}: no such {what}: {p} (relative paths are "
+                                         "relative to the spec's folder)")
                 return str(p)
             return str(p) if p.suffix == ".toml" else v
         return v
@@ -501,6 +563,7 @@ def _parse_random(rnd, fixed: dict, axes: dict, base: Path) -> dict:
                              f"{seed!r}")
     if isinstance(count, bool) or not isinstance(count, int) or count <= 0:
         raise SweepSpecError(f"[random] count must be an integer > 0, got {count!r}")
+    count_runs(axes, {"count": count})  # the grid so far times count
     params = {}
     flat = _flat_gains(rnd, "[random]")
     if not flat:

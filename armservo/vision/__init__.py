@@ -7,7 +7,7 @@ features, and video files.
   by the plane's homography, catadioptric by lifting each pixel onto the sphere);
 - :mod:`~armservo.vision.features`: :class:`CornerDetector` (marker, predicted corners,
   ``cornerSubPix``) and :class:`KLTTracker` (Lucas-Kanade with re-detection);
-- :mod:`~armservo.vision.video`: video files (FFV1 lossless, mp4v for people, PNG frames)
+- :mod:`~armservo.vision.video`: video files (FFV1 lossless, H.264 for people, PNG frames)
   and :func:`overlay`.
 
 Pixels follow OpenCV (centres at integers), as ``camera.project`` does.

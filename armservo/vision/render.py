@@ -29,12 +29,35 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from armservo.errors import ConfigError, InvalidMeasurementError
+from armservo.errors import ConfigError, InvalidMeasurementError, WorkLimitError
 from armservo.vision.target import Target
 
-__all__ = ["render", "default_background", "pose_matrix"]
+__all__ = ["render", "default_background", "pose_matrix", "check_render_size",
+           "MAX_CANVAS_SIDE"]
 
 _BACK = 90.0  # grey of the target's back
+
+MAX_CANVAS_SIDE = 16384
+"""Largest side of the supersampled canvas, px: a rendered frame is at most
+``MAX_CANVAS_SIDE / supersample`` px a side (4096 x 4096 at the default 4x)."""
+
+
+def check_render_size(resolution, supersample: int = 4) -> tuple[int, int]:
+    """``(w, h)`` of a frame the renderer can draw, checked before anything is allocated.
+
+    Raises
+    ------
+    WorkLimitError
+        A side above ``MAX_CANVAS_SIDE // supersample`` (4096 px at 4x).
+    """
+    w, h = (int(v) for v in resolution)
+    side = MAX_CANVAS_SIDE // max(1, int(supersample))
+    if w > side or h > side:
+        raise WorkLimitError(f"rendered features: the camera's {w}x{h} image exceeds the "
+                             f"renderer's limit of {side}x{side} px ({supersample}x "
+                             f"supersampled, a canvas of at most {MAX_CANVAS_SIDE} px a "
+                             f"side); use a smaller resolution or --features exact")
+    return w, h
 
 
 @lru_cache(maxsize=8)
@@ -223,6 +246,8 @@ def render(camera, T_camera_patch, target: Target, *, supersample: int = 4,
     ConfigError
         A bad rendering parameter (supersample, sigmas, exposure, background, rng) or a
         target that is not a :class:`Target`.
+    WorkLimitError
+        A frame too large to render (:func:`check_render_size`).
     InvalidMeasurementError
         A malformed pose.
     """
@@ -239,7 +264,7 @@ def render(camera, T_camera_patch, target: Target, *, supersample: int = 4,
     if rng is not None and not isinstance(rng, np.random.Generator | int | np.integer):
         raise ConfigError(f"render: rng must be a numpy Generator or a seed, got {rng!r}")
     R, t = pose_matrix(T_camera_patch)
-    w, h = camera.resolution
+    w, h = check_render_size(camera.resolution, k)
     img = _background_image(background, w, h)
 
     front = float(-(R[:, 2] @ t)) > 0.0  # the camera on the patch's +z side

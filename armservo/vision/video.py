@@ -1,19 +1,25 @@
 """Frames to video files and back, and the human-facing overlay.
 
-Containers and codecs (those of ``opencv-python-headless`` checked to work here):
+Containers and codecs (written with PyAV, the ``av`` package):
 
 - ``.avi`` / ``.mkv``: FFV1, lossless (grey frames come back bit-exact): the format of a
   video that is measured again, e.g. the desired video;
-- ``.mp4``: MPEG-4 part 2 (``mp4v``), lossy and small: for people (``camera.mp4``);
+- ``.mp4``: H.264 (``libx264``, ``yuv420p``, even sizes: an odd last row or column is
+  repeated), lossy and small, played by browsers and notebooks: for people
+  (``camera.mp4``);
 - a path without a suffix: a folder of numbered PNG frames, lossless, always available.
 
-If a codec cannot be opened, a lossless video falls back to PNG frames and an ``.mp4``
-to MJPG in an ``.avi`` of the same stem; :attr:`VideoWriter.path` says where the frames
-went.
+The stored frame rate is the one asked for, as an exact fraction (30 -> 30/1). A video
+file is written to ``<name>.partial`` beside it and renamed into place by
+:meth:`VideoWriter.close`: a process killed while writing leaves no half file under the
+final name. Without PyAV (or if its codec cannot be opened) a lossless video falls back
+to PNG frames and an ``.mp4`` to OpenCV's MPEG-4 part 2; :attr:`VideoWriter.path` says
+where the frames went.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -21,10 +27,21 @@ import cv2
 import numpy as np
 
 from armservo.errors import InvalidMeasurementError
+from armservo.vision.codec import (
+    CODECS,
+    FORMATS,
+    PARTIAL_SUFFIX,
+    av_close,
+    av_open,
+    av_write,
+    decode_video,
+    encode_video,
+    write_bytes_atomic,
+)
 from armservo.vision.errors import VideoIOError
 
-__all__ = ["VideoWriter", "write_video", "read_video", "overlay", "MEASURED_BGR",
-           "DESIRED_BGR"]
+__all__ = ["VideoWriter", "write_video", "read_video", "encode_video", "decode_video",
+           "write_bytes_atomic", "overlay", "MEASURED_BGR", "DESIRED_BGR", "PARTIAL_SUFFIX"]
 
 MEASURED_BGR = (60, 220, 60)
 """Colour of the measured (detected) features in :func:`overlay`: green."""
@@ -32,7 +49,6 @@ MEASURED_BGR = (60, 220, 60)
 DESIRED_BGR = (40, 40, 230)
 """Colour of the desired features in :func:`overlay`: red."""
 
-_CODECS = {".avi": "FFV1", ".mkv": "FFV1", ".mp4": "mp4v"}
 _FRAME = "frame_{:06d}.png"
 
 
@@ -42,16 +58,18 @@ class VideoWriter:
     Parameters
     ----------
     path : str or Path
-        ``.avi`` / ``.mkv`` (FFV1, lossless), ``.mp4`` (mp4v, lossy) or a folder (PNG).
+        ``.avi`` / ``.mkv`` (FFV1, lossless), ``.mp4`` (H.264, lossy) or a folder (PNG).
     fps : float
-        Frame rate stored in the file.
+        Frame rate stored in the file (as an exact fraction).
     codec : str, optional
-        A FOURCC overriding the suffix's default.
+        An FFmpeg encoder name (``ffv1``, ``libx264``, ``mjpeg``, ...) overriding the
+        suffix's default.
 
     Attributes
     ----------
     path : Path
-        Where the frames go (after a fallback, not the path asked for).
+        Where the frames go: the final name once closed (after a fallback, not the path
+        asked for); ``<name>.partial`` while a file is written.
     count : int
         Frames written.
 
@@ -70,20 +88,20 @@ class VideoWriter:
         if not 0.0 < self.fps <= 1000.0:
             raise VideoIOError(f"video: fps must lie in (0, 1000], got {fps!r}")
         suffix = self.requested.suffix.lower()
-        if codec is None and suffix and suffix not in _CODECS:
+        if suffix and suffix not in CODECS:
             raise VideoIOError(f"video: unknown container {suffix!r} (use .avi, .mkv, .mp4 or "
                                f"a folder)")
-        self.codec = codec if codec is not None else _CODECS.get(suffix)
-        if self.codec is not None and len(self.codec) != 4:
-            raise VideoIOError(f"video: a FOURCC has 4 characters, got {self.codec!r}")
+        if codec is not None and not (isinstance(codec, str) and codec.isidentifier()):
+            raise VideoIOError(f"video: a codec is an FFmpeg encoder name, got {codec!r}")
+        self.codec = codec if codec is not None else CODECS.get(suffix)
         self.path = self.requested
         self.count = 0
-        self._writer: cv2.VideoWriter | None = None
+        self._av = None  # (container, stream) of PyAV
+        self._cv: cv2.VideoWriter | None = None  # the fallback without PyAV
+        self._partial: Path | None = None
         self._shape: tuple | None = None
 
     def _open(self, frame: np.ndarray) -> None:
-        h, w = frame.shape[:2]
-        color = frame.ndim == 3
         if self.codec is None:
             self._open_folder(self.requested)
             return
@@ -91,21 +109,41 @@ class VideoWriter:
             self.requested.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise VideoIOError(f"video: cannot create {self.requested.parent}: {exc}") from exc
-        wr = cv2.VideoWriter(str(self.requested), cv2.VideoWriter_fourcc(*self.codec),
-                             self.fps, (w, h), color)
-        if wr.isOpened():
-            self._writer = wr
+        partial = self._open_av(frame) or self._open_cv(frame)
+        if partial is not None:
+            self._partial = self.path = partial
             return
-        wr.release()
-        if self.codec == "mp4v":  # lossy: MJPG in an avi
-            alt = self.requested.with_suffix(".avi")
-            wr = cv2.VideoWriter(str(alt), cv2.VideoWriter_fourcc(*"MJPG"), self.fps, (w, h),
-                                 color)
-            if wr.isOpened():
-                self._writer, self.path = wr, alt
-                return
-            wr.release()
         self._open_folder(self.requested.with_suffix(""))
+
+    def _open_av(self, frame: np.ndarray) -> Path | None:
+        try:
+            import av
+        except ImportError:
+            return None
+        partial = self.requested.with_name(self.requested.name + PARTIAL_SUFFIX)
+        try:
+            self._av = av_open(str(partial), FORMATS[self.requested.suffix.lower()],
+                                self.codec, self.fps, frame)
+        except av.FFmpegError:  # no such encoder here: the fallbacks
+            partial.unlink(missing_ok=True)
+            return None
+        return partial
+
+    def _open_cv(self, frame: np.ndarray) -> Path | None:
+        h, w = frame.shape[:2]
+        fourcc = {"ffv1": "FFV1", "libx264": "mp4v"}.get(self.codec)
+        if fourcc is None:
+            return None
+        # OpenCV picks the container from the name: "<stem>.partial<suffix>"
+        partial = self.requested.with_name(f"{self.requested.stem}{PARTIAL_SUFFIX}"
+                                           f"{self.requested.suffix}")
+        wr = cv2.VideoWriter(str(partial), cv2.VideoWriter_fourcc(*fourcc), self.fps, (w, h),
+                             frame.ndim == 3)
+        if not wr.isOpened():
+            wr.release()
+            return None
+        self._cv = wr
+        return partial
 
     def _open_folder(self, folder: Path) -> None:
         try:
@@ -134,17 +172,43 @@ class VideoWriter:
         elif img.shape != self._shape:
             raise VideoIOError(f"video: frame {self.count} has shape {img.shape}, the first "
                                f"{self._shape}")
-        if self._writer is not None:
-            self._writer.write(np.ascontiguousarray(img))
+        if self._av is not None:
+            self._encode(img)
+        elif self._cv is not None:
+            self._cv.write(np.ascontiguousarray(img))
         elif not cv2.imwrite(str(self.path / _FRAME.format(self.count)), img):
             raise VideoIOError(f"video: cannot write a frame in {self.path}")
         self.count += 1
 
+    def _encode(self, img: np.ndarray) -> None:
+        av_write(self._av, img, self.count, self.path)
+
     def close(self) -> None:
-        """Finish the file (idempotent)."""
-        if self._writer is not None:
-            self._writer.release()
-            self._writer = None
+        """Finish the file and rename it into place (idempotent).
+
+        Raises
+        ------
+        VideoIOError
+            The file cannot be finished or renamed (it stays ``<name>.partial``).
+        """
+        try:
+            if self._av is not None:
+                handle, self._av = self._av, None
+                av_close(handle)
+            elif self._cv is not None:
+                self._cv.release()
+                self._cv = None
+            else:
+                return
+        except Exception as exc:
+            raise VideoIOError(f"video: cannot finish {self.path}: {exc}") from exc
+        if self._partial is not None:
+            try:
+                os.replace(self._partial, self.requested)
+            except OSError as exc:
+                raise VideoIOError(f"video: cannot rename {self._partial} to "
+                                   f"{self.requested.name}: {exc}") from exc
+            self.path, self._partial = self.requested, None
 
     def __enter__(self) -> VideoWriter:
         return self
