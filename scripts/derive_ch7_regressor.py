@@ -17,7 +17,7 @@ Usage::
     /work/venv/bin/python scripts/derive_ch7_regressor.py          # print the table
     /work/venv/bin/python scripts/derive_ch7_regressor.py --check  # and check armservo's code
 
-``--check`` evaluates ``armservo.control.uncalibrated``'s regressor and parameter
+``--check`` evaluates ``armservo.control.uncalibrated_regressor``'s regressor and parameter
 functions on sympy symbols and verifies that ``Y_k phi_k`` equals the derived terms
 identically, and that the monomial order and pixel degrees match.
 """
@@ -72,7 +72,7 @@ def derive() -> list[list[tuple[sp.Expr, sp.Expr, int]]]:
 
 def check_against_armservo(table) -> None:
     """Evaluate armservo's regressor on symbols and compare with the derivation."""
-    from armservo.control import uncalibrated as U
+    from armservo.control import uncalibrated_regressor as U
 
     Y1 = U.regressor_row1(u, v, al, w1, w2, w3, vc2, vc3)
     Y2 = U.regressor_row2(u, v, al, w1, w2, w3, vc3)

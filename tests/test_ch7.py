@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from armservo.control.uncalibrated import (
-    N_PARAMETERS,
+from armservo.control.uncalibrated import UncalibratedServo
+from armservo.control.uncalibrated_gains import (
     CalibrationBounds,
     TranslationGains,
-    UncalibratedServo,
     check_rotation_gains,
+)
+from armservo.control.uncalibrated_regressor import (
+    N_PARAMETERS,
     open_loop_terms,
     regressor_row1,
     regressor_row2,

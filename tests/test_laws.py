@@ -21,13 +21,12 @@ from armservo.control.quaternion_tracking import (
     linear_velocity_3_21,
     translation_error_3_6,
 )
-from armservo.control.uncalibrated import (
+from armservo.control.uncalibrated import rotation_law_7_25, translation_law_7_35
+from armservo.control.uncalibrated_regressor import (
     N_PARAMETERS,
     regressor_row1,
     regressor_row2,
     regressor_row3,
-    rotation_law_7_25,
-    translation_law_7_35,
 )
 
 N_DRAWS = 200

@@ -27,7 +27,8 @@ from armservo.geometry.camera import (
     validate_intrinsics,
 )
 from armservo.geometry.rotations import project_to_so3
-from armservo.stress.measurement import _fixtures, fuzz_measurement
+from armservo.stress.measurement import fuzz_measurement
+from armservo.stress.measurement.scenes import fixtures
 
 CONTROLLERS = ["CameraInHandTracker", "CameraToHandTracker", "DaisyChainTracker",
                "CatadioptricTracker", "CalibrationErrorController", "UncalibratedServo"]
@@ -38,7 +39,7 @@ DT = 1e-3
 
 @pytest.fixture(scope="module")
 def fx():
-    return _fixtures()
+    return fixtures()
 
 
 def pair(fx, name):

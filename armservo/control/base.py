@@ -9,10 +9,10 @@ the laws that recur from chapter to chapter.
 
 A controller's state changes only when an update succeeds: :class:`ServoController`
 checks ``t`` and ``dt`` (:func:`check_time`) and converts the pixels
-(:func:`~armservo.geometry.camera.as_pixels`) before anything else runs, and restores the
+(:func:`~armservo.geometry.checks.as_pixels`) before anything else runs, and restores the
 state when a sample is rejected later, including when the sample would drive the
 twist or an estimate to NaN, inf or beyond
-:data:`~armservo.geometry.camera.COORDINATE_LIMIT` (a huge ``dt``).
+:data:`~armservo.geometry.checks.COORDINATE_LIMIT` (a huge ``dt``).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import numpy as np
 from armservo import status as st
 from armservo._jit import kernel
 from armservo.errors import GainConditionError, InvalidMeasurementError
-from armservo.geometry.camera import COORDINATE_LIMIT, as_array, as_pixels, as_scalar
+from armservo.geometry.checks import COORDINATE_LIMIT, as_array, as_pixels, as_scalar
 from armservo.geometry.linalg3 import dot, mv
 from armservo.geometry.rotations import error_quaternion_3_5, rotation_2_15
 
@@ -84,7 +84,7 @@ class Controller(Protocol):
 
 def check_time(t: float, dt: float) -> tuple[float, float]:
     """``t`` finite and ``dt`` finite and positive, as floats
-    (:func:`~armservo.geometry.camera.as_scalar`: real numbers, not strings, booleans or
+    (:func:`~armservo.geometry.checks.as_scalar`: real numbers, not strings, booleans or
     arrays).
 
     Raises
@@ -147,7 +147,7 @@ class ServoController:
         ----------
         p : array_like, shape (n_rows, 2)
             Pixels (or homogeneous rows ``(u, v, 1)``), converted once here
-            (:func:`~armservo.geometry.camera.as_pixels`).
+            (:func:`~armservo.geometry.checks.as_pixels`).
         t : float
             Time, s (finite).
         dt : float

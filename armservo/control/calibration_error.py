@@ -23,17 +23,18 @@ import numpy as np
 from armservo._jit import kernel
 from armservo.control.base import ServoController, ServoOutput
 from armservo.errors import DecompositionError, GainConditionError
-from armservo.geometry.camera import as_index, validate_intrinsics
+from armservo.geometry.camera import validate_intrinsics
+from armservo.geometry.checks import as_index
 from armservo.geometry.homography import check_features
 from armservo.geometry.linalg3 import dot
 from armservo.geometry.projective import ReferenceHomography
-from armservo.geometry.vanishing import (
-    QuaternionEstimator,
+from armservo.geometry.vanishing.quaternion import QuaternionEstimator
+from armservo.geometry.vanishing.rotation import (
     VanishingRotation,
-    _homography_scale,
     _normalized_estimates,
     normalized_estimates,
 )
+from armservo.geometry.vanishing.scale import _homography_scale
 
 __all__ = ["CalibrationErrorGains", "CalibrationErrorController", "translation_error_6_37",
            "twist_6_33_6_36"]

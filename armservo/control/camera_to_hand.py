@@ -26,7 +26,7 @@ from armservo.control.base import (
     minimal_error_quaternion,
     positive_gains,
 )
-from armservo.control.desired import DesiredImageTrajectory, sample_views
+from armservo.control.desired import DesiredImageTrajectory, check_reference_points, sample_views
 from armservo.control.quaternion_tracking import interaction_3_18, translation_error_3_6
 from armservo.errors import ConfigError
 from armservo.geometry.camera import as_matrix3, as_scalar, as_vector
@@ -114,9 +114,7 @@ class CameraToHandTracker(ServoController):
                  R_star: np.ndarray, gains: TrackingGains, Gamma, z_star_hat0: float,
                  s_hat0):
         self.Gamma = positive_gains(Gamma, 3, "Gamma")
-        if reconstructor.p_ref.shape[0] != desired.n_points:
-            raise ConfigError(f"the reference has {reconstructor.p_ref.shape[0]} points, the "
-                              f"desired images {desired.n_points}")
+        check_reference_points(reconstructor.p_ref.shape[0], desired.n_points)
         self.rec = reconstructor
         self.desired = desired
         self.R_star = _rotation(R_star, "R*")

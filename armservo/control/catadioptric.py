@@ -32,8 +32,13 @@ from armservo.control.base import (
     depth_update,
     minimal_error_quaternion,
 )
-from armservo.control.desired import continuous_quaternions, desired_rotation_3_14
-from armservo.control.spline import SmoothSignal
+from armservo.control.desired import (
+    check_desired_images,
+    check_reference_points,
+    desired_rotation_3_14,
+    fit_desired_channels,
+    sample_views,
+)
 from armservo.errors import ConfigError, InvalidMeasurementError, PointsBehindCameraError
 from armservo.geometry.camera import as_array, as_index, as_scalar
 from armservo.geometry.catadioptric import (
@@ -100,19 +105,15 @@ def linear_velocity_5_37(beta: float, m_e: np.ndarray, m_d: np.ndarray, e: np.nd
 
 @dataclass
 class CatadioptricDesiredSample:
-    """Desired signals at one instant.
+    """Desired signals at one instant: those of
+    :class:`~armservo.control.desired.DesiredSample` (``q_d`` the quaternion (5-20)),
+    with ``rho_d`` in place of ``p_ed``.
 
     Attributes
     ----------
-    p_d : numpy.ndarray, shape (N, 2)
-        Desired pixels.
     rho_d, rho_d_dot : numpy.ndarray, shape (3,)
         ``rho_d = m_dsi / beta_di = m_bar_di / z_i*`` (5-29) and its rate, the
         feedforward ``d/dt(m_dsi / beta_di)`` of (5-37).
-    q_d : numpy.ndarray, shape (4,)
-        Desired quaternion (5-20), continuous in sign.
-    w_cd : numpy.ndarray, shape (3,)
-        Desired angular velocity in F_d, from ``q_d`` and its rate, (3-14).
     """
 
     p_d: np.ndarray
@@ -152,12 +153,7 @@ class CatadioptricDesiredTrajectory:
 
     def __init__(self, times: np.ndarray, images: np.ndarray,
                  reconstructor: SphereReconstructor, feature: int = 0):
-        times = as_array(times, "desired image times").ravel()
-        images = as_array(images, "desired images")
-        if images.ndim != 3 or images.shape[0] != times.size or images.shape[2] != 2 \
-                or not times.size:
-            raise InvalidMeasurementError(
-                f"desired images must be (K, N, 2) with K = len(times) > 0; got {images.shape}")
+        times, images = check_desired_images(times, images)
         if times.size > 1 and not np.all(np.diff(times) > 0):
             raise InvalidMeasurementError("desired image times must increase strictly")
         n = images.shape[1]
@@ -174,10 +170,10 @@ class CatadioptricDesiredTrajectory:
                 raise PointsBehindCameraError(
                     f"feature {i + 1} has z_di <= 0 in desired image {k}: (5-24) is undefined")
             rho[k] = s_di / (rec.alpha[i] * zs_star)  # m_bar_di / z_i*
-        q = continuous_quaternions([rec.R for rec in recs])
-        self.q_samples, self.rho_samples = q, rho
-        self._signal = SmoothSignal(
-            times, np.concatenate([images[:, :, 0], images[:, :, 1], rho, q], axis=1))
+        # stacked channels: u (N), v (N), rho_d (3), q (4)
+        self.q_samples, self._signal = fit_desired_channels(times, images, rho,
+                                                            [rec.R for rec in recs])
+        self.rho_samples = rho
 
     def sample(self, t: float) -> CatadioptricDesiredSample:
         """Desired signals at time ``t``, s: outside the recorded span the first or the last
@@ -221,9 +217,7 @@ class CatadioptricTracker(ServoController):
     def __init__(self, reconstructor: SphereReconstructor,
                  desired: CatadioptricDesiredTrajectory, gains: TrackingGains,
                  z_star_hat0: float):
-        if reconstructor.s_ref.shape[0] != desired.n_points:
-            raise ConfigError(f"the reference has {reconstructor.s_ref.shape[0]} points, the "
-                              f"desired images {desired.n_points}")
+        check_reference_points(reconstructor.s_ref.shape[0], desired.n_points)
         self.rec = reconstructor
         self.desired = desired
         self.gains = gains
@@ -304,9 +298,7 @@ def build_catadioptric_tracker(camera: CatadioptricCamera, p_star: np.ndarray,
     :func:`select_feature` over ``p*``, ``p(0)`` and the desired images if not given.
     """
     images = as_array(images, "desired images", ndim=3)
-    idx = np.linspace(0, len(images) - 1, min(len(images), 12)).astype(int)
-    views = [images[k] for k in idx]
-    normal = estimate_sphere_normal(camera, p_star, [p_initial, *views])
+    normal = estimate_sphere_normal(camera, p_star, [p_initial, *sample_views(images)])
     if feature is None:
         feature = select_feature(camera, [p_star, p_initial, *images])
     desired = CatadioptricDesiredTrajectory(times, images,

@@ -5,6 +5,9 @@ reconstructed against the reference image ``p*`` (Section 2.2), giving ``R_d(t)`
 ``alpha_di(t)``; smooth cubic splines are then fitted to ``u_di, v_di, -ln(alpha_di)``
 and to the quaternion ``q_d(t)``, whose derivatives give the feedforward terms
 ``p_ed_dot`` (3-21) and ``w_cd`` (3-14). Nothing is read from a simulator.
+
+The checks and the fit of a desired sequence (:func:`check_desired_images`,
+:func:`fit_desired_channels`) are shared with Chapter 5's catadioptric trajectory.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import numpy as np
 
 from armservo._jit import kernel
 from armservo.control.spline import SmoothSignal, sample_cubic
-from armservo.errors import InvalidMeasurementError
+from armservo.errors import ConfigError, InvalidMeasurementError
 from armservo.geometry.camera import as_array, as_index, as_scalar
 from armservo.geometry.homography import (
     EuclideanReconstructor,
@@ -26,8 +29,8 @@ from armservo.geometry.homography import (
 from armservo.geometry.rotations import angular_velocity_3_14, quaternion_from_rotation
 
 __all__ = ["DesiredSample", "DesiredImageTrajectory", "desired_from_images",
-           "continuous_quaternions",
-           "desired_rotation_3_14", "desired_3_7", "sample_views"]
+           "continuous_quaternions", "check_desired_images", "fit_desired_channels",
+           "check_reference_points", "desired_rotation_3_14", "desired_3_7", "sample_views"]
 
 
 def sample_views(images: np.ndarray, k: int = 12) -> list[np.ndarray]:
@@ -66,6 +69,61 @@ def continuous_quaternions(rotations) -> np.ndarray:
         if q[k] @ q[k - 1] < 0.0:
             q[k] = -q[k]
     return q
+
+
+def check_desired_images(times: np.ndarray, images: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """The sample times (K,) and the desired pixels (K, N, 2) of a desired sequence.
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Malformed times or images (dtype, shape, NaN, inf, range), or no image.
+    """
+    times = as_array(times, "desired image times").ravel()
+    images = as_array(images, "desired images")
+    if images.ndim != 3 or images.shape[0] != times.size or images.shape[2] != 2 \
+            or not times.size:
+        raise InvalidMeasurementError(
+            f"desired images must be (K, N, 2) with K = len(times) > 0; got {images.shape}")
+    return times, images
+
+
+def fit_desired_channels(times: np.ndarray, images: np.ndarray, channels: np.ndarray,
+                         rotations) -> tuple[np.ndarray, SmoothSignal]:
+    """The continuous quaternions of ``rotations`` and the splines fitted to the stacked
+    channels ``u (N), v (N), channels (C), q (4)`` of a desired sequence.
+
+    Parameters
+    ----------
+    times : numpy.ndarray, shape (K,)
+    images : numpy.ndarray, shape (K, N, 2)
+    channels : numpy.ndarray, shape (K, C)
+        The law's own channels (``-ln alpha_di`` in Chapter 3, ``rho_d`` in Chapter 5).
+    rotations : sequence of numpy.ndarray, shape (3, 3)
+        The K desired rotations, each taken to its quaternion (2-20).
+
+    Raises
+    ------
+    InvalidMeasurementError
+        Times not increasing strictly (:class:`SmoothSignal`).
+    """
+    q = continuous_quaternions(rotations)
+    return q, SmoothSignal(times, np.concatenate(
+        [images[:, :, 0], images[:, :, 1], channels, q], axis=1))
+
+
+def check_reference_points(n_reference: int, n_desired: int) -> None:
+    """A tracker's reference image and its desired images must hold the same points.
+
+    Raises
+    ------
+    ConfigError
+        ``n_reference != n_desired``.
+    """
+    if n_reference != n_desired:
+        raise ConfigError(f"the reference has {n_reference} points, the "
+                          f"desired images {n_desired}")
 
 
 @kernel
@@ -129,12 +187,7 @@ class DesiredImageTrajectory:
     def __init__(self, times: np.ndarray, images: np.ndarray,
                  reconstructor: EuclideanReconstructor, feature: int = 0,
                  rotation_map=None):
-        times = as_array(times, "desired image times").ravel()
-        images = as_array(images, "desired images")
-        if images.ndim != 3 or images.shape[0] != times.size or images.shape[2] != 2 \
-                or not times.size:
-            raise InvalidMeasurementError(
-                f"desired images must be (K, N, 2) with K = len(times) > 0; got {images.shape}")
+        times, images = check_desired_images(times, images)
         n = images.shape[1]
         feature = as_index(feature, n, "feature index")
         self.times, self.images, self.feature, self.n_points = times, images, feature, n
@@ -143,11 +196,10 @@ class DesiredImageTrajectory:
         self.R_d = np.array([r.R for r in recs])
         self.alpha_d = np.array([r.alpha for r in recs])
         rot = (lambda R: R) if rotation_map is None else rotation_map
-        self.q_samples = continuous_quaternions([rot(R) for R in self.R_d])
         lna = -np.log(self.alpha_d[:, feature])
         # stacked channels: u (N), v (N), -ln alpha_i (1), q (4)
-        self._signal = SmoothSignal(times, np.concatenate(
-            [images[:, :, 0], images[:, :, 1], lna[:, None], self.q_samples], axis=1))
+        self.q_samples, self._signal = fit_desired_channels(
+            times, images, lna[:, None], [rot(R) for R in self.R_d])
 
     @property
     def duration(self) -> float:

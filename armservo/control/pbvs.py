@@ -30,7 +30,8 @@ from armservo.control.base import KernelController, positive_scalars
 from armservo.control.desired import continuous_quaternions, desired_rotation_3_14
 from armservo.control.spline import SmoothSignal, sample_cubic
 from armservo.errors import ConfigError
-from armservo.geometry.camera import as_array, normalize_2_6
+from armservo.geometry.camera import normalize_2_6
+from armservo.geometry.checks import as_array
 from armservo.geometry.linalg3 import all_finite, cross, mm, mv
 from armservo.geometry.planar_pose import planar_pose, planar_pose_kernel
 from armservo.geometry.rotations import quaternion_2_20, rotation_2_15, theta_u

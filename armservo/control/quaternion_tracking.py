@@ -25,7 +25,12 @@ from armservo.control.base import (
     depth_update,
     minimal_error_quaternion,
 )
-from armservo.control.desired import DesiredImageTrajectory, desired_3_7, desired_from_images
+from armservo.control.desired import (
+    DesiredImageTrajectory,
+    check_reference_points,
+    desired_3_7,
+    desired_from_images,
+)
 from armservo.errors import ConfigError
 from armservo.geometry.camera import as_matrix3, as_scalar, as_vector, normalize_2_6
 from armservo.geometry.homography import (
@@ -151,9 +156,7 @@ class CameraInHandTracker(KernelController):
                  gains: TrackingGains, z_star_hat0: float):
         if reconstructor.normal is None:
             raise ConfigError("the tracker needs the plane normal n* (estimate_reference_normal)")
-        if reconstructor.p_ref.shape[0] != desired.n_points:
-            raise ConfigError(f"the reference has {reconstructor.p_ref.shape[0]} points, the "
-                              f"desired images {desired.n_points}")
+        check_reference_points(reconstructor.p_ref.shape[0], desired.n_points)
         self.rec = reconstructor
         self.desired = desired
         self.gains = gains

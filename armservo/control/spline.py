@@ -11,7 +11,7 @@ import numpy as np
 
 from armservo._jit import kernel
 from armservo.errors import InvalidMeasurementError
-from armservo.geometry.camera import as_array, as_scalar
+from armservo.geometry.checks import as_array, as_scalar
 
 __all__ = ["SmoothSignal", "sample_cubic", "fit_cubic"]
 

@@ -14,8 +14,10 @@ import numpy as np
 from armservo import status as st
 from armservo._jit import kernel
 from armservo.errors import ConfigError
-from armservo.geometry.camera import as_matrix3, as_pixels, as_points, normalize_2_6
-from armservo.geometry.homography import check_features, so3_projection
+from armservo.geometry.camera.sensor import normalize_2_6
+from armservo.geometry.checks import as_matrix3, as_pixels, as_points
+from armservo.geometry.homography.decomposition import so3_projection
+from armservo.geometry.homography.estimation import check_features
 from armservo.geometry.linalg3 import all_finite, cross
 from armservo.geometry.projective import point_homography
 

@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from armservo._jit import kernel
-from armservo.geometry.camera import as_pixels, as_points
+from armservo.geometry.checks import as_pixels, as_points
 from armservo.geometry.linalg3 import adjugate, all_finite, det3, dot, mm, mv, rows_mv
 from armservo.status import DEGENERATE, NONFINITE, OK
 
@@ -205,7 +205,7 @@ class ReferenceHomography:
     Raises
     ------
     InvalidMeasurementError
-        Not an (N, 3) array of finite numbers (:func:`~armservo.geometry.camera.as_points`).
+        Not an (N, 3) array of finite numbers (:func:`~armservo.geometry.checks.as_points`).
     InsufficientFeaturesError
         Fewer than 4 points.
     GeometryError
@@ -255,7 +255,7 @@ class ReferenceHomography:
 
 
 def homogeneous(p: np.ndarray) -> np.ndarray:
-    """Rows ``(u, v, 1)`` of pixels (N, 2) (:func:`~armservo.geometry.camera.as_pixels`).
+    """Rows ``(u, v, 1)`` of pixels (N, 2) (:func:`~armservo.geometry.checks.as_pixels`).
 
     Raises
     ------
@@ -270,3 +270,10 @@ def _homogeneous(p: np.ndarray) -> np.ndarray:
     x = np.ones((p.shape[0], 3))
     x[:, :2] = p
     return x
+
+
+def _normalized_coordinates(A_inv: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``A^-1 (u, v, 1)`` scaled to a last coordinate of 1, of checked pixels (N, 2) and any
+    invertible ``A^-1`` (a best guess ``A_hat^-1`` of (6-1), the intrinsics of (4-31))."""
+    m = _homogeneous(p) @ A_inv.T
+    return m / m[:, 2:3]

@@ -21,7 +21,7 @@ import numpy as np
 
 from armservo._jit import kernel
 from armservo.errors import InvalidMeasurementError
-from armservo.geometry.camera import as_matrix3, as_vector
+from armservo.geometry.checks import as_matrix3, as_vector
 from armservo.geometry.linalg3 import cross, dot, outer, skew
 
 __all__ = [

@@ -23,22 +23,14 @@ import numpy as np
 from armservo import status as st
 from armservo._jit import kernel
 from armservo.errors import DecompositionError, InsufficientFeaturesError, InvalidMeasurementError
-from armservo.geometry.camera import (
-    as_index,
-    as_matrix3,
-    as_pixels,
-    as_points,
-    validate_intrinsics,
-)
-from armservo.geometry.homography import check_features
+from armservo.geometry.camera.intrinsics import validate_intrinsics
+from armservo.geometry.checks import as_index, as_matrix3, as_pixels, as_points
+from armservo.geometry.homography.estimation import check_features
 from armservo.geometry.linalg3 import adjugate, cross, det3, dot
 from armservo.geometry.projective import ReferenceHomography, _homogeneous, homogeneous
-from armservo.geometry.vanishing import (
-    TRACE_TOL,
-    VanishingRotation,
-    double_eigenvalue,
-    similar_rotation_axis,
-)
+from armservo.geometry.vanishing.quaternion import TRACE_TOL, similar_rotation_axis
+from armservo.geometry.vanishing.rotation import VanishingRotation
+from armservo.geometry.vanishing.scale import double_eigenvalue
 
 __all__ = [
     "project_directions",

@@ -13,7 +13,7 @@ import numpy as np
 
 from armservo.control.base import TrackingGains
 from armservo.control.calibration_error import CalibrationErrorGains
-from armservo.control.uncalibrated import CalibrationBounds
+from armservo.control.uncalibrated_gains import CalibrationBounds
 from armservo.scenarios import laws
 from armservo.scenarios import presets as P
 from armservo.scenarios.arms import (

@@ -43,7 +43,8 @@ from armservo.errors import (
     InvalidMeasurementError,
     PointsBehindCameraError,
 )
-from armservo.geometry.camera import PinholeCamera, as_pixels, as_points
+from armservo.geometry.camera import PinholeCamera
+from armservo.geometry.checks import as_pixels, as_points
 from armservo.sim.sensor import Sensor, SensorOptions
 
 __all__ = ["G_CS_PRINTED", "TestBed", "FilmedScreenCamera", "ScreenSensor", "apply_homography",

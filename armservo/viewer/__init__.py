@@ -1,7 +1,8 @@
 """Meshcat viewer of armservo: live viewing and self-contained replay HTML.
 
-Modules: :mod:`~armservo.viewer.scene_graph` (:class:`ServoScene`, the scene's
-objects), :mod:`~armservo.viewer.recording` (replay frames, animation, static HTML),
+Modules: :mod:`~armservo.viewer.scene_graph` (:class:`ServoScene`: the arm, the server,
+the view), :mod:`~armservo.viewer.scene_objects` (the scene's objects and their node
+paths), :mod:`~armservo.viewer.recording` (replay frames, animation, static HTML),
 :mod:`~armservo.viewer.meshes` (robot meshes as per-material OBJ),
 :mod:`~armservo.viewer.server` (the loopback server and its windows) and
 :mod:`~armservo.viewer.drawing` (pure helpers).

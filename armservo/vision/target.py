@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from armservo.errors import ConfigError, InvalidMeasurementError
-from armservo.geometry.camera import as_points
+from armservo.geometry.checks import as_points
 
 __all__ = ["Target"]
 

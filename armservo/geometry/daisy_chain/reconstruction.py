@@ -1,35 +1,11 @@
-"""Daisy-chained homographies of Chapter 4 (Sections 4.3 and 4.4).
-
-Frames (Table 4-1): a moving camera I, a fixed reference camera I_R, the reference
-patch pi* (frame F*, fixed), the controlled patch pi (frame F) and the desired patch
-pi_d (frame F_d, recorded beforehand by I_R). The patches share their feature points
-``s_i`` (``s_1i = s_2i``, the assumption of Section 4.3), in the z = 0 plane of their
-frame.
-
-Every tick, camera I sees pi and pi*; I_R saw pi* (its image ``p_ri*`` is constant).
-From pixels alone:
-
-- (4-38) ``G_r``: pi* in I -> pi* in I_R, gives ``R_r`` (I to I_R), ``x_hr``, ``n*``
-  (normal of pi* in I) and ``alpha_ri = z_i*/z_ri*``. The two cameras have their own
-  intrinsics, ``G_r = A2 H_r A1^-1``;
-- (4-35) ``G``: pi* -> pi, both in I, gives ``R_bar = R R*^T``, ``x_h`` and
-  ``alpha_i = z_i*/z_i``;
-- (4-36) ``G_n``: pi -> pi* in I (``G_n ~ G^-1``), gives ``R_n = R* R^T`` and the normal
-  ``n`` of pi in I;
-- with the known ``R_r*`` (F* to I_R): ``R* = R_r^T R_r*`` (4-13), ``R = R_bar R*``,
-  ``R' = R_r* R*^T R`` (4-1), and ``m_i'`` (pi in I_R) by (4-39), (4-40).
-
-(4-37) ``G_rd`` (pi* -> pi_d in I_R) is handled by :func:`desired_reconstructor` with
-the existing :class:`~armservo.geometry.homography.EuclideanReconstructor`.
+"""The reconstruction of Section 4.4: pi seen from the reference camera I_R, ``m_i'``
+(4-39) and ``z_i'/z_i`` (4-40), from the homographies (4-35), (4-36), (4-38); the
+reconstructor of the desired images (4-37).
 
 Branches of the decompositions are chosen with the physics: positive depths
 (cheirality), the known normal ``n_r* = R_r* e3`` of pi* in I_R (from ``R_r*`` and the
-patch plane), consistency of the normals between homographies, then continuity
-with the previous tick.
-
-Quaternions: (4-41) writes ``R(q) = (q0^2 - qv.qv) I + 2 qv qv^T + 2 q0 [qv]x``, the
-transpose of the (2-15) matrix used internally. :func:`quaternion_441_from_rotation`
-and :func:`rotation_from_quaternion_441` are the only conversions.
+patch plane), consistency of the normals between homographies, then continuity with
+the previous tick.
 """
 
 from __future__ import annotations
@@ -39,15 +15,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from armservo import status as st
 from armservo.errors import (
     ConfigError,
     DecompositionError,
-    DegenerateFeaturesError,
     InsufficientFeaturesError,
     InvalidMeasurementError,
 )
-from armservo.geometry.camera import (
+from armservo.geometry.camera.intrinsics import validate_intrinsics
+from armservo.geometry.checks import (
     as_array,
     as_index,
     as_matrix3,
@@ -55,252 +30,27 @@ from armservo.geometry.camera import (
     as_points,
     as_scalar,
     as_vector,
-    validate_intrinsics,
 )
-from armservo.geometry.homography import (
+from armservo.geometry.daisy_chain.homographies import (
+    _decompose_with_normal,
+    _inverse3,
+    _normalized_homography,
+    reference_normal,
+)
+from armservo.geometry.homography.decomposition import _decompose_homography, plane_basis
+from armservo.geometry.homography.estimation import check_features
+from armservo.geometry.homography.reconstruction import (
     EuclideanReconstructor,
-    _decompose_homography,
     _depth_ratios,
-    check_features,
     depth_ratios,
-    known_normal_2_4,
-    plane_basis,
-    scale_euclidean_2_4,
 )
-from armservo.geometry.linalg3 import inverse3, is_singular
-from armservo.geometry.projective import ReferenceHomography, point_homography
-from armservo.geometry.rotations import quaternion_from_rotation
+from armservo.geometry.projective import ReferenceHomography, _normalized_coordinates
 
-__all__ = [
-    "rotation_from_quaternion_441",
-    "quaternion_441_from_rotation",
-    "normalized_homography",
-    "reference_normal",
-    "reconstruct_m_prime",
-    "decompose_with_normal",
-    "depths_from_known_patch",
-    "DaisyChainReconstruction",
-    "DaisyChainReconstructor",
-    "desired_reconstructor",
-    "desired_rotation_map_441",
-]
+__all__ = ["reconstruct_m_prime", "DaisyChainReconstruction", "DaisyChainReconstructor",
+           "desired_reconstructor", "desired_rotation_map_441"]
 
 _I3 = np.eye(3)
 _TIE = 1e-9  # two branches whose scores differ by less are a tie
-_FIT_TOL = 0.5  # how far H u1, H u2 may be from orthonormal with the known normal
-
-
-# --- quaternion convention of (4-41) ------------------------------------------------
-def rotation_from_quaternion_441(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion in the convention of (4-41).
-
-    ``R = (q0^2 - qv.qv) I + 2 qv qv^T + 2 q0 [qv]x``, the transpose of (2-15).
-
-    Parameters
-    ----------
-    q : array_like, shape (4,)
-        ``(q0, qv)``; normalized first.
-
-    Returns
-    -------
-    numpy.ndarray, shape (3, 3)
-
-    Raises
-    ------
-    InvalidMeasurementError
-        Not 4 finite numbers, or a zero quaternion.
-    """
-    q = as_vector(q, 4, "quaternion")
-    n = math.sqrt(float(q @ q))
-    if not math.isfinite(n) or n < 1e-12:
-        raise InvalidMeasurementError(f"not a unit quaternion: {q}")
-    q0, q1, q2, q3 = (q / n).tolist()
-    qv = np.array((q1, q2, q3))
-    qx = np.array([[0.0, -q3, q2], [q3, 0.0, -q1], [-q2, q1, 0.0]])
-    return (q0 * q0 - qv @ qv) * _I3 + 2.0 * np.outer(qv, qv) + 2.0 * q0 * qx  # (4-41)
-
-
-def quaternion_441_from_rotation(R: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Unit quaternion ``q`` with ``rotation_from_quaternion_441(q) == R``, q0 >= 0.
-
-    Since the (4-41) matrix of ``q`` is the (2-15) matrix of ``q`` transposed, this is
-    the (2-15) quaternion of ``R^T`` (equivalently the conjugate of the (2-15)
-    quaternion of ``R``). With ``q = q441(R')`` and ``q_d = q441(R_rd)``, the (3-5)
-    error quaternion equals (4-44) and its (2-15) matrix is ``R'^T R_rd`` (4-43).
-
-    Parameters
-    ----------
-    R : numpy.ndarray, shape (3, 3)
-    out : numpy.ndarray, shape (4,), optional
-
-    Raises
-    ------
-    InvalidMeasurementError
-        Not a finite 3x3 matrix.
-    """
-    return quaternion_from_rotation(as_matrix3(R, "rotation").T, out=out)
-
-
-# --- homographies -----------------------------------------------------------------------
-def _fix_scale(H: np.ndarray, m_ref: np.ndarray) -> np.ndarray:
-    """``H`` scaled to a middle singular value of 1, signed for positive depths."""
-    status, H = scale_euclidean_2_4(np.ascontiguousarray(H), m_ref)
-    st.raise_for(status, "homography", "the homography maps some reference points behind "
-                 "the camera" if status == st.NEGATIVE_DEPTH else "")
-    return H
-
-
-def _inverse3(H: np.ndarray) -> np.ndarray:
-    if is_singular(H):
-        st.raise_for(st.SINGULAR, "homography")
-    return inverse3(H)
-
-
-def normalized_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> np.ndarray:
-    """Euclidean homography ``H`` with ``m_cur ~ H m_ref`` from normalized coordinates.
-
-    Exact from four points, the DLT from more (:mod:`armservo.geometry.projective`); the
-    scale makes the middle singular value 1 and the sign gives positive depth ratios.
-    Estimating on normalized coordinates is ``A_cur^-1 G A_ref`` of (4-35)-(4-38) with
-    the intrinsics of each image, e.g. ``H_r = A2^-1 G_r A1``.
-
-    Raises
-    ------
-    InvalidMeasurementError
-        Malformed coordinates, or two sets of different sizes.
-    InsufficientFeaturesError, DegenerateFeaturesError, DecompositionError
-    """
-    m_ref = as_points(m_ref, 3, "reference coordinates")
-    m_cur = as_points(m_cur, 3, "current coordinates", rows=m_ref.shape[0])
-    if m_ref.shape[0] < 4:
-        raise InsufficientFeaturesError(
-            f"a homography needs at least 4 points, got {m_ref.shape[0]}")
-    return _normalized_homography(m_ref, m_cur)
-
-
-def _normalized_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> np.ndarray:
-    """:func:`normalized_homography` of checked coordinates."""
-    status, H = point_homography(m_ref, m_cur, True)
-    st.raise_for(status, "homography")
-    return _fix_scale(H, m_ref)
-
-
-def reference_normal(R_r_star: np.ndarray, m_r_star: np.ndarray,
-                     patch_normal: np.ndarray | None = None) -> np.ndarray:
-    """Unit normal ``n_r*`` of pi* in I_R, (4-18), from the known ``R_r*``.
-
-    The feature points lie in the z = 0 plane of F*, so ``n_r* = +-R_r* e3``; the sign
-    is the one that puts the plane in front of I_R (``n_r*^T m_ri* > 0``, i.e.
-    ``d_r* > 0``).
-
-    Parameters
-    ----------
-    R_r_star : numpy.ndarray, shape (3, 3)
-        Rotation from F* to I_R, known a priori.
-    m_r_star : numpy.ndarray, shape (N, 3)
-        Normalized coordinates of pi* in I_R.
-    patch_normal : numpy.ndarray, shape (3,), optional
-        Normal of the patch plane in F* (default e3).
-
-    Raises
-    ------
-    InvalidMeasurementError
-        Malformed arrays, or a zero normal.
-    DegenerateFeaturesError
-        I_R sees pi* edge-on.
-    """
-    nF = np.array([0.0, 0.0, 1.0]) if patch_normal is None else \
-        as_vector(patch_normal, 3, "patch normal", unit=True)
-    n = as_matrix3(R_r_star, "R_r*") @ nF
-    side = as_points(m_r_star, 3, "m_r*") @ n
-    if np.all(side < 0.0):
-        n = -n
-    elif not np.all(side > 0.0):
-        raise DegenerateFeaturesError("the reference camera I_R sees pi* edge-on")
-    return n
-
-
-def decompose_with_normal(H: np.ndarray, n: np.ndarray,
-                          m_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The decomposition ``H = R + t n^T`` of a Euclidean homography whose unit normal
-    ``n`` (in the reference frame) is known (:func:`~armservo.geometry.homography.
-    known_normal_2_4`: ``R u = H u`` for every ``u`` orthogonal to ``n``).
-
-    Parameters
-    ----------
-    H : numpy.ndarray, shape (3, 3)
-        Homography (any scale).
-    n : numpy.ndarray, shape (3,)
-        Unit normal of the plane in the reference frame.
-    m_ref : numpy.ndarray, shape (N, 3)
-        Reference points (for the sign of positive depths).
-
-    Raises
-    ------
-    InvalidMeasurementError
-        Malformed ``H``, ``m_ref`` or normal (a zero normal).
-    DecompositionError
-        If ``H`` is far from a Euclidean homography with that normal.
-    """
-    return _decompose_with_normal(as_matrix3(H, "homography"), plane_basis(n),
-                                  as_points(m_ref, 3, "reference points"))
-
-
-def _decompose_with_normal(H: np.ndarray, basis: tuple, m_ref: np.ndarray
-                           ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`decompose_with_normal` of checked arrays and the normal's
-    :func:`~armservo.geometry.homography.plane_basis`."""
-    a1, a2, nn = basis
-    status, _, R, t = known_normal_2_4(np.ascontiguousarray(H), nn, a1, a2, m_ref, _FIT_TOL)
-    st.raise_for(status, "homography", "the homography does not fit the known plane normal"
-                 if status == st.INCONSISTENT else "")
-    return R, t
-
-
-def depths_from_known_patch(A: np.ndarray, p: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Depths ``z_i`` of a planar patch of known metric shape from one calibrated image.
-
-    The points ``s_i`` lie in the z = 0 plane of their frame, so the image is
-    ``m_i ~ [r1 r2 x] (s_ix, s_iy, 1)``: the homography from the plane coordinates to
-    ``m_i`` gives ``[r1 r2 x]`` up to a scale fixed by ``||r1|| = ||r2|| = 1``. Used once,
-    to initialise the depth estimate of Chapter 4 from the reference image ``p_ri*``
-    and the feature geometry ``s_i`` that (4-54) already needs.
-
-    Parameters
-    ----------
-    A : numpy.ndarray, shape (3, 3)
-    p : numpy.ndarray, shape (N, 2)
-        Pixels of the patch.
-    s : numpy.ndarray, shape (N, 3)
-        The points in their frame (z = 0).
-
-    Returns
-    -------
-    numpy.ndarray, shape (N,)
-
-    Raises
-    ------
-    CameraParameterError, InvalidMeasurementError, DegenerateFeaturesError,
-    DecompositionError
-    """
-    A = validate_intrinsics(A)
-    s = as_points(s, 3, "patch points")
-    if not s.shape[0] or np.abs(s[:, 2]).max() > 1e-12:
-        raise InvalidMeasurementError("patch points must be (N, 3) with z = 0")
-    p = check_features(p, "patch pixels")
-    if p.shape[0] != s.shape[0]:
-        raise InvalidMeasurementError(f"{p.shape[0]} pixels for {s.shape[0]} points")
-    m = _normalize_pixels(np.linalg.inv(A), p)
-    P = np.column_stack((s[:, 0], s[:, 1], np.ones(len(s))))
-    status, M = point_homography(P, m, True)
-    st.raise_for(status, "patch pixels")
-    k = 2.0 / (np.linalg.norm(M[:, 0]) + np.linalg.norm(M[:, 1]))
-    z = k * (P @ M[2])
-    if z.max() < 0.0:
-        z = -z
-    if not z.min() > 0.0:
-        raise DecompositionError("the patch is not in front of the camera")
-    return z
 
 
 def reconstruct_m_prime(R_r: np.ndarray, x_hr: np.ndarray, alpha: np.ndarray,
@@ -415,14 +165,6 @@ class DaisyChainReconstruction:
         return math.log(float(self.z_ratio[i]) * float(self.alpha_r[i]) / float(self.alpha[i]))
 
 
-def _normalize_pixels(A_inv: np.ndarray, p: np.ndarray) -> np.ndarray:
-    m = np.empty((p.shape[0], 3))
-    m[:, :2] = p[:, :2]
-    m[:, 2] = 1.0
-    m = m @ A_inv.T
-    return m / m[:, 2:3]
-
-
 def _check_rotation(R: np.ndarray, name: str) -> np.ndarray:
     R = as_matrix3(R, f"{name} (a 3x3 rotation matrix)", error=ConfigError)
     if np.abs(R.T @ R - _I3).max() > 1e-9 or np.linalg.det(R) < 0.0:
@@ -462,7 +204,9 @@ class DaisyChainReconstructor:
         G_r, the normal ``n*`` shared with G_r for G), ties broken by continuity with
         the previous tick. ``"known-normal"`` (default, faster): the same choice in
         closed form, since a homography whose plane normal is known has a single
-        decomposition (:func:`decompose_with_normal`); identical on exact data.
+        decomposition
+        (:func:`~armservo.geometry.daisy_chain.homographies.decompose_with_normal`);
+        identical on exact data.
 
     Attributes
     ----------
@@ -492,7 +236,7 @@ class DaisyChainReconstructor:
         self.R_r_star = _check_rotation(R_r_star, "R_r*")
         self.p_r_star = check_features(p_r_star, "reference features p_r*")
         self.n_points = self.p_r_star.shape[0]
-        self.m_r_star = _normalize_pixels(self.A2_inv, self.p_r_star)  # (4-32)
+        self.m_r_star = _normalized_coordinates(self.A2_inv, self.p_r_star)  # (4-32)
         self.n_r_star = reference_normal(self.R_r_star, self.m_r_star, patch_normal)
         self._basis_r = plane_basis(self.n_r_star)  # of the known-normal decomposition
         self._ref_r = ReferenceHomography(self.m_r_star, True, "reference features p_r*")
@@ -541,7 +285,7 @@ class DaisyChainReconstructor:
             Pixels ``p_i*`` of pi* in I.
         check : bool
             Validate the pixels (:func:`~armservo.geometry.homography.check_features`);
-            ``False`` only converts them (:func:`~armservo.geometry.camera.as_pixels`).
+            ``False`` only converts them (:func:`~armservo.geometry.checks.as_pixels`).
 
         The continuity priors change only when the reconstruction succeeds.
 
@@ -558,8 +302,8 @@ class DaisyChainReconstructor:
         else:
             p = as_pixels(p, "features of pi", rows=self.n_points)
             p_star = as_pixels(p_star, "features of pi*", rows=self.n_points)
-        m = _normalize_pixels(self.A1_inv, p)  # (4-31)
-        m_s = _normalize_pixels(self.A1_inv, p_star)
+        m = _normalized_coordinates(self.A1_inv, p)  # (4-31)
+        m_s = _normalized_coordinates(self.A1_inv, p_star)
         # (4-38): m_ri* = alpha_ri (R_r + x_hr n*^T) m_i*
         # p, p_star are checked: the unchecked steps of the public functions from here
         H_r = _normalized_homography(m_s, self.m_r_star)

@@ -1,0 +1,101 @@
+"""The scale of the feature homography that the vanishing-point rotation fixes, (6-6) and
+Appendix E: ``W = R^-1 M`` has a double eigenvalue ``mu`` (the plane directions) and
+``lambda = 1/mu``; ``W - mu I`` of rank one is the consistency test of the two
+homographies (:data:`RANK_ONE_TOL`)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from armservo import status as st
+from armservo._jit import kernel
+from armservo.errors import DecompositionError
+from armservo.geometry.checks import as_matrix3
+from armservo.geometry.linalg3 import adjugate, all_finite
+from armservo.geometry.projective import ReferenceHomography
+
+__all__ = ["RANK_ONE_TOL", "double_eigenvalue", "point_homography", "homography_scale"]
+
+
+RANK_ONE_TOL = 2e-2
+"""``W - mu I`` must be of rank one to this relative tolerance (``|adj(W - mu I)| <=
+RANK_ONE_TOL |W|^2``), else the feature and vanishing-point homographies disagree. Loose
+on purpose: measured pixels make ``W`` only nearly similar to ``(I + a n^T) mu`` (at
+1e-6, 1e-4 px of pixel noise already stopped Chapter 6 and 1e-5 px Chapter 7); a matrix
+with three distinct eigenvalues such as diag(1, 2, 3) is 0.08 away."""
+
+
+@kernel
+def double_eigenvalue(W: np.ndarray) -> tuple[int, float]:
+    """The double eigenvalue ``mu`` of ``W``, similar to ``(I + a n^T) mu``, (6-6), (E-3).
+
+    With ``c1 = tr W = 2 mu + nu`` and ``D = c1^2 - 3 c2 = (mu - nu)^2`` (evaluated
+    without cancellation), ``mu = (c1 +- sqrt(D)) / 3``: the root that leaves ``W - mu I``
+    of rank one (:data:`RANK_ONE_TOL`).
+
+    Returns
+    -------
+    status : int
+        ``OK``, ``NONFINITE``, ``SINGULAR`` (``mu = 0``) or ``INCONSISTENT``.
+    mu : float
+    """
+    if not all_finite(W):
+        return st.NONFINITE, 0.0
+    c1 = W[0, 0] + W[1, 1] + W[2, 2]
+    D = 0.5 * ((W[0, 0] - W[1, 1]) ** 2 + (W[0, 0] - W[2, 2]) ** 2 + (W[1, 1] - W[2, 2]) ** 2) \
+        + 3.0 * (W[0, 1] * W[1, 0] + W[0, 2] * W[2, 0] + W[1, 2] * W[2, 1])
+    size2 = np.sum(W * W)
+    if D < -RANK_ONE_TOL * size2:  # complex roots beyond measurement noise
+        return st.INCONSISTENT, 0.0
+    r = math.sqrt(max(D, 0.0))
+    best, mu = np.inf, 0.0
+    for sgn in (1.0, -1.0):
+        cand = (c1 + sgn * r) / 3.0
+        res = math.sqrt(np.sum(adjugate(W - cand * np.eye(3)) ** 2))  # 0 for rank one
+        if res < best:
+            best, mu = res, cand
+    if not abs(mu) > 1e-12 * math.sqrt(size2):
+        return st.SINGULAR, mu
+    if best > RANK_ONE_TOL * size2:
+        return st.INCONSISTENT, mu
+    return st.OK, mu
+
+
+def point_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> np.ndarray:
+    """Homography ``M`` (any scale) with ``m_cur ~ M m_ref``, (6-4).
+
+    Raises
+    ------
+    InvalidMeasurementError, InsufficientFeaturesError, DegenerateFeaturesError
+    """
+    return ReferenceHomography(m_ref, True)(m_cur)
+
+
+def homography_scale(M: np.ndarray, R_hat: np.ndarray) -> float:
+    """The scale ``lambda`` with ``lambda M = R_hat + x_hat n_hat^T``, (6-6).
+
+    ``R_hat^-1 (lambda M) = I + a n_hat^T`` has the eigenvalue 1 twice, so ``1/lambda``
+    is the double eigenvalue of ``R_hat^-1 M`` (:func:`double_eigenvalue`).
+
+    Raises
+    ------
+    InvalidMeasurementError
+        ``M`` or ``R_hat`` not a finite 3x3 matrix.
+    DecompositionError
+        ``det R_hat != 1``, or ``R_hat^-1 M`` has no double eigenvalue or is singular.
+    """
+    M = as_matrix3(M, "feature homography")
+    R_hat = as_matrix3(R_hat, "R_hat")
+    return _homography_scale(M, R_hat)
+
+
+def _homography_scale(M: np.ndarray, R_hat: np.ndarray) -> float:
+    """:func:`homography_scale` of checked matrices."""
+    d = float(np.linalg.det(R_hat))
+    if not abs(d - 1.0) < 1e-6:
+        raise DecompositionError(f"R_hat must have det 1 (6-11), got {d:.9g}")
+    status, mu = double_eigenvalue(adjugate(R_hat) @ M)  # det R_hat = 1: R_hat^-1 = adj
+    st.raise_for(status, "feature homography")
+    return 1.0 / mu
