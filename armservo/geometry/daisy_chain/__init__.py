@@ -48,7 +48,6 @@ from armservo.geometry.daisy_chain.reconstruction import (
     desired_rotation_map_441,
     reconstruct_m_prime,
 )
-from armservo.geometry.linalg3 import inverse3  # noqa: F401 (stress.measurement: dc.inverse3)
 
 __all__ = [
     "rotation_from_quaternion_441",

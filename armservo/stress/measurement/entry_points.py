@@ -16,6 +16,7 @@ from armservo.geometry import homography as hg
 from armservo.geometry import uncalibrated as uc
 from armservo.geometry import vanishing as vp
 from armservo.geometry.camera import PinholeCamera, intrinsics_from_angles
+from armservo.geometry.linalg3 import inverse3
 from armservo.geometry.rotations import quaternion_from_rotation
 
 __all__ = ["Entry", "ENTRY_POINTS"]
@@ -92,7 +93,7 @@ ENTRY_POINTS: tuple[Entry, ...] = (
        lambda c, p, q: c.reconstruct(p, q)),
     _e("normalized_homography", "m_s m_r_star", "points points", dc.normalized_homography),
     _e("decompose_with_normal", "H_r n_r_star m_s", "matrix normal points",
-       lambda H, n, m: dc.decompose_with_normal(dc.inverse3(np.asarray(H)) if isinstance(
+       lambda H, n, m: dc.decompose_with_normal(inverse3(np.asarray(H)) if isinstance(
            H, np.ndarray) and H.shape == (3, 3) and H.dtype == float else H, n, m)),
     _e("quaternion_from_rotation", "R", "matrix", quaternion_from_rotation),
     _e("rotation_from_quaternion_441", "q", "vector", dc.rotation_from_quaternion_441),
