@@ -2,16 +2,48 @@
 
 Implements the controllers of G. Hu, *Visual servo tracking control via a
 Lyapunov-based approach* (2007), resolved on real robot models with a QP.
+
+The public Python API is the names of ``__all__`` (the README's "Python API"):
+
+- :func:`run` a scenario, giving a :class:`Run` (``summary``, ``signals``, ``folder``);
+- :func:`compare_controllers` on one scenario, :func:`run_sweep` a sweep spec;
+- :func:`load_robot`, :func:`load_robot_config`, :func:`build_controller`;
+- :func:`scenario_names`, :func:`load_signals` (a run folder's signals),
+  :class:`ArmservoError` (the base of every typed error).
+
+Each is imported on first use: ``import armservo`` imports nothing heavy. Everything
+else is internal.
 """
 
 __version__ = "0.1.0"
 
-__all__ = ["load_signals", "__version__"]
+_API = {  # public name -> the module that holds it (and its name there)
+    "run": ("armservo.api", "run"),
+    "Run": ("armservo.api", "Run"),
+    "compare_controllers": ("armservo.api", "compare_controllers"),
+    "build_controller": ("armservo.api", "build_controller"),
+    "scenario_names": ("armservo.api", "scenario_names"),
+    "run_sweep": ("armservo.sweep", "run_sweep"),
+    "load_robot": ("armservo.robot", "load_robot"),
+    "load_robot_config": ("armservo.robot", "load_robot_config"),
+    "load_signals": ("armservo.sim.record", "load_signals"),
+    "ArmservoError": ("armservo.errors", "ArmservoError"),
+}
+
+__all__ = [*_API, "__version__"]
 
 
-def load_signals(path):
-    """Every signal of a run folder, one row per tick (see
-    :func:`armservo.sim.record.load_signals`)."""
-    from armservo.sim.record import load_signals as _load
+def __getattr__(name: str):
+    """The public names, imported on first use."""
+    if name not in _API:
+        raise AttributeError(f"module 'armservo' has no attribute {name!r}")
+    import importlib
 
-    return _load(path)
+    module, attr = _API[name]
+    value = getattr(importlib.import_module(module), attr)
+    globals()[name] = value  # next time, no call
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

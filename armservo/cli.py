@@ -9,7 +9,8 @@ import json
 import sys
 
 from armservo.errors import ArmservoError
-from armservo.options import add_run_options, run_options
+from armservo.options import RUN
+from armservo.run_parser import UsageParser, add_run_options, run_options
 
 __all__ = ["main", "build_parser"]
 
@@ -58,18 +59,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 3 if status.startswith(("stopped", "infeasible")) else 0
 
 
-class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line, like the typed ones."""
-
-    def error(self, message: str):  # noqa: D401
-        where = "" if self.prog == "armservo" else f"{self.prog}: "
-        self.exit(2, f"armservo: error: UsageError: {where}{message} (see {self.prog} "
-                     "--help)\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``armservo`` command."""
-    p = _Parser(prog="armservo", description=__doc__, allow_abbrev=False)
+    p = UsageParser(prog="armservo", description=__doc__, allow_abbrev=False)
     sub = p.add_subparsers(dest="command", required=True)
     sub.add_parser = functools.partial(sub.add_parser, allow_abbrev=False)  # no prefixes
     sub.add_parser("scenarios", help="list the scenarios").set_defaults(func=_cmd_scenarios)
@@ -78,17 +70,12 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a scenario and write its folder")
     r.add_argument("scenario")
     r.add_argument("--headless", action="store_true", help="open nothing, wait for no viewer")
-    r.add_argument("--out", default=None,
+    r.add_argument("--out", default=None, metavar="DIR",
                    help="output folder, new or empty (default runs/SCENARIO/YYYYMMDD-HHMMSS,"
                         " with runs/SCENARIO/latest pointing at it)")
     r.add_argument("--overwrite", action="store_true",
                    help="empty a non-empty --out first instead of refusing it")
-    r.add_argument("--speed", type=float, default=1.0,
-                   help="live view: multiple of real time (0: as fast as it runs)")
-    r.add_argument("--controller", default="hu",
-                   help="hu (the scenario's law, default) or a baseline on the same rig: "
-                        "ibvs, pbvs, 2.5d")
-    add_run_options(r)
+    add_run_options(r, RUN)  # with --speed and --controller
     r.add_argument("--no-replay", action="store_true", help="skip the replay HTML")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     r.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from armservo.options import add_run_options, run_options
+from armservo.run_parser import add_run_options, run_options
 from armservo.sim.compare_table import COLUMNS, SETTLE_PX, metrics, pixel_error, write_tables
 
 __all__ = ["COLUMNS", "SETTLE_PX", "Comparison", "compare", "metrics", "pixel_error",
@@ -70,11 +70,12 @@ def _check(scenario: str, names: list[str], run_options: dict) -> None:
     import dataclasses
     import inspect
 
-    from armservo.errors import ConfigError, UnknownScenarioError
-    from armservo.inputs import check_desired_video, check_scene_file
+    from armservo.errors import ConfigError
+    from armservo.input_files import check_desired_video, check_scene_file
     from armservo.runner import freeze_gains, run_scenario
     from armservo.scenarios import REGISTRY, ScenarioOptions
     from armservo.scenarios.baselines import CONTROLLERS, check_controller
+    from armservo.scenarios.catalog import check_scenario
 
     params = inspect.signature(run_scenario).parameters
     anything = any(p.kind is p.VAR_KEYWORD for p in params.values())
@@ -83,9 +84,7 @@ def _check(scenario: str, names: list[str], run_options: dict) -> None:
             raise TypeError(f"compare() sets {k!r} itself")
         if k not in params and not anything:
             raise TypeError(f"compare() got an unexpected option {k!r}")
-    if scenario not in REGISTRY:
-        raise UnknownScenarioError(
-            f"unknown scenario {scenario!r}; known: {', '.join(sorted(REGISTRY))}")
+    check_scenario(scenario)  # with the closest names
     sc = REGISTRY[scenario]
     if not names:
         raise ConfigError("no controllers to compare")
@@ -311,9 +310,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         The subcommand's parser.
     """
     p.add_argument("scenario")
-    p.add_argument("--controllers", default=None,
+    p.add_argument("--controllers", default=None, metavar="hu,ibvs,pbvs,2.5d",
                    help="comma-separated controllers, e.g. hu,ibvs,pbvs,2.5d (default: all)")
-    p.add_argument("--out", default=None,
+    p.add_argument("--out", default=None, metavar="DIR",
                    help="comparison folder, new or empty (default "
                         "runs/compare/SCENARIO/YYYYMMDD-HHMMSS)")
     p.add_argument("--overwrite", action="store_true",

@@ -125,6 +125,13 @@ class InvalidRobotInputError(ArmservoError, ValueError):
     finite array of the right shape (a string, a short array, NaN or inf)."""
 
 
+class InvalidResolverInputError(InvalidRobotInputError, ResolverError):
+    """A q, twist or ``out`` given to the velocity resolver's ``solve`` or ``bounds`` that
+    is not a finite array of the right shape (or a ``ResolverResult`` of the right size):
+    both an :class:`InvalidRobotInputError` (a ``ValueError``) and a
+    :class:`ResolverError`."""
+
+
 class JointLimitError(ArmservoError, ValueError):
     """A configuration lies outside the joint position limits (or is not a valid
     configuration, e.g. a continuous joint's (cos, sin) pair off the unit circle)."""

@@ -1,83 +1,200 @@
-"""The run options on the command line, shared by ``run`` and ``compare``: one flag per
-keyword of :func:`armservo.runner.run_scenario`.
+"""The run options, declared once: flag, type, default, domain, help, and which commands
+accept them.
 
-Light to import (argparse only): :mod:`armservo.cli` builds its parser from it.
+Everything else is derived from :data:`RUN_OPTIONS`: the argparse definitions
+(:mod:`armservo.run_parser`), the up-front domain checks (:mod:`armservo.run_limits`),
+the sweep spec's parameter checks (:mod:`armservo.sweep.params`) and the README's option
+lists (``scripts/readme_options.py``).
+
+Light to import (math and dataclasses only): the bottom layer, beside
+:mod:`armservo.errors`.
 """
 
 from __future__ import annotations
 
-import argparse
+import math
+from dataclasses import dataclass
 
-__all__ = ["add_run_options", "run_options", "parse_gains"]
+__all__ = ["Domain", "RunOption", "RUN_OPTIONS", "OPTION", "RUN", "COMPARE", "SWEEP",
+           "options_for", "parse_gains", "sweep_option_list"]
+
+RUN, COMPARE, SWEEP = "run", "compare", "sweep"
+"""The commands an option can belong to (``RunOption.scope``)."""
+
+_SHARED = (RUN, COMPARE, SWEEP)
 
 
-def add_run_options(p: argparse.ArgumentParser) -> None:
-    """The options that say how a scenario runs (not where its folder goes).
+def _num(x) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
 
-    Parameters
+
+@dataclass(frozen=True)
+class Domain:
+    """An interval of numbers: ``[lo, hi]``, each end open or closed; ``hi`` may be inf."""
+
+    lo: float
+    hi: float = math.inf
+    lo_in: bool = True
+    hi_in: bool = True
+    unit: str = ""  # as printed after the interval (" px", "x real time")
+
+    def contains(self, x) -> bool:
+        """Whether ``x`` (any object) is a finite number inside."""
+        if not (isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)):
+            return False
+        lo = x >= self.lo if self.lo_in else x > self.lo
+        hi = x <= self.hi if self.hi_in else x < self.hi
+        return lo and hi
+
+    def describe(self, integer: bool = False) -> str:
+        """The domain in words, for messages (``a number in [0, 100] px``)."""
+        if math.isinf(self.hi):
+            what = "an integer" if integer else "a finite number"
+            return f"{what} {'>=' if self.lo_in else '>'} {_num(self.lo)}{self.unit}"
+        what = "an integer" if integer else "a number"
+        return (f"{what} in {'[' if self.lo_in else '('}{_num(self.lo)}, {_num(self.hi)}"
+                f"{']' if self.hi_in else ')'}{self.unit}")
+
+
+@dataclass(frozen=True)
+class RunOption:
+    """One run option.
+
+    Attributes
     ----------
-    p : argparse.ArgumentParser
-        The subcommand's parser.
+    name : str
+        The keyword (of :func:`armservo.runner.run_scenario`, of a sweep spec).
+    flag : str
+        The command-line flag.
+    type : str
+        ``"float"``, ``"int"``, ``"str"``, ``"bool"`` (a ``--no-NAME`` switch) or
+        ``"gains"`` (repeated ``NAME=VALUE``).
+    default : object
+        As ``run_scenario`` and a sweep spec take it.
+    help : str
+    scope : tuple of str
+        The commands that accept it (:data:`RUN`, :data:`COMPARE`, :data:`SWEEP`).
+    domain : Domain, optional
+        The numbers allowed (checked before anything is built).
+    choices : tuple, optional
+        The values allowed.
+    parser_choices : bool
+        Whether the parser enforces ``choices`` (else a later ConfigError does).
+    metavar : str, optional
+        The value's name in the help and the README.
+    path : bool
+        A file the run reads (relative to a sweep spec's folder).
+    sensor : bool
+        A field of :class:`armservo.sim.sensor.SensorOptions`.
     """
-    p.add_argument("--robot", default=None, help="shipped robot name or a robot TOML file")
-    p.add_argument("--duration", type=float, default=None, help="seconds")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period, s")
-    p.add_argument("--solver", default="daqp", help="QP solver of the resolver")
-    p.add_argument("--resolver", choices=("pinocchio", "mink"), default=None,
-                   help="resolver backend (default: the robot config's, pinocchio)")
-    p.add_argument("--secondary", choices=("posture", "margin", "none"), default=None,
-                   help="null-space objective on arms with more than 6 joints (default: "
-                        "the robot config's, posture)")
-    p.add_argument("--scene", default=None,
-                   help="a TOML scene file of obstacles (boxes, cylinders, spheres, planes)")
-    p.add_argument("--no-collision", action="store_true",
-                   help="do not avoid the obstacles (their distances are still reported)")
-    p.add_argument("--features", choices=("exact", "detect", "klt"), default="exact",
-                   help="exact projections, or X-corners detected (or KLT-tracked) in "
-                        "rendered camera frames")
-    p.add_argument("--fps", type=float, default=None,
-                   help="camera frame rate (default: a measurement every tick)")
-    p.add_argument("--latency", type=float, default=0.0,
-                   help="s from a frame's exposure to the controller")
-    p.add_argument("--pixel-noise", type=float, default=0.0,
-                   help="Gaussian noise on the measured features, px")
-    p.add_argument("--image-noise", type=float, default=0.0,
-                   help="Gaussian noise on the rendered frames, grey levels")
-    p.add_argument("--seed", type=int, default=0, help="seed of the noise")
-    p.add_argument("--desired-video", default=None,
-                   help="a video of the target whose frames are the desired images")
-    p.add_argument("--quaternion-sign", type=int, choices=(1, -1), default=1,
-                   help="Chapter 6 sign choice of the quaternion estimate")
-    p.add_argument("--motion-scale", type=float, default=1.0,
-                   help="scale of the taught motion and the start offset (arm scenarios)")
-    p.add_argument("--start-scale", type=float, default=1.0,
-                   help="scale of the start offset only (arm scenarios; 0: start on the "
-                        "desired path)")
-    p.add_argument("--calibration-error", type=float, default=None,
-                   help="Chapter 6: k of A_hat = A + k (A_hat0 - A) (default 1)")
-    p.add_argument("--gain", action="append", default=None, metavar="NAME=VALUE",
-                   help="a gain of the law, e.g. K_v=6 or K_w=2,2,3 (repeatable)")
+
+    name: str
+    flag: str
+    type: str
+    default: object
+    help: str
+    scope: tuple = _SHARED
+    domain: Domain | None = None
+    choices: tuple | None = None
+    parser_choices: bool = True
+    metavar: str | None = None
+    path: bool = False
+    sensor: bool = False
+
+    @property
+    def dest(self) -> str:
+        """The attribute of the parsed arguments."""
+        return self.flag.lstrip("-").replace("-", "_")
+
+    def describe(self) -> str:
+        """The values allowed, for messages."""
+        if self.choices is not None:
+            return "one of " + ", ".join(map(repr, self.choices))
+        if self.type in ("float", "int"):
+            if self.domain is not None:
+                return self.domain.describe(self.type == "int")
+            return "an integer" if self.type == "int" else "a finite number"
+        return "a boolean" if self.type == "bool" else "a string"
 
 
-def run_options(args: argparse.Namespace) -> dict:
-    """The keywords of :func:`~armservo.runner.run_scenario` that
-    :func:`add_run_options` defines, from parsed arguments.
+_O = RunOption
+# The order is the order of a sweep run's ``armservo run`` arguments (its ``command``).
+RUN_OPTIONS: tuple[RunOption, ...] = (
+    _O("speed", "--speed", "float", 1.0,
+       "live view: multiple of real time (0: as fast as it runs)", (RUN,),
+       Domain(0.0, 1000.0, unit="x real time"), metavar="X"),
+    _O("robot", "--robot", "str", None, "shipped robot name or a robot TOML file",
+       metavar="NAME_OR_TOML"),
+    _O("duration", "--duration", "float", None, "seconds",
+       domain=Domain(0.0, lo_in=False, unit=" s"), metavar="S"),
+    _O("dt", "--dt", "float", 1e-3, "control period, s",
+       domain=Domain(0.0, 0.1, lo_in=False, unit=" s"), metavar="S"),
+    _O("solver", "--solver", "str", "daqp", "QP solver of the resolver",
+       metavar="daqp|osqp|..."),
+    _O("resolver", "--resolver", "str", None,
+       "resolver backend (default: the robot config's, pinocchio)",
+       choices=("pinocchio", "mink")),
+    _O("secondary", "--secondary", "str", None,
+       "null-space objective on arms with more than 6 joints (default: the robot "
+       "config's, posture)", choices=("posture", "margin", "none")),
+    _O("scene", "--scene", "str", None,
+       "a TOML scene file of obstacles (boxes, cylinders, spheres, planes)",
+       metavar="SCENE.toml", path=True),
+    _O("features", "--features", "str", "exact",
+       "exact projections, or X-corners detected (or KLT-tracked) in rendered camera "
+       "frames", choices=("exact", "detect", "klt"), sensor=True),
+    _O("fps", "--fps", "float", None,
+       "camera frame rate (default: a measurement every tick)",
+       domain=Domain(0.0, 10_000.0, lo_in=False, unit=" frames/s"), metavar="F",
+       sensor=True),
+    _O("latency", "--latency", "float", 0.0, "s from a frame's exposure to the controller",
+       domain=Domain(0.0, 10.0, unit=" s"), metavar="S", sensor=True),
+    _O("pixel_noise", "--pixel-noise", "float", 0.0,
+       "Gaussian noise on the measured features, px",
+       domain=Domain(0.0, 100.0, unit=" px"), metavar="PX", sensor=True),
+    _O("image_noise", "--image-noise", "float", 0.0,
+       "Gaussian noise on the rendered frames, grey levels",
+       domain=Domain(0.0, 255.0, unit=" grey levels"), metavar="GREY", sensor=True),
+    _O("seed", "--seed", "int", 0, "seed of the noise",
+       domain=Domain(0, 2**32 - 1), metavar="N", sensor=True),
+    _O("desired_video", "--desired-video", "str", None,
+       "a video of the target whose frames are the desired images", metavar="FILE",
+       path=True),
+    _O("collision", "--no-collision", "bool", True,
+       "do not avoid the obstacles (their distances are still reported)"),
+    _O("controller", "--controller", "str", "hu",
+       "hu (the scenario's law, default) or a baseline on the same rig: ibvs, pbvs, 2.5d",
+       (RUN, SWEEP), choices=("hu", "ibvs", "pbvs", "2.5d"), parser_choices=False),
+    _O("start_scale", "--start-scale", "float", 1.0,
+       "scale of the start offset only (arm scenarios; 0: start on the desired path)",
+       domain=Domain(0.0, 100.0), metavar="K"),
+    _O("calibration_error", "--calibration-error", "float", None,
+       "Chapter 6: k of A_hat = A + k (A_hat0 - A) (default 1)",
+       domain=Domain(-20.0, 20.0), metavar="K"),
+    _O("quaternion_sign", "--quaternion-sign", "int", 1,
+       "Chapter 6 sign choice of the quaternion estimate", choices=(1, -1)),
+    _O("motion_scale", "--motion-scale", "float", 1.0,
+       "scale of the taught motion and the start offset (arm scenarios)",
+       domain=Domain(0.0, 100.0, lo_in=False), metavar="K"),
+    _O("gains", "--gain", "gains", None,
+       "a gain of the law, e.g. K_v=6 or K_w=2,2,3 (repeatable)", metavar="NAME=VALUE"),
+)
+"""Every run option, once."""
 
-    Raises
-    ------
-    ConfigError
-        A ``--gain`` that is not ``NAME=numbers``.
-    """
-    from armservo.sim.sensor import SensorOptions
+OPTION: dict[str, RunOption] = {o.name: o for o in RUN_OPTIONS}
+""":data:`RUN_OPTIONS` by name."""
 
-    return dict(robot=args.robot, duration=args.duration, dt=args.dt, solver=args.solver,
-                resolver=args.resolver, secondary=args.secondary, scene=args.scene,
-                collision=not args.no_collision,
-                sensor=SensorOptions(args.features, args.fps, args.latency, args.pixel_noise,
-                                     args.image_noise, args.seed),
-                desired_video=args.desired_video, quaternion_sign=args.quaternion_sign,
-                motion_scale=args.motion_scale, start_scale=args.start_scale,
-                calibration_error=args.calibration_error, gains=parse_gains(args.gain))
+
+def options_for(*commands: str) -> tuple[RunOption, ...]:
+    """The options that every one of ``commands`` accepts, in table order."""
+    return tuple(o for o in RUN_OPTIONS if all(c in o.scope for c in commands))
+
+
+def sweep_option_list() -> str:
+    """The README's sentence of the options a sweep spec can fix or vary."""
+    names = [f"`{o.name}`" for o in options_for(SWEEP) if o.type != "gains"]
+    return ("Every run option can be fixed or varied: " + ", ".join(names)
+            + " and `gains.NAME`.")
 
 
 def parse_gains(items: list[str] | None) -> dict:
@@ -88,8 +205,6 @@ def parse_gains(items: list[str] | None) -> dict:
     ConfigError
         An item that is not ``NAME=numbers``, or a number that is not finite.
     """
-    import math
-
     from armservo.errors import ConfigError
 
     out: dict = {}

@@ -1,12 +1,13 @@
-"""The stated domain of every numeric run option and the limits on the work of one run,
-checked before anything is built (light to import: math only).
+"""The limits on the work of one run, and the check of every numeric run option against
+its stated domain, made before anything is built (light to import: math only).
 
 Limits: at most :data:`MAX_TICKS` ticks per run (``duration / dt``) and ``dt`` at least
-:data:`MIN_DT` s (:class:`~armservo.errors.WorkLimitError`). Domains
-(:data:`DOMAINS`, :class:`~armservo.errors.ConfigError`): pixel noise [0, 100] px, image
-noise [0, 255] grey levels, fps (0, 10000], latency [0, 10] s, speed [0, 1000], motion
-scale (0, 100], start scale [0, 100], calibration error [-20, 20], seed [0, 2**32 - 1],
-gains finite.
+:data:`MIN_DT` s (:class:`~armservo.errors.WorkLimitError`). The domains
+(:class:`~armservo.errors.ConfigError`) are those of :data:`armservo.options.RUN_OPTIONS`:
+pixel noise [0, 100] px, image noise [0, 255] grey levels, fps (0, 10000], latency
+[0, 10] s, speed [0, 1000], motion scale (0, 100], start scale [0, 100], calibration
+error [-20, 20], seed [0, 2**32 - 1]; gains finite. ``duration`` and ``dt`` are left to
+the scenario's own checks (and :func:`check_work`).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import math
 
 from armservo.errors import ConfigError, WorkLimitError
+from armservo.options import OPTION, Domain
 
 __all__ = ["MAX_TICKS", "MIN_DT", "DOMAINS", "check_run_options", "check_work"]
 
@@ -22,39 +24,15 @@ MAX_TICKS = 2_000_000
 MIN_DT = 1e-5
 """Shortest control period, s."""
 
-# name: (low, high, low included, high included, unit)
-DOMAINS: dict[str, tuple[float, float, bool, bool, str]] = {
-    "pixel_noise": (0.0, 100.0, True, True, " px"),
-    "image_noise": (0.0, 255.0, True, True, " grey levels"),
-    "fps": (0.0, 10_000.0, False, True, " frames/s"),
-    "latency": (0.0, 10.0, True, True, " s"),
-    "speed": (0.0, 1000.0, True, True, "x real time"),
-    "motion_scale": (0.0, 100.0, False, True, ""),
-    "start_scale": (0.0, 100.0, True, True, ""),
-    "calibration_error": (-20.0, 20.0, True, True, ""),
-    "seed": (0, 2**32 - 1, True, True, ""),
-}
-
-
-def _num(x) -> str:
-    return str(x) if isinstance(x, int) else f"{x:g}"
-
-
-def _interval(lo, hi, lo_in, hi_in, unit) -> str:
-    return f"{'[' if lo_in else '('}{_num(lo)}, {_num(hi)}{']' if hi_in else ')'}{unit}"
+DOMAINS: dict[str, Domain] = {o.name: o.domain for o in OPTION.values() if o.domain}
+"""The stated domain of every numeric run option, by name (from the options table)."""
 
 
 def _check(name: str, x) -> None:
-    lo, hi, lo_in, hi_in, unit = DOMAINS[name]
-    ok = isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-    if name == "seed":
-        ok = ok and float(x).is_integer()
-    if ok:
-        ok = (x >= lo if lo_in else x > lo) and (x <= hi if hi_in else x < hi)
+    opt = OPTION[name]
+    ok = opt.domain.contains(x) and (opt.type != "int" or float(x).is_integer())
     if not ok:
-        what = "an integer" if name == "seed" else "a number"
-        raise ConfigError(f"{name} must be {what} in {_interval(lo, hi, lo_in, hi_in, unit)}"
-                          f", got {x!r}")
+        raise ConfigError(f"{name} must be {opt.describe()}, got {x!r}")
 
 
 def check_work(duration, dt) -> None:

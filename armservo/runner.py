@@ -31,9 +31,10 @@ from armservo.run_limits import check_run_options
 from armservo.scenarios import REGISTRY, ScenarioOptions
 from armservo.sim.log import SignalLog
 from armservo.sim.loop import log_shapes
-from armservo.sim.record import ChunkWriter, RunFolder
 from armservo.sim.run import loop_and_post, report, signame
+from armservo.sim.run_folder import RunFolder
 from armservo.sim.sensor import SensorOptions
+from armservo.sim.signals import ChunkWriter
 from armservo.sim.stats import RunStats
 
 __all__ = ["run_scenario", "run_built", "RunStats"]

@@ -132,7 +132,7 @@ def test_desired_features_outside_what_the_camera_films_are_infeasible() -> None
     teach = built.teaching
     teach.images = teach.images + np.array([0.0, 400.0])  # below the camera image
     with pytest.raises(FeasibilityError, match="what the camera films"):
-        X.desired_from_video(teach)
+        X.track_desired_video(teach)
 
 
 # --- the scenarios --------------------------------------------------------------------------------

@@ -609,19 +609,16 @@ def case_qp_setup(rng):
     q_min, q_max = rng.uniform(-2.5, -0.5, nv), rng.uniform(0.5, 2.5, nv)
     v_max = rng.uniform(0.1, 3, nv)
     m = min(nv, 6)
-    legacy = rng.random() < 0.2  # the layouts before the singularity damping: none added
-    P = np.zeros((nv + 13 + (0 if legacy or rng.random() < 0.2 else m), nv))  # no scratch
+    P = np.zeros((nv + 13 + m, nv))
     P[nv + 3], P[nv + 4], P[nv + 5], P[nv + 6] = -np.inf, np.inf, v_max, -1.0
     P[nv + 3, a], P[nv + 4, a], P[nv + 6, a] = k * q_min[a], k * q_max[a], a + nq - nv
     U, s, _ = np.linalg.svd(J)  # full U: its last 6 - nv columns span what J cannot reach
     s_min = s[m - 1]
     eps = s_min * rng.uniform(0.3, 3)  # about half the draws below the threshold
     lmax, speed = rng.uniform(0, 0.5), rng.choice([0.0, rng.uniform(0, 0.1)])
-    wd = np.r_[w, damping, k, 1e-3, 1e-9, np.zeros(6)]
-    if not legacy:
-        wd = np.r_[wd, eps ** 2, lmax ** 2, speed, np.zeros(3)]
+    wd = np.r_[w, damping, k, 1e-3, 1e-9, np.zeros(6), eps ** 2, lmax ** 2, speed, np.zeros(3)]
     ok = qp_setup(J, twist, q, wd, P)
-    lam2, below = 0.0, s_min < eps and not legacy
+    lam2, below = 0.0, s_min < eps
     if below:  # Chiaverini: lambda^2 = (1 - (s/eps)^2) max(lambda_max^2, |P W t|^2 c)
         tp2 = np.sum((U[:, m - 1:].T @ (w * twist)) ** 2)  # the sigma_min and unreachable parts
         lam2 = (1 - (s_min / eps) ** 2) * max(lmax ** 2, tp2 * speed)
@@ -632,9 +629,9 @@ def case_qp_setup(rng):
     want = np.r_[(J.T @ W2 @ J + (damping + lam2) * np.eye(nv)).ravel(), -J.T @ W2 @ twist,
                  lb, ub, J.ravel(), twist, np.all(lb <= ub)]  # J and twist kept for qp_post
     got = np.r_[P[:nv + 3].ravel(), P[nv + 7:nv + 13].ravel(), wd[10:16], ok]
-    if not legacy:  # what it reports: lambda^2, the flag, sigma_min (NaN: not computed)
-        want = np.r_[want, lam2, below, s_min if below else 0.0]
-        got = np.r_[got, wd[19], wd[20], wd[21] if below else float(np.isnan(wd[21])) - 1.0]
+    # what it reports: lambda^2, the flag, sigma_min (NaN: not computed)
+    want = np.r_[want, lam2, below, s_min if below else 0.0]
+    got = np.r_[got, wd[19], wd[20], wd[21] if below else float(np.isnan(wd[21])) - 1.0]
     return got, want
 
 
@@ -647,16 +644,15 @@ def case_qp_post(rng):
     tol = 1e-9
     P = np.zeros((nv + 13 + min(nv, 6), nv))
     P[nv + 1], P[nv + 2], P[nv + 7:nv + 13] = lb, ub, J
-    legacy = rng.random() < 0.3  # R of 3 nv + 8 and wd of 16 (the layouts before)
-    R = np.zeros(3 * nv + (8 if legacy else 11))
+    R = np.zeros(3 * nv + 11)
     sing = np.r_[rng.uniform(0, 1), 1.0, rng.uniform(0, 0.1)]  # lambda^2, below, sigma_min
     wd = np.r_[np.ones(6), 0.0, 1.0, 1e-3, tol, twist, np.zeros(3), sing]
-    err = qp_post(x, P, wd[:16] if legacy else wd, R)
+    err = qp_post(x, P, wd, R)
     qd = np.clip(x, lb, ub)
     ach = J @ qd
     active = np.sum((qd <= lb + tol) | (qd >= ub - tol))
     e = np.linalg.norm(ach - twist)
-    return np.r_[R, err], np.r_[qd, lb, ub, ach, e, active, [] if legacy else sing, e]
+    return np.r_[R, err], np.r_[qd, lb, ub, ach, e, active, sing, e]
 
 
 # --- the free body's step -----------------------------------------------------------------

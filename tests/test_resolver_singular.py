@@ -10,12 +10,7 @@ import pytest
 
 from armservo.errors import ConfigError, InfeasibleQPError, ResolverError
 from armservo.robot import ResolverResult, Robot, VelocityResolver, integrate, load_robot
-from armservo.robot.resolver import (
-    SINGULARITY_DAMPING,
-    SINGULARITY_THRESHOLD,
-    qp_post,
-    qp_setup,
-)
+from armservo.robot.resolver import SINGULARITY_DAMPING, SINGULARITY_THRESHOLD
 
 DT = 1e-3
 EPS = SINGULARITY_THRESHOLD
@@ -247,27 +242,6 @@ def test_result_layout(ur5: Robot) -> None:
     assert out.twist_error == out.R[3 * nv + 6] and out.n_active == out.R[3 * nv + 7]
     with pytest.raises(ResolverError, match="3 nv \\+ 11"):
         ResolverResult(np.zeros(3 * nv + 9))
-
-
-def test_the_layouts_before_still_work(ur5: Robot) -> None:
-    """A wd of 16 slots (no singularity damping), a P of nv + 13 rows and an R of
-    3 nv + 8 (sim/loop.py before it uses result_size) give the results they gave."""
-    q, nv = np.zeros(ur5.nq), ur5.nv
-    res = VelocityResolver(ur5, ur5.ee_frame_id, DT)
-    off = VelocityResolver(ur5, ur5.ee_frame_id, DT, **OFF)
-    off.solve(q, UR5_TWIST)
-    J = off.P[nv + 7:nv + 13].copy()  # the tick's J, as the resolver computed it
-    P_short, wd_short = res.P[:nv + 13].copy(), res.wd[:16].copy()
-    qp_setup(J, UR5_TWIST, q, wd_short, P_short)  # the old wd: no damping
-    np.testing.assert_array_equal(P_short[:nv + 3], off.P[:nv + 3])
-    qp_setup(J, UR5_TWIST, q, res.wd, P_short)  # the new wd, the old P: scratch allocated
-    res.solve(q, UR5_TWIST)
-    np.testing.assert_array_equal(P_short[:nv + 3], res.P[:nv + 3])
-    R_old, R_new = np.zeros(3 * nv + 8), np.zeros(3 * nv + 11)
-    x = np.linspace(-1, 1, nv)
-    assert qp_post(x, res.P, res.wd, R_old) == qp_post(x, res.P, res.wd, R_new)
-    np.testing.assert_array_equal(R_old, R_new[:3 * nv + 8])
-    np.testing.assert_array_equal(R_new[3 * nv + 8:], res.wd[19:22])
 
 
 @pytest.mark.parametrize(

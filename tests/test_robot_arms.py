@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio
 import pytest
 
-import armservo.robot.model as model_mod
+import armservo.robot.loading as loading_mod
 from armservo.errors import (
     AmbiguousFrameError,
     ConfigError,
@@ -62,7 +62,7 @@ def _cached_wrapper(cfg):
 @pytest.fixture
 def variant(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     """``variant(name, (old, new), ...)``: the shipped TOML with text replaced, as a file."""
-    monkeypatch.setattr(model_mod, "_load_wrapper", _cached_wrapper)
+    monkeypatch.setattr(loading_mod, "_load_wrapper", _cached_wrapper)
 
     def make(name: str, *edits: tuple[str, str]) -> Path:
         text = shipped_robot_configs()[name].read_text()

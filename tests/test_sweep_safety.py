@@ -94,12 +94,13 @@ def test_runs_are_counted_not_expanded():
 
 
 def test_validation_builds_the_parser_once(monkeypatch):
-    import armservo.cli
+    import armservo.run_parser
     from armservo.sweep import runs as sweep_runs
 
     built = []
-    real = armservo.cli.build_parser
-    monkeypatch.setattr(armservo.cli, "build_parser", lambda: built.append(1) or real())
+    real = armservo.run_parser.build_run_parser
+    monkeypatch.setattr(armservo.run_parser, "build_run_parser",
+                        lambda: built.append(1) or real())
     sweep_runs._parser.cache_clear()
     try:
         spec = spec_from_dict({"sweep": {"scenario": "ch3-regulation", "duration": 0.05},

@@ -13,15 +13,13 @@ into the joint bounds and integrated through the same clamp, whatever the backen
 from __future__ import annotations
 
 from armservo.errors import ConfigError
-from armservo.robot.config import RESOLVER_BACKENDS
 from armservo.robot.model import Robot
 from armservo.robot.obstacles import Scene
-from armservo.robot.redundancy import SecondaryObjective
+from armservo.robot.redundancy import TASK_RANK, SecondaryObjective
 from armservo.robot.resolver import VelocityResolver
+from armservo.robot.specs import RESOLVER_BACKENDS
 
 __all__ = ["make_resolver", "secondary_of"]
-
-TASK_RANK = 6  # the twist task: a secondary objective needs more joints than this
 
 
 def secondary_of(robot: Robot, kind: str | None = None) -> SecondaryObjective | None:
@@ -51,7 +49,7 @@ def make_resolver(robot: Robot, frame_id: int, dt: float, *, backend: str | None
     dt : float
         Control period, s.
     backend : str, optional
-        One of :data:`~armservo.robot.config.RESOLVER_BACKENDS`; default the robot
+        One of :data:`~armservo.robot.specs.RESOLVER_BACKENDS`; default the robot
         config's ``resolver``.
     solver : str
         QP solver of the ``pinocchio`` backend (mink always uses daqp).

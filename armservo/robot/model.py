@@ -1,16 +1,15 @@
-"""Pinocchio robot models built from a :class:`~armservo.robot.config.RobotConfig`."""
+"""The robot: a reduced Pinocchio model built from a
+:class:`~armservo.robot.config.RobotConfig`, its limits, the camera frame and its
+kinematics."""
 
 from __future__ import annotations
 
-import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pinocchio
 
 from armservo.errors import (
-    AmbiguousFrameError,
     ConfigError,
     InvalidRobotInputError,
     JointLimitError,
@@ -18,177 +17,27 @@ from armservo.errors import (
     UnknownFrameError,
 )
 from armservo.robot.conditioning import check_home_conditioning
-from armservo.robot.config import (
-    RobotConfig,
-    example_robot_data_share,
-    frame_type,
-    load_robot_config,
-)
+from armservo.robot.config import RobotConfig, load_robot_config
+from armservo.robot.frames import add_op_frame, find_frame
 from armservo.robot.inputs import check_vector, describe
+from armservo.robot.joints import (
+    LIMIT_INFINITY,
+    UNIT_NORM_TOL,
+    bounded_joints,
+    home_configuration,
+    joint_angles,
+    q_from_angles,
+    velocity_limits,
+    velocity_names,
+)
 from armservo.robot.limits import limit_violation
-from armservo.robot.messages import capture_stderr, first_error_line, one_line
+from armservo.robot.loading import reduced_models
 from armservo.robot.singularity import SINGULARITY_THRESHOLD
 
 __all__ = ["CAMERA_FRAME_NAME", "LIMIT_INFINITY", "UNIT_NORM_TOL", "Robot", "find_frame",
            "load_robot"]
 
 CAMERA_FRAME_NAME = "armservo_camera"
-# position (and velocity) limits at or beyond this (or inf) mean "no limit"
-LIMIT_INFINITY = 1e10
-# a home (cos, sin) pair whose norm is off 1 by more than this is an error; less is normalized
-UNIT_NORM_TOL = 1e-6
-
-
-_LOADED: dict[tuple, tuple] = {}  # per process: a parsed model, copied for every robot
-
-
-def _load_models(cfg: RobotConfig) -> tuple:
-    """Copies of the full model, visual and collision geometry of ``cfg``'s source: parsed
-    once per process (a URDF with its meshes takes 0.4-1 s; a copy 50 us). A URDF file
-    is parsed again when it changes."""
-    if cfg.source == "example-robot-data":
-        key: tuple = ("erd", cfg.erd_name)
-    else:
-        urdf = Path(cfg.urdf)  # type: ignore[arg-type]
-        stamp = urdf.stat().st_mtime_ns if urdf.is_file() else None
-        key = ("urdf", str(urdf.resolve()), stamp, tuple(map(str, cfg.package_dirs)))
-    if key not in _LOADED:
-        rw = _load_wrapper(cfg)
-        _LOADED[key] = (rw.model, rw.visual_model, rw.collision_model)
-    return tuple(m.copy() for m in _LOADED[key])
-
-
-def _load_wrapper(cfg: RobotConfig) -> pinocchio.RobotWrapper:
-    """Load the full (unreduced) model, visual and collision geometry."""
-    if cfg.source == "example-robot-data":
-        import example_robot_data
-
-        known = sorted(getattr(example_robot_data, "ROBOTS", {}))
-        if known and cfg.erd_name not in known:
-            raise ConfigError(
-                f"{cfg.path or cfg.name}: model.name {cfg.erd_name!r} is not an"
-                f" example-robot-data robot (known: {known})"
-            )
-        return example_robot_data.load(cfg.erd_name)
-    urdf = Path(cfg.urdf)  # type: ignore[arg-type]
-    if not urdf.is_file():
-        raise ConfigError(f"{cfg.path or cfg.name}: model.urdf: file not found: {urdf}")
-    dirs = [str(p) for p in cfg.package_dirs] or [str(example_robot_data_share())]
-    rw, failure = None, None
-    with capture_stderr() as printed:  # urdfdom prints its parse errors on fd 2
-        try:
-            rw = pinocchio.RobotWrapper.BuildFromURDF(str(urdf), package_dirs=dirs)
-        except (ValueError, RuntimeError) as exc:
-            failure = exc
-    if rw is not None:
-        if printed and printed[0]:
-            sys.stderr.write(printed[0])  # the parser's warnings, as before
-        return rw
-    detail = first_error_line(printed[0] if printed else "")
-    raise ConfigError(one_line(f"{cfg.path or cfg.name}: cannot load URDF {urdf}: {failure}"
-                               + (f" ({detail})" if detail else ""))) from None
-
-
-def _reference_configuration(model: pinocchio.Model) -> np.ndarray:
-    if "default" in model.referenceConfigurations:
-        return np.array(model.referenceConfigurations["default"], dtype=float)
-    return pinocchio.neutral(model)
-
-
-def _frame_names(model: pinocchio.Model) -> list[str]:
-    return list(dict.fromkeys(f.name for f in model.frames))  # unique, in model order
-
-
-def find_frame(
-    model: pinocchio.Model,
-    name: str,
-    ftype: str | pinocchio.FrameType | None = None,
-    *,
-    type_key: str = "frame_type",
-    where: str = "",
-) -> int:
-    """Return the id of the frame called ``name`` (of type ``ftype``, if given).
-
-    Parameters
-    ----------
-    model : pinocchio.Model
-        The model.
-    name : str
-        Frame name.
-    ftype : str or pinocchio.FrameType or None
-        Frame type (``"BODY"``, ``"FIXED_JOINT"``, ``"OP_FRAME"``, ``"JOINT"``,
-        ``"SENSOR"``); needed only when several frames share the name.
-    type_key : str
-        What picks the type (a config key or an argument), named in the messages.
-    where : str
-        Prefix of the messages (e.g. ``"<file>: model.end_effector_frame: "``).
-
-    Returns
-    -------
-    int
-
-    Raises
-    ------
-    UnknownFrameError
-        If no frame has that name (and type); the message lists the frames.
-    AmbiguousFrameError
-        If several frames match; the message lists them with their types, ids and parent
-        joints, and names ``type_key``.
-    """
-    named = [i for i, f in enumerate(model.frames) if f.name == name]
-    if not named:
-        raise UnknownFrameError(f"{where}no frame {name!r} in the model; frames: "
-                                f"{_frame_names(model)}")
-    cand = named
-    if ftype is not None:
-        t = frame_type(ftype)
-        cand = [i for i in named if model.frames[i].type == t]
-        if not cand:
-            have = sorted({str(model.frames[i].type.name) for i in named})
-            raise UnknownFrameError(
-                f"{where}no frame {name!r} of type {t.name}; the frames of that name have"
-                f" type(s) {have} ({type_key})"
-            )
-    if len(cand) > 1:
-        listed = "; ".join(
-            f"id {i}: type {model.frames[i].type.name}, parent joint"
-            f" {model.names[model.frames[i].parentJoint]!r}"
-            for i in cand
-        )
-        types = sorted({str(model.frames[i].type.name) for i in cand})
-        hint = (
-            f"set {type_key} to one of {types}"
-            if len(types) == len(cand)
-            else "rename the frames in the URDF (they also share a type)"
-        )
-        raise AmbiguousFrameError(
-            f"{where}frame name {name!r} matches {len(cand)} frames ({listed}); {hint}"
-        )
-    return int(cand[0])
-
-
-# joint types whose configuration holds a unit vector: (start, stop) inside the joint's q
-_UNIT_PARTS = {
-    "JointModelFreeFlyer": (3, 7),  # quaternion
-    "JointModelSpherical": (0, 4),
-    "JointModelPlanar": (2, 4),  # (cos, sin)
-}
-
-
-def _numeric(x: object) -> bool:
-    """Whether ``x`` converts to an array of real numbers (not a string or booleans)."""
-    if x is None or isinstance(x, str | bytes):
-        return False
-    try:
-        return np.asarray(x).dtype.kind in "iuf"
-    except (TypeError, ValueError):
-        return False
-
-
-def _unit_part(jm: pinocchio.JointModel) -> tuple[int, int] | None:
-    if jm.nq == 2 and jm.nv == 1:  # continuous (revolute unbounded): (cos, sin)
-        return (0, 2)
-    return _UNIT_PARTS.get(jm.shortname())
 
 
 class Robot:
@@ -253,15 +102,8 @@ class Robot:
             raise ConfigError(f"{where}: the model already has a frame named {CAMERA_FRAME_NAME!r}")
 
         # camera frame: parent frame placement (in its joint) * mount placement
-        parent = model.frames[parent_id]
-        cam = pinocchio.Frame(
-            CAMERA_FRAME_NAME,
-            parent.parentJoint,
-            parent_id,
-            parent.placement * config.camera_mount.placement,
-            pinocchio.FrameType.OP_FRAME,
-        )
-        self.camera_frame_id: int = int(model.addFrame(cam, False))
+        self.camera_frame_id: int = add_op_frame(model, CAMERA_FRAME_NAME, parent_id,
+                                                 config.camera_mount.placement)
         self.ee_frame_id: int = ee_id  # frames are appended: ids stay valid
 
         self.model = model
@@ -276,46 +118,15 @@ class Robot:
         self.q_max = np.array(model.upperPositionLimit, dtype=float)
         self.joint_names: list[str] = list(model.names)[1:]
         # velocity limits: no finite positive model limit -> config.default_velocity_limit
-        v_max = np.array(model.velocityLimit, dtype=float)
-        self.default_velocity_joints: list[str] = []
-        for j in range(1, model.njoints):
-            sl = slice(model.joints[j].idx_v, model.joints[j].idx_v + model.joints[j].nv)
-            v = v_max[sl]
-            if np.all(np.isfinite(v) & (v > 0.0) & (v < LIMIT_INFINITY)):
-                continue
-            if config.default_velocity_limit is None:
-                raise ConfigError(
-                    f"{where}: joint {model.names[j]!r} has no finite positive velocity limit"
-                    f" in the model ({v.tolist()}); give it one in the URDF or set"
-                    " model.default_velocity_limit"
-                )
-            v_max[sl] = config.default_velocity_limit
-            self.default_velocity_joints.append(model.names[j])
-        self.v_max = v_max * config.velocity_limit_scale
-        q_idx: list[int] = []
-        v_idx: list[int] = []
-        for j in range(1, model.njoints):
-            jm = model.joints[j]
-            if jm.nq != 1 or jm.nv != 1:
-                continue  # continuous, spherical, free... joints: no position bound
-            lo, hi = self.q_min[jm.idx_q], self.q_max[jm.idx_q]
-            if np.isfinite(lo) and np.isfinite(hi) and max(abs(lo), abs(hi)) < LIMIT_INFINITY:
-                q_idx.append(jm.idx_q)
-                v_idx.append(jm.idx_v)
-        self.bounded_q_idx = np.array(q_idx, dtype=np.intp)
-        self.bounded_v_idx = np.array(v_idx, dtype=np.intp)
+        self.v_max, self.default_velocity_joints = velocity_limits(model, config, where)
+        self.bounded_q_idx, self.bounded_v_idx = bounded_joints(model, self.q_min, self.q_max)
         bounded = np.zeros(self.nq)
         bounded[self.bounded_q_idx] = 1.0
         self.q_lim = np.vstack((self.q_min, self.q_max, bounded))  # see robot.limits
-        # joint name of each velocity index, for messages
-        self.v_names: list[str] = [""] * self.nv
-        for j in range(1, model.njoints):
-            jm = model.joints[j]
-            for k in range(jm.idx_v, jm.idx_v + jm.nv):
-                self.v_names[k] = model.names[j]
+        self.v_names: list[str] = velocity_names(model)  # joint name of each velocity
 
         # home: one angle per joint, or a full q
-        home = self._home_configuration(np.array(config.home, dtype=float), where)
+        home = home_configuration(model, np.array(config.home, dtype=float), where)
         if self.limit_violation(home) > 0.0:
             out = [
                 f"{model.names[j]} (q[{i}] = {home[i]:.6g}, limits [{self.q_min[i]:.6g},"
@@ -367,61 +178,10 @@ class Robot:
             If ``home`` is singular (:func:`~armservo.robot.conditioning.check_home_conditioning`:
             ``sigma_min``, the threshold and the joints involved).
         """
-        model, visual, collision = _load_models(cfg)
-        if cfg.locked_joints:
-            ids = []
-            for jname in cfg.locked_joints:
-                if not model.existJointName(jname):
-                    raise UnknownFrameError(
-                        f"{cfg.path or cfg.name}: model.locked_joints: no joint {jname!r};"
-                        f" joints: {list(model.names)[1:]}"
-                    )
-                ids.append(model.getJointId(jname))
-            q_ref = _reference_configuration(model)
-            model, (visual, collision) = pinocchio.buildReducedModel(
-                model, [visual, collision], ids, q_ref
-            )
+        model, visual, collision = reduced_models(cfg)
         return cls(cfg, model, visual, collision, singularity_threshold)
 
     # --- configurations --------------------------------------------------------------
-    def _home_configuration(self, home: np.ndarray, where: str) -> np.ndarray:
-        """Turn ``config.home`` (per-joint angles or a full q) into a q of length nq."""
-        n_joints = len(self.joint_names)
-        if home.shape == (self.nq,):
-            return self._normalized(home, f"{where}: model.home")
-        if home.shape == (n_joints,):
-            try:
-                return self.q_from_angles(home)
-            except JointLimitError as exc:
-                raise JointLimitError(f"{where}: model.home: {exc}") from None
-        raise JointLimitError(
-            f"{where}: model.home has {home.size} values; give one angle per joint"
-            f" ({n_joints}) or a full configuration (nq = {self.nq})"
-            f" (joints: {self.joint_names})"
-        )
-
-    def _normalized(self, q: np.ndarray, what: str) -> np.ndarray:
-        """Check the unit-norm parts of q (within UNIT_NORM_TOL) and normalize them."""
-        q = np.array(q, dtype=float)
-        for j in range(1, self.model.njoints):
-            jm = self.model.joints[j]
-            part = _unit_part(jm)
-            if part is None:
-                continue
-            sl = slice(jm.idx_q + part[0], jm.idx_q + part[1])
-            norm = float(np.linalg.norm(q[sl]))
-            if not abs(norm - 1.0) <= UNIT_NORM_TOL:  # also catches NaN
-                kind = "(cos, sin) pair" if jm.nq == 2 else "unit part"
-                raise JointLimitError(
-                    f"{what}: joint {self.model.names[j]!r} (q[{sl.start}:{sl.stop}] ="
-                    f" {q[sl].tolist()}): its {kind} has norm {norm:.9g}, not 1"
-                    f" (tolerance {UNIT_NORM_TOL:g})"
-                )
-            q[sl] /= norm
-        if not pinocchio.isNormalized(self.model, q, 1e-12):
-            raise JointLimitError(f"{what}: not a valid configuration of the model")
-        return q
-
     def q_from_angles(self, angles: np.ndarray) -> np.ndarray:
         """Return the configuration with one angle per joint (a continuous joint's angle
         becomes its (cos, sin) pair).
@@ -445,28 +205,7 @@ class Robot:
             If the length is wrong, or a joint has more than one degree of freedom (a
             free-flyer or spherical joint needs a full q).
         """
-        if not _numeric(angles):
-            raise InvalidRobotInputError(f"angles must be {len(self.joint_names)} finite"
-                                         f" numbers, got {describe(angles)}")
-        a = np.asarray(angles, dtype=float).reshape(-1)
-        if a.size != len(self.joint_names):
-            raise JointLimitError(
-                f"expected {len(self.joint_names)} joint angles, got {a.size}"
-            )
-        a = check_vector(a, a.size, "angles")
-        q = np.zeros(self.nq)
-        for j in range(1, self.model.njoints):
-            jm, x = self.model.joints[j], float(a[j - 1])
-            if jm.nq == 1 and jm.nv == 1:
-                q[jm.idx_q] = x
-            elif jm.nq == 2 and jm.nv == 1:  # continuous
-                q[jm.idx_q : jm.idx_q + 2] = (math.cos(x), math.sin(x))
-            else:
-                raise JointLimitError(
-                    f"joint {self.model.names[j]!r} ({jm.shortname()}, nq = {jm.nq}) has no"
-                    f" single angle; give a full configuration (nq = {self.nq})"
-                )
-        return q
+        return q_from_angles(self.model, angles)
 
     def joint_angles(self, q: np.ndarray) -> np.ndarray:
         """Return one angle per joint: the inverse of :meth:`q_from_angles`.
@@ -486,19 +225,7 @@ class Robot:
         JointLimitError
             If a joint has more than one degree of freedom.
         """
-        q = check_vector(q, self.nq, "q")
-        out = np.zeros(len(self.joint_names))
-        for j in range(1, self.model.njoints):
-            jm = self.model.joints[j]
-            if jm.nq == 1 and jm.nv == 1:
-                out[j - 1] = q[jm.idx_q]
-            elif jm.nq == 2 and jm.nv == 1:
-                out[j - 1] = math.atan2(q[jm.idx_q + 1], q[jm.idx_q])
-            else:
-                raise JointLimitError(
-                    f"joint {self.model.names[j]!r} ({jm.shortname()}) has no single angle"
-                )
-        return out
+        return joint_angles(self.model, q)
 
     # --- queries ---------------------------------------------------------------------
     @property
@@ -524,15 +251,14 @@ class Robot:
             )
 
     def frame_id(self, name: str, frame_type: str | pinocchio.FrameType | None = None) -> int:
-        """Return the id of a frame.
+        """Return the id of a frame: :func:`~armservo.robot.frames.find_frame` on this
+        robot's model.
 
         Parameters
         ----------
         name : str
-            Frame name.
         frame_type : str or pinocchio.FrameType, optional
-            Frame type (``"BODY"``, ``"FIXED_JOINT"``, ``"OP_FRAME"``, ``"JOINT"``,
-            ``"SENSOR"``), to pick among frames of the same name.
+            To pick among frames of the same name.
 
         Returns
         -------
@@ -540,11 +266,8 @@ class Robot:
 
         Raises
         ------
-        UnknownFrameError
-            If there is no such frame (the message lists the frames).
-        AmbiguousFrameError
-            If several frames have that name (and no ``frame_type`` picks one); the message
-            lists them with their types.
+        UnknownFrameError, AmbiguousFrameError
+            See :func:`~armservo.robot.frames.find_frame`.
         """
         return find_frame(self.model, name, frame_type, type_key="frame_type")
 
@@ -652,10 +375,7 @@ class Robot:
         if model.existFrame(name):
             return int(model.getFrameId(name))
         pid = self.frame_id(parent_frame) if isinstance(parent_frame, str) else int(parent_frame)
-        parent = model.frames[pid]
-        frame = pinocchio.Frame(name, parent.parentJoint, pid, parent.placement * placement,
-                                pinocchio.FrameType.OP_FRAME)
-        fid = int(model.addFrame(frame, False))
+        fid = add_op_frame(model, name, pid, placement)
         self.data = model.createData()
         return fid
 

@@ -21,10 +21,12 @@ import pinocchio as pin
 
 from armservo.errors import ConfigError
 from armservo.robot.model import Robot
+from armservo.robot.specs import SECONDARY_OBJECTIVES
 
-__all__ = ["SECONDARY_KINDS", "SecondaryObjective", "joint_limit_margin"]
+__all__ = ["SECONDARY_KINDS", "TASK_RANK", "SecondaryObjective", "joint_limit_margin"]
 
-SECONDARY_KINDS = ("posture", "margin", "none")
+SECONDARY_KINDS = SECONDARY_OBJECTIVES  # "posture", "margin", "none"
+TASK_RANK = 6  # the twist's rank: a secondary objective needs more joints than this
 
 
 @dataclass(frozen=True)

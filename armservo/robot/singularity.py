@@ -53,16 +53,16 @@ import numpy as np
 
 from armservo._jit import kernel
 
-__all__ = ["SINGULARITY_DAMPING", "SINGULARITY_THRESHOLD", "WD_SIZE", "above_threshold",
-           "cholesky_pd", "gram_above", "singular_part", "singularity_damping"]
+__all__ = ["SINGULARITY_DAMPING", "SINGULARITY_THRESHOLD", "WD_OUT", "WD_SIZE",
+           "above_threshold", "cholesky_pd", "gram_above", "singular_part", "singularity_damping"]
 
 # the defaults (see the module docstring and VelocityResolver)
 SINGULARITY_THRESHOLD = 0.02
 SINGULARITY_DAMPING = 0.02
-# the resolver's ``wd`` (armservo.robot.resolver): eps^2 [16], lambda_max^2 [17],
+# the resolver's ``wd`` (armservo.robot.qp_kernels): eps^2 [16], lambda_max^2 [17],
 # 1 / (4 v_bar^2) [18]; written here: lambda^2 [19], below [20], sigma_min [21]
 WD_SIZE = 22
-_WD_EPS2, _WD_LMAX2, _WD_SPEED, _WD_OUT = 16, 17, 18, 19
+_WD_EPS2, _WD_LMAX2, _WD_SPEED, WD_OUT = 16, 17, 18, 19
 
 
 @kernel(inline="always")
@@ -200,5 +200,5 @@ def singularity_damping(J: np.ndarray, twist: np.ndarray, wd: np.ndarray) -> flo
     if math.isfinite(tp2):
         lmax2 = max(lmax2, tp2 * wd[_WD_SPEED])  # lambda_max >= |P W twist| / (2 v_bar)
     lam2 = max(0.0, 1.0 - s2 / wd[_WD_EPS2]) * lmax2  # Chiaverini (1997)
-    wd[_WD_OUT], wd[_WD_OUT + 1], wd[_WD_OUT + 2] = lam2, 1.0, math.sqrt(s2)
+    wd[WD_OUT], wd[WD_OUT + 1], wd[WD_OUT + 2] = lam2, 1.0, math.sqrt(s2)
     return lam2

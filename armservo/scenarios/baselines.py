@@ -32,14 +32,12 @@ from armservo.control.pbvs import TRANSLATION, PBVSController
 from armservo.control.vs_2_5d import Servo25D
 from armservo.errors import ConfigError
 from armservo.geometry.planar_pose import target_frame
+from armservo.scenarios.catalog import CATALOG, CONTROLLERS
 from armservo.scenarios.laws import true_errors_in_hand
-from armservo.scenarios.model import Law, Scenario
+from armservo.scenarios.model import Law
 
 __all__ = ["CONTROLLERS", "GAINS", "gains_for", "check_controller", "law_for", "depth_prior",
            "ibvs", "pbvs", "vs_2_5d"]
-
-CONTROLLERS = ("hu", "ibvs", "pbvs", "2.5d")
-"""The controller names ``--controller`` and ``armservo compare`` accept."""
 
 GAINS = {"*": {"ibvs": {"lam": 1.5, "interaction": "current"},
                "pbvs": {"lam": 1.5, "translation": "camera"},
@@ -59,7 +57,7 @@ def gains_for(scenario: str, controller: str) -> dict:
     return {**GAINS["*"][controller], **GAINS.get(scenario, {}).get(controller, {})}
 
 
-def check_controller(scenario: Scenario, name: str) -> None:
+def check_controller(scenario, name: str) -> None:
     """Refuse a controller this scenario cannot run.
 
     Raises
@@ -70,18 +68,12 @@ def check_controller(scenario: Scenario, name: str) -> None:
     if name not in CONTROLLERS:
         raise ConfigError(f"unknown controller {name!r}; known: {', '.join(CONTROLLERS)}")
     if name != "hu" and not scenario.baselines:
-        ok = ", ".join(sorted(s for s, sc in _registry().items() if sc.baselines))
+        ok = ", ".join(sorted(s for s, e in CATALOG.items() if e.baselines))
         raise ConfigError(f"{scenario.name}: the baseline {name!r} needs a camera in hand "
                           f"on feature points; scenarios with baselines: {ok}")
 
 
-def _registry() -> dict:
-    from armservo.scenarios import REGISTRY
-
-    return REGISTRY
-
-
-def law_for(scenario: Scenario, name: str) -> Law:
+def law_for(scenario, name: str) -> Law:
     """The law of controller ``name`` on ``scenario`` (its own for ``"hu"``).
 
     Raises
@@ -98,7 +90,7 @@ def law_for(scenario: Scenario, name: str) -> Law:
     return {"ibvs": ibvs, "2.5d": vs_2_5d}[name](**gains, z_star_hat0=depth_prior(scenario))
 
 
-def depth_prior(scenario: Scenario) -> float:
+def depth_prior(scenario) -> float:
     """The initial ``z*_i`` estimate of the scenario's own law (the baselines' fixed one).
 
     Raises

@@ -1,230 +1,34 @@
-"""The one teaching step and the one build step of every scenario.
-
-Teaching: the controlled frame moves along the desired motion (exactly when free-flying;
-through the QP resolver when on an arm) while the teaching camera films the desired
-image sequence; the reference image is taken at the reference pose; the start pose is
-reached (by IK from home on an arm) and its image is the first measurement. Every step
-is checked before anything runs: a :class:`~armservo.errors.FeasibilityError` names the
-phase, the time, the quantity and a remedy.
+"""The one build step of every scenario: the options checked, the rig taught
+(:mod:`armservo.scenarios.teaching`), then the law's controller, the plant, the sensor
+and what the summary and the viewer need, in one :class:`BuiltScenario`.
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 
 import numpy as np
-import pinocchio as pin
-from tqdm import tqdm
 
-from armservo.errors import ArmservoError, ConfigError, FeasibilityError
-from armservo.robot import VelocityResolver
+from armservo.errors import ConfigError
 from armservo.robot.backends import make_resolver
-from armservo.robot.conditioning import with_path_sigma_min
-from armservo.robot.ik import follow_poses, reach_pose_run
 from armservo.robot.obstacles import Scene, load_scene
 from armservo.scenarios.baselines import law_for
-from armservo.scenarios.model import (
-    BuiltScenario,
-    Law,
-    Rig,
-    Scenario,
-    ScenarioOptions,
-    Teaching,
-    View,
-)
-from armservo.sim.loop import measure
+from armservo.scenarios.model import BuiltScenario, Law, Rig, ScenarioOptions, Teaching
+from armservo.scenarios.teaching import _with_sigma as _with_sigma  # noqa: F401 (tests)
+from armservo.scenarios.teaching import teach
 from armservo.sim.plants import ArmBody, FreeBody, ServoPlant
 from armservo.sim.scene import SceneDescription
 
-__all__ = ["teach", "build", "image_of", "IK_TOLERANCE", "MARGIN"]
-
-IK_TOLERANCE = (1e-4, 1e-3)  # m, rad: how far an arm may stray from a taught pose
-MARGIN = 0.02  # of the smaller image side: the desired features keep this from the border
-
-_REMEDY = ("a smaller --motion-scale (e.g. 0.5), a wider camera, or another home "
-           "configuration in the robot config")
-
-
-def image_of(rig: Rig, view: View, T_body: pin.SE3, t: float = 0.0,
-             measured: bool = False) -> np.ndarray:
-    """What ``view`` sees with the controlled frame at ``T_body``.
-
-    ``measured``: every measurement row (body points, world points, directions);
-    otherwise the controlled feature set (world points and directions for a camera on
-    the body, the body points for a camera elsewhere).
-    """
-    T_wc = view.mount.pose(t, T_body)
-    body = None if rig.body_points is None else \
-        rig.body_points @ T_body.rotation.T + T_body.translation
-    if measured:
-        pts = [x for x in (body, rig.world_points) if x is not None]
-        return measure(view.camera, T_wc, np.vstack(pts), rig.directions)
-    if view.mount.on_body is not None or rig.body_points is None:
-        return measure(view.camera, T_wc, rig.world_points, rig.directions)
-    return measure(view.camera, T_wc, body)
-
-
-def _check_image(view: View, p: np.ndarray, phase: str, t: float | None, what: str,
-                 margin: float) -> None:
-    cam = view.camera
-    m = cam.margin(p)
-    need = margin * min(cam.resolution)
-    if not m >= need:
-        raise FeasibilityError(
-            phase, t, f"{what}: a feature {'outside the image' if m < 0 else 'at'} "
-            f"{abs(m):.1f} px {'beyond' if m < 0 else 'from'} the border of the "
-            f"{cam.resolution[0]}x{cam.resolution[1]} image (margin {need:.1f} px)", _REMEDY)
-
-
-def _image_checked(rig: Rig, view: View, T: pin.SE3, t: float, phase: str, what: str,
-                   margin: float, measured: bool = False) -> np.ndarray:
-    try:
-        p = image_of(rig, view, T, t, measured)
-    except ArmservoError as err:
-        raise FeasibilityError(phase, t, f"{what}: {type(err).__name__}: {err}",
-                               _REMEDY) from err
-    _check_image(view, p, phase, t, what, margin)
-    return p
-
-
-def _check_following(run, phase: str, dt: float) -> None:
-    k, et, er = run.worst()
-    if et > IK_TOLERANCE[0] or er > IK_TOLERANCE[1]:
-        raise FeasibilityError(
-            phase, k * dt, f"the arm strays {1e3 * et:.2f} mm and {math.degrees(er):.3f} deg "
-            f"from the path (limit {1e3 * IK_TOLERANCE[0]:.1f} mm, "
-            f"{math.degrees(IK_TOLERANCE[1]):.3f} deg), {int(run.active_bounds[k])} joint "
-            "bound(s) active", _REMEDY)
-
-
-def _with_sigma(err: FeasibilityError, arm, qs: np.ndarray, dt: float,
-                what: str) -> FeasibilityError:
-    """``err`` with the smallest ``sigma_min`` along the arm's path ``qs``."""
-    return with_path_sigma_min(err, arm.robot, arm.frame_id, qs, dt, what)
-
-
-_TAUGHT: dict[str, object] = {}  # per process: the arm's following of a taught path
-_TAUGHT_KEEP = 8
-
-
-def _follow_taught(arm, q_d0: np.ndarray, path: list, dt: float):
-    """:func:`follow_poses` of the taught path, remembered per process: runs that differ
-    only in their start, camera or gains (a sweep) teach the same path. The key is the
-    robot's config, limits and frame, ``q_d0``, every pose of the path and ``dt``; the
-    result is shared (read only)."""
-    import hashlib
-
-    robot = arm.robot
-    h = hashlib.sha256()
-    h.update(repr((robot.config, robot.nq, arm.frame_id, dt)).encode())
-    for a in (robot.q_lim, robot.v_max, q_d0,
-              robot.model.frames[arm.frame_id].placement.homogeneous,
-              np.stack([T.homogeneous for T in path])):
-        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
-    key = h.hexdigest()
-    if key not in _TAUGHT:
-        if len(_TAUGHT) >= _TAUGHT_KEEP:
-            _TAUGHT.pop(next(iter(_TAUGHT)))
-        _TAUGHT[key] = follow_poses(robot, arm.frame_id, q_d0, path, dt,
-                                    VelocityResolver(robot, arm.frame_id, dt))
-    return _TAUGHT[key]
-
-
-def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teaching:
-    """Record the desired image sequence, the reference image and the start.
-
-    The desired pose is kept at every tick of the motion only; it is held after the
-    motion's span (so memory grows with the motion, not with the run). ``progress``:
-    a progress bar over the desired images.
-
-    Raises
-    ------
-    FeasibilityError
-        A desired image leaves the image margin, the arm cannot follow the taught path
-        or reach the start, or the target is not in view.
-    """
-    margin = MARGIN if rig.arm is not None else 0.0
-    p_star = _image_checked(rig, rig.teacher, rig.reference, 0.0, "target placement",
-                            "the reference image", margin)
-    # the desired motion at every tick until it rests: ground truth, and the images
-    span = rig.motion.span if np.isfinite(rig.motion.span) else 0.0
-    n_path = int(round(span / dt)) if rig.regulation else \
-        int(round((max(duration, span) + 0.5) / dt))
-    n_move = n_path if not np.isfinite(rig.motion.span) else \
-        min(n_path, int(round(rig.motion.span / dt)))
-    rel = rig.motion.poses(n_move, dt)
-    q_end, q0 = None, None
-    if rig.arm is None:
-        poses = [rig.desired_start * T for T in rel]
-    else:
-        arm = rig.arm
-        q_d0, et, er, way = reach_pose_run(arm.robot, arm.frame_id, arm.q_home,
-                                           rig.desired_start)
-        if et > IK_TOLERANCE[0] or er > IK_TOLERANCE[1]:
-            raise _with_sigma(FeasibilityError(
-                "teaching", 0.0, f"the desired start is {1e3 * et:.2f} mm and "
-                f"{math.degrees(er):.3f} deg out of reach", _REMEDY), arm, way.q, 1e-2,
-                "way from home to the desired start")
-        n_follow = min(n_path, n_move + 1)  # one held step after the motion
-        path = [rig.desired_start * rel[min(k, n_move)] for k in range(n_follow + 1)]
-        run = _follow_taught(arm, q_d0, path, dt)
-        try:
-            _check_following(run, "teaching", dt)
-        except FeasibilityError as err:
-            raise _with_sigma(err, arm, run.q, dt, "taught path") from None
-        poses = run.poses
-        q_end = run.q[-1].copy()
-    held = len(poses) - 1  # ticks after this one hold its pose
-
-    def pose(k: int) -> pin.SE3:
-        return poses[min(k, held)]
-
-    step = max(1, int(round(1.0 / (rig.frame_rate * dt))))
-    # images until 1.5 s after the motion rests; the desired trajectory holds the last
-    n_images = n_path if n_move == n_path else min(n_path, n_move + int(round(1.5 / dt)))
-    idx = [n_path] if rig.regulation else list(range(0, n_images + 1, step))
-    times = np.array([0.0]) if rig.regulation else np.array(idx) * dt
-    try:
-        images = np.array([_image_checked(rig, rig.teacher, pose(k), k * dt, "teaching",
-                                          "a desired image", margin)
-                           for k in tqdm(idx, desc="teaching", unit="image", leave=False,
-                                         disable=not progress or len(idx) < 300,
-                                         mininterval=0.5)])
-    except FeasibilityError as err:
-        if rig.arm is None:
-            raise
-        raise _with_sigma(err, rig.arm, run.q, dt, "taught path") from None
-    # the start
-    T0 = rig.start
-    if rig.arm is not None:
-        arm = rig.arm
-        q0, et, er, way = reach_pose_run(arm.robot, arm.frame_id, arm.q_home, rig.start)
-        if et > IK_TOLERANCE[0] or er > IK_TOLERANCE[1]:
-            raise _with_sigma(FeasibilityError(
-                "start", None, f"the start pose is {1e3 * et:.2f} mm and "
-                f"{math.degrees(er):.3f} deg out of reach", _REMEDY), arm, way.q, 1e-2,
-                "way from home to the start")
-        arm.robot.forward(q0)
-        T0 = arm.robot.frame_pose(arm.frame_id)
-    p0 = _image_checked(rig, rig.view, T0, 0.0, "start", "the first image", margin,
-                        measured=True)
-    vec = np.array([pin.SE3ToXYZQUAT(T) for T in poses])
-    desired = vec[-1:] if rig.regulation else vec
-    frames = vec[np.minimum(idx, held)]
-    info: dict = {"q_teach_end": q_end}
-    if rig.regulation and n_move >= 3:  # views along the taught motion (the normal n*)
-        info["views"] = [_image_checked(rig, rig.teacher, pose(k), k * dt, "teaching",
-                                        "a taught image", margin)
-                         for k in (n_move // 3, 2 * n_move // 3)]
-    return Teaching(rig, times, images, p_star, p0, desired, frames, q0, dt, info)
-
+__all__ = ["build", "validate", "run_law", "law_gains", "run_scene", "sensor_patch",
+           "MAX_UNRESTING_DURATION"]
 
 MAX_UNRESTING_DURATION = 3600.0
 """Longest run of a scenario whose desired motion never rests (the printed free-flying
 ones): its desired images and per-tick poses are recorded before the run."""
 
 
-def run_law(scenario: Scenario, options: ScenarioOptions) -> Law:
+def run_law(scenario, options: ScenarioOptions) -> Law:
     """The law a run uses: the controller chosen (:func:`law_for`), retuned with the
     options' ``gains`` and ``calibration_error``.
 
@@ -244,8 +48,40 @@ def run_law(scenario: Scenario, options: ScenarioOptions) -> Law:
     return law.retuned(over)
 
 
-def validate(options: ScenarioOptions, scenario: Scenario) -> tuple[float, float]:
-    """The run's duration and dt, checked before anything runs.
+def law_gains(scenario, law: Law, options: ScenarioOptions) -> dict:
+    """Every gain the run's ``law`` uses, by its tunable name (the overrides applied):
+    the defaults of its ``tune``, or of the chosen law's when retuned through a partial."""
+    full = _defaults(law.tune) or _defaults(law_for(scenario, options.controller).tune)
+    full.update(dict(options.gains))
+    if "calibration_error" in full and options.calibration_error is not None:
+        full["calibration_error"] = options.calibration_error
+    return {k: p for k, v in full.items() if (p := _plain(v)) is not None}
+
+
+def _defaults(fn) -> dict:
+    if fn is None:
+        return {}
+    try:
+        par = inspect.signature(fn).parameters.values()
+    except (TypeError, ValueError):
+        return {}
+    return {p.name: p.default for p in par if p.default is not inspect.Parameter.empty}
+
+
+def _plain(v):
+    """``v`` as JSON can hold it (arrays as lists), or None."""
+    if isinstance(v, np.ndarray | np.generic):
+        return v.tolist()
+    if isinstance(v, int | float | str | bool) or v is None:
+        return v
+    if isinstance(v, list | tuple) and all(isinstance(x, int | float) for x in v):
+        return list(v)
+    return None
+
+
+def validate(options: ScenarioOptions, scenario) -> tuple[float, float]:
+    """The run's duration and dt, checked before anything runs (``scenario``: a
+    :class:`~armservo.scenarios.scenario.Scenario`, not imported: it calls this).
 
     Raises
     ------
@@ -321,25 +157,25 @@ def sensor_patch(rig, info: dict):
     return rig.body_points, lambda t, T_body: T_body
 
 
-def _desired_from_video(rig, info: dict, teaching, options: ScenarioOptions) -> None:
+def _teach_by_showing(rig, info: dict, teaching, options: ScenarioOptions) -> None:
     """Teach by showing: the desired images measured from ``options.desired_video``, or,
     with rendered features, from a video of the teaching phase (``desired.avi``)."""
     o = options.sensor
     filmed = o is not None and o.features != "exact" and not rig.regulation
     if options.desired_video is None and not filmed:
         return
-    from armservo.scenarios.desired_video import desired_from_video, film_teaching
+    from armservo.scenarios.desired_video import detect_desired_images, film_teaching
 
     patch = sensor_patch(rig, info)
     if options.desired_video is not None:
-        times, images = desired_from_video(options.desired_video, rig, patch)
+        times, images = detect_desired_images(options.desired_video, rig, patch)
         teaching.times, teaching.images = times, images
         teaching.info["desired_video"] = str(options.desired_video)
         return
     if patch is None:
         return  # the Sensor refuses it with the reason
     video = film_teaching(rig, teaching, patch)  # in memory; the runner saves it
-    times, images = desired_from_video(video, rig, patch)
+    times, images = detect_desired_images(video, rig, patch)
     teaching.info["desired_video_file"] = video
     teaching.info["desired_video_residual_px"] = float(
         np.max(np.linalg.norm(images - video.exact, axis=2)))
@@ -372,49 +208,80 @@ def run_scene(rig_scene: Scene | None, options: ScenarioOptions) -> Scene | None
     return scene
 
 
-def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
+def build(scenario, options: ScenarioOptions, progress: bool = False
           ) -> BuiltScenario:
     """Teach a scenario's rig and build its controller and plant.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        (:class:`armservo.scenarios.scenario.Scenario`, whose ``build`` calls this.)
+    options : ScenarioOptions
+    progress : bool
+        A progress bar over the desired images.
 
     Raises
     ------
     ConfigError
         Invalid options.
     FeasibilityError
-        See :func:`teach`.
+        See :func:`~armservo.scenarios.teaching.teach`.
     """
     duration, dt = validate(options, scenario)
     rig, info = scenario.rig(options)
     teaching = teach(rig, duration, dt, progress)
-    _desired_from_video(rig, info, teaching, options)
+    _teach_by_showing(rig, info, teaching, options)
     law = run_law(scenario, options)
     controller = law.controller(teaching, options)
-    scene = None
-    if rig.arm is None:
-        body = FreeBody(rig.start)
-        robot, robot_name = None, "free-flying"
-    else:
-        robot = rig.arm.robot
-        scene = run_scene(rig.scene(teaching) if callable(rig.scene) else rig.scene, options)
-        body = ArmBody(robot, rig.arm.frame_id, teaching.q0,
-                       make_resolver(robot, rig.arm.frame_id, dt, backend=options.resolver,
-                                     solver=options.solver, secondary=options.secondary,
-                                     scene=scene))
-        robot_name = robot.config.name
+    body, scene = _body(rig, teaching, options, dt)
+    robot = None if rig.arm is None else rig.arm.robot
     plant = ServoPlant(body, rig.view.mount, rig.world_points, rig.body_points, rig.directions)
     nf = (0 if rig.body_points is None else len(rig.body_points)) + \
         (0 if rig.world_points is None else len(rig.world_points))
+    initial = _initial_pixels(rig, info, teaching, nf)
+    extra = _summary_extras(rig, info, options, law.summary(teaching, controller), nf,
+                            initial, body, scene)
+    return BuiltScenario(scenario.name, plant, rig.view.camera, controller, duration, dt,
+                         teaching, law, "free-flying" if robot is None else robot.config.name,
+                         rig.converge_px, initial, extra,
+                         _description(rig, info, teaching, robot, scene),
+                         info.get("pixel_groups"), nf,
+                         None if scene is None else _collision_model(robot, scene),
+                         _sensor(rig, info, options, dt), info.get("outcome"),
+                         law_gains(scenario, law, options))
+
+
+def _body(rig: Rig, teaching: Teaching, options: ScenarioOptions, dt: float):
+    """The controlled body (free-flying, or the arm through its resolver) and the run's
+    obstacles (None when free-flying or none)."""
+    if rig.arm is None:
+        return FreeBody(rig.start), None
+    robot = rig.arm.robot
+    scene = run_scene(rig.scene(teaching) if callable(rig.scene) else rig.scene, options)
+    return ArmBody(robot, rig.arm.frame_id, teaching.q0,
+                   make_resolver(robot, rig.arm.frame_id, dt, backend=options.resolver,
+                                 solver=options.solver, secondary=options.secondary,
+                                 scene=scene)), scene
+
+
+def _initial_pixels(rig: Rig, info: dict, teaching: Teaching, nf: int) -> dict:
+    """The first measured, reference and desired pixels (the printed order if any)."""
     if "initial_pixels" in info:
-        initial = info["initial_pixels"](teaching)
-    else:
-        order = info.get("printed_order", slice(None))
-        initial = {"p": teaching.p0[:nf][order].tolist(),
-                   "p_star": teaching.p_star[:nf][order].tolist(),
-                   "p_d": teaching.images[0][:nf][order].tolist()}
-        if rig.directions is not None:
-            initial.update(p_v=teaching.p0[nf:][order].tolist(),
-                           p_v_star=teaching.images[0][nf:][order].tolist())
-    extra = {**info.get("summary", {}), **law.summary(teaching, controller),
+        return info["initial_pixels"](teaching)
+    order = info.get("printed_order", slice(None))
+    initial = {"p": teaching.p0[:nf][order].tolist(),
+               "p_star": teaching.p_star[:nf][order].tolist(),
+               "p_d": teaching.images[0][:nf][order].tolist()}
+    if rig.directions is not None:
+        initial.update(p_v=teaching.p0[nf:][order].tolist(),
+                       p_v_star=teaching.images[0][nf:][order].tolist())
+    return initial
+
+
+def _summary_extras(rig: Rig, info: dict, options: ScenarioOptions, law_summary: dict,
+                    nf: int, initial: dict, body, scene: Scene | None) -> dict:
+    """What the summary says of the scenario, its law, its options and its arm."""
+    extra = {**info.get("summary", {}), **law_summary,
              "controller": options.controller, "gains": dict(options.gains),
              "calibration_error": options.calibration_error, "feature_rows": nf,
              "image_size": [int(x) for x in getattr(rig.view.camera, "resolution", (0, 0))]}
@@ -433,10 +300,16 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
             extra.update(collision_avoidance=scene.settings.enabled,
                          d_min_m=scene.settings.d_min,
                          obstacles=[o.name for o in scene.obstacles])
+    return extra
+
+
+def _description(rig: Rig, info: dict, teaching: Teaching, robot,
+                 scene: Scene | None) -> SceneDescription:
+    """What the viewer draws."""
     fixed = None if rig.camera_on_body else rig.view.mount.pose(0.0, rig.start)
     teacher = None if rig.teaching_view is None else \
         (rig.teaching_view.camera, rig.teaching_view.mount.pose(0.0, rig.start))
-    description = SceneDescription(
+    return SceneDescription(
         robot=robot, camera=rig.view.camera,
         controlled="camera" if rig.camera_on_body else "patch",
         world_points=rig.world_points, body_points=rig.body_points,
@@ -444,8 +317,3 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
         reference_pose=rig.reference, desired_poses=teaching.frame_poses,
         desired_times=teaching.times, fixed_camera_pose=fixed, teaching_camera=teacher,
         obstacles=() if scene is None else scene.obstacles)
-    return BuiltScenario(scenario.name, plant, rig.view.camera, controller, duration, dt,
-                         teaching, law, robot_name, rig.converge_px, initial, extra,
-                         description, info.get("pixel_groups"), nf,
-                         None if scene is None else _collision_model(robot, scene),
-                         _sensor(rig, info, options, dt), info.get("outcome"))

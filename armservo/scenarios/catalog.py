@@ -18,6 +18,7 @@ from types import SimpleNamespace
 from typing import NamedTuple
 
 from armservo.errors import ConfigError, UnknownScenarioError
+from armservo.options import OPTION
 
 __all__ = ["CATALOG", "CONTROLLERS", "FEATURE_MODES", "Entry", "check_scenario",
            "check_run", "check_run_args"]
@@ -57,8 +58,8 @@ CATALOG: dict[str, Entry] = {
 }
 """Every scenario of the registry: name -> :class:`Entry`."""
 
-CONTROLLERS = ("hu", "ibvs", "pbvs", "2.5d")  # as armservo.scenarios.baselines
-FEATURE_MODES = ("exact", "detect", "klt")  # as armservo.sim.sensor
+CONTROLLERS = OPTION["controller"].choices  # as armservo.scenarios.baselines
+FEATURE_MODES = OPTION["features"].choices  # as armservo.sim.sensor
 
 
 def check_scenario(name: str) -> Entry:
@@ -160,7 +161,7 @@ def check_run(name: str, *, robot: str | None = None, duration: float | None = N
 
 def check_run_args(args) -> Entry:
     """Check the parsed arguments of ``armservo run`` (the options of
-    :func:`armservo.options.add_run_options`) before any heavy import: the scenario, the
+    :data:`armservo.options.RUN_OPTIONS`) before any heavy import: the scenario, the
     sensor options, the ``--gain`` syntax, :func:`armservo.run_limits.check_run_options`,
     then :func:`check_run`.
 
@@ -182,22 +183,19 @@ def check_run_args(args) -> Entry:
     from armservo.options import parse_gains
     from armservo.run_limits import check_run_options
 
-    def opt(key: str, default=None):
-        return getattr(args, key, default)
+    def opt(name: str):
+        o = OPTION[name]
+        return getattr(args, o.dest, o.default)
 
     entry = check_scenario(args.scenario)
-    sensor = SimpleNamespace(features=opt("features", "exact"), fps=opt("fps"),
-                             latency=opt("latency", 0.0), pixel_noise=opt("pixel_noise", 0.0),
-                             image_noise=opt("image_noise", 0.0), seed=opt("seed", 0))
+    sensor = SimpleNamespace(**{o.name: opt(o.name) for o in OPTION.values() if o.sensor})
     _check_sensor(sensor)
-    gains = parse_gains(opt("gain"))
+    gains = parse_gains(opt("gains"))
     duration = entry.default_duration if opt("duration") is None else opt("duration")
-    check_run_options(duration, opt("dt", 1e-3), sensor, opt("speed", 1.0),
-                      opt("motion_scale", 1.0), opt("start_scale", 1.0),
-                      opt("calibration_error"), gains)
+    check_run_options(duration, opt("dt"), sensor, opt("speed"), opt("motion_scale"),
+                      opt("start_scale"), opt("calibration_error"), gains)
     return check_run(args.scenario, robot=opt("robot"), duration=opt("duration"),
-                     dt=opt("dt", 1e-3), controller=opt("controller", "hu"),
-                     motion_scale=opt("motion_scale", 1.0),
-                     start_scale=opt("start_scale", 1.0), features=sensor.features,
-                     fps=sensor.fps, latency=sensor.latency, pixel_noise=sensor.pixel_noise,
-                     image_noise=sensor.image_noise)
+                     dt=opt("dt"), controller=opt("controller"),
+                     motion_scale=opt("motion_scale"), start_scale=opt("start_scale"),
+                     features=sensor.features, fps=sensor.fps, latency=sensor.latency,
+                     pixel_noise=sensor.pixel_noise, image_noise=sensor.image_noise)

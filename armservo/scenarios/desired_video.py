@@ -17,19 +17,32 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pinocchio as pin
 
 from armservo.errors import ConfigError
 from armservo.vision.errors import VideoIOError
 
-__all__ = ["SMOOTHING_WINDOW", "FilmedTeaching", "film_teaching", "desired_from_video"]
+__all__ = ["SMOOTHING_WINDOW", "FilmedTeaching", "film_teaching", "detect_desired_images",
+           "smooth_desired"]
 
 SMOOTHING_WINDOW = 9
 """Frames of the Savitzky-Golay cubic fit of the detected desired images: the
 feedforward differentiates them, and a raw detection's 0.04 px of noise at 30 frames/s
 is 1-2 px/s of velocity noise."""
+
+
+def smooth_desired(images: np.ndarray, window: int) -> np.ndarray:
+    """Measured desired images (K, N, 2) fitted by a local cubic over ``window`` frames
+    (Savitzky-Golay), through the measurement noise the feedforward would differentiate.
+
+    Returns ``images`` itself for ``window`` <= 1 or fewer than ``window`` frames.
+    """
+    if window <= 1 or len(images) < window:
+        return images
+    from scipy.signal import savgol_filter  # lazily: 20 % of a run's start-up
+
+    return savgol_filter(images, window, 3, axis=0, mode="interp")
 
 
 def _detector(rig, patch):
@@ -140,9 +153,9 @@ def film_teaching(rig, teaching, patch) -> FilmedTeaching:
                           np.array([pin.SE3ToXYZQUAT(T) for T in bodies]), np.array(exact))
 
 
-def desired_from_video(path: str | Path, rig, patch, fps: float | None = None
-                       ) -> tuple[np.ndarray, np.ndarray]:
-    """The desired image sequence measured from a video.
+def detect_desired_images(path: str | Path, rig, patch, fps: float | None = None
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """The desired image sequence detected, frame by frame, in a video.
 
     Parameters
     ----------
@@ -160,7 +173,7 @@ def desired_from_video(path: str | Path, rig, patch, fps: float | None = None
     -------
     times, images : numpy.ndarray
         (K,) from 0 and (K, N, 2): the detected corners, fitted by a local cubic over
-        :data:`SMOOTHING_WINDOW` frames.
+        :data:`SMOOTHING_WINDOW` frames (:func:`smooth_desired`).
 
     Raises
     ------
@@ -183,6 +196,8 @@ def desired_from_video(path: str | Path, rig, patch, fps: float | None = None
     if fps is None:
         fps = 30.0
         if path.is_file():
+            import cv2
+
             cap = cv2.VideoCapture(str(path))
             fps = float(cap.get(cv2.CAP_PROP_FPS)) or 30.0
             cap.release()
@@ -208,9 +223,4 @@ def _measure(frames, name, rig, patch, expected: int | None = None) -> np.ndarra
     if expected is not None and len(images) != expected:
         raise VideoIOError(f"desired video {name}: {len(images)} frames decoded of "
                            f"{expected}")
-    images = np.array(images)
-    if len(images) >= SMOOTHING_WINDOW:  # a local cubic fit through the detection noise
-        from scipy.signal import savgol_filter
-
-        images = savgol_filter(images, SMOOTHING_WINDOW, 3, axis=0, mode="interp")
-    return images
+    return smooth_desired(np.array(images), SMOOTHING_WINDOW)

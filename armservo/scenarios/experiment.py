@@ -31,14 +31,14 @@ What is ours (the dissertation prints no poses, no scene and no noise figures)
   the TCP link to the simulator lumped at the sensor), on top of the up to 50 ms hold
   of a 20 frames/s camera;
 - the desired video smoothed offline (cubic Savitzky-Golay, 21 frames, about 1 s)
-  before the spline fit, see :func:`desired_from_video`;
+  before the spline fit, see :func:`track_desired_video`;
 - ``z_hat(0) = 1.0 m``; in regulation the normal ``n*`` from the one informative view
   and the prior "the target faces the camera" (:func:`reference_normal`).
 
 The desired trajectory from a video
 -----------------------------------
 The teaching phase of the builder gives the desired poses at 20 frames/s. The
-controller factory (:func:`desired_from_video`) renders each desired frame on the test
+controller factory (:func:`track_desired_video`) renders each desired frame on the test
 bed, writes them to a lossless FFV1 ``.avi`` (:mod:`armservo.vision.video`), reads the
 video back and tracks the features through it: those screen pixels replace the exact
 projections in the :class:`~armservo.scenarios.model.Teaching` (``images``, ``p_star`` =
@@ -79,6 +79,7 @@ from armservo.geometry.homography import (
 )
 from armservo.geometry.rotations import rot_x, rot_y, rot_z
 from armservo.scenarios import laws
+from armservo.scenarios.desired_video import smooth_desired
 from armservo.scenarios.model import Law, Rig, View
 from armservo.sim.motion import Motion
 from armservo.sim.plants import CameraMount
@@ -90,7 +91,7 @@ from armservo.sim.truth import Poses, project_pinhole
 __all__ = ["A_3_6", "G_CS", "GAINS_TRACKING", "GAINS_REGULATION", "FRAME_RATE", "LATENCY",
            "IMAGE_NOISE", "TESTBED", "SENSOR", "WINDOW", "PRINTED_STEADY_STATE",
            "DURATION_TRACKING", "DURATION_REGULATION", "twist_3_6", "rig_3_6",
-           "desired_from_video", "reference_normal", "NORMAL_PRIOR", "experiment_law",
+           "track_desired_video", "reference_normal", "NORMAL_PRIOR", "experiment_law",
            "LAW_TRACKING", "LAW_REGULATION"]
 
 A_3_6 = np.array([[1545.1, 0.0, 640.0], [0.0, 1545.1, 512.0], [0.0, 0.0, 1.0]])  # 3.6.1
@@ -184,15 +185,17 @@ def _track_frames(frames, bed: TestBed, target, what: str, times) -> tuple[np.nd
     return np.array(out), tracker.detections
 
 
-def desired_from_video(teaching, bed: TestBed = TESTBED, folder: str | Path | None = None,
-                       smoothing: int = SMOOTHING_FRAMES) -> dict:
-    """Replace the teaching's exact desired pixels by those of a recorded video.
+def track_desired_video(teaching, bed: TestBed = TESTBED, folder: str | Path | None = None,
+                        smoothing: int = SMOOTHING_FRAMES) -> dict:
+    """Replace the teaching's exact desired pixels by those tracked (KLT) in a video of
+    the test bed.
 
     Renders the desired frames on the test bed (the simulator's side, from the desired
     poses), encodes them as ``desired.avi`` (FFV1, lossless) in memory (written into
     ``folder`` when given), decodes it and tracks the features. The tracked pixels are
     smoothed offline (a cubic Savitzky-Golay filter of ``smoothing`` frames; 0 or 1:
-    none) and become ``teaching.images``; ``teaching.p_star`` is the first tracked image
+    none; :func:`~armservo.scenarios.desired_video.smooth_desired`) and become
+    ``teaching.images``; ``teaching.p_star`` is the first tracked image
     (the reference, 3.6.2) and ``teaching.p0`` is detected in a rendered frame of the
     start. The exact ones go to ``teaching.info["exact"]``.
 
@@ -241,11 +244,7 @@ def desired_from_video(teaching, bed: TestBed = TESTBED, folder: str | Path | No
     start = bed.frame(rig.start.inverse() * pin.SE3.Identity(), target,
                       np.random.default_rng(_START_SEED))
     p0, _ = _track_frames([start], bed, target, "the start frame", [0.0])
-    smoothed = images
-    if smoothing > 1 and len(images) >= smoothing:
-        from scipy.signal import savgol_filter  # lazily: 20 % of a run's start-up
-
-        smoothed = savgol_filter(images, smoothing, 3, axis=0, mode="interp")
+    smoothed = smooth_desired(images, smoothing)
     err = np.linalg.norm(images - teaching.images, axis=2)
     err_s = np.linalg.norm(smoothed - teaching.images, axis=2)
     teaching.info["exact"] = {"images": teaching.images, "p_star": teaching.p_star,
@@ -293,7 +292,7 @@ def reference_normal(A: np.ndarray, p_star: np.ndarray, p0: np.ndarray, images: 
 
 def _controller(teaching, options, gains: TrackingGains, z_hat0: float, bed: TestBed,
                 smoothing: int):
-    video = desired_from_video(teaching, bed, smoothing=smoothing)
+    video = track_desired_video(teaching, bed, smoothing=smoothing)
     A = teaching.rig.view.camera.A
     normal, how = reference_normal(A, teaching.p_star, teaching.p0, teaching.images)
     desired = DesiredImageTrajectory(teaching.times, teaching.images,
@@ -365,7 +364,7 @@ def _summary(teaching, ctrl, base: Law) -> dict:
 def experiment_law(gains: TrackingGains, z_hat0: float = Z_HAT0, bed: TestBed = TESTBED,
                    window: float = WINDOW, smoothing: int = SMOOTHING_FRAMES) -> Law:
     """Section 3.3's law on the test bed: the controller from the desired video
-    (:func:`desired_from_video`, ``smoothing`` frames), V of (3-26), and the steady-state
+    (:func:`track_desired_video`, ``smoothing`` frames), V of (3-26), and the steady-state
     errors of the last ``window`` seconds in the summary (filled after the run). ``bed``
     must be the rig's (:func:`rig_3_6`)."""
     base = laws.camera_in_hand(gains, z_hat0)

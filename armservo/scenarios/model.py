@@ -6,7 +6,10 @@
 - A :class:`Law` says how to control it: the controller built from what the teaching
   phase recorded, the Lyapunov function and true errors computed after the run from the
   logged ground truth, and the summary extras.
-- :func:`armservo.scenarios.builder.build` runs one teaching step and one build step.
+- A :class:`BuiltScenario` is what the builder makes of them for one run.
+
+A named :class:`~armservo.scenarios.scenario.Scenario` pairs a rig factory with a law;
+:func:`armservo.scenarios.builder.build` runs one teaching step and one build step.
 """
 
 from __future__ import annotations
@@ -24,8 +27,7 @@ from armservo.sim.plants import CameraMount, Plant
 from armservo.sim.scene import SceneDescription
 from armservo.sim.sensor import SensorOptions
 
-__all__ = ["ScenarioOptions", "ArmSpec", "View", "Rig", "Teaching", "Law", "BuiltScenario",
-           "Scenario"]
+__all__ = ["ScenarioOptions", "ArmSpec", "View", "Rig", "Teaching", "Law", "BuiltScenario"]
 
 
 @dataclass(frozen=True)
@@ -291,6 +293,8 @@ class BuiltScenario:
         The camera as a sensor (None: exact projections at every tick).
     outcome : callable or None
         ``summary -> str``: what happened in the run, in words (the failure cases).
+    gains : dict
+        Every gain the law uses, by its tunable name (the overrides applied).
     """
 
     name: str
@@ -311,44 +315,8 @@ class BuiltScenario:
     collision: object | None = None
     sensor: object | None = None
     outcome: Callable[[dict], str] | None = None
+    gains: dict = field(default_factory=dict)
 
     def truth(self, log) -> dict:
         """Ground-truth signals of a run's log (checks only)."""
         return self.law.truth(self.teaching, self.controller, log)
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A named scenario: a rig factory and a law.
-
-    Attributes
-    ----------
-    name, description : str
-    kind : str
-        ``"free-flying"`` or ``"arm"``.
-    default_duration : float
-    rig : callable
-        ``options -> (Rig, info dict)``.
-    law : Law
-    """
-
-    name: str
-    description: str
-    kind: str
-    default_duration: float
-    rig: Callable[[ScenarioOptions], tuple]
-    law: Law
-    baselines: bool = False  # the classical laws run on this rig (camera in hand, points)
-
-    def validate(self, options: ScenarioOptions) -> tuple[float, float]:
-        """The duration and dt these options give, or a :class:`ConfigError` (see
-        :func:`armservo.scenarios.builder.validate`)."""
-        from armservo.scenarios.builder import validate
-
-        return validate(options, self)
-
-    def build(self, options: ScenarioOptions, progress: bool = False) -> BuiltScenario:
-        """Teach and build (see :func:`armservo.scenarios.builder.build`)."""
-        from armservo.scenarios.builder import build
-
-        return build(self, options, progress)

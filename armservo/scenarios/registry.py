@@ -29,7 +29,8 @@ from armservo.scenarios.arms import (
     obstacle_rig,
     turned_start_rig,
 )
-from armservo.scenarios.model import BuiltScenario, Scenario, ScenarioOptions
+from armservo.scenarios.model import BuiltScenario, ScenarioOptions
+from armservo.scenarios.scenario import Scenario
 
 __all__ = ["REGISTRY", "Scenario", "ScenarioOptions", "BuiltScenario", "wrong_intrinsics",
            "with_law", "CH6_GAINS", "ARM_CH6_GAINS"]

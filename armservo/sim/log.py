@@ -6,7 +6,7 @@ are stored as the 3x4 matrix ``[R | x]`` (no quaternion per tick) and read back 
 ``[x, y, z, qx, qy, qz, qw]`` (pinocchio's order).
 
 With a ``sink`` the buffer holds one chunk: when it is full, :meth:`SignalLog.flush`
-hands the rows to the sink (:class:`~armservo.sim.record.ChunkWriter`) and starts the
+hands the rows to the sink (:class:`~armservo.sim.signals.ChunkWriter`) and starts the
 next chunk at tick :attr:`SignalLog.base`, so memory does not grow with the run.
 """
 

@@ -353,7 +353,7 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
     on_tick_every : float
         Period of ``on_tick``, s.
     sink : callable, optional
-        ``sink(rows, first_tick)`` (a :class:`~armservo.sim.record.ChunkWriter`'s
+        ``sink(rows, first_tick)`` (a :class:`~armservo.sim.signals.ChunkWriter`'s
         ``write``): the log is kept in chunks of ``chunk_s`` seconds and each full chunk
         goes to the sink, the last one at the end. Without it the whole run stays in
         memory.

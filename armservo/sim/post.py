@@ -11,7 +11,7 @@ import numpy as np
 from armservo.robot.redundancy import joint_limit_margin
 from armservo.sim.log import SignalLog
 from armservo.sim.loop import RunResult, log_shapes
-from armservo.sim.record import ChunkWriter, iter_chunks
+from armservo.sim.signals import ChunkWriter, iter_chunks
 from armservo.sim.stats import RunStats
 
 __all__ = ["post_process", "PLOT_POINTS"]

@@ -7,8 +7,6 @@ stops the arm; after the loop the post-processing stops and the summary says
 
 from __future__ import annotations
 
-import contextlib
-import inspect
 import sys
 import time
 from pathlib import Path
@@ -21,10 +19,11 @@ from armservo.interrupts import Interrupts
 from armservo.sim.loop import load_kernels, run_closed_loop
 from armservo.sim.plots import E_UNITS, write_plots
 from armservo.sim.post import post_process
-from armservo.sim.record import ChunkWriter, RunFolder, kept_ticks
+from armservo.sim.run_folder import RunFolder
+from armservo.sim.signals import ChunkWriter, kept_ticks
 from armservo.sim.stats import RunStats
 
-__all__ = ["loop_and_post", "report", "law_gains", "e_units", "signame",
+__all__ = ["loop_and_post", "report", "e_units", "signame",
            "SHORTFALL_NOTE_RATIO"]
 
 SHORTFALL_NOTE_RATIO = 1e-4
@@ -36,44 +35,6 @@ def signame(signum: int) -> str:
     import signal
 
     return signal.Signals(signum).name
-
-
-def _defaults(fn) -> dict:
-    if fn is None:
-        return {}
-    try:
-        par = inspect.signature(fn).parameters.values()
-    except (TypeError, ValueError):
-        return {}
-    return {p.name: p.default for p in par if p.default is not inspect.Parameter.empty}
-
-
-def _plain(v):
-    if isinstance(v, np.ndarray | np.generic):
-        return v.tolist()
-    if isinstance(v, int | float | str | bool) or v is None:
-        return v
-    if isinstance(v, list | tuple) and all(isinstance(x, int | float) for x in v):
-        return list(v)
-    return None
-
-
-def law_gains(built) -> dict:
-    """Every gain the run's law used, by its tunable name (the overrides applied)."""
-    ex = built.extra_summary
-    over = dict(ex.get("gains") or {})
-    full = _defaults(built.law.tune)
-    from armservo.scenarios import REGISTRY
-
-    if not full and built.name in REGISTRY:  # a law retuned through a partial
-        from armservo.scenarios.baselines import law_for
-
-        with contextlib.suppress(Exception):
-            full = _defaults(law_for(REGISTRY[built.name], ex.get("controller", "hu")).tune)
-    full.update(over)
-    if "calibration_error" in full and ex.get("calibration_error") is not None:
-        full["calibration_error"] = ex["calibration_error"]
-    return {k: p for k, v in full.items() if (p := _plain(v)) is not None}
 
 
 def e_units(built) -> tuple[str, str, str] | None:
@@ -88,11 +49,40 @@ def e_units(built) -> tuple[str, str, str] | None:
 
 
 def loop_and_post(built, folder: RunFolder, head: dict, writer: ChunkWriter, viewer,
-                   files: dict, lost: list[str], headless: bool, progress: bool,
-                   replay: bool, compiling: CompileWatch | None, speed: float,
-                   intr: Interrupts, plots: bool) -> dict:
+                  files: dict, lost: list[str], headless: bool, progress: bool,
+                  replay: bool, compiling: CompileWatch | None, speed: float,
+                  intr: Interrupts, plots: bool) -> dict:
     """The loop, the ground truth, the plots, the replay and the final summary."""
-    failure: OutputError | None = None
+    result, wall = _loop(built, folder, writer, viewer, headless, progress, speed, intr)
+    in_loop = intr.pending()  # a signal in the loop (or before it)
+    failure = result.error if isinstance(result.error, OutputError) else None
+    stats, sampled, truth_ticks, err = _truth(built, result, writer, intr, in_loop, lost)
+    failure = failure or err
+    summary = _summary(built, head, result, stats, writer, wall)
+    written: list[Path] = []
+    failure = _plots(built, folder, summary, sampled, writer, lost, written, intr, in_loop,
+                     plots, failure)
+    failure = _replay(folder, viewer, replay, sampled, writer, files, lost, intr, failure)
+    _videos(built, folder, summary, files, lost)
+    summary["files"] = files
+    if compiling is not None:
+        summary["compile_s"] = round(compiling.seconds, 3)  # 0 once the kernels are cached
+    if failure is not None:
+        summary["output_error"] = str(failure)
+    if viewer is not None and headless:  # nothing left for it: closed before the summary
+        viewer.close()
+    summary = _final(folder, summary, lost, truth_ticks, written, intr, in_loop)
+    if failure is not None:
+        raise OutputError(f"{failure}; kept in {folder.path}: summary.json and the "
+                          f"signals ({kept_ticks(writer.rows)}); lost: "
+                          f"{', '.join(dict.fromkeys(summary.get('lost', []))) or 'nothing else'}"
+                          ) from failure
+    return summary
+
+
+def _loop(built, folder: RunFolder, writer: ChunkWriter, viewer, headless: bool,
+          progress: bool, speed: float, intr: Interrupts):
+    """The closed loop, its log written chunk by chunk; its result and wall time."""
     load_kernels(built.plant, built.camera, built.controller, built.sensor, built.dt)  # untimed
     t0 = time.perf_counter()
     try:
@@ -108,26 +98,34 @@ def loop_and_post(built, folder: RunFolder, head: dict, writer: ChunkWriter, vie
     finally:
         if built.sensor is not None:
             built.sensor.close()
-    wall = time.perf_counter() - t0
-    in_loop = intr.pending()  # a signal in the loop (or before it)
-    if isinstance(result.error, OutputError):
-        failure = result.error
+    return result, time.perf_counter() - t0
+
+
+def _truth(built, result, writer: ChunkWriter, intr: Interrupts, in_loop, lost: list[str]):
+    """The ground truth after the loop (:func:`post_process`), folded into the run's
+    numbers: the stats, the sampled rows, the ticks with truth and a write failure."""
     ex = built.extra_summary
     target = ex.get("target_points_world")
     stats = RunStats(built.feature_rows, built.dt,
                      None if built.collision is None else built.collision.pair_names,
                      None if target is None else np.mean(target, axis=0),
                      ex.get("image_size"))
-    sampled, truth_ticks = None, 0
+    sampled, truth_ticks, failure = None, 0, None
     try:  # a signal in the loop still gets the truth; one after it stops it
         sampled, truth_ticks, _ = post_process(
             built, result, writer, stats,
             should_stop=(lambda: None) if in_loop else intr.pending)
     except OutputError as err:
-        failure = failure or err
+        failure = err
         lost += ["truth (V, true errors)", "plots"]
     if truth_ticks < writer.rows and "truth (V, true errors)" not in lost:
         lost.append(f"truth (V, true errors) after {kept_ticks(truth_ticks)}")
+    return stats, sampled, truth_ticks, failure
+
+
+def _summary(built, head: dict, result, stats: RunStats, writer: ChunkWriter,
+             wall: float) -> dict:
+    """The summary's numbers: the run's status, stats, resolver and sensor, the gains."""
     resolver = getattr(built.plant.body, "resolver", None)
     if resolver is not None:
         result.extra.update(solver=resolver.solver,
@@ -137,12 +135,13 @@ def loop_and_post(built, folder: RunFolder, head: dict, writer: ChunkWriter, vie
             result.extra["resolver_report"] = resolver.report()
     if built.sensor is not None:
         result.extra.update(built.sensor.summary())
+    ex = built.extra_summary
     summary = {**head, "robot": built.robot_name, "status": result.status,
                "dt_s": result.dt, "wall_time_s": wall,
                **stats.summary(), "initial_pixels": built.initial_pixels,
                **ex, **result.extra, "converge_px": built.converge_px}
     summary["gain_overrides"] = dict(ex.get("gains") or {})
-    summary["gains"] = law_gains(built)
+    summary["gains"] = built.gains
     summary["ticks"] = writer.rows  # what the signals hold, whatever the post-step did
     if writer.rows:
         summary["duration_s"] = (writer.rows - 1) * built.dt
@@ -155,7 +154,13 @@ def loop_and_post(built, folder: RunFolder, head: dict, writer: ChunkWriter, vie
         summary["min_image_margin_px"] = 0.0  # the tick that left was not logged
     if built.outcome is not None:
         summary["outcome"] = built.outcome(summary)
-    written: list[Path] = []
+    return summary
+
+
+def _plots(built, folder: RunFolder, summary: dict, sampled, writer: ChunkWriter,
+           lost: list[str], written: list[Path], intr: Interrupts, in_loop, plots: bool,
+           failure: OutputError | None) -> OutputError | None:
+    """Write the PNG plots (their names in ``summary["plots"]``); the run's failure."""
     if failure is not None:
         lost.append("plots")
     elif sampled is None or writer.rows == 0:
@@ -167,7 +172,7 @@ def loop_and_post(built, folder: RunFolder, head: dict, writer: ChunkWriter, vie
         lost.append("plots")
     else:
         try:
-            z_star = ex.get("z_star_true")
+            z_star = built.extra_summary.get("z_star_true")
             write_plots(folder.path, sampled, built.pixel_groups,
                         z_star if isinstance(z_star, float) else None, e_units(built),
                         should_stop=None if in_loop else intr.pending, written=written)
@@ -177,16 +182,29 @@ def loop_and_post(built, folder: RunFolder, head: dict, writer: ChunkWriter, vie
         except RunInterrupted:
             lost.append("plots (the rest)" if written else "plots")
         summary["plots"] = [p.name for p in written]
-    if viewer is not None and replay:
-        if intr.pending() or failure is not None or sampled is None or writer.rows == 0:
-            lost.append("replay")
-        else:
-            try:
-                viewer.export(folder / "replay.html", sampled)
-                files["replay"] = "replay.html"
-            except OSError as err:
-                failure = OutputError(f"cannot write the replay: {err}")
-                lost.append("replay")
+    return failure
+
+
+def _replay(folder: RunFolder, viewer, replay: bool, sampled, writer: ChunkWriter,
+            files: dict, lost: list[str], intr: Interrupts,
+            failure: OutputError | None) -> OutputError | None:
+    """Export the replay HTML; the run's failure."""
+    if viewer is None or not replay:
+        return failure
+    if intr.pending() or failure is not None or sampled is None or writer.rows == 0:
+        lost.append("replay")
+        return failure
+    try:
+        viewer.export(folder / "replay.html", sampled)
+        files["replay"] = "replay.html"
+    except OSError as err:
+        failure = OutputError(f"cannot write the replay: {err}")
+        lost.append("replay")
+    return failure
+
+
+def _videos(built, folder: RunFolder, summary: dict, files: dict, lost: list[str]) -> None:
+    """The filmed desired video (saved from memory) and the camera's video, as files."""
     filmed = built.teaching.info.get("desired_video_file")
     if filmed is not None:
         try:
@@ -199,20 +217,6 @@ def loop_and_post(built, folder: RunFolder, head: dict, writer: ChunkWriter, vie
     video = getattr(built.sensor, "video_path", None)
     if video is not None:
         files["camera_video"] = str(Path(video).relative_to(folder.path))
-    summary["files"] = files
-    if compiling is not None:
-        summary["compile_s"] = round(compiling.seconds, 3)  # 0 once the kernels are cached
-    if failure is not None:
-        summary["output_error"] = str(failure)
-    if viewer is not None and headless:  # nothing left for it: closed before the summary
-        viewer.close()
-    summary = _final(folder, summary, lost, truth_ticks, written, intr, in_loop)
-    if failure is not None:
-        raise OutputError(f"{failure}; kept in {folder.path}: summary.json and the "
-                          f"signals ({kept_ticks(writer.rows)}); lost: "
-                          f"{', '.join(dict.fromkeys(summary.get('lost', []))) or 'nothing else'}"
-                          ) from failure
-    return summary
 
 
 def _final(folder: RunFolder, summary: dict, lost: list[str], truth_ticks: int,

@@ -28,7 +28,7 @@ __all__ = ["add_arguments", "command", "run_sweep"]
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The ``armservo sweep`` arguments."""
     parser.add_argument("spec", help="the sweep spec, a TOML file (see examples/sweeps/)")
-    parser.add_argument("--out", default=None,
+    parser.add_argument("--out", default=None, metavar="DIR",
                         help="sweep folder (default runs/sweep/SPEC-NAME); started again "
                              "on the same folder, only the missing runs run")
     where = parser.add_mutually_exclusive_group()

@@ -119,8 +119,8 @@ class DaskCluster:
         self.futures: list = []
 
     def submit(self, task: dict):
-        """A Dask future of :func:`armservo.sweep.execute.run_task` ``(task)``."""
-        from armservo.sweep.execute import run_task
+        """A Dask future of :func:`armservo.sweep.task.run_task` ``(task)``."""
+        from armservo.sweep.task import run_task
 
         f = self.client.submit(run_task, task, key=f"armservo-run-{task['run_id']}-"
                                f"{self.token}", pure=False)

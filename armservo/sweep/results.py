@@ -186,7 +186,7 @@ def _parse_row(line: bytes | str) -> tuple[dict | None, str | None]:
 
 def make_row(run, result: dict, spec) -> dict:
     """The stored row of a finished run: the run's identity and its result."""
-    from armservo.sweep.spec import canon as _canon
+    from armservo.sweep.runs import canon as _canon
 
     status = str(result.get("status"))
     return {"run_id": run.run_id, "index": run.index, "scenario": run.scenario,

@@ -8,16 +8,23 @@ from __future__ import annotations
 import functools
 import hashlib
 import itertools
+import json
 import math
 import shlex
 from dataclasses import dataclass
 from pathlib import Path
 
 from armservo.errors import ConfigError
-from armservo.sweep.spec import OPTIONS, SweepSpec, SweepSpecError, canon, count_runs
+from armservo.sweep.limits import SweepSpecError, count_runs
+from armservo.sweep.params import OPTIONS
 
-__all__ = ["Run", "expand", "run_identity", "derived_seed", "run_argv", "parse_run_args",
-           "run_kwargs", "validate_runs"]
+__all__ = ["Run", "canon", "expand", "run_identity", "derived_seed", "run_argv",
+           "parse_run_args", "run_kwargs", "validate_runs"]
+
+
+def canon(v) -> str:
+    """The canonical JSON of a value (sorted keys, no spaces): identities and duplicates."""
+    return json.dumps(v, sort_keys=True, separators=(",", ":"))
 
 
 @dataclass(frozen=True)
@@ -83,15 +90,16 @@ def _samples(random: dict) -> list[dict]:
                 x = int(rng.integers(int(args[0]), int(args[1]) + 1))
             else:
                 x = args[int(rng.integers(len(args)))]
-            if not k.startswith("gains.") and OPTIONS[k].kind == "float":
+            if not k.startswith("gains.") and OPTIONS[k].type == "float":
                 x = float(x)
             s[k] = x
         out.append(s)
     return out
 
 
-def expand(spec: SweepSpec) -> list[Run]:
-    """Every run of ``spec``, in order (grid order, then the random samples).
+def expand(spec) -> list[Run]:
+    """Every run of ``spec`` (a :class:`~armservo.sweep.spec.SweepSpec`), in order (grid
+    order, then the random samples).
 
     Raises
     ------
@@ -100,7 +108,7 @@ def expand(spec: SweepSpec) -> list[Run]:
     SweepSpecError
         Two runs with the same options.
     """
-    from armservo.scenarios import REGISTRY
+    from armservo.scenarios.catalog import CATALOG
 
     count_runs(spec.axes, spec.random)
     keys = list(spec.axes)
@@ -125,7 +133,7 @@ def expand(spec: SweepSpec) -> list[Run]:
             if rid in ids:
                 raise SweepSpecError(f"runs {ids[rid]} and {len(runs)} have the same options")
             ids[rid] = len(runs)
-            kind = REGISTRY[scen].kind
+            kind = CATALOG[scen].kind
             label = opts["robot"] or ("ur5" if kind == "arm" else "free-flying")
             runs.append(Run(len(runs), rid, scen, opts, tuple(run_argv(scen, opts)),
                             Path(label).stem if label.endswith(".toml") else label))
@@ -159,10 +167,10 @@ def run_argv(scenario: str, options: dict) -> list[str]:
 # --- validation ------------------------------------------------------------------------------
 @functools.cache
 def _parser():
-    """The ``armservo`` parser, built once (a parse does not change it)."""
-    from armservo.cli import build_parser
+    """The ``armservo run`` parser, built once (a parse does not change it)."""
+    from armservo.run_parser import build_run_parser
 
-    return build_parser()
+    return build_run_parser()
 
 
 def parse_run_args(argv) -> object:
@@ -179,7 +187,7 @@ def parse_run_args(argv) -> object:
     err = io.StringIO()
     try:
         with contextlib.redirect_stderr(err):
-            return _parser().parse_args(["run", *argv])
+            return _parser().parse_args(list(argv))
     except SystemExit:
         raise SweepSpecError(f"armservo run refuses {shlex.join(argv)}: "
                              f"{err.getvalue().strip()}") from None
@@ -188,12 +196,12 @@ def parse_run_args(argv) -> object:
 def run_kwargs(args) -> dict:
     """``run_scenario`` keywords of parsed ``armservo run`` arguments, as the CLI passes
     them (output, viewer and progress options excluded)."""
-    from armservo.options import run_options
+    from armservo.run_parser import run_options
 
     return {**run_options(args), "controller": args.controller}
 
 
-def validate_runs(spec: SweepSpec) -> list[Run]:
+def validate_runs(spec) -> list[Run]:
     """Every run of ``spec``, each parsed as its command and validated by its scenario
     (each distinct option set once) before anything runs.
 
@@ -202,7 +210,7 @@ def validate_runs(spec: SweepSpec) -> list[Run]:
     SweepSpecError
         A run its scenario refuses (the message names the run and its command).
     """
-    from armservo.inputs import check_scene_file
+    from armservo.input_files import check_scene_file
     from armservo.robot.config import load_robot_config
     from armservo.runner import freeze_gains
     from armservo.scenarios import REGISTRY, ScenarioOptions

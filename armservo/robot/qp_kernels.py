@@ -1,0 +1,151 @@
+"""The compiled kernels of one resolver tick: the checks, the QP's set-up and the step
+after the solver (see :mod:`armservo.robot.resolver` for the QP).
+
+The resolver's packed workspace ``P`` (nv + 13 + m, nv), m = min(nv, 6): rows
+``0 .. nv-1`` hold H, then f, lb, ub, then the limits k q_min, k q_max and v_max, the q
+index of each velocity's joint when it has position limits (else -1), then the tick's
+J (6 rows), then m rows of scratch for the singularity test (m x m used).
+
+``wd`` (``WD_SIZE`` = 22): the weights W (6), damping, k = gain / dt, dt, the active
+tolerance, then the tick's desired twist (6) [10:16]; the singularity damping's
+parameters eps^2 [16], lambda_max^2 [17], 1 / (4 v_bar^2) [18] (0: no speed term); what
+it did this tick: the damping added lambda^2 [19], 1 if sigma_min < eps [20], sigma_min
+[21] (NaN when not computed).
+
+A result buffer ``R`` (3 nv + ``R_EXTRA``): qd, lb, ub, the achieved twist (6), the twist
+error, the number of active bounds [3 nv + 7], then wd[19:22]: the singularity damping
+added, the below-threshold flag and sigma_min [3 nv + 8 : 3 nv + 11].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from armservo._jit import kernel
+from armservo.geometry.linalg3 import matvec
+from armservo.robot.inputs import MAX_MAGNITUDE
+from armservo.robot.singularity import WD_OUT, above_threshold, singularity_damping
+
+__all__ = ["ACTIVE_TOLERANCE", "R_EXTRA", "check_tick", "normal_equations", "qp_bounds",
+           "qp_post", "qp_setup"]
+
+# a bound counts as active when qd is within this of it
+ACTIVE_TOLERANCE = 1e-9
+R_EXTRA = 11  # R has 3 nv + R_EXTRA slots
+
+# check_tick's codes
+OK, BAD_Q, BAD_TWIST, INFEASIBLE = 0, 1, 2, 3
+
+
+@kernel(inline="always")
+def _joint_bounds(a: int, q: np.ndarray, k: float, P: np.ndarray) -> tuple[float, float]:
+    """The velocity bounds of velocity ``a`` at ``q``."""
+    nv = P.shape[1]
+    lb, ub = -P[nv + 5, a], P[nv + 5, a]  # -v_max, v_max
+    i = int(P[nv + 6, a])  # q index, -1 without position limits
+    if i >= 0:
+        lb = max(lb, P[nv + 3, a] - k * q[i])  # lb = max(-v_max, k q_min - k q)
+        ub = min(ub, P[nv + 4, a] - k * q[i])  # ub = min(v_max, k q_max - k q)
+    return lb, ub
+
+
+@kernel
+def check_tick(q: np.ndarray, twist: np.ndarray, wd: np.ndarray, P: np.ndarray) -> int:
+    """Whether a tick can be set up, writing nothing: 1 if ``q`` is not finite (or
+    beyond ``MAX_MAGNITUDE``), 2 the same for ``twist``, 3 if the bounds of
+    :func:`qp_bounds` would be infeasible (``lb > ub``), else 0."""
+    for i in range(q.shape[0]):
+        if not -MAX_MAGNITUDE <= q[i] <= MAX_MAGNITUDE:  # NaN too
+            return BAD_Q
+    for r in range(6):
+        if not -MAX_MAGNITUDE <= twist[r] <= MAX_MAGNITUDE:
+            return BAD_TWIST
+    for a in range(P.shape[1]):
+        lb, ub = _joint_bounds(a, q, wd[7], P)
+        if not lb <= ub:
+            return INFEASIBLE
+    return OK
+
+
+@kernel
+def normal_equations(J: np.ndarray, w: np.ndarray, twist: np.ndarray, damping: float,
+                     H: np.ndarray, f: np.ndarray) -> None:
+    """The cost ``|W (J qd - twist)|^2 + damping |qd|^2`` as ``qd^T H qd / 2 + f^T qd``
+    (halved): ``H = J^T W^2 J + damping I`` and ``f = -J^T W^2 twist``, in place."""
+    nv = J.shape[1]
+    # W^2 as scalars, not a new array: no allocation, the same products as w * w
+    w2 = (w[0] * w[0], w[1] * w[1], w[2] * w[2], w[3] * w[3], w[4] * w[4], w[5] * w[5])
+    for a in range(nv):
+        for b in range(a, nv):
+            s = 0.0
+            for r in range(6):
+                s += J[r, a] * w2[r] * J[r, b]
+            H[a, b] = H[b, a] = s
+        H[a, a] += damping
+        s = 0.0
+        for r in range(6):
+            s += J[r, a] * w2[r] * twist[r]
+        f[a] = -s
+
+
+@kernel
+def qp_bounds(q: np.ndarray, wd: np.ndarray, P: np.ndarray) -> bool:
+    """The velocity bounds at ``q`` into ``P``'s lb and ub rows. Returns whether they are
+    feasible (``lb <= ub``; False for NaN as well)."""
+    nv = P.shape[1]
+    lb, ub = P[nv + 1], P[nv + 2]
+    ok = True
+    for a in range(nv):
+        lb[a], ub[a] = _joint_bounds(a, q, wd[7], P)
+        ok = ok and lb[a] <= ub[a]
+    return ok
+
+
+@kernel
+def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, wd: np.ndarray,
+             P: np.ndarray) -> bool:
+    """The QP of one tick into ``P`` (and the tick's ``J`` and ``twist`` kept for
+    :func:`qp_post`), with the singularity damping of :func:`singularity_damping` added
+    to H's diagonal when the tick is below the threshold (:func:`above_threshold`).
+
+    Returns whether the bounds are feasible (``lb <= ub``; False for NaN as well).
+    """
+    nv = J.shape[1]
+    P[nv + 7:nv + 13] = J
+    wd[10:16] = twist
+    H, f = P[:nv], P[nv]
+    normal_equations(J, wd[:6], twist, wd[6], H, f)
+    wd[WD_OUT], wd[WD_OUT + 1], wd[WD_OUT + 2] = 0.0, 0.0, math.nan
+    m = min(nv, 6)
+    if not above_threshold(J, wd, H, P[nv + 13:nv + 13 + m]):
+        lam2 = singularity_damping(J, twist, wd)
+        for a in range(nv):
+            H[a, a] += lam2  # H = J^T W^2 J + (damping + lambda^2) I
+    return qp_bounds(q, wd, P)
+
+
+@kernel
+def qp_post(x: np.ndarray, P: np.ndarray, wd: np.ndarray, R: np.ndarray) -> float:
+    """After the solver, into ``R``: ``qd`` = ``x`` clipped into ``[lb, ub]`` (a tolerance
+    never breaks a bound), the bounds, the achieved twist ``J qd``, the twist error
+    ``|J qd - twist|`` (returned), the number of bounds active within ``wd[9]``, then the
+    singularity damping of the tick, its flag and ``sigma_min`` from ``wd[19:22]``."""
+    nv = x.shape[0]
+    lb, ub, J, tol, twist = P[nv + 1], P[nv + 2], P[nv + 7:nv + 13], wd[9], wd[10:16]
+    qd, achieved = R[:nv], R[3 * nv:3 * nv + 6]
+    active = 0
+    for a in range(nv):
+        qd[a] = min(max(x[a], lb[a]), ub[a])
+        active += qd[a] <= lb[a] + tol or qd[a] >= ub[a] - tol
+    R[nv:2 * nv] = lb
+    R[2 * nv:3 * nv] = ub
+    matvec(J, qd, achieved)  # J qd
+    err = 0.0
+    for r in range(6):
+        err += (achieved[r] - twist[r]) ** 2
+    R[3 * nv + 6] = math.sqrt(err)
+    R[3 * nv + 7] = active
+    R[3 * nv + 8:3 * nv + 11] = wd[WD_OUT:WD_OUT + 3]
+    return R[3 * nv + 6]

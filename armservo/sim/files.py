@@ -1,0 +1,42 @@
+"""Files written so that a fault loses as little as possible: an atomic write (a
+temporary file, fsync, then a rename), and an ``OSError`` said in words."""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import shutil
+from pathlib import Path
+
+__all__ = ["atomic_write", "describe"]
+
+
+def describe(err: OSError, path: Path | None = None) -> str:
+    """What went wrong, in words: a full disk (``path``: where to look for one when
+    numpy wrote short), a permission, or the system's message."""
+    full = err.errno == errno.ENOSPC or (err.errno is None and "written" in str(err))
+    if not full and err.errno is None and path is not None:  # numpy's short write
+        with contextlib.suppress(OSError):
+            full = shutil.disk_usage(path).free < 1 << 16
+    if full:
+        return "the disk is full"
+    if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return "permission denied (read-only or not writable)"
+    return err.strerror or str(err)
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``.<name>.tmp``, fsync it and rename it to ``path``; on an
+    error no temporary file is left and ``path`` is untouched."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
