@@ -76,10 +76,10 @@ def check_work(duration, dt) -> None:
     if dt < MIN_DT:
         raise WorkLimitError(f"dt {dt:g} s is below the limit of {MIN_DT:g} s per tick")
     if math.isfinite(duration) and duration > 0.0:
-        ticks = round(duration / dt)
+        ticks = duration / dt  # a float: 1e308 s must not overflow an int
         if ticks > MAX_TICKS:
             raise WorkLimitError(
-                f"duration {duration:g} s at dt {dt:g} s is {ticks:,} ticks; the limit is "
+                f"duration {duration:g} s at dt {dt:g} s is {ticks:,.0f} ticks; the limit is "
                 f"{MAX_TICKS:,} ticks per run (a shorter --duration or a larger --dt)")
 
 

@@ -398,6 +398,13 @@ def _setup(case: Case, work: Path, env: dict) -> None:
                         '"metrics": 3}\n')
 
 
+def _default_signals() -> None:
+    """A user's terminal: SIGINT and SIGTERM at their defaults (a background job of a
+    shell would start the child with SIGINT ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _children(pid: int) -> list[int]:
     try:
         out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True)
@@ -439,7 +446,7 @@ def run_case(case: Case, keep: bool = False) -> dict:
         with stdout.open("w") as fo, stderr.open("w") as fe:
             proc = subprocess.Popen([sys.executable, "-m", "armservo.cli", *case.argv],
                                     cwd=work, env=env, stdout=fo, stderr=fe,
-                                    stdin=subprocess.DEVNULL)
+                                    stdin=subprocess.DEVNULL, preexec_fn=_default_signals)
             out = work / case.out if case.out else None
             sent = killed = False
             kids: set[int] = set()

@@ -141,6 +141,7 @@ def test_out_of_domain_options_are_refused_up_front(tmp_path, capsys, args, what
     (["arm-tracking", "--dt", "1e-9", "--duration", "1e-3"], "below the limit of 1e-05 s"),
     (["ch3-tracking", "--duration", "3600", "--dt", "1e-4"], "36,000,000 ticks"),
     (["arm-tracking", "--duration", "2000.5"], "2,000,000 ticks per run"),
+    (["ch3-tracking", "--duration", "1e308"], "inf ticks"),  # no OverflowError
 ])
 def test_work_beyond_the_limits_is_a_work_limit_error_before_anything_is_built(
         tmp_path, capsys, monkeypatch, args, what):
@@ -345,3 +346,15 @@ def test_a_signal_during_viewer_set_up_ends_interrupted_not_running(tmp_path, mo
     assert s["status"] == "interrupted" and s["signal"] == "SIGTERM"
     assert _summary(tmp_path / "r")["status"] == "interrupted" and s["ticks"] < 200
     assert "replay" in s["lost"] and not (tmp_path / "r" / "replay.html").exists()
+
+
+def test_a_camera_too_large_to_render_is_refused_before_teaching(tmp_path, capsys):
+    """Before the fix, target placement ran first: an infeasible folder (exit 3)."""
+    big = tmp_path / "big.toml"
+    big.write_text(ROBOT.read_text().replace("resolution = [640, 480]",
+                                             "resolution = [200000, 200000]"))
+    out = tmp_path / "never"
+    rc, err = _main(["arm-regulation", *FAST, "--robot", str(big), "--features", "detect",
+                     "--out", str(out)], capsys)
+    assert rc == 2 and err.startswith("armservo: error: WorkLimitError: ") and "4096x4096" in err
+    assert not out.exists()

@@ -385,6 +385,10 @@ def build(scenario: Scenario, options: ScenarioOptions, progress: bool = False
     """
     duration, dt = validate(options, scenario)
     rig, info = scenario.rig(options)
+    if options.sensor is not None and options.sensor.features != "exact":
+        from armservo.vision.render import check_render_size
+
+        check_render_size(rig.view.camera.resolution)  # before teaching allocates anything
     teaching = teach(rig, duration, dt, progress)
     _desired_from_video(rig, info, teaching, options)
     law = run_law(scenario, options)
