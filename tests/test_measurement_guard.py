@@ -315,11 +315,14 @@ def test_desired_trajectory_holds_its_ends_with_zero_feedforward(fx, which):
     t0, t1 = float(d.times[0]), float(d.times[-1])
     end, start = d.sample(t1), d.sample(t0)
     rate = "p_ed_dot" if which == "desired" else "rho_d_dot"
-    for t in (t1 + 1e-9, t1 + 1.0, 1e3, 1e12):
+    rates = {rate, "w_cd"}
+    for t in (t1 + 1e-9, t1 + 1.0, 1e3, 1e12):  # strictly past the last knot: held
         s = d.sample(t)
         assert np.all(getattr(s, rate) == 0.0) and np.all(s.w_cd == 0.0)
         for f in dataclasses.fields(s):
-            np.testing.assert_array_equal(getattr(s, f.name), getattr(end, f.name))
+            if f.name not in rates:  # the knot itself keeps the spline's rate
+                np.testing.assert_array_equal(getattr(s, f.name), getattr(end, f.name))
+    assert np.abs(getattr(end, rate)).max() > 0 or np.abs(end.w_cd).max() > 0
     np.testing.assert_allclose(end.p_d, d.images[-1], atol=1e-9)  # the last sample
     for t in (t0 - 1e-9, -1e3):
         s = d.sample(t)
@@ -337,8 +340,8 @@ def test_a_controller_past_the_end_of_the_desired_sequence_holds_its_last_sample
     c, twin, p = pair(fx, name)
     end = float(c.desired.times[-1])
     late = c.update(p, 1e3, DT)
-    at_end = twin.update(p, end, DT)
-    assert same(late, at_end)  # the same desired signals: held, no extrapolation
+    past_end = twin.update(p, end + 1.0, DT)  # the last knot itself keeps its rate
+    assert same(late, past_end)  # the same desired signals: held, no extrapolation
     assert np.all(np.isfinite(late.twist)) and np.abs(late.twist).max() < 1e3
 
 
