@@ -226,10 +226,11 @@ def compare(scenario: str, controllers: Sequence[str] | None = None,
     import time
 
     from armservo._jit import CompileWatch
-    from armservo.errors import OutputError
+    from armservo.errors import OutputError, RunInterrupted
     from armservo.runner import run_scenario
     from armservo.scenarios import REGISTRY
     from armservo.sim.record import RunFolder, load_signals
+    from armservo.sim.run import signame
 
     names = _names(controllers)
     _check(scenario, names, run_options)
@@ -249,6 +250,9 @@ def compare(scenario: str, controllers: Sequence[str] | None = None,
             with CompileWatch(_announce if verbose else None):  # a first run compiles
                 summary = run_scenario(scenario, out=sub, controller=name, headless=True,
                                        verbose=False, **opts)
+        except RunInterrupted as err:  # before its folder existed: the rest is not run
+            signal = signame(err.signum)
+            row = {**dict.fromkeys(COLUMNS), "controller": name, "status": "interrupted"}
         except Exception as err:  # recorded; the other controllers still run
             row = _error_row(name, err)
             _mark_provisional(sub, row["status"])

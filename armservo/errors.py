@@ -171,8 +171,13 @@ class UnsafeOutputPathError(OutputError):
     (``--overwrite`` only ever removes a folder whose summary marks it as a run)."""
 
 
-class RunInterrupted(ArmservoError):
-    """The run was stopped by a signal (SIGINT or SIGTERM); ``signum`` says which."""
+class RunInterrupted(BaseException):
+    """The run was stopped by a signal (SIGINT or SIGTERM); ``signum`` says which.
+
+    Like ``KeyboardInterrupt``, not an :class:`ArmservoError` (nor an ``Exception``): a
+    handler that turns typed errors into others (teaching's FeasibilityError) must never
+    swallow a signal.
+    """
 
     def __init__(self, signum: int):
         import signal

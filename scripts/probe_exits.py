@@ -229,6 +229,10 @@ start_scale = [0.5, 1.0]
 """
 
 
+LONG_SWEEP = SMALL_SWEEP.replace("duration = 0.2", "duration = 1.0").replace(
+    "[0.5, 1.0]", "[0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2]")
+
+
 def sweep_specs() -> dict[str, str]:
     s = SMALL_SWEEP
     return {
@@ -275,7 +279,9 @@ def faults() -> list[Case]:
     free = ["run", "ch3-tracking", "--headless", "--quiet", "--duration", "3", "--out", "out"]
     for sig, code in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
         sn = signal.Signals(sig).name
-        for trig in ("t:0.02", "t:0.3", "t:1.0", "folder", "chunk", "png", "replay"):
+        # 0.15 s: armservo.cli.main is running (a signal inside the interpreter's own
+        # start-up, the first ~60 ms, gets Python's defaults: the README says so)
+        for trig in ("t:0.15", "t:0.3", "t:1.0", "folder", "chunk", "png", "replay"):
             for what, argv in (("arm", arm), ("free", free)):
                 add(f"{sn} at {trig}, {what}", argv, {code, 0}, signal_at=(trig, sig))
         add(f"{sn} twice in the loop", arm, {code}, signal_at=("chunk", sig),
@@ -289,13 +295,11 @@ def faults() -> list[Case]:
             {code, 0}, signal_at=("t:3.0", sig))
         add(f"{sn} mid-sweep", ["sweep", "spec.toml", "--out", "sw", "--quiet",
                                 "--workers", "1"],
-            {code, 0}, files={"spec.toml": SMALL_SWEEP.replace("[0.5, 1.0]",
-                                                                "[0.5, 0.75, 1.0, 1.25]")},
-            signal_at=("t:6.0", sig), out=None)
+            {code}, files={"spec.toml": LONG_SWEEP}, signal_at=("rows", sig), out=None)
         add(f"{sn} mid-compare", ["compare", "arm-regulation", "--robot", "ur5", "--headless",
                                   "--quiet", "--duration", "1", "--out", "cmp"],
             {code, 0}, signal_at=("t:6.0", sig), out=None)
-        add(f"{sn} at once", free, {code}, signal_at=("t:0.0", sig))
+        add(f"{sn} at once", free, {code}, signal_at=("t:0.1", sig))
         add(f"{sn} in a KLT loop", ["run", "arm-regulation", "--robot", "ur5", "--headless",
                                     "--quiet", "--features", "klt", "--fps", "30",
                                     "--duration", "2", "--out", "out"],
@@ -329,8 +333,8 @@ def faults() -> list[Case]:
         files={"spec.toml": SMALL_SWEEP}, setup="malformed-rows", out=None)
     add("sweep: parent SIGKILLed", ["sweep", "spec.toml", "--out", "sw", "--quiet",
                                     "--workers", "2"], {-9, 0},
-        files={"spec.toml": SMALL_SWEEP.replace("[0.5, 1.0]", "[0.5, 0.6, 0.7, 0.8, 0.9]")},
-        kill="t:8.0", out=None)
+        files={"spec.toml": LONG_SWEEP},
+        kill="rows", out=None)
     add("--pixel-noise large but allowed", ["run", "arm-regulation", "--robot", "ur5",
                                             "--headless", "--quiet", "--no-replay",
                                             "--duration", "0.5", "--pixel-noise", "50",
@@ -354,6 +358,9 @@ def _trigger(trig: str, t0: float, work: Path, out: Path | None, stdout: Path) -
     if kind == "stdout":
         return stdout.exists() and arg in stdout.read_text(errors="replace")
     base = out if out is not None else work
+    if kind == "rows":  # a sweep with at least one finished row
+        rows = work / "sw" / "rows.jsonl"
+        return rows.exists() and rows.stat().st_size > 0
     if kind == "folder":
         return (base / "summary.json").exists()
     if kind == "chunk":

@@ -358,3 +358,21 @@ def test_a_camera_too_large_to_render_is_refused_before_teaching(tmp_path, capsy
                      "--out", str(out)], capsys)
     assert rc == 2 and err.startswith("armservo: error: WorkLimitError: ") and "4096x4096" in err
     assert not out.exists()
+
+
+def test_a_signal_during_teaching_is_an_interruption_not_an_infeasible_start(tmp_path):
+    """Teaching turns the typed errors of its checks into FeasibilityError; a signal is no
+    typed error (RunInterrupted is a BaseException), so it is never wrapped. Before the
+    fix: exit 3, ``infeasible: ... RunInterrupted``."""
+    out = tmp_path / "r"
+    proc = subprocess.Popen([*CLI, "ch3-regulation", "--quiet", "--no-replay", "--duration",
+                             "1", "--out", str(out)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True)
+    line = proc.stdout.readline()  # the viewer's URL comes before the teaching
+    assert line.startswith("Meshcat viewer:"), line
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 130, err
+    assert "infeasible" not in err and "Traceback" not in err
+    if (out / "summary.json").exists():
+        assert _summary(out)["status"] == "interrupted"

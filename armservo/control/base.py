@@ -197,14 +197,14 @@ class KernelController(ServoController):
     kernel_args: tuple = ()
     out: np.ndarray
 
-    def _explain(self, p: np.ndarray) -> None:
+    def _explain(self, p: np.ndarray, status: int) -> None:
         """Raise the typed error of a failed step with its detail (default: nothing; the
         status's own error follows)."""
 
     def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
         status = self.kernel(p, t, dt, *self.kernel_args)
         if status != st.OK:
-            self._explain(p)
+            self._explain(p, status)
             st.raise_for(status, self.where)
         o, n = self.out, p.shape[0]
         return ServoOutput(o[0:6].copy(), o[6:9].copy(), o[9:13].copy(), float(o[13]),

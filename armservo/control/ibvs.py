@@ -34,7 +34,6 @@ from armservo import status as st
 from armservo._jit import kernel
 from armservo.control.base import (
     KernelController,
-    ServoOutput,
     minimal_error_quaternion,
     positive_scalars,
 )
@@ -242,24 +241,16 @@ class IBVSController(KernelController):
         """
         return positive_scalars((lam, "lambda"), (z_star_hat, "z_star_hat"))
 
-    def _explain(self, p: np.ndarray) -> None:
-        self.rec.reconstruct(p)
-
-    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        """The kernel's tick; a singular ``L`` raises :class:`SingularInteractionError`."""
-        status = self.kernel(p, t, dt, *self.kernel_args)
+    def _explain(self, p: np.ndarray, status: int) -> None:
+        """A singular ``L`` raises :class:`SingularInteractionError`; other failures are
+        explained by the homography."""
         if status == SINGULAR_INTERACTION:
             raise SingularInteractionError(
                 f"IBVS: the {self.interaction} interaction matrix L is singular: "
                 f"sigma_min / sigma_max = {self.out[13]:.3g} < {SIGMA_STOP:g} (as the mean L "
                 f"at a rotation of 180 deg about the optical axis); use "
                 f"interaction=current or another controller")
-        if status != st.OK:
-            self._explain(p)
-            st.raise_for(status, self.where)
-        o, n = self.out, p.shape[0]
-        return ServoOutput(o[0:6].copy(), o[6:9].copy(), o[9:13].copy(), float(o[13]),
-                           o[14:14 + 2 * n].reshape(n, 2).copy())
+        self.rec.reconstruct(p)
 
     def reset(self) -> None:
         """Nothing to reset: IBVS has no estimates."""

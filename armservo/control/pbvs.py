@@ -162,7 +162,7 @@ class PBVSController(KernelController):
         """
         return positive_scalars((lam, "lambda"))
 
-    def _explain(self, p: np.ndarray) -> None:
+    def _explain(self, p: np.ndarray, status: int) -> None:
         planar_pose(self.A, self.model, p)
 
     def reset(self) -> None:

@@ -201,7 +201,7 @@ class CameraInHandTracker(KernelController):
         self.state[:] = (self.z_hat0, 0.0)
         self.rec.reset()
 
-    def _explain(self, p: np.ndarray) -> None:
+    def _explain(self, p: np.ndarray, status: int) -> None:
         self.rec.reconstruct(p)  # the typed error with its detail (rec is restored)
 
 

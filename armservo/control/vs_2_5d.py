@@ -149,7 +149,7 @@ class Servo25D(KernelController):
         return positive_scalars((lam_v, "lambda_v"), (lam_w, "lambda_w"),
                                 (z_star_hat, "z_star_hat"))
 
-    def _explain(self, p: np.ndarray) -> None:
+    def _explain(self, p: np.ndarray, status: int) -> None:
         self.rec.reconstruct(p)
 
     def reset(self) -> None:
