@@ -56,7 +56,10 @@ class Interrupts:
     def __enter__(self) -> Interrupts:
         if threading.current_thread() is threading.main_thread():
             for s in SIGNALS:
-                self._old[s] = signal.signal(s, self._handle)
+                self._old[s] = old = signal.signal(s, self._handle)
+                outer = getattr(old, "__self__", None)
+                if isinstance(outer, Interrupts) and self.signum is None:
+                    self.signum = outer.signum  # one a library swallowed: still ours
         return self
 
     def __exit__(self, *exc) -> None:
@@ -67,6 +70,19 @@ class Interrupts:
     def pending(self) -> int | None:
         """The signal received so far, if any."""
         return self.signum
+
+    def check(self) -> None:
+        """Raise :class:`~armservo.errors.RunInterrupted` for a signal received outside
+        the loop whose exception some library caught (a bare ``except``), so that no
+        signal is lost before the folder exists.
+
+        Raises
+        ------
+        RunInterrupted
+            A signal is pending and no run folder exists yet.
+        """
+        if self.signum is not None and not self.in_loop:
+            raise RunInterrupted(self.signum)
 
     def _handle(self, signum: int, frame) -> None:
         if self.signum is not None:  # the second one: abort now

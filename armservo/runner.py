@@ -201,6 +201,7 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
     with Interrupts(on_abort=_aborter(ctx)) as intr, \
             CompileWatch(_say(verbose)) as compiling:
         try:  # a signal here raises RunInterrupted: nothing is written yet
+            intr.check()  # one received before (during the imports) and swallowed
             if not headless:  # the viewer first: its address before the teaching phase
                 from armservo.viewer.server import start_loopback_server
 
@@ -211,6 +212,7 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
                 built = scenario.build(options, progress=progress)
             except FeasibilityError as err:
                 built, infeasible = None, err
+            intr.check()
             intr.in_loop = True  # from here on a signal is only recorded
             folder = _folder(out, name, overwrite)
         except BaseException:

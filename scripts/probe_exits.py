@@ -495,8 +495,11 @@ def run_case(case: Case, keep: bool = False) -> dict:
             lines = [ln for ln in err.splitlines() if ln.startswith("armservo: error:")]
             if len(lines) != 1:
                 problems.append(f"{len(lines)} error lines")
-            elif len(err.strip().splitlines()) != 1:
-                problems.append(f"stderr has {len(err.strip().splitlines())} lines")
+            else:  # the first run's compile notice is the only other line allowed
+                other = [ln for ln in err.strip().splitlines()
+                         if not ln.startswith("compiling armservo's kernels")]
+                if len(other) != 1:
+                    problems.append(f"stderr has {len(other)} lines")
         problems += _check_folders(work, killed)
         if (work / "user.txt").read_text() != "the user's file\n":
             problems.append("the user's file changed")

@@ -19,7 +19,7 @@ DATA = np.load(Path(__file__).with_name("data") / "reference_trajectories.npz")
 
 
 # the test-bed scenarios (30 s of rendered frames each) are checked by
-# tests/test_experiment.py
+# tests/scenarios/test_experiment.py
 LATER = {"ch3-experiment", "ch3-experiment-regulation"}
 
 

@@ -376,3 +376,26 @@ def test_a_signal_during_teaching_is_an_interruption_not_an_infeasible_start(tmp
     assert "infeasible" not in err and "Traceback" not in err
     if (out / "summary.json").exists():
         assert _summary(out)["status"] == "interrupted"
+
+
+def test_a_signal_a_library_swallowed_is_still_acted_on_before_the_folder(tmp_path):
+    """A library's bare ``except`` may catch the RunInterrupted that the CLI's early
+    handler raised during the imports (the probe saw SIGTERM at 0.3 s end in exit 0):
+    the run's own handling inherits the pending signal and stops before the folder."""
+    import os
+
+    from armservo.errors import RunInterrupted
+    from armservo.interrupts import Interrupts
+    from armservo.runner import run_scenario
+
+    out = tmp_path / "never"
+    with Interrupts() as early:
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)  # raised in the handler, right here
+        except BaseException:  # noqa: BLE001 - what a careless library does
+            pass
+        assert early.pending() == signal.SIGTERM
+        with pytest.raises(RunInterrupted) as err:
+            run_scenario("ch3-regulation", duration=0.2, out=out, replay=False,
+                         progress=False, plots=False)
+    assert err.value.signum == signal.SIGTERM and not out.exists()

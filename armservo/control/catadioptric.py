@@ -13,7 +13,7 @@ alpha_i (z_i*/L_i*)/(z_i/L_i)``.
 Note on (5-37): the text prints ``v_c = beta_i L_v^-1 [...]``. With the open loop
 (5-32), ``z_i* e_dot = -beta_i L_v v_c + ...``, the closed loop (5-39) needs
 ``v_c = (1/beta_i) L_v^-1 [...]`` (as ``1/alpha_i`` in (3-21)); that is what is
-implemented (checked numerically in tests/test_ch5.py).
+implemented (checked numerically in tests/scenarios/test_ch5_catadioptric.py).
 """
 
 from __future__ import annotations

@@ -81,7 +81,7 @@ With ``v = J_p qd`` (the witness point's linear velocity in world axes: the
 LOCAL_WORLD_ALIGNED Jacobian of the point, formed from ``data.J`` as
 ``J_v + J_w x p``) it is the row ``n^T (J_p1 - J_p2) qd <= xi (d - d_min) / dt`` of
 ``A qd <= b``; each is checked against finite differences of the distance in
-tests/test_collision.py.
+tests/robot/test_collision.py.
 
 Below ``d_min`` (linearization error, or a run that starts there) the row asks to move
 away at ``xi (d_min - d) / dt``, at most ``RECOVERY_SPEED`` (5 cm/s): a linearization

@@ -26,7 +26,7 @@ from armservo.sweep.spec import (
     spec_from_dict,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SMOKE = ROOT / "examples" / "sweeps" / "smoke.toml"
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 SCENE = ('[[obstacle]]\nname = "ball"\nshape = "sphere"\nradius = 0.05\n'

@@ -23,12 +23,7 @@ from armservo.errors import (
 from armservo.robot import Robot, VelocityResolver, integrate, load_robot
 from armservo.stress.resolver import fuzz_robot_inputs
 
-UR5_TOML = Path(__file__).resolve().parents[1] / "robots" / "ur5.toml"
-
-
-@pytest.fixture(scope="module")
-def ur5() -> Robot:
-    return load_robot("ur5")
+UR5_TOML = Path(__file__).resolve().parents[2] / "robots" / "ur5.toml"
 
 
 def ur5_variant(tmp_path: Path, *subs: tuple[str, str], name: str = "r.toml") -> Path:

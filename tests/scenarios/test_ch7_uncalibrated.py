@@ -91,7 +91,7 @@ def test_derivation_script_matches_the_code_symbolically():
 
     import sympy  # noqa: F401  (a test extra: the derivation needs it)
 
-    path = Path(__file__).resolve().parents[1] / "scripts" / "derive_ch7_regressor.py"
+    path = Path(__file__).resolve().parents[2] / "scripts" / "derive_ch7_regressor.py"
     spec = importlib.util.spec_from_file_location("derive_ch7_regressor", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
@@ -162,7 +162,7 @@ def test_printed_pixels_reproduced(preset):
 
 
 def test_pose_fit_is_the_stored_one_and_needs_the_vanishing_points():
-    path = Path(__file__).resolve().parents[1] / "scripts" / "fit_printed_poses.py"
+    path = Path(__file__).resolve().parents[2] / "scripts" / "fit_printed_poses.py"
     spec = importlib.util.spec_from_file_location("fit_printed_poses", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

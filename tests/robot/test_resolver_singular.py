@@ -9,22 +9,12 @@ import pinocchio
 import pytest
 
 from armservo.errors import ConfigError, InfeasibleQPError, ResolverError
-from armservo.robot import ResolverResult, Robot, VelocityResolver, integrate, load_robot
+from armservo.robot import ResolverResult, Robot, VelocityResolver, integrate
 from armservo.robot.resolver import SINGULARITY_DAMPING, SINGULARITY_THRESHOLD
 
 DT = 1e-3
 EPS = SINGULARITY_THRESHOLD
 OFF = {"singularity_threshold": 0.0}  # the resolver before issue 9, part 6
-
-
-@pytest.fixture(scope="module")
-def ur5() -> Robot:
-    return load_robot("ur5")
-
-
-@pytest.fixture(scope="module")
-def panda() -> Robot:
-    return load_robot("panda")
 
 
 def jacobian(robot: Robot, q: np.ndarray, frame_id: int) -> np.ndarray:

@@ -15,7 +15,7 @@ from armservo.scenarios import REGISTRY, ScenarioOptions
 from armservo.sim.record import load_signals
 
 ROBOTS = ["ur5", "panda"]
-UR5_TOML = Path(__file__).resolve().parents[1] / "robots" / "ur5.toml"
+UR5_TOML = Path(__file__).resolve().parents[2] / "robots" / "ur5.toml"
 
 
 @pytest.mark.parametrize("robot", ROBOTS)

@@ -75,16 +75,6 @@ def min_singular_value(robot: Robot, frame_id: int) -> float:
     return float(np.linalg.svd(robot.body_jacobian(frame_id), compute_uv=False).min())
 
 
-@pytest.fixture(scope="module")
-def ur5() -> Robot:
-    return load_robot("ur5")
-
-
-@pytest.fixture(scope="module")
-def panda() -> Robot:
-    return load_robot("panda")
-
-
 # --- shipped configs -------------------------------------------------------------------
 def test_shipped_configs_are_found() -> None:
     shipped = shipped_robot_configs()

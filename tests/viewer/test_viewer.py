@@ -278,7 +278,7 @@ def test_server_exits_when_its_parent_dies() -> None:
         text=True,
         timeout=60,
         check=True,
-        cwd=Path(__file__).resolve().parents[1],
+        cwd=Path(__file__).resolve().parents[2],
     )
     pid = int(res.stdout.split()[-1])
     deadline = time.monotonic() + 10

@@ -16,7 +16,6 @@ from armservo.robot import (
     VelocityResolver,
     available_solvers,
     integrate,
-    load_robot,
 )
 
 DT = 1e-3
@@ -26,16 +25,6 @@ SOLVERS = ["daqp", "osqp", "qpsolvers:daqp"] + [
 ]
 # OSQP 1.1's own default tolerances
 OSQP_LOOSE = {"eps_abs": 1e-3, "eps_rel": 1e-3}
-
-
-@pytest.fixture(scope="module")
-def ur5() -> Robot:
-    return load_robot("ur5")
-
-
-@pytest.fixture(scope="module")
-def panda() -> Robot:
-    return load_robot("panda")
 
 
 def reference_jacobian(robot: Robot, q: np.ndarray, frame_id: int) -> np.ndarray:

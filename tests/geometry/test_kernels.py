@@ -1,7 +1,7 @@
 """Every compiled geometry kernel against a plain numpy transcription of its equation (or the
 ground truth it must recover), on random valid inputs.
 
-The pattern of ``tests/test_laws.py``: one table of cases, each returning ``(got, want)``;
+The pattern of ``tests/control/test_laws.py``: one table of cases, each returning ``(got, want)``;
 the test runs them all. Relative agreement: 1e-12. Status codes of bad inputs are checked
 by small separate tests at the end.
 """
@@ -58,7 +58,7 @@ from armservo.sim.tick import se3_integrate, xyzquat
 N_DRAWS = 200
 
 
-# --- helpers (copied from tests/test_laws.py: tests/ is not a package) --------------------
+# --- helpers (copied from tests/control/test_laws.py: tests/ is not a package) ------------
 def skew(k):
     return np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
 

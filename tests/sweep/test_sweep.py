@@ -24,7 +24,7 @@ from armservo.sweep.results import VOLATILE_COLUMNS, RowStore
 from armservo.sweep.runs import validate_runs
 from armservo.sweep.spec import SweepSpecError, load_spec, spec_from_dict
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples" / "sweeps"
 SMOKE = EXAMPLES / "smoke.toml"
 

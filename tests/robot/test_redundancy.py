@@ -6,22 +6,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from armservo.robot import Robot, VelocityResolver, integrate, load_robot
+from armservo.robot import Robot, VelocityResolver, integrate
 from armservo.robot.constrained import ConstrainedResolver, null_basis, null_space_step
 from armservo.robot.obstacles import Obstacle, Scene
 from armservo.robot.redundancy import SecondaryObjective, joint_limit_margin
 
 DT = 1e-3
-
-
-@pytest.fixture(scope="module")
-def panda() -> Robot:
-    return load_robot("panda")
-
-
-@pytest.fixture(scope="module")
-def ur5() -> Robot:
-    return load_robot("ur5")
 
 
 @pytest.mark.parametrize("nv", [7, 9])
