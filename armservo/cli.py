@@ -41,14 +41,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from armservo.scenarios.catalog import check_run_args
 
     check_run_args(args)  # a typo or a bad value before any heavy import
+    import contextlib
+
     from armservo.interrupts import exit_status
     from armservo.runner import run_scenario
 
-    summary = run_scenario(args.scenario, out=args.out, headless=args.headless,
-                           progress=not args.quiet, replay=not args.no_replay, verbose=True,
-                           overwrite=args.overwrite, speed=args.speed, wait=True,
-                           controller=args.controller, plots=not args.no_plots,
-                           **run_options(args))
+    # with --json, stdout holds the summary alone: the words go to stderr
+    words = contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext()
+    with words:
+        summary = run_scenario(args.scenario, out=args.out, headless=args.headless,
+                               progress=not args.quiet, replay=not args.no_replay,
+                               verbose=True, overwrite=args.overwrite, speed=args.speed,
+                               wait=True, controller=args.controller,
+                               plots=not args.no_plots, **run_options(args))
     if args.json:
         print(json.dumps(summary))
     status = summary["status"]

@@ -122,3 +122,16 @@ def test_an_infeasible_request_exits_3_with_its_phase_and_a_summary(tmp_path):
     assert s["status"].startswith("infeasible: FeasibilityError")
     assert s["phase"] in ("target placement", "teaching", "start") and s["remedy"]
     assert "infeasible" in r.stdout
+
+
+def test_json_puts_the_summary_alone_on_stdout(tmp_path):
+    """``--json | jq`` works: the words go to stderr (before: three lines of text first)."""
+    out = tmp_path / "r"
+    r = subprocess.run([sys.executable, "-m", "armservo.cli", "run", "ch3-tracking",
+                        "--headless", "--quiet", "--no-replay", "--no-plots", "--duration",
+                        "0.2", "--json", "--out", str(out)], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert s["status"] == json.loads((out / "summary.json").read_text())["status"]
+    assert s["ticks"] == 201 and "results:" in r.stderr
