@@ -10,6 +10,7 @@ import zlib
 
 import numpy as np
 import pytest
+from transcriptions import R_2_15, A_matrix, rotation, skew, unit_q
 
 from armservo.control.base import angular_velocity_3_19, depth_update, minimal_error_quaternion
 from armservo.control.calibration_error import translation_error_6_37, twist_6_33_6_36
@@ -30,29 +31,6 @@ from armservo.control.uncalibrated_regressor import (
 )
 
 N_DRAWS = 200
-
-
-def skew(k):
-    return np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-
-
-def R_2_15(q):  # (2-15), literally
-    q0, qv = q[0], q[1:]
-    return (q0 ** 2 - qv @ qv) * np.eye(3) + 2 * np.outer(qv, qv) - 2 * q0 * skew(qv)
-
-
-def unit_q(rng):
-    q = rng.normal(size=4)
-    return q / np.linalg.norm(q)
-
-
-def rotation(rng):
-    return R_2_15(unit_q(rng))
-
-
-def A_matrix(rng):
-    return np.array([[rng.uniform(300, 1500), rng.uniform(-5, 5), rng.uniform(100, 700)],
-                     [0.0, rng.uniform(300, 1500), rng.uniform(100, 500)], [0.0, 0.0, 1.0]])
 
 
 def m_point(rng):

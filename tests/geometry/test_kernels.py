@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from scipy.interpolate import CubicSpline
+from transcriptions import R_2_15, A_matrix, rotation, skew, unit, unit_q
 
 from armservo import status as st
 from armservo.control.spline import fit_cubic, sample_cubic
@@ -56,33 +57,6 @@ from armservo.robot.resolver import normal_equations, qp_post, qp_setup
 from armservo.sim.tick import se3_integrate, xyzquat
 
 N_DRAWS = 200
-
-
-# --- helpers (copied from tests/control/test_laws.py: tests/ is not a package) ------------
-def skew(k):
-    return np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-
-
-def R_2_15(q):  # (2-15), literally
-    q0, qv = q[0], q[1:]
-    return (q0 ** 2 - qv @ qv) * np.eye(3) + 2 * np.outer(qv, qv) - 2 * q0 * skew(qv)
-
-
-def unit(v):
-    return v / np.linalg.norm(v)
-
-
-def unit_q(rng):
-    return unit(rng.normal(size=4))
-
-
-def rotation(rng):
-    return R_2_15(unit_q(rng))
-
-
-def A_matrix(rng):
-    return np.array([[rng.uniform(300, 1500), rng.uniform(-5, 5), rng.uniform(100, 700)],
-                     [0.0, rng.uniform(300, 1500), rng.uniform(100, 500)], [0.0, 0.0, 1.0]])
 
 
 def A_tilde(rng):  # A_hat^-1 A of a moderate calibration error, (6-3)
