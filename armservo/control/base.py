@@ -186,16 +186,23 @@ class ServoController:
 class KernelController(ServoController):
     """A controller whose tick is one compiled step: ``kernel(p, t, dt, *kernel_args)``
     returns a status and writes ``out`` = twist (6), ``e`` (3), ``q~`` (4), the ``z_hat``
-    used (1), ``p_d`` (2N); its state changes only when the step succeeds. The loop's
-    compiled path calls the same kernel.
+    used (1), ``p_d`` (2N), then the law's own signals (``extra_signals``, each raveled,
+    in order); its state changes only when the step succeeds. The loop's compiled path
+    calls the same kernel.
 
-    Subclasses set ``kernel`` (a staticmethod), ``kernel_args``, ``out``, ``n_rows`` and
-    ``where`` (the law's name in errors), and may override :meth:`_explain`.
+    Subclasses set ``kernel`` (a staticmethod), ``kernel_args``, ``out``, ``n_rows``,
+    ``where`` (the law's name in errors) and ``extra_signals`` (``(name, shape)`` pairs),
+    and may override :meth:`_explain`.
     """
 
     where = "controller"
     kernel_args: tuple = ()
+    extra_signals: tuple[tuple[str, tuple[int, ...]], ...] = ()
     out: np.ndarray
+
+    def log_shapes(self) -> dict[str, tuple[int, ...]]:
+        """The shapes of ``extra_signals``."""
+        return dict(self.extra_signals)
 
     def _explain(self, p: np.ndarray, status: int) -> None:
         """Raise the typed error of a failed step with its detail (default: nothing; the
@@ -207,8 +214,13 @@ class KernelController(ServoController):
             self._explain(p, status)
             st.raise_for(status, self.where)
         o, n = self.out, p.shape[0]
+        extra, j = {}, 14 + 2 * n
+        for name, shape in self.extra_signals:
+            size = math.prod(shape)
+            extra[name] = o[j:j + size].reshape(shape).copy() if shape else float(o[j])
+            j += size
         return ServoOutput(o[0:6].copy(), o[6:9].copy(), o[9:13].copy(), float(o[13]),
-                           o[14:14 + 2 * n].reshape(n, 2).copy())
+                           o[14:14 + 2 * n].reshape(n, 2).copy(), extra)
 
 
 def _within(v: np.ndarray | float, limit: float) -> bool:
