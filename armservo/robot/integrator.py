@@ -23,7 +23,8 @@ def integrate(
     """Integrate a joint velocity over one step and clamp to the position limits.
 
     Computes ``pinocchio.integrate(model, q, qd * dt)`` (exact on the configuration
-    manifold, so continuous joints stay normalized), then clamps every joint with
+    manifold, so continuous joints stay normalized; ``q + qd dt`` when every joint is
+    Euclidean, ``robot.euclidean``), then clamps every joint with
     position limits (``robot.bounded_q_idx``) into ``[q_min, q_max]``. The result is
     therefore exactly within the limits, whatever rounding or the QP solver's tolerance
     did to ``qd``; joints without position limits are left as integrated.
@@ -61,7 +62,8 @@ def integrate(
                                 and out.shape == (robot.nq,) and out.flags.writeable):
         raise InvalidRobotInputError(
             f"out must be a writeable float64 array of shape ({robot.nq},), got {describe(out)}")
-    q_next = pinocchio.integrate(robot.model, q, qd * dt)
+    # q + v dt where every joint is Euclidean (what pinocchio.integrate computes there)
+    q_next = q + qd * dt if robot.euclidean else pinocchio.integrate(robot.model, q, qd * dt)
     if not bounded(q_next):  # overflow of qd dt
         raise InvalidRobotInputError(
             f"the step qd dt does not give a finite configuration (max |qd| dt ="

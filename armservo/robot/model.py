@@ -59,6 +59,9 @@ class Robot:
         Home configuration (a copy), length nq.
     nq, nv : int
         Sizes of the configuration and of the velocity.
+    euclidean : bool
+        Whether every joint's configuration space is a vector space (nq = nv per joint:
+        revolute, prismatic), where ``pinocchio.integrate`` is ``q + v``.
     q_min, q_max : numpy.ndarray
         Position limits, length nq.
     v_max : numpy.ndarray
@@ -112,6 +115,8 @@ class Robot:
         self.collision_model = collision_model
         self.nq: int = int(model.nq)
         self.nv: int = int(model.nv)
+        # every joint's configuration space is R^n (revolute, prismatic...): integrate is q + v
+        self.euclidean: bool = all(j.nq == j.nv for j in model.joints[1:])
 
         # limits
         self.q_min = np.array(model.lowerPositionLimit, dtype=float)

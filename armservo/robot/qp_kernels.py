@@ -12,6 +12,10 @@ parameters eps^2 [16], lambda_max^2 [17], 1 / (4 v_bar^2) [18] (0: no speed term
 it did this tick: the damping added lambda^2 [19], 1 if sigma_min < eps [20], sigma_min
 [21] (NaN when not computed).
 
+The closed form (:func:`qp_unconstrained`) works in its own scratch ``C``
+(:func:`unconstrained_scratch`): the factor in ``C[:m, :m]``, the minimizer in ``C[m]``
+and the right-hand side in ``C[m + 1]``.
+
 A result buffer ``R`` (3 nv + ``R_EXTRA``): qd, lb, ub, the achieved twist (6), the twist
 error, the number of active bounds [3 nv + 7], then wd[19:22]: the singularity damping
 added, the below-threshold flag and sigma_min [3 nv + 8 : 3 nv + 11].
@@ -28,8 +32,9 @@ from armservo.geometry.linalg3 import matvec
 from armservo.robot.inputs import MAX_MAGNITUDE
 from armservo.robot.singularity import WD_OUT, above_threshold, singularity_damping
 
-__all__ = ["ACTIVE_TOLERANCE", "R_EXTRA", "check_tick", "normal_equations", "qp_bounds",
-           "qp_post", "qp_setup"]
+__all__ = ["ACTIVE_TOLERANCE", "LEAN_INFEASIBLE", "LEAN_SET_UP", "LEAN_SOLVED", "R_EXTRA",
+           "check_tick", "cholesky_solve", "normal_equations", "qp_bounds", "qp_lean",
+           "qp_post", "qp_setup", "qp_unconstrained", "unconstrained_scratch"]
 
 # a bound counts as active when qd is within this of it
 ACTIVE_TOLERANCE = 1e-9
@@ -149,3 +154,109 @@ def qp_post(x: np.ndarray, P: np.ndarray, wd: np.ndarray, R: np.ndarray) -> floa
     R[3 * nv + 7] = active
     R[3 * nv + 8:3 * nv + 11] = wd[WD_OUT:WD_OUT + 3]
     return R[3 * nv + 6]
+
+
+def unconstrained_scratch(nv: int) -> np.ndarray:
+    """The scratch ``C`` of :func:`qp_unconstrained` for ``nv`` velocities."""
+    return np.zeros((min(nv, 6) + 2, max(nv, 6)))
+
+
+@kernel
+def cholesky_solve(G: np.ndarray, b: np.ndarray) -> bool:
+    """``G y = b`` for a symmetric positive definite ``G`` (m, m), in place: ``G``'s
+    lower triangle becomes its Cholesky factor ``L`` (``G = L L^T``) and ``b`` becomes
+    ``y``. Returns False, ``b`` half solved, when a pivot is not positive (or NaN)."""
+    m = G.shape[0]
+    for j in range(m):
+        s = G[j, j]
+        for k in range(j):
+            s -= G[j, k] * G[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        G[j, j] = d
+        for i in range(j + 1, m):
+            s = G[i, j]
+            for k in range(j):
+                s -= G[i, k] * G[j, k]
+            G[i, j] = s / d
+    for i in range(m):  # L z = b
+        s = b[i]
+        for k in range(i):
+            s -= G[i, k] * b[k]
+        b[i] = s / G[i, i]
+    for i in range(m - 1, -1, -1):  # L^T y = z
+        s = b[i]
+        for k in range(i + 1, m):
+            s -= G[k, i] * b[k]
+        b[i] = s / G[i, i]
+    return True
+
+
+@kernel
+def qp_unconstrained(P: np.ndarray, wd: np.ndarray, C: np.ndarray) -> bool:
+    """The minimizer of the QP that :func:`qp_setup` put in ``P`` when no bound binds,
+    ``x = -H^-1 f``, into ``C[m]`` (m = min(nv, 6)). Returns whether it is finite and
+    within ``[lb, ub]``: then it is the QP's solution (the cost is strictly convex), else
+    a QP solver must find the active set.
+
+    ``nv <= 6``: Cholesky of ``H = J^T W^2 J + d I`` itself. ``nv > 6``: the same minimizer
+    from the 6 x 6 system of the push-through identity, with ``B = W J`` and ``d`` the
+    damping plus the singularity damping of the tick (``wd[6] + wd[19]``)::
+
+        x = (B^T B + d I)^-1 B^T W twist = B^T (B B^T + d I)^-1 W twist
+
+    whose conditioning is that of ``J`` (``H``'s is about ``1 / d`` on a redundant arm).
+    """
+    nv = P.shape[1]
+    m = min(nv, 6)
+    G, x, b = C[:m, :m], C[m, :nv], C[m + 1, :m]
+    if nv <= 6:
+        G[:, :] = P[:nv]
+        for a in range(nv):
+            b[a] = -P[nv, a]
+        if not cholesky_solve(G, b):
+            return False
+        x[:] = b
+    else:
+        J, w, twist, d = P[nv + 7:nv + 13], wd[:6], wd[10:16], wd[6] + wd[WD_OUT]
+        for r in range(6):
+            for s in range(r + 1):
+                acc = 0.0
+                for a in range(nv):
+                    acc += J[r, a] * J[s, a]
+                G[r, s] = G[s, r] = w[r] * w[s] * acc  # B B^T
+            G[r, r] += d
+            b[r] = w[r] * twist[r]  # W twist
+        if not cholesky_solve(G, b):
+            return False
+        for a in range(nv):
+            acc = 0.0
+            for r in range(6):
+                acc += J[r, a] * w[r] * b[r]
+            x[a] = acc  # B^T y
+    lb, ub = P[nv + 1], P[nv + 2]
+    for a in range(nv):
+        if not lb[a] <= x[a] <= ub[a]:  # NaN too
+            return False
+    return True
+
+
+# qp_lean's codes
+LEAN_INFEASIBLE, LEAN_SET_UP, LEAN_SOLVED = 0, 1, 2
+
+
+@kernel
+def qp_lean(J: np.ndarray, twist: np.ndarray, q: np.ndarray, wd: np.ndarray, P: np.ndarray,
+            C: np.ndarray, R: np.ndarray) -> int:
+    """:func:`qp_setup`, then, when no bound binds, the closed form
+    (:func:`qp_unconstrained`) and :func:`qp_post` into ``R``, in one call. Returns
+    ``LEAN_SOLVED`` (``R`` written), ``LEAN_SET_UP`` (a QP solver must solve ``P``'s QP)
+    or ``LEAN_INFEASIBLE`` (``lb > ub``)."""
+    if not qp_setup(J, twist, q, wd, P):
+        return LEAN_INFEASIBLE
+    if not qp_unconstrained(P, wd, C):
+        return LEAN_SET_UP
+    nv = P.shape[1]
+    qp_post(C[min(nv, 6), :nv], P, wd, R)
+    return LEAN_SOLVED

@@ -18,6 +18,12 @@ shipped homes), plus the solver's own tolerance.
 
 Singularity robustness: the variable damping of :mod:`armservo.robot.singularity`,
 added to H's diagonal on the ticks below its threshold.
+
+The lean tick (the default daqp with no options, no constraint or stage added): the
+frame's Jacobian from one ``pinocchio.computeFrameJacobian``, and the QP solved in closed
+form (:func:`~armservo.robot.qp_kernels.qp_unconstrained`, a Cholesky factorization)
+whenever that minimizer lies within the bounds, which is then the QP's solution; daqp
+only when a bound binds.
 """
 
 from __future__ import annotations
@@ -40,12 +46,17 @@ from armservo.robot.inputs import check_vector
 from armservo.robot.model import Robot
 from armservo.robot.qp_kernels import (
     ACTIVE_TOLERANCE,
+    LEAN_SET_UP,
+    LEAN_SOLVED,
     OK,
     check_tick,
     normal_equations,
     qp_bounds,
+    qp_lean,
     qp_post,
     qp_setup,
+    qp_unconstrained,
+    unconstrained_scratch,
 )
 from armservo.robot.qp_solvers import OSQP_DEFAULTS, QPSolvers, available_solvers, daqp_error
 from armservo.robot.resolver_result import ResolverResult
@@ -57,8 +68,8 @@ __all__ = ["ACTIVE_TOLERANCE", "OSQP_DEFAULTS", "SINGULARITY_DAMPING", "SINGULAR
 
 _ND, _F8, _S6 = np.ndarray, np.dtype(np.float64), (6,)
 _ZERO6 = np.zeros(6)
-_joint_jacobians, _frame_jacobian, _LOCAL = (pin.computeJointJacobians, pin.getFrameJacobian,
-                                             pin.LOCAL)
+_joint_jacobians, _frame_jacobian, _compute_frame_jacobian, _LOCAL = (
+    pin.computeJointJacobians, pin.getFrameJacobian, pin.computeFrameJacobian, pin.LOCAL)
 
 
 class VelocityResolver(QPSolvers):
@@ -106,6 +117,11 @@ class VelocityResolver(QPSolvers):
         direction, to ``|P W twist| / (2 v_bar)`` (``v_bar`` the smallest joint speed
         limit): what keeps a large twist along a singular direction from running away
         (default True; see the module docstring).
+    closed_form : bool
+        With the default daqp and no options: the lean tick of the module docstring
+        (default True). False: every joint's Jacobian and daqp on every tick, bit for
+        bit the solver's answer (the closed form agrees with it to about 1e-13 relative
+        on 6 joints; on a redundant arm it is the more accurate of the two).
 
     Attributes
     ----------
@@ -134,6 +150,7 @@ class VelocityResolver(QPSolvers):
         singularity_threshold: float = SINGULARITY_THRESHOLD,
         singularity_damping: float = SINGULARITY_DAMPING,
         singularity_speed_bound: bool = True,
+        closed_form: bool = True,
     ) -> None:
         if not 0 <= int(frame_id) < robot.model.nframes:
             raise ConfigError(f"frame id {frame_id} out of range [0, {robot.model.nframes})")
@@ -156,6 +173,8 @@ class VelocityResolver(QPSolvers):
         if not isinstance(singularity_speed_bound, bool | np.bool_):
             raise ConfigError(
                 f"singularity_speed_bound must be True or False, got {singularity_speed_bound!r}")
+        if not isinstance(closed_form, bool | np.bool_):
+            raise ConfigError(f"closed_form must be True or False, got {closed_form!r}")
 
         self.robot = robot
         self.frame_id = int(frame_id)
@@ -198,6 +217,12 @@ class VelocityResolver(QPSolvers):
         self.result_size = ResolverResult.size(nv)
         self._R = np.zeros(self.result_size)
         self._plain_daqp = solver == "daqp" and not self.solver_options  # called inline
+        # solve_qp tries the closed form first; solve() takes the lean tick (both kept
+        # when a subclass turns _plain_daqp off to call its own solve_qp)
+        self._closed_form = self._lean_tick = self._plain_daqp and bool(closed_form)
+        # the closed form's scratch, and x's row in it (qp_unconstrained)
+        self.C = unconstrained_scratch(nv)
+        self._x_closed = self.C[min(nv, 6), :nv]
         # the kernels without numba's dispatch: solve() passes only these types
         J0, x0 = np.zeros((6, nv)), np.zeros(nv)
         any_layout = np.zeros(2 * max(6, robot.nq))[::2]  # q, twist: any strides
@@ -206,13 +231,17 @@ class VelocityResolver(QPSolvers):
         self._post = entry_point(qp_post, x0, self.P, self.wd, self._R)
         self._check = entry_point(check_tick, any_layout[:robot.nq], any_layout[:6], self.wd,
                                   self.P)
+        self._closed = entry_point(qp_unconstrained, self.P, self.wd, self.C)
+        self._lean = entry_point(qp_lean, J0, any_layout[:6], any_layout[:robot.nq], self.wd,
+                                 self.P, self.C, self._R)
         self._hot = (robot.model, robot.data, self.frame_id, self._setup, self._post, self.wd,
                      self.P, self._R, self._check)
         self._setup_solver(solver)
 
     def solve_qp(self, q: np.ndarray, twist: np.ndarray, lb: np.ndarray,
                  ub: np.ndarray) -> np.ndarray:
-        """The tick's QP, set up in ``P`` by :func:`qp_setup` (``J`` at ``q``), solved.
+        """The tick's QP, set up in ``P`` by :func:`qp_setup` (``J`` at ``q``), solved (in
+        closed form when no bound binds and the solver is the default daqp).
 
         The one place where a backend adds constraints or stages (collision avoidance,
         a secondary objective, another IK library): :meth:`solve` and the simulation
@@ -238,6 +267,8 @@ class VelocityResolver(QPSolvers):
         ResolverError, InfeasibleQPError
             If no solver finds a solution.
         """
+        if self._closed_form and self._closed(self.P, self.wd, self.C):  # no bound binds
+            return self._x_closed.copy()
         return self._solve_qp(lb, ub)
 
     # --- bounds ------------------------------------------------------------------------
@@ -309,6 +340,13 @@ class VelocityResolver(QPSolvers):
                 f"out must be a ResolverResult of {self.nv} joints (ResolverResult.empty("
                 f"{self.nv})), got {type(out).__name__}")
 
+    def _daqp_inline(self, q: np.ndarray, twist: np.ndarray) -> np.ndarray:
+        x, _, flag, _ = self._daqp(*self._daqp_args)
+        if flag < 1:
+            self._check_finite(q, twist)
+            raise daqp_error(flag, f"daqp failed with exit flag {flag}")
+        return x
+
     def solve(
         self,
         q: np.ndarray,
@@ -326,10 +364,11 @@ class VelocityResolver(QPSolvers):
         twist : numpy.ndarray
             Desired body twist (v, w) of ``frame_id``, expressed in that frame, length 6.
         forward : bool
-            If True (default), compute the joint Jacobians at ``q`` first
-            (``pinocchio.computeJointJacobians``; the other frames' placements are not
-            updated). Pass False when ``robot.forward(q)`` was already called at this same
-            ``q`` this tick (it is then not checked).
+            If True (default), compute the kinematics at ``q`` first: the frame's
+            Jacobian alone (``pinocchio.computeFrameJacobian``) on the lean tick (module
+            docstring), else every joint's (``pinocchio.computeJointJacobians``); no
+            frame placement is updated. Pass False when ``robot.forward(q)`` was already
+            called at this same ``q`` this tick (it is then not checked).
         out : ResolverResult, optional
             Result to overwrite in place (e.g. from ``ResolverResult.empty(nv)``) instead
             of allocating new arrays; the lean choice for a 1 kHz loop.
@@ -361,24 +400,34 @@ class VelocityResolver(QPSolvers):
             self._check_out(out)
         if check(q, twist, wd, P) != OK:  # before touching the robot's data or a solver
             self._reject(q, twist)
-        if forward:
-            _joint_jacobians(model, data, q)
-        J = _frame_jacobian(model, data, fid, _LOCAL)
-        if not setup(J, twist, q, wd, P):
-            self._raise_infeasible(q)
-        if self._plain_daqp:
-            x, _, flag, _ = self._daqp(*self._daqp_args)
-            if flag < 1:
-                self._check_finite(q, twist)
-                raise daqp_error(flag, f"daqp failed with exit flag {flag}")
-        else:
-            try:
-                x = self.solve_qp(q, twist, self.lb, self.ub)
-            except ResolverError:
-                self._check_finite(q, twist)  # a clearer message if that is the cause
-                raise
         if out is not None:
             R = out.R
+        if self._lean_tick and self._plain_daqp:  # the lean tick (module docstring)
+            J = (_compute_frame_jacobian(model, data, q, fid, _LOCAL) if forward  # FK and J
+                 else _frame_jacobian(model, data, fid, _LOCAL))
+            s = self._lean(J, twist, q, wd, P, self.C, R)
+            if s == LEAN_SOLVED:  # no bound binds: the closed form, post-stepped into R
+                if not math.isfinite(R[3 * self.nv + 6]):
+                    self._check_finite(q, twist)
+                    raise ResolverError(f"non-finite result: qd = {R[:self.nv]}")
+                return ResolverResult(R.copy()) if out is None else out
+            if s != LEAN_SET_UP:
+                self._raise_infeasible(q)
+            x = self._daqp_inline(q, twist)
+        else:
+            if forward:
+                _joint_jacobians(model, data, q)
+            J = _frame_jacobian(model, data, fid, _LOCAL)
+            if not setup(J, twist, q, wd, P):
+                self._raise_infeasible(q)
+            if self._plain_daqp:
+                x = self._daqp_inline(q, twist)
+            else:
+                try:
+                    x = self.solve_qp(q, twist, self.lb, self.ub)
+                except ResolverError:
+                    self._check_finite(q, twist)  # a clearer message if that is the cause
+                    raise
         if not math.isfinite(post(x, P, wd, R)):
             self._check_finite(q, twist)
             raise ResolverError(f"non-finite result: qd = {R[:self.nv]}")

@@ -36,6 +36,7 @@ from armservo.errors import (
     ResolverError,
     RunInterrupted,
 )
+from armservo.robot.qp_kernels import qp_unconstrained
 from armservo.sim import tick as K
 from armservo.sim.log import SignalLog
 from armservo.sim.plants import ArmBody, FreeBody, ServoPlant
@@ -131,6 +132,7 @@ class CompiledTick:
         self.J0 = np.zeros((6, 0))
         self.fused = controller.kernel is step_3_3
         self._ep = None
+        self._closed_inline = False
         if self.arm:
             robot, res = body.robot, body.resolver
             self.robot, self.res = robot, res
@@ -138,8 +140,11 @@ class CompiledTick:
             self.q_lim = robot.q_lim
             self.qd, self.v = body.qd, np.zeros(robot.nv)
             self.R = np.zeros(res.result_size)
-            self.wd = res.wd.copy()
+            self.wd = res.wd  # shared: solve_qp reads the tick's twist and damping there
             self.qp = (self.wd, res.P)
+            # the QP's closed form called here (the lean tick of the resolver)
+            self._closed_inline = bool(getattr(res, "_plain_daqp", False)
+                                       and getattr(res, "_lean_tick", False))
         else:
             self.M_body = body.T.homogeneous.copy()
             self.q, self.q_lim = np.zeros(0), np.zeros((3, 0))
@@ -205,8 +210,11 @@ class CompiledTick:
                                self.p, q, self.q_lim, *c.kernel_args[:6], c.out, J, wd,
                                P) if self.fused else None
             self._ep = (tick,
-                        entry_point(K.apply, buf, 0, lay, x, P, wd, self.R, self.qd, self.v),
-                        entry_point(K.clamp, np.zeros(q.shape[0]), q, self.q_lim))
+                        entry_point(K.apply, buf, 0, lay, x, P, wd, self.R, self.qd, self.v,
+                                    q, self.q_lim, True),
+                        entry_point(K.clamp, np.zeros(q.shape[0]), q, self.q_lim),
+                        entry_point(qp_unconstrained, P, wd, self.res.C)
+                        if self._closed_inline else None)
         return self._ep
 
     def load(self) -> None:
@@ -240,12 +248,15 @@ class CompiledTick:
             getattr(res, "sense", None)
         qd, R, v = self.qd, self.R, self.v
         daqp = res._daqp if getattr(res, "_plain_daqp", False) else None  # inline call
+        C = res.C if self._closed_inline else None
+        x_closed = res._x_closed if self._closed_inline else None
+        euclidean = self.robot.euclidean
         ctrl = self.controller
         out, kargs = ctrl.out, ctrl.kernel_args
         geo, m_ref, times, coef, par, state = kargs[:6]
         fused, J0, clock = self.fused, self.J0, perf_counter
         LOCAL = pin.LOCAL
-        tick, apply, clamp = self._entry_points()
+        tick, apply, clamp, closed = self._entry_points()
         for k in range(k0, k1):
             t0 = clock()
             pin.computeJointJacobians(model, data, q)  # kinematics
@@ -262,16 +273,20 @@ class CompiledTick:
                 return k, s
             if k < n:
                 if daqp is not None:
-                    x, _, flag, _ = daqp(H, f, A0, ub, lb, sense)
-                    if flag < 1:
-                        return k, st.DEGENERATE
+                    if closed is not None and closed(P, wd, C):  # no bound binds
+                        x = x_closed
+                    else:
+                        x, _, flag, _ = daqp(H, f, A0, ub, lb, sense)
+                        if flag < 1:
+                            return k, st.DEGENERATE
                 else:
                     try:
                         x = res.solve_qp(q, wd[10:16], lb, ub)
                     except ResolverError:
                         return k, st.DEGENERATE
-                apply(buf, k, lay, x, P, wd, R, qd, v)
-                clamp(pin.integrate(model, q, v), q, q_lim)
+                apply(buf, k, lay, x, P, wd, R, qd, v, q, q_lim, euclidean)
+                if not euclidean:
+                    clamp(pin.integrate(model, q, v), q, q_lim)
             else:
                 K.idle(buf, k, lay, q.shape[0])
             log.n = k + 1 - log.base

@@ -3,9 +3,10 @@
 One tick is: the kinematics (Pinocchio, or the free body's pose), :func:`sense` (the
 camera pose, the pixels of every feature with their checks, the state logged), the
 controller's own compiled step, :func:`command` (its outputs logged, the QP of the
-resolver set up), the QP solver, :func:`apply` (the step's command, clipped into the
-bounds and logged) and the integration (``pinocchio.integrate`` then :func:`clamp`, or
-:func:`se3_integrate` for a free body). Everything the kernels need is preallocated;
+resolver set up), the QP's closed form when no bound binds (else the solver),
+:func:`apply` (the step's command, clipped into the bounds and logged, and ``q + v dt``
+clamped when every joint is Euclidean) or ``pinocchio.integrate`` then :func:`clamp`, or
+:func:`se3_integrate` for a free body. Everything the kernels need is preallocated;
 they write the log rows themselves.
 """
 
@@ -134,10 +135,12 @@ def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.nda
 
 @kernel
 def apply(buf: np.ndarray, k: int, lay: np.ndarray, x: np.ndarray, P: np.ndarray,
-          wd: np.ndarray, R: np.ndarray, qd: np.ndarray, v: np.ndarray) -> float:
+          wd: np.ndarray, R: np.ndarray, qd: np.ndarray, v: np.ndarray, q: np.ndarray,
+          q_lim: np.ndarray, euclidean: bool) -> float:
     """The command of tick ``k``: ``qd`` clipped into the bounds (:func:`qp_post`, into
     ``R`` and ``qd``), logged with the achieved twist and the active bounds; ``v = qd dt``
-    for the integrator. Returns the twist error."""
+    for the integrator, which is done here when every joint is Euclidean (``q + v``, then
+    :func:`clamp`). Returns the twist error."""
     nv = qd.shape[0]
     err = qp_post(x, P, wd, R)
     qd[:] = R[:nv]
@@ -147,7 +150,12 @@ def apply(buf: np.ndarray, k: int, lay: np.ndarray, x: np.ndarray, P: np.ndarray
     row[lay[_ACT]] = R[3 * nv + 7]
     row[lay[_SD]] = R[3 * nv + 8]  # the singularity damping added, lambda^2
     row[lay[_SB]] = R[3 * nv + 9]  # 1 below the singularity threshold
-    v[:] = qd * wd[8]
+    for j in range(nv):
+        v[j] = qd[j] * wd[8]
+    if euclidean:
+        for j in range(nv):
+            q[j] += v[j]  # pinocchio.integrate on R^n
+        clamp(q, q, q_lim)
     return err
 
 

@@ -353,8 +353,9 @@ def test_collision_disabled_measures_only(robots: dict[str, Robot]) -> None:
     robot = robots["panda"]
     fid = robot.ee_frame_id
     scene = Scene((_table(),), CollisionSettings(enabled=False))
-    res = ConstrainedResolver(robot, fid, DT, scene=scene)
-    plain = VelocityResolver(robot, fid, DT)
+    # daqp on every tick in both (the lean tick's J and closed form differ by rounding)
+    res = ConstrainedResolver(robot, fid, DT, scene=scene, closed_form=False)
+    plain = VelocityResolver(robot, fid, DT, closed_form=False)
     rng = np.random.default_rng(2)
     for _ in range(50):
         q = _random_q(robot, rng)

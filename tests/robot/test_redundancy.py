@@ -151,12 +151,17 @@ def test_plain_when_nothing_to_add(panda: Robot, ur5: Robot) -> None:
     for robot, secondary in ((panda, None), (panda, SecondaryObjective("none")),
                              (ur5, SecondaryObjective("posture"))):
         fid = robot.camera_frame_id
-        plain = VelocityResolver(robot, fid, DT)
-        res = ConstrainedResolver(robot, fid, DT, secondary=secondary)
+        plain = VelocityResolver(robot, fid, DT, closed_form=False)  # daqp on every tick
+        res = ConstrainedResolver(robot, fid, DT, secondary=secondary, closed_form=False)
+        lean = VelocityResolver(robot, fid, DT)  # the closed form where no bound binds
         assert not res.hierarchical and res.backend == "pinocchio"
         for _ in range(100):
             q = rng.uniform(np.maximum(robot.q_min, -3), np.minimum(robot.q_max, 3))
             twist = rng.normal(size=6) * 0.2
-            a, b = plain.solve(q, twist), res.solve(q, twist)
+            a, b, c = plain.solve(q, twist), res.solve(q, twist), lean.solve(q, twist)
             assert np.array_equal(a.R, b.R, equal_nan=True)
+            # daqp's own error on the Panda's H (condition ~1 / damping) is ~1e-7
+            np.testing.assert_allclose(c.qd, a.qd, rtol=0, atol=1e-6 * np.abs(a.qd).max())
+            np.testing.assert_allclose(c.achieved_twist, a.achieved_twist, rtol=0,
+                                       atol=1e-10 * max(1.0, np.abs(a.achieved_twist).max()))
         assert res.report()["ticks"] == 100

@@ -80,14 +80,17 @@ def test_out_and_forward_flags_give_the_same_result(ur5: Robot) -> None:
     twist = np.array([0.2, -0.1, 0.05, 0.3, 0.0, -0.2])
     fresh = res.solve(q, twist)
     out = ResolverResult.empty(ur5.nv)
-    ur5.forward(q)
-    again = res.solve(q, twist, forward=False, out=out)
+    again = res.solve(q, twist, out=out)
     assert again is out
-    np.testing.assert_array_equal(out.qd, fresh.qd)
-    np.testing.assert_array_equal(out.achieved_twist, fresh.achieved_twist)
+    np.testing.assert_array_equal(out.R, fresh.R)  # out: bit for bit
+    ur5.forward(q)
+    res.solve(q, twist, forward=False, out=out)
+    # forward=False reads the joint Jacobians robot.forward computed, not the frame's own
+    # (computeFrameJacobian): the same J up to rounding
+    np.testing.assert_allclose(out.qd, fresh.qd, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(out.achieved_twist, fresh.achieved_twist, rtol=1e-12, atol=1e-15)
     np.testing.assert_array_equal(out.lb, fresh.lb)
     np.testing.assert_array_equal(out.ub, fresh.ub)
-    assert out.twist_error == fresh.twist_error
     # a fresh result does not alias the resolver's buffers
     qd_before = fresh.qd.copy()
     res.solve(ur5.q_home, -twist)

@@ -261,7 +261,8 @@ def test_osqp_failure_falls_back_to_daqp(ur5: Robot) -> None:
     bit for bit."""
     fid = ur5.camera_frame_id
     res = VelocityResolver(ur5, fid, REPRO_DT, solver="osqp", **OFF)
-    ref = VelocityResolver(ur5, fid, REPRO_DT, solver="daqp", **OFF).solve(REPRO_Q, REPRO_TWIST)
+    ref = VelocityResolver(ur5, fid, REPRO_DT, solver="daqp", closed_form=False,
+                           **OFF).solve(REPRO_Q, REPRO_TWIST)
     out = res.solve(REPRO_Q, REPRO_TWIST)
     assert res.fallback_ticks == 1
     np.testing.assert_array_equal(out.qd, ref.qd)
@@ -322,7 +323,7 @@ class _Stalled:
                                     osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE])
 def test_any_osqp_failure_retries_then_falls_back(status, ur5: Robot) -> None:
     res = VelocityResolver(ur5, ur5.camera_frame_id, DT, solver="osqp")
-    ref = VelocityResolver(ur5, ur5.camera_frame_id, DT)
+    ref = VelocityResolver(ur5, ur5.camera_frame_id, DT, closed_form=False)  # daqp
     stub = _Stalled(res._osqp, status)
     res._osqp = stub
     twist = np.array([0.05, -0.02, 0.01, 0.1, 0.0, -0.05])
@@ -339,7 +340,7 @@ def test_any_osqp_failure_retries_then_falls_back(status, ur5: Robot) -> None:
 
 def test_generic_solver_failure_falls_back(ur5: Robot, monkeypatch) -> None:
     res = VelocityResolver(ur5, ur5.camera_frame_id, DT, solver="qpsolvers:osqp")
-    ref = VelocityResolver(ur5, ur5.camera_frame_id, DT)
+    ref = VelocityResolver(ur5, ur5.camera_frame_id, DT, closed_form=False)  # daqp
     monkeypatch.setattr(res, "_qpsolvers", lambda *a, **k: None)  # "no solution"
     twist = np.array([0.05, -0.02, 0.01, 0.1, 0.0, -0.05])
     out = res.solve(ur5.q_home, twist)
