@@ -265,8 +265,9 @@ def homogeneous(p: np.ndarray) -> np.ndarray:
     return _homogeneous(as_pixels(p))
 
 
+@kernel
 def _homogeneous(p: np.ndarray) -> np.ndarray:
-    """:func:`homogeneous` of checked pixels."""
+    """:func:`homogeneous` of checked pixels (compiled: the laws' steps call it too)."""
     x = np.ones((p.shape[0], 3))
     x[:, :2] = p
     return x

@@ -9,6 +9,8 @@ Nothing here uses the intrinsic matrix ``A``: everything comes from pixels.
   sign of the eigenvector chosen so that ``q_bar_v = gamma A q_v``, ``gamma > 0`` (7-18).
 * The depth ratios ``alpha_i = z_i*/z_i``, Appendix E: ``G = g33 G_n = R_bar + x_h n^T``,
   ``1/g33`` the double eigenvalue of ``R_bar^-1 G_n`` (E-1)-(E-3).
+* All three of one image in one kernel, :func:`uncalibrated_measurement` (the law's tick
+  and :meth:`UncalibratedReconstructor.measure`).
 
 Convention (Section 2.1): ``R`` is the rotation of F* relative to F, a point is
 ``m_bar = R m_bar* + x_f``, pixels are ``p = A m``.
@@ -27,9 +29,14 @@ from armservo.geometry.camera.intrinsics import validate_intrinsics
 from armservo.geometry.checks import as_index, as_matrix3, as_pixels, as_points
 from armservo.geometry.homography.estimation import check_features
 from armservo.geometry.linalg3 import adjugate, cross, det3, dot
-from armservo.geometry.projective import ReferenceHomography, _homogeneous, homogeneous
+from armservo.geometry.projective import (
+    ReferenceHomography,
+    _homogeneous,
+    homogeneous,
+    homography_to_reference,
+)
 from armservo.geometry.vanishing.quaternion import TRACE_TOL, similar_rotation_axis
-from armservo.geometry.vanishing.rotation import VanishingRotation
+from armservo.geometry.vanishing.rotation import VanishingRotation, vanishing_rotation_6_13
 from armservo.geometry.vanishing.scale import double_eigenvalue
 
 __all__ = [
@@ -38,6 +45,7 @@ __all__ = [
     "rotation_bar_from_vanishing_points",
     "measurable_quaternion",
     "uncalibrated_homography",
+    "uncalibrated_measurement",
     "UncalibratedMeasurement",
     "UncalibratedReconstructor",
     "homography_dlt",
@@ -159,6 +167,39 @@ def depth_ratios_e_3(R_bar: np.ndarray, G_n: np.ndarray, p_star: np.ndarray):
     return st.OK, G, alpha
 
 
+@kernel
+def uncalibrated_measurement(p: np.ndarray, x_ref_v: np.ndarray, T_v: np.ndarray,
+                             C_v: np.ndarray, x_ref_f: np.ndarray, T_f: np.ndarray,
+                             C_f: np.ndarray, p_star_f: np.ndarray):
+    """``R_bar``, ``q_bar``, ``G`` and ``alpha`` of one image: N feature pixels then M
+    vanishing-point pixels ``p`` (N = rows of ``x_ref_f``), against the reference rows
+    ``(u*, v*, 1)`` of the vanishing points ``x_ref_v`` and of the features ``x_ref_f``
+    (their parts ``T, C`` precomputed by
+    :func:`~armservo.geometry.projective.reference_basis`) and the reference feature
+    pixels ``p_star_f``.
+
+    Returns ``(status, R_bar, q_bar, G, alpha)``; the status of the first step that
+    fails (a homography that overflows fails in the step after it).
+    """
+    n = x_ref_f.shape[0]
+    x = _homogeneous(p)  # rows (u, v, 1): no A
+    I3, q = np.eye(3), np.zeros(4)
+    status, H = homography_to_reference(x_ref_v, T_v, C_v, x[n:], True)  # (7-7)
+    if status != st.OK:
+        return status, I3, q, I3, np.zeros(n)
+    status, R_bar = vanishing_rotation_6_13(H)  # (7-9)-(7-12): R_bar = A R A^-1 (7-8)
+    if status != st.OK:
+        return status, I3, q, I3, np.zeros(n)
+    status, q_bar = measurable_quaternion_7_17(R_bar)  # (7-16)-(7-18)
+    if status != st.OK:
+        return status, R_bar, q, I3, np.zeros(n)
+    status, G_n = homography_to_reference(x_ref_f, T_f, C_f, x[:n], True)  # (E-1)
+    if status != st.OK:
+        return status, R_bar, q_bar, I3, np.zeros(n)
+    status, G, alpha = depth_ratios_e_3(R_bar, G_n, p_star_f)  # (E-2), (E-3)
+    return status, R_bar, q_bar, G, alpha
+
+
 def uncalibrated_homography(p_star: np.ndarray, p: np.ndarray, R_bar: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray]:
     """The pixel homography ``G`` with its scale, and the depth ratios, Appendix E.
@@ -256,9 +297,27 @@ class UncalibratedReconstructor:
         return self.measure_checked(as_pixels(p, "pixels (features then vanishing points)",
                                               rows=self.p_star.shape[0]))
 
+    @property
+    def kernel_data(self) -> tuple[np.ndarray, ...]:
+        """``(x_ref_v, T_v, C_v, x_ref_f, T_f, C_f, p_star_f)`` for
+        :func:`uncalibrated_measurement` (the reference parts of both homographies)."""
+        v, f = self.rotation.reference, self.features
+        return v.x_ref, v.T_ref, v.C_ref, f.x_ref, f.T_ref, f.C_ref, self.p_star_f
+
     def measure_checked(self, p: np.ndarray) -> UncalibratedMeasurement:
         """:meth:`measure` of pixels already converted (a contiguous (N + M, 2) float array
-        of finite numbers): the per-tick path of the law."""
+        of finite numbers): the per-tick path of the law (:func:`uncalibrated_measurement`).
+        """
+        status, R_bar, q_bar, G, alpha = uncalibrated_measurement(p, *self.kernel_data)
+        if status != st.OK:
+            self.explain(p)
+            st.raise_for(status, "uncalibrated measurement")
+        return UncalibratedMeasurement(R_bar, q_bar, G, alpha)
+
+    def explain(self, p: np.ndarray) -> None:
+        """Raise the typed error, with its detail, of the step of
+        :func:`uncalibrated_measurement` that rejects ``p`` (checked pixels as
+        :meth:`measure_checked`); nothing when every step accepts it."""
         R_bar = self.rotation.rotation(p[self.n:])  # (7-7)-(7-12)
         _check_trace(R_bar)
         status, q_bar = measurable_quaternion_7_17(R_bar)  # (7-16), (7-17)
@@ -267,4 +326,3 @@ class UncalibratedReconstructor:
         status, G, alpha = depth_ratios_e_3(R_bar, G_n, self.p_star_f)
         st.raise_for(status, "depth ratios", "non-positive depth ratio: the features and the "
                      "vanishing points disagree" if status == st.NEGATIVE_DEPTH else "")
-        return UncalibratedMeasurement(R_bar, q_bar, G, alpha)
