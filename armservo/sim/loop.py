@@ -17,6 +17,7 @@ loaded inside the loop.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -31,6 +32,7 @@ from armservo._jit import entry_point, preload
 from armservo.control.quaternion_tracking import step_3_3
 from armservo.errors import (
     ArmservoError,
+    ConfigError,
     InfeasibleQPError,
     OutputError,
     ResolverError,
@@ -121,7 +123,8 @@ class CompiledTick:
                                                        plant.directions)]
         self.pts = np.ascontiguousarray(np.vstack(parts))
         self.lay = np.concatenate((log.offsets(K.SIGNALS),
-                                   [*counts, int(mount.on_body is not None), 0])).astype(np.int64)
+                                   [*counts, int(mount.on_body is not None), 0],
+                                   _extra_columns(log, controller))).astype(np.int64)
         self.cam = np.vstack((camera.A, [*camera.resolution, camera.min_depth]))
         self.p = np.empty((sum(counts), 2))
         self.path = mount.path if mount.on_body is None else None
@@ -278,6 +281,20 @@ class CompiledTick:
             if timer is not None:
                 timer[k - k0] = clock() - t0
         return k1, st.OK
+
+
+def _extra_columns(log: SignalLog, controller) -> tuple[int, int]:
+    """The first column and the size of a compiled law's own signals (``extra_signals``,
+    logged by :func:`armservo.sim.tick.command`): adjacent columns, in their order."""
+    signals = getattr(controller, "extra_signals", ())
+    if not signals:
+        return -1, 0
+    first, size = log.columns[signals[0][0]], 0
+    for name, shape in signals:
+        if log.columns[name] != first + size or log.shapes[name] != tuple(shape):
+            raise ConfigError(f"the law's signal {name!r} is not logged after the previous one")
+        size += math.prod(shape)
+    return first, size
 
 
 def log_shapes(plant, controller, sensor=None) -> dict[str, tuple[int, ...]]:

@@ -33,6 +33,7 @@ SIGNALS = ["t", "p", "p_d", "e", "q_tilde", "twist", "z_hat", "camera_pose", "bo
            "singularity_damping", "below_singular_threshold"]
 _T, _P, _PD, _E, _QT, _TW, _Z, _CAM, _BODY, _Q, _VIOL, _QD, _ACH, _ACT, _SD, _SB = range(16)
 _NB, _NW, _ND, _ON_BODY, _BASE = 16, 17, 18, 19, 20  # lay: counts, then the chunk's first tick
+_X, _NX = 21, 22  # lay: the column and the size of the law's own signals (after p_d in out)
 
 
 @kernel
@@ -117,7 +118,8 @@ def mm4(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.ndarray,
             q: np.ndarray, wd: np.ndarray, P: np.ndarray) -> bool:
     """The controller's outputs of tick ``k`` logged (``out``: twist, e, q~, z_hat, p_d of
-    every row), and the resolver's QP set up in ``P`` (:func:`qp_setup`; ``wd``: the
+    every row, then the law's own signals, ``lay[_NX]`` numbers logged from column
+    ``lay[_X]``), and the resolver's QP set up in ``P`` (:func:`qp_setup`; ``wd``: the
     weights, the damping, the position gain, dt, the active tolerance; an empty ``J`` for
     a free body or the last tick). Returns whether the QP's bounds are feasible."""
     rows = lay[_NB] + lay[_NW] + lay[_ND]
@@ -127,6 +129,9 @@ def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.nda
     row[lay[_QT]:lay[_QT] + 4] = out[9:13]
     row[lay[_Z]] = out[13]
     row[lay[_PD]:lay[_PD] + 2 * rows] = out[14:14 + 2 * rows]
+    j, nx = 14 + 2 * rows, lay[_NX]
+    if nx > 0:
+        row[lay[_X]:lay[_X] + nx] = out[j:j + nx]
     if J.shape[1] == 0:
         return True
     return qp_setup(J, out[0:6], q, wd, P)
