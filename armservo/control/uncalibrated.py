@@ -10,19 +10,20 @@ the rotation gains (7-26)).
 * Translation: ``e = p_e - p_e*`` (7-21), (7-22) and the adaptive law (7-35), (7-36)
   on the linear parameterization (7-34) of the open-loop terms.
 
-The bounds and the gains live in :mod:`armservo.control.uncalibrated_gains`, the
-in-house regressor (7-24), (7-34) in :mod:`armservo.control.uncalibrated_regressor`;
-their names are re-exported here.
+Each tick is one compiled :func:`step_7`: the measurements, (7-25), (7-35) and the
+update (7-36). The bounds and the gains live in
+:mod:`armservo.control.uncalibrated_gains`, the in-house regressor (7-24), (7-34) in
+:mod:`armservo.control.uncalibrated_regressor`; their names are re-exported here.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from armservo import status as st
 from armservo._jit import kernel
-from armservo.control.base import ServoController, ServoOutput, positive_gains
+from armservo.control.base import KernelController, ServoOutput, positive_gains
+from armservo.control.quaternion_tracking import translation_error_3_6
 from armservo.control.uncalibrated_gains import (
     CalibrationBounds,
     RotationGainCheck,
@@ -42,7 +43,7 @@ from armservo.control.uncalibrated_regressor import (
 )
 from armservo.errors import GainConditionError, InvalidMeasurementError
 from armservo.geometry.camera import as_array, as_index
-from armservo.geometry.uncalibrated import UncalibratedReconstructor
+from armservo.geometry.uncalibrated import UncalibratedReconstructor, uncalibrated_measurement
 
 __all__ = [
     "CalibrationBounds",
@@ -60,12 +61,15 @@ __all__ = [
     "gamma_from_pixel_degrees",
     "rotation_law_7_25",
     "translation_law_7_35",
+    "parameter_update_7_36",
+    "step_7",
     "UncalibratedServo",
 ]
 
 
 # --- the laws, compiled from the same regressor functions ----------------------------------
 _Y1, _Y2, _Y3 = (kernel(f) for f in (regressor_row1, regressor_row2, regressor_row3))
+_CUTS = (N_PARAMETERS[0], N_PARAMETERS[0] + N_PARAMETERS[1])  # phi = (phi1, phi2, phi3)
 
 
 @kernel
@@ -90,9 +94,86 @@ def translation_law_7_35(p_i: np.ndarray, alpha: float, w: np.ndarray, e: np.nda
     return np.array((vc1, vc2, vc3)), Y1, Y2, Y3
 
 
+@kernel
+def parameter_update_7_36(phi: np.ndarray, Gamma: np.ndarray, Y1: np.ndarray, Y2: np.ndarray,
+                          Y3: np.ndarray, e: np.ndarray, dt: float) -> np.ndarray:
+    """One explicit Euler step of ``phi_hat_k_dot = Gamma_k Y_k^T e_k``, k = 1, 2, 3 (7-36),
+    on the stacked ``phi_hat`` (33) with the diagonals ``Gamma`` (33). Returns the new
+    estimates."""
+    Y = np.concatenate((Y1, Y2, Y3))
+    e_k = np.empty(Y.shape[0])  # e_k multiplies the entries of row k
+    e_k[:_CUTS[0]], e_k[_CUTS[0]:_CUTS[1]], e_k[_CUTS[1]:] = e[0], e[1], e[2]
+    return phi + Gamma * Y * e_k * dt
+
+
+@kernel
+def _bounded(x: np.ndarray, limit: float) -> bool:
+    """``|x| <= limit`` everywhere (False for NaN), as the controllers' output check."""
+    for v in x:
+        if not abs(v) <= limit:
+            return False
+    return True
+
+
+BEYOND_LIMIT = 102
+"""The status of :func:`step_7` for a twist or estimate beyond the controller's limit (or
+NaN); the controller raises the :class:`~armservo.errors.InvalidMeasurementError` of every
+controller's output check."""
+
+
+@kernel
+def step_7(p: np.ndarray, t: float, dt: float, x_ref_v: np.ndarray, x_ref_f: np.ndarray,
+           bases: np.ndarray, p_star: np.ndarray, par: np.ndarray, phi: np.ndarray,
+           phi_tick: np.ndarray, out: np.ndarray) -> int:
+    """One tick of Section 7.4 from the pixels ``p`` (N features then M vanishing points):
+    the measurements (7-8), (7-16)-(7-18), Appendix E
+    (:func:`~armservo.geometry.uncalibrated.uncalibrated_measurement`), then (7-25),
+    (7-21), (7-35) and the update (7-36).
+
+    ``x_ref_v``, ``x_ref_f``: the reference rows ``(u*, v*, 1)`` of the vanishing points and
+    of the features; ``bases`` (4, 3, 3): their ``T, C`` (vanishing points, then features);
+    ``p_star`` (N + M, 2); ``par``: ``i, limit, K_w (3), K_v (3), Gamma (33)``; ``phi``:
+    the estimates (33), ``phi_tick``: those the last tick used. ``out``: the twist (6),
+    ``e`` (3), ``q_bar`` (4), NaN (no depth estimate), ``p*`` (2(N + M)), then ``phi_hat``
+    used (33), ``alpha`` (N), ``q_bar`` (4). The state changes only when the tick
+    succeeds. Returns a status: :data:`BEYOND_LIMIT` when the twist or the new estimates
+    leave ``limit`` (then ``out`` holds the twist and, in place of ``phi_hat``, the
+    rejected estimates).
+    """
+    n, rows = x_ref_f.shape[0], p.shape[0]
+    status, _, q_bar, _, alpha = uncalibrated_measurement(
+        p, x_ref_v, bases[0], bases[1], x_ref_f, bases[2], bases[3], p_star[:n])
+    if status != st.OK:
+        return status
+    i, limit = int(par[0]), par[1]
+    K_w, K_v, Gamma = par[2:5], par[5:8], par[8:]
+    a = alpha[i]
+    w_c = rotation_law_7_25(K_w, q_bar)  # (7-25)
+    p_e_star = np.array((p_star[i, 0], p_star[i, 1], 0.0))  # (7-22)
+    e = translation_error_3_6(p[i], a, p_e_star)  # (7-21): the form of (3-6)
+    v_c, Y1, Y2, Y3 = translation_law_7_35(p[i], a, w_c, e, K_v, phi[:_CUTS[0]],
+                                           phi[_CUTS[0]:_CUTS[1]], phi[_CUTS[1]:])  # (7-35)
+    phi_next = parameter_update_7_36(phi, Gamma, Y1, Y2, Y3, e, dt)  # (7-36)
+    j = 14 + 2 * rows
+    out[0:3], out[3:6] = v_c, w_c
+    if not (_bounded(out[0:6], limit) and _bounded(phi_next, limit)):
+        out[j:j + phi.shape[0]] = phi_next  # for the message
+        return BEYOND_LIMIT
+    out[6:9], out[9:13], out[13] = e, q_bar, np.nan
+    out[14:j] = p_star.ravel()
+    out[j:j + phi.shape[0]] = phi
+    j += phi.shape[0]
+    out[j:j + n], out[j + n:j + n + 4] = alpha, q_bar
+    phi_tick[:] = phi
+    phi[:] = phi_next
+    return st.OK
+
+
 # --- the controller ------------------------------------------------------------------
-class UncalibratedServo(ServoController):
+class UncalibratedServo(KernelController):
     """Robust rotation (7-25) and adaptive translation (7-35), (7-36) regulation.
+
+    Each tick is one compiled :func:`step_7`.
 
     Parameters
     ----------
@@ -125,7 +206,8 @@ class UncalibratedServo(ServoController):
         The estimates used by the last control tick (before its update).
     """
 
-    _state_names = ("_phi", "phi_hat_tick", "last")
+    _state_names = ("_phi", "phi_hat_tick")  # step_7 changes both on success
+    where = "uncalibrated servo (7-35)"
 
     def __init__(self, p_star: np.ndarray, n_features: int, bounds: CalibrationBounds,
                  K_w, translation: TranslationGains, phi_hat0, feature: int = 0,
@@ -156,7 +238,17 @@ class UncalibratedServo(ServoController):
         self._cuts = np.cumsum(N_PARAMETERS)[:2]
         self._phi = self.phi_hat0.copy()
         self.phi_hat_tick = self.phi_hat0.copy()
-        self.last = None
+        self.extra_signals = (("phi_hat", (sum(N_PARAMETERS),)), ("alpha", (self.n,)),
+                              ("q_bar", (4,)))
+        x_v, T_v, C_v, x_f, T_f, C_f, _ = self.rec.kernel_data
+        par = np.concatenate(([self.i, self.limit], self.K_w, translation.K_v,
+                              np.concatenate(translation.Gamma)))
+        self.out = np.zeros(14 + 2 * self.n_rows + sum(N_PARAMETERS) + self.n + 4)
+        self.kernel_args = (x_v, x_f, np.stack((T_v, C_v, T_f, C_f)),
+                            np.ascontiguousarray(self.p_star), par, self._phi,
+                            self.phi_hat_tick, self.out)
+
+    kernel = staticmethod(step_7)
 
     @property
     def phi_hat(self) -> list[np.ndarray]:
@@ -167,33 +259,19 @@ class UncalibratedServo(ServoController):
         """Restore the initial parameter estimates."""
         self._phi[:] = self.phi_hat0
         self.phi_hat_tick[:] = self.phi_hat0
-        self.last = None
 
-    def log_shapes(self) -> dict[str, tuple[int, ...]]:
-        """Shapes of the signals put in ``ServoOutput.extra``."""
-        return {"phi_hat": (sum(N_PARAMETERS),), "alpha": (self.n,), "q_bar": (4,)}
-
-    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        """``twist`` = ``(v_c, w_c)``; ``e`` (7-21); ``q_tilde`` = ``q_bar`` (its
-        ``||q_bar_v|| = ||q_v||``, (7-18)); ``z_hat`` = NaN (``z_i*`` is inside ``phi``);
-        ``p_d = p*``; ``extra``: ``phi_hat`` used this tick, ``alpha``, ``q_bar``. ``p`` is
-        (N + M, 2) float64 and finite (ServoController.update)."""
-        meas = self.rec.measure_checked(p)
-        self.last = meas  # restored with the state if the sample is rejected
-        i = self.i
-        alpha = float(meas.alpha[i])
-        w_c = rotation_law_7_25(self.K_w, meas.q_bar)  # (7-25)
-        e = np.concatenate((p[i] - self.p_star[i], [-math.log(alpha)]))  # (7-21), (7-22)
-        phi = np.split(self._phi, self._cuts)
-        v_c, Y1, Y2, Y3 = translation_law_7_35(p[i], alpha, w_c, e, self.gains.K_v,
-                                               *phi)  # (7-35)
-        used = self._phi.copy()
-        Y = np.concatenate((Y1, Y2, Y3))
-        e_k = np.repeat(e, N_PARAMETERS)  # e_k multiplies the entries of row k
-        self._phi += np.concatenate(self.gains.Gamma) * Y * e_k * dt  # (7-36): Gamma Y^T e
-        self.phi_hat_tick[:] = used
-        return ServoOutput(np.concatenate((v_c, w_c)), e, meas.q_bar, math.nan, self.p_star,
-                           {"phi_hat": used, "alpha": meas.alpha, "q_bar": meas.q_bar})
+    def _explain(self, p: np.ndarray, status: int) -> None:
+        """A twist or estimate beyond ``limit`` raises the error of every controller's
+        output check, on the state the sample would have left (``update`` restores it);
+        other failures are explained by the measurement."""
+        if status == BEYOND_LIMIT:
+            j = 14 + 2 * p.shape[0]
+            self.phi_hat_tick[:] = self._phi
+            self._phi[:] = self.out[j:j + self._phi.shape[0]]
+            self._check_output(ServoOutput(self.out[0:6].copy(), self.out[6:9].copy(),
+                                           self.out[9:13].copy(), np.nan, self.p_star))
+            return
+        self.rec.measure_checked(p)  # the typed error with its detail
 
 
 def lyapunov_7_28(q: np.ndarray) -> np.ndarray:
