@@ -32,7 +32,8 @@ from armservo.geometry.linalg3 import matvec
 from armservo.robot.inputs import MAX_MAGNITUDE
 from armservo.robot.singularity import WD_OUT, above_threshold, singularity_damping
 
-__all__ = ["ACTIVE_TOLERANCE", "LEAN_INFEASIBLE", "LEAN_SET_UP", "LEAN_SOLVED", "R_EXTRA",
+__all__ = ["ACTIVE_TOLERANCE", "LEAN_INFEASIBLE", "LEAN_REJECTED", "LEAN_SET_UP",
+           "LEAN_SOLVED", "R_EXTRA",
            "check_tick", "cholesky_solve", "normal_equations", "qp_bounds", "qp_lean",
            "qp_post", "qp_setup", "qp_unconstrained", "unconstrained_scratch"]
 
@@ -243,20 +244,24 @@ def qp_unconstrained(P: np.ndarray, wd: np.ndarray, C: np.ndarray) -> bool:
 
 
 # qp_lean's codes
-LEAN_INFEASIBLE, LEAN_SET_UP, LEAN_SOLVED = 0, 1, 2
+LEAN_REJECTED, LEAN_INFEASIBLE, LEAN_SET_UP, LEAN_SOLVED = -1, 0, 1, 2
 
 
 @kernel
 def qp_lean(J: np.ndarray, twist: np.ndarray, q: np.ndarray, wd: np.ndarray, P: np.ndarray,
             C: np.ndarray, R: np.ndarray) -> int:
-    """:func:`qp_setup`, then, when no bound binds, the closed form
+    """:func:`check_tick`, :func:`qp_setup`, then, when no bound binds, the closed form
     (:func:`qp_unconstrained`) and :func:`qp_post` into ``R``, in one call. Returns
-    ``LEAN_SOLVED`` (``R`` written), ``LEAN_SET_UP`` (a QP solver must solve ``P``'s QP)
-    or ``LEAN_INFEASIBLE`` (``lb > ub``)."""
+    ``LEAN_REJECTED`` (the check failed: nothing written), ``LEAN_SOLVED`` (``R``
+    written), ``LEAN_SET_UP`` (a QP solver must solve ``P``'s QP) or ``LEAN_INFEASIBLE``
+    (``lb > ub``)."""
+    if check_tick(q, twist, wd, P) != OK:
+        return LEAN_REJECTED
     if not qp_setup(J, twist, q, wd, P):
         return LEAN_INFEASIBLE
     if not qp_unconstrained(P, wd, C):
         return LEAN_SET_UP
     nv = P.shape[1]
-    qp_post(C[min(nv, 6), :nv], P, wd, R)
+    if not math.isfinite(qp_post(C[min(nv, 6), :nv], P, wd, R)):
+        return LEAN_SET_UP  # an overflow: the solver's path says what it is
     return LEAN_SOLVED

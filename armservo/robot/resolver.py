@@ -46,6 +46,7 @@ from armservo.robot.inputs import check_vector
 from armservo.robot.model import Robot
 from armservo.robot.qp_kernels import (
     ACTIVE_TOLERANCE,
+    LEAN_REJECTED,
     LEAN_SET_UP,
     LEAN_SOLVED,
     OK,
@@ -232,10 +233,13 @@ class VelocityResolver(QPSolvers):
         self._check = entry_point(check_tick, any_layout[:robot.nq], any_layout[:6], self.wd,
                                   self.P)
         self._closed = entry_point(qp_unconstrained, self.P, self.wd, self.C)
+        self._own_data = robot.model.createData()  # the lean tick's kinematics
         self._lean = entry_point(qp_lean, J0, any_layout[:6], any_layout[:robot.nq], self.wd,
                                  self.P, self.C, self._R)
         self._hot = (robot.model, robot.data, self.frame_id, self._setup, self._post, self.wd,
                      self.P, self._R, self._check)
+        self._lean_hot = (robot.model, self._own_data, self.frame_id, self._lean, self.wd,
+                          self.P, self.C, self._R)
         self._setup_solver(solver)
 
     def solve_qp(self, q: np.ndarray, twist: np.ndarray, lb: np.ndarray,
@@ -364,10 +368,11 @@ class VelocityResolver(QPSolvers):
         twist : numpy.ndarray
             Desired body twist (v, w) of ``frame_id``, expressed in that frame, length 6.
         forward : bool
-            If True (default), compute the kinematics at ``q`` first: the frame's
-            Jacobian alone (``pinocchio.computeFrameJacobian``) on the lean tick (module
-            docstring), else every joint's (``pinocchio.computeJointJacobians``); no
-            frame placement is updated. Pass False when ``robot.forward(q)`` was already
+            If True (default), compute the kinematics at ``q`` first: on the lean tick
+            (module docstring) the frame's Jacobian alone (``pinocchio.computeFrameJacobian``)
+            in the resolver's own ``pinocchio.Data`` (``robot.data`` is not touched), else
+            every joint's (``pinocchio.computeJointJacobians``) in ``robot.data``; no frame
+            placement is updated. Pass False when ``robot.forward(q)`` was already
             called at this same ``q`` this tick (it is then not checked).
         out : ResolverResult, optional
             Result to overwrite in place (e.g. from ``ResolverResult.empty(nv)``) instead
@@ -395,26 +400,30 @@ class VelocityResolver(QPSolvers):
         if (type(q) is not _ND or type(twist) is not _ND or q.dtype is not _F8
                 or twist.dtype is not _F8 or q.shape != self._qshape or twist.shape != _S6):
             q, twist = self._coerce(q, twist)
-        model, data, fid, setup, post, wd, P, R, check = self._hot
         if out is not None and (type(out) is not ResolverResult or out.nv != self.nv):
             self._check_out(out)
-        if check(q, twist, wd, P) != OK:  # before touching the robot's data or a solver
-            self._reject(q, twist)
+        if forward and self._lean_tick and self._plain_daqp:  # the lean tick, its hot path
+            model, odata, fid, lean, wd, P, C, R = self._lean_hot
+            if out is not None:
+                R = out.R
+            # FK and J in one call, in the resolver's own data; then one kernel
+            s = lean(_compute_frame_jacobian(model, odata, q, fid, _LOCAL), twist, q, wd, P,
+                     C, R)
+            if s == 2:  # LEAN_SOLVED: no bound binds, the closed form post-stepped into R
+                return out if out is not None else ResolverResult(R.copy())
+            return self._lean_rest(s, q, twist, R, out)
+        model, data, fid, setup, post, wd, P, R, check = self._hot
         if out is not None:
             R = out.R
-        if self._lean_tick and self._plain_daqp:  # the lean tick (module docstring)
-            J = (_compute_frame_jacobian(model, data, q, fid, _LOCAL) if forward  # FK and J
-                 else _frame_jacobian(model, data, fid, _LOCAL))
-            s = self._lean(J, twist, q, wd, P, self.C, R)
-            if s == LEAN_SOLVED:  # no bound binds: the closed form, post-stepped into R
-                if not math.isfinite(R[3 * self.nv + 6]):
-                    self._check_finite(q, twist)
-                    raise ResolverError(f"non-finite result: qd = {R[:self.nv]}")
+        if self._lean_tick and self._plain_daqp:  # forward=False on the lean tick
+            J = _frame_jacobian(model, data, fid, _LOCAL)
+            s = self._lean(J, twist, q, wd, P, self.C, R)  # checked first
+            if s == LEAN_SOLVED:
                 return ResolverResult(R.copy()) if out is None else out
-            if s != LEAN_SET_UP:
-                self._raise_infeasible(q)
-            x = self._daqp_inline(q, twist)
+            return self._lean_rest(s, q, twist, R, out)
         else:
+            if check(q, twist, wd, P) != OK:  # before touching the robot's data or a solver
+                self._reject(q, twist)
             if forward:
                 _joint_jacobians(model, data, q)
             J = _frame_jacobian(model, data, fid, _LOCAL)
@@ -429,6 +438,19 @@ class VelocityResolver(QPSolvers):
                     self._check_finite(q, twist)  # a clearer message if that is the cause
                     raise
         if not math.isfinite(post(x, P, wd, R)):
+            self._check_finite(q, twist)
+            raise ResolverError(f"non-finite result: qd = {R[:self.nv]}")
+        return ResolverResult(R.copy()) if out is None else out
+
+    def _lean_rest(self, s: int, q: np.ndarray, twist: np.ndarray, R: np.ndarray,
+                   out: ResolverResult | None) -> ResolverResult:
+        """The lean tick after :func:`qp_lean` did not solve it: the error, or daqp."""
+        if s == LEAN_REJECTED:
+            self._reject(q, twist)
+        if s != LEAN_SET_UP:
+            self._raise_infeasible(q)
+        x = self._daqp_inline(q, twist)
+        if not math.isfinite(self._post(x, self.P, self.wd, R)):
             self._check_finite(q, twist)
             raise ResolverError(f"non-finite result: qd = {R[:self.nv]}")
         return ResolverResult(R.copy()) if out is None else out

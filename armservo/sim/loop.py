@@ -38,7 +38,6 @@ from armservo.errors import (
     ResolverError,
     RunInterrupted,
 )
-from armservo.robot.qp_kernels import qp_unconstrained
 from armservo.sim import tick as K
 from armservo.sim.log import SignalLog
 from armservo.sim.plants import ArmBody, FreeBody, ServoPlant
@@ -216,7 +215,8 @@ class CompiledTick:
                         entry_point(K.apply, buf, 0, lay, x, P, wd, self.R, self.qd, self.v,
                                     q, self.q_lim, True),
                         entry_point(K.clamp, np.zeros(q.shape[0]), q, self.q_lim),
-                        entry_point(qp_unconstrained, P, wd, self.res.C)
+                        entry_point(K.apply_closed, buf, 0, lay, P, wd, self.res.C, self.R,
+                                    self.qd, self.v, q, self.q_lim, True)
                         if self._closed_inline else None)
         return self._ep
 
@@ -252,14 +252,13 @@ class CompiledTick:
         qd, R, v = self.qd, self.R, self.v
         daqp = res._daqp if getattr(res, "_plain_daqp", False) else None  # inline call
         C = res.C if self._closed_inline else None
-        x_closed = res._x_closed if self._closed_inline else None
         euclidean = self.robot.euclidean
         ctrl = self.controller
         out, kargs = ctrl.out, ctrl.kernel_args
-        geo, m_ref, times, coef, par, state = kargs[:6]
         fused, J0, clock = self.fused, self.J0, perf_counter
+        geo, m_ref, times, coef, par, state = kargs[:6] if fused else (None,) * 6
         LOCAL = pin.LOCAL
-        tick, apply, clamp, closed = self._entry_points()
+        tick, apply, clamp, apply_closed = self._entry_points()
         for k in range(k0, k1):
             t0 = clock()
             pin.computeJointJacobians(model, data, q)  # kinematics
@@ -275,19 +274,19 @@ class CompiledTick:
             if s != st.OK:
                 return k, s
             if k < n:
-                if daqp is not None:
-                    if closed is not None and closed(P, wd, C):  # no bound binds
-                        x = x_closed
-                    else:
+                # no bound binds: the closed form, applied in the same call
+                if apply_closed is None or not apply_closed(buf, k, lay, P, wd, C, R, qd, v,
+                                                            q, q_lim, euclidean):
+                    if daqp is not None:
                         x, _, flag, _ = daqp(H, f, A0, ub, lb, sense)
                         if flag < 1:
                             return k, st.DEGENERATE
-                else:
-                    try:
-                        x = res.solve_qp(q, wd[10:16], lb, ub)
-                    except ResolverError:
-                        return k, st.DEGENERATE
-                apply(buf, k, lay, x, P, wd, R, qd, v, q, q_lim, euclidean)
+                    else:
+                        try:
+                            x = res.solve_qp(q, wd[10:16], lb, ub)
+                        except ResolverError:
+                            return k, st.DEGENERATE
+                    apply(buf, k, lay, x, P, wd, R, qd, v, q, q_lim, euclidean)
                 if not euclidean:
                     clamp(pin.integrate(model, q, v), q, q_lim)
             else:

@@ -23,9 +23,10 @@ from armservo.geometry.camera import project_2_6
 from armservo.geometry.linalg3 import mm, mv, skew
 from armservo.geometry.rotations import quaternion_2_20
 from armservo.robot.limits import clamp, limit_violation
+from armservo.robot.qp_kernels import qp_unconstrained
 from armservo.robot.resolver import qp_post, qp_setup
 
-__all__ = ["SIGNALS", "xyzquat", "sense", "command", "apply", "idle", "clamp",
+__all__ = ["SIGNALS", "xyzquat", "sense", "command", "apply", "apply_closed", "idle", "clamp",
            "limit_violation", "se3_integrate", "tick_3_3"]
 
 # the signals the kernels write, in the order of the offsets they are given
@@ -162,6 +163,20 @@ def apply(buf: np.ndarray, k: int, lay: np.ndarray, x: np.ndarray, P: np.ndarray
             q[j] += v[j]  # pinocchio.integrate on R^n
         clamp(q, q, q_lim)
     return err
+
+
+@kernel
+def apply_closed(buf: np.ndarray, k: int, lay: np.ndarray, P: np.ndarray, wd: np.ndarray,
+                 C: np.ndarray, R: np.ndarray, qd: np.ndarray, v: np.ndarray, q: np.ndarray,
+                 q_lim: np.ndarray, euclidean: bool) -> bool:
+    """The QP of tick ``k`` in closed form (:func:`qp_unconstrained`) and :func:`apply`,
+    in one call, when no bound binds. Returns False, nothing applied, when one does (a
+    QP solver must then solve it)."""
+    if not qp_unconstrained(P, wd, C):
+        return False
+    nv = P.shape[1]
+    apply(buf, k, lay, C[min(nv, 6), :nv], P, wd, R, qd, v, q, q_lim, euclidean)
+    return True
 
 
 @kernel
