@@ -6,6 +6,9 @@ pixels of every 50th tick in ``tests/data/reference_trajectories.npz``. The test
 purpose (a change of a scenario's definition), from a tagged commit::
 
     git checkout issue7-reference && python scripts/make_reference_trajectories.py
+
+``python scripts/make_reference_trajectories.py NAME ...`` records only those scenarios
+again and keeps the others' references as they are.
 """
 
 from __future__ import annotations
@@ -32,9 +35,17 @@ def record(name: str) -> np.ndarray:
     return load_signals(out)["p"][::STRIDE]
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
+    names = sys.argv[1:] if argv is None else argv
+    unknown = sorted(set(names) - set(REGISTRY))
+    if unknown:
+        print(f"unknown scenarios: {unknown}", file=sys.stderr)
+        return 2
     data = {}
-    for name in sorted(REGISTRY):
+    if names:  # the others as they were
+        with np.load(OUT) as old:
+            data = {k: old[k] for k in old.files if k != "stride"}
+    for name in names or sorted(REGISTRY):
         data[name] = record(name)
         print(f"{name}: {data[name].shape}", flush=True)
     np.savez_compressed(OUT, stride=STRIDE, **data)

@@ -6,6 +6,10 @@ scenario at its default duration, arm scenarios on the UR5) was recorded by
 again after the first knot's rate was fixed (issue 17: the first tick now has its
 feedforward; ch3-tracking moved by up to 0.98 px at t = 0.1 s, ch3-eye-to-hand 1.35 px,
 ch5-catadioptric 0.05 px, the arm scenarios below 4e-7 px, the regulation ones not at all).
+``rotation-180`` alone was recorded again with the resolver's closed form (issue 19): its
+turn of exactly pi about the optical axis has q0 = 0 at the start, so the direction of
+the turn is decided by the last bits of the start pose that the IK solves (the closed
+form and daqp differ there by about 1e-13), and it turned the other way.
 """
 
 from pathlib import Path
