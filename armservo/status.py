@@ -10,7 +10,7 @@ from armservo import errors
 
 __all__ = ["OK", "NONFINITE", "DEGENERATE", "BEHIND", "OUT_OF_VIEW", "SINGULAR",
            "NOT_VISIBLE", "AMBIGUOUS", "NEGATIVE_DEPTH", "NOT_ROTATION", "INCONSISTENT",
-           "raise_for"]
+           "UNBOUNDED", "raise_for"]
 
 OK = 0
 NONFINITE = 1  # NaN or inf in the input
@@ -23,6 +23,7 @@ AMBIGUOUS = 7  # two physical decompositions and no prior to choose
 NEGATIVE_DEPTH = 8  # a non-positive depth ratio
 NOT_ROTATION = 9  # a matrix that should be similar to a rotation is not
 INCONSISTENT = 10  # two homographies that disagree (no double eigenvalue)
+UNBOUNDED = 11  # a law's twist or estimate NaN, inf or beyond its limit (a huge dt)
 
 _ERRORS = {
     NONFINITE: (errors.InvalidMeasurementError, "NaN or inf in the measurements"),
@@ -39,6 +40,8 @@ _ERRORS = {
     NOT_ROTATION: (errors.DecompositionError, "the matrix is not similar to a rotation"),
     INCONSISTENT: (errors.DecompositionError,
                    "the homographies are inconsistent (no double eigenvalue)"),
+    UNBOUNDED: (errors.InvalidMeasurementError,
+                "the sample drives the twist or an estimate to NaN, inf or beyond the limit"),
 }
 
 

@@ -33,7 +33,7 @@ from armservo.geometry.rotations import error_quaternion_3_5, rotation_2_15
 __all__ = ["ServoOutput", "Controller", "ServoController", "KernelController", "TrackingGains",
            "positive_gains", "positive_scalars",
            "minimal_error_quaternion", "angular_velocity_3_19", "depth_update",
-           "check_time"]
+           "check_time", "twist_error", "estimate_error"]
 
 
 @dataclass
@@ -132,13 +132,11 @@ class ServoController:
 
     def _check_output(self, out: ServoOutput) -> None:
         if not _within(out.twist, self.limit):
-            raise InvalidMeasurementError(f"the sample gives a non-finite or huge twist "
-                                          f"{out.twist}")
+            raise twist_error(out.twist)
         for name in self._estimate_names or self._state_names:
             v = getattr(self, name)
             if isinstance(v, np.ndarray | float) and not _within(v, self.limit):
-                raise InvalidMeasurementError(f"the sample drives the estimate {name} to NaN, "
-                                              f"inf or beyond {self.limit:.0e}")
+                raise estimate_error(name, self.limit)
 
     def update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
         """One control tick from the current pixels (see :class:`Controller`).
@@ -221,6 +219,17 @@ class KernelController(ServoController):
             j += size
         return ServoOutput(o[0:6].copy(), o[6:9].copy(), o[9:13].copy(), float(o[13]),
                            o[14:14 + 2 * n].reshape(n, 2).copy(), extra)
+
+
+def twist_error(twist: np.ndarray) -> InvalidMeasurementError:
+    """The error of a sample that gives a NaN, inf or huge twist."""
+    return InvalidMeasurementError(f"the sample gives a non-finite or huge twist {twist}")
+
+
+def estimate_error(name: str, limit: float) -> InvalidMeasurementError:
+    """The error of a sample that drives the estimate ``name`` beyond ``limit``."""
+    return InvalidMeasurementError(f"the sample drives the estimate {name} to NaN, inf or "
+                                   f"beyond {limit:.0e}")
 
 
 def _within(v: np.ndarray | float, limit: float) -> bool:

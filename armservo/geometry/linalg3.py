@@ -15,7 +15,7 @@ from armservo._jit import kernel
 
 __all__ = ["SINGULAR_TOL", "dot", "mv", "mm", "outer", "rows_mv", "rows_dot", "cross", "skew",
            "det3", "adjugate", "relative_volume", "is_singular", "inverse3", "unit",
-           "all_finite", "matvec"]
+           "all_finite", "within", "matvec"]
 
 SINGULAR_TOL = 1e-12
 """A 3x3 matrix ``M`` counts as singular when ``|det M| <= SINGULAR_TOL |m1| |m2| |m3|``
@@ -140,6 +140,15 @@ def all_finite(x: np.ndarray) -> bool:
     """Whether every element of an array is finite (no NaN, no inf)."""
     for v in x.ravel():
         if not math.isfinite(v):
+            return False
+    return True
+
+
+@kernel
+def within(a: np.ndarray, bound: float) -> bool:
+    """Whether every entry of the vector ``a`` is in ``[-bound, bound]`` (False for NaN)."""
+    for i in range(a.shape[0]):
+        if not -bound <= a[i] <= bound:
             return False
     return True
 

@@ -15,23 +15,15 @@ from typing import Any
 
 import numpy as np
 
-from armservo._jit import entry_point, kernel
+from armservo._jit import entry_point
 from armservo.errors import InvalidRobotInputError
+from armservo.geometry.linalg3 import within
 
 __all__ = ["MAX_MAGNITUDE", "bounded", "check_dt", "check_vector", "describe", "within"]
 
 # largest |component| accepted: sums of a few squares stay finite
 MAX_MAGNITUDE = 1e100
 _ND, _F8 = np.ndarray, np.dtype(np.float64)
-
-
-@kernel
-def within(a: np.ndarray, bound: float) -> bool:
-    """Whether every entry of the vector ``a`` is in ``[-bound, bound]`` (False for NaN)."""
-    for i in range(a.shape[0]):
-        if not -bound <= a[i] <= bound:
-            return False
-    return True
 
 
 _WITHIN: list = []  # within() for float64 vectors of any layout, without type dispatch
