@@ -17,6 +17,7 @@ loaded inside the loop.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -131,6 +132,11 @@ class CompiledTick:
         self.J0 = np.zeros((6, 0))
         self.fused = controller.kernel is step_3_3
         self._ep = None
+        # the law's own signals (extra_signals), after p_d in out: (column, start, size)
+        j, self.extras = 14 + 2 * sum(counts), []
+        for name, shape in getattr(controller, "extra_signals", ()):
+            self.extras.append((log.columns[name], j, math.prod(shape)))
+            j += math.prod(shape)
         if self.arm:
             robot, res = body.robot, body.resolver
             self.robot, self.res = robot, res
@@ -163,6 +169,10 @@ class CompiledTick:
             return s
         if not K.command(log.buffer, k, self.lay, c.out, J, self.q, *self.qp):
             return st.DEGENERATE
+        if self.extras:
+            row = log.buffer[k - log.base]
+            for col, j, size in self.extras:
+                row[col:col + size] = c.out[j:j + size]
         return st.OK
 
     def run(self, k0: int, k1: int, n: int, dt: float,
