@@ -16,26 +16,38 @@ from __future__ import annotations
 
 import numpy as np
 
+from armservo import status as st
 from armservo._jit import kernel
 from armservo.control.base import (
-    ServoController,
-    ServoOutput,
+    KernelController,
     TrackingGains,
     angular_velocity_3_19,
     depth_update,
+    estimate_error,
     minimal_error_quaternion,
     positive_gains,
+    twist_error,
 )
-from armservo.control.desired import DesiredImageTrajectory, check_reference_points, sample_views
+from armservo.control.desired import (
+    DesiredImageTrajectory,
+    check_reference_points,
+    desired_3_7,
+    sample_views,
+)
 from armservo.control.quaternion_tracking import interaction_3_18, translation_error_3_6
 from armservo.errors import ConfigError
-from armservo.geometry.camera import as_matrix3, as_scalar, as_vector
-from armservo.geometry.homography import EuclideanReconstructor, estimate_reference_normal
-from armservo.geometry.linalg3 import cross, inverse3, mm, mv
+from armservo.geometry.camera import as_matrix3, as_scalar, as_vector, normalize_2_6
+from armservo.geometry.homography import (
+    EuclideanReconstructor,
+    estimate_reference_normal,
+    features_status,
+    reconstruct_2_4,
+)
+from armservo.geometry.linalg3 import cross, inverse3, mm, mv, within
 from armservo.geometry.rotations import quaternion_2_20
 
 __all__ = ["CameraToHandTracker", "desired_rotation_map", "linear_velocity_3_38",
-           "patch_point_update_3_40"]
+           "patch_point_update_3_40", "step_3_4"]
 
 
 def _rotation(R: np.ndarray, name: str) -> np.ndarray:
@@ -78,14 +90,74 @@ def patch_point_update_3_40(s_hat: np.ndarray, alpha_i: float, Gamma: np.ndarray
     return s_hat - alpha_i * Gamma * cross(w_e, mv(R.T, mv(L_v.T, e))) * dt
 
 
-class CameraToHandTracker(ServoController):
-    """Adaptive camera-to-hand tracking controller (3-37)-(3-40).
+@kernel
+def step_3_4(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_ref: np.ndarray,
+             times: np.ndarray, coef: np.ndarray, par: np.ndarray, state: np.ndarray,
+             out: np.ndarray) -> int:
+    """One tick of Section 3.4 from the pixels ``p`` of the patch: the feature checks and
+    the reconstruction (2-4) on the known normal, ``R`` (3-30), the desired signals (3-7),
+    (3-34), then (3-37)-(3-40).
+
+    ``geo`` (7, 3, 3): ``A, A^-1``, the reference homography data ``T_ref, C_ref``, the
+    plane basis ``(a1, a2, n*)``, the previous ``R_bar`` and ``R*``; ``par``: ``h, gamma,
+    i, K_w (3), K_v (3), Gamma (3)``, the bound of the twist and the estimates; ``state``:
+    ``z_hat``, ``s_hat`` (3), whether a previous ``R_bar`` exists. ``out``: the twist
+    ``(v_e, w_e)`` (6), ``e`` (3), ``q~`` (4), the ``z_hat`` used (1), ``p_d`` (2N), the
+    ``s_hat`` used (3). The state changes only when the tick succeeds. Returns a status:
+    ``UNBOUNDED`` when the twist (``out[13] = 0``, the twist in ``out[0:6]``), ``z_hat``
+    (1) or ``s_hat`` (2) would be NaN, inf or beyond the bound.
+    """
+    n = p.shape[0]
+    status = features_status(p)[0]  # the feature checks of the reconstruction
+    if status != st.OK:
+        return status
+    A = geo[0]
+    m = normalize_2_6(geo[1], p)
+    status, R_bar, _, _, alpha, _ = reconstruct_2_4(m, m_ref, geo[2], geo[3], geo[4], True,
+                                                    geo[5], state[4] > 0.0)  # (2-4)
+    if status != st.OK:
+        return status
+    h, gamma, i = par[0], par[1], int(par[2])
+    K_w, K_v, Gamma, limit = par[3:6], par[6:9], par[9:12], par[12]
+    p_d, p_ed, p_ed_dot, q_d, w_ed = desired_3_7(times, coef, h, t, n, i)  # (3-7), (3-34)
+    R_star = geo[6]
+    R = mm(R_bar, R_star)  # (3-30): R = R_bar R*
+    qt = minimal_error_quaternion(quaternion_2_20(mm(R.T, R_star)), q_d)  # (3-33)
+    w_e = angular_velocity_3_19(K_w, qt, w_ed)  # (3-37), R~ = R^T R_d (3-32)
+    e = translation_error_3_6(p[i], alpha[i], p_ed)  # (3-6)
+    L_v = interaction_3_18(A, m[i])  # (3-18)
+    z_hat, s_hat = state[0], state[1:4].copy()
+    v_e = linear_velocity_3_38(R, L_v, alpha[i], e, p_ed_dot, K_v, z_hat, w_e,
+                               s_hat)  # (3-38)
+    z_next = depth_update(z_hat, gamma, e, -p_ed_dot, dt)  # (3-39)
+    s_next = patch_point_update_3_40(s_hat, alpha[i], Gamma, w_e, R, L_v, e, dt)  # (3-40)
+    out[0:3], out[3:6] = v_e, w_e
+    if not within(out[0:6], limit):
+        out[13] = 0.0
+        return st.UNBOUNDED
+    if not abs(z_next) <= limit:
+        out[13] = 1.0
+        return st.UNBOUNDED
+    if not within(s_next, limit):
+        out[13] = 2.0
+        return st.UNBOUNDED
+    out[6:9], out[9:13], out[13] = e, qt, z_hat
+    out[14:14 + 2 * n] = p_d.ravel()
+    out[14 + 2 * n:17 + 2 * n] = s_hat
+    state[0], state[1:4], state[4] = z_next, s_next, 1.0
+    geo[5] = R_bar
+    return st.OK
+
+
+class CameraToHandTracker(KernelController):
+    """Adaptive camera-to-hand tracking controller (3-37)-(3-40). Each tick is one
+    compiled :func:`step_3_4`.
 
     Parameters
     ----------
     reconstructor : EuclideanReconstructor
-        Built from ``A`` and the reference pixels ``p*`` of the patch at F*; it gives
-        ``R_bar = R R*^T`` and ``alpha_i`` (3-29), (3-30).
+        Built from ``A`` and the reference pixels ``p*`` of the patch at F*, with the
+        normal ``n*`` known; it gives ``R_bar = R R*^T`` and ``alpha_i`` (3-29), (3-30).
     desired : DesiredImageTrajectory
         Reconstructed against ``p*`` with ``rotation_map = desired_rotation_map(R*)``: its
         quaternion is that of ``R_d^T R*`` and its ``w_cd`` is ``w_ed`` (3-34).
@@ -102,18 +174,24 @@ class CameraToHandTracker(ServoController):
     Raises
     ------
     ConfigError
-        ``R_star`` not a rotation, ``z_star_hat0`` or ``s_hat0`` not finite, or the
-        reference and the desired images with different numbers of points.
+        ``R_star`` not a rotation, ``z_star_hat0`` or ``s_hat0`` not finite, the
+        reconstructor without the normal, or the reference and the desired images with
+        different numbers of points.
     GainConditionError
         ``Gamma`` not positive.
     """
 
-    _state_names = ("z_hat", "s_hat", "rec")
+    _state_names = ("state", "geo", "rec")  # the kernel changes state and geo[5] on success
+    _estimate_names = ("state",)
+    where = "tracker (3-38)"
+    extra_signals = (("s_hat", (3,)),)  # the estimate s_i-hat this tick used
 
     def __init__(self, reconstructor: EuclideanReconstructor, desired: DesiredImageTrajectory,
                  R_star: np.ndarray, gains: TrackingGains, Gamma, z_star_hat0: float,
                  s_hat0):
         self.Gamma = positive_gains(Gamma, 3, "Gamma")
+        if reconstructor.normal is None:
+            raise ConfigError("the tracker needs the plane normal n* (estimate_reference_normal)")
         check_reference_points(reconstructor.p_ref.shape[0], desired.n_points)
         self.rec = reconstructor
         self.desired = desired
@@ -124,8 +202,36 @@ class CameraToHandTracker(ServoController):
         self.n_rows = desired.n_points
         self.z_hat0 = as_scalar(z_star_hat0, "z_star_hat0", error=ConfigError)
         self.s_hat0 = as_vector(s_hat0, 3, "s_hat0", error=ConfigError).copy()
-        self.z_hat = self.z_hat0
-        self.s_hat = self.s_hat0.copy()
+        m_ref, T_ref, C_ref, basis = reconstructor.kernel_data
+        self.geo = np.stack((self.A, reconstructor.A_inv, T_ref, C_ref, basis, np.eye(3),
+                             self.R_star))
+        sig = desired._signal
+        self.state = np.array([self.z_hat0, *self.s_hat0, 0.0])
+        self.out = np.zeros(17 + 2 * desired.n_points)
+        self.kernel_args = (self.geo, m_ref, sig.times, sig.coef,
+                            np.concatenate(([sig.h, gains.gamma, self.i], gains.K_w, gains.K_v,
+                                            self.Gamma, [self.limit])),
+                            self.state, self.out)
+
+    kernel = staticmethod(step_3_4)
+
+    @property
+    def z_hat(self) -> float:
+        """The current estimate ``z_i*-hat``."""
+        return float(self.state[0])
+
+    @z_hat.setter
+    def z_hat(self, value: float) -> None:
+        self.state[0] = as_scalar(value, "z_hat", error=ConfigError)
+
+    @property
+    def s_hat(self) -> np.ndarray:
+        """The current estimate ``s_i-hat`` (a view of the state)."""
+        return self.state[1:4]
+
+    @s_hat.setter
+    def s_hat(self, value) -> None:
+        self.state[1:4] = as_vector(value, 3, "s_hat", error=ConfigError)
 
     @classmethod
     def from_images(cls, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
@@ -140,36 +246,21 @@ class CameraToHandTracker(ServoController):
         return cls(EuclideanReconstructor(A, p_star, normal), desired, R_star, gains, Gamma,
                    z_star_hat0, s_hat0)
 
-    def log_shapes(self) -> dict[str, tuple[int, ...]]:
-        """Extra logged signal: the estimate ``s_i-hat`` this tick used."""
-        return {"s_hat": (3,)}
-
     def reset(self) -> None:
         """Restore the initial estimates and forget the decomposition history."""
-        self.z_hat = self.z_hat0
-        self.s_hat[:] = self.s_hat0
+        self.state[:] = (self.z_hat0, *self.s_hat0, 0.0)
         self.rec.reset()
 
-    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        # p is (N, 2) float64 and finite (ServoController.update)
-        g, i = self.gains, self.i
-        rec = self.rec.reconstruct(p)
-        d = self.desired.sample(t)
-        R = mm(rec.R, self.R_star)  # (3-30): R = R_bar R*
-        q = quaternion_2_20(mm(R.T, self.R_star))  # of R^T R*
-        qt = minimal_error_quaternion(q, d.q_d)  # (3-33); q_d of R_d^T R*
-        w_e = angular_velocity_3_19(g.K_w, qt, d.w_cd)  # (3-37), R~ = R^T R_d (3-32)
-        alpha_i = float(rec.alpha[i])
-        e = translation_error_3_6(p[i], alpha_i, d.p_ed)  # (3-6)
-        L_v = interaction_3_18(self.A, rec.m[i])  # (3-18)
-        s_used, z_used = self.s_hat.copy(), self.z_hat
-        v_e = linear_velocity_3_38(R, L_v, alpha_i, e, d.p_ed_dot, g.K_v, z_used, w_e,
-                                   s_used)  # (3-38)
-        self.z_hat = depth_update(z_used, g.gamma, e, -d.p_ed_dot, dt)  # (3-39)
-        self.s_hat[:] = patch_point_update_3_40(s_used, alpha_i, self.Gamma, w_e, R, L_v, e,
-                                                dt)  # (3-40)
-        return ServoOutput(np.concatenate((v_e, w_e)), e, qt, z_used, d.p_d,
-                           {"s_hat": s_used})
+    def _explain(self, p: np.ndarray, status: int) -> None:
+        """An unbounded twist or estimate by its name; the other failures by the
+        reconstruction, given the kernel's continuity prior (``rec`` is restored)."""
+        if status == st.UNBOUNDED:
+            k = int(self.out[13])
+            if k == 0:
+                raise twist_error(self.out[0:6].copy())
+            raise estimate_error(("z_hat", "s_hat")[k - 1], self.limit)
+        self.rec.previous_R = self.geo[5].copy() if self.state[4] > 0.0 else None
+        self.rec.reconstruct(p)
 
 
 def lyapunov_3_45(q_tilde: np.ndarray, e: np.ndarray, z_tilde: np.ndarray,
