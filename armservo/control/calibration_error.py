@@ -20,24 +20,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armservo import status as st
 from armservo._jit import kernel
-from armservo.control.base import ServoController, ServoOutput
-from armservo.errors import DecompositionError, GainConditionError
-from armservo.geometry.camera import validate_intrinsics
-from armservo.geometry.checks import as_index
+from armservo.control.base import KernelController, twist_error
+from armservo.errors import DecompositionError, GainConditionError, InvalidMeasurementError
+from armservo.geometry.camera import normalize_2_6, validate_intrinsics
+from armservo.geometry.checks import MATRIX_LIMIT, as_index
 from armservo.geometry.homography import check_features
-from armservo.geometry.linalg3 import dot
-from armservo.geometry.projective import ReferenceHomography
-from armservo.geometry.vanishing.quaternion import QuaternionEstimator
+from armservo.geometry.linalg3 import all_finite, dot, within
+from armservo.geometry.projective import ReferenceHomography, homography_to_reference
+from armservo.geometry.vanishing.quaternion import (
+    QuaternionEstimator,
+    estimate_6_23,
+    raise_for_estimate,
+)
 from armservo.geometry.vanishing.rotation import (
     VanishingRotation,
-    _normalized_estimates,
     normalized_estimates,
+    vanishing_rotation_6_13,
 )
-from armservo.geometry.vanishing.scale import _homography_scale
+from armservo.geometry.vanishing.scale import raise_for_scale, scale_6_6
 
 __all__ = ["CalibrationErrorGains", "CalibrationErrorController", "translation_error_6_37",
-           "twist_6_33_6_36"]
+           "twist_6_33_6_36", "step_6"]
 
 
 @dataclass(frozen=True)
@@ -78,8 +83,77 @@ def twist_6_33_6_36(K_v: float, e_hat: np.ndarray, K_w: float, q_hat: np.ndarray
     return out
 
 
-class CalibrationErrorController(ServoController):
-    """Camera-in-hand regulation under calibration error, (6-33) and (6-36).
+# the stage of a failed step_6 (out[13]), for its message
+_FEATURES, _VANISHING, _ROTATION, _R_HAT, _ESTIMATE, _SCALE, _RATIO, _TWIST = range(8)
+
+
+@kernel
+def _failed(out: np.ndarray, status: int, stage: int, value: float) -> int:
+    """``status``, the ``stage`` and a ``value`` for the message kept in ``out[13:15]``."""
+    out[13], out[14] = stage, value
+    return status
+
+
+@kernel
+def step_6(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_star: np.ndarray,
+           m_v_star: np.ndarray, par: np.ndarray, state: np.ndarray, p_d: np.ndarray,
+           out: np.ndarray) -> int:
+    """One tick of Chapter 6 from the pixels ``p``: the N feature points, then the M
+    vanishing points. ``t`` and ``dt`` play no part (regulation without estimates).
+
+    ``geo`` (5, 3, 3): ``A_hat^-1``, then ``T_ref, C_ref`` of the desired features and of
+    the desired vanishing points; ``m_star`` (N, 3), ``m_v_star`` (M, 3): their estimates
+    ``m_hat*`` (6-2); ``par``: ``N, i, K_w, K_v``, the sign of (6-23), the bound of the
+    twist; ``state``: the signed ``u_hat`` (zeros: its sign not chosen yet); ``p_d``: the
+    desired pixels, raveled. ``out``: the twist (6), ``e_hat`` (3), ``q_hat`` (4), NaN (no
+    depth estimate), ``p_d`` (2(N + M)), ``z_i / z_i*``. The state changes only when the
+    tick succeeds. Returns a status; on failure ``out[13]`` holds the stage and ``out[14]``
+    a value for the message (and ``out[0:6]`` the twist when it is unbounded).
+    """
+    n = p.shape[0]
+    N, i = int(par[0]), int(par[1])
+    K_w, K_v, sign, limit = par[2], par[3], int(par[4]), par[5]
+    m = normalize_2_6(geo[0], p)  # (6-1), (6-2): m_hat = A_hat^-1 p
+    status, M_f = homography_to_reference(m_star, geo[1], geo[2], m[:N], True)  # (6-4)
+    if status != st.OK:
+        return _failed(out, status, _FEATURES, 0.0)
+    if not all_finite(M_f):  # points too close together for double precision
+        return _failed(out, st.DEGENERATE, _FEATURES, 1.0)
+    status, H_v = homography_to_reference(m_v_star, geo[3], geo[4], m[N:], True)  # (6-8)
+    if status != st.OK:
+        return _failed(out, status, _VANISHING, 0.0)
+    if not all_finite(H_v):
+        return _failed(out, st.DEGENERATE, _VANISHING, 1.0)
+    status, R_hat = vanishing_rotation_6_13(H_v)  # (6-9)-(6-13)
+    if status != st.OK:
+        return _failed(out, status, _ROTATION, 0.0)
+    big = np.abs(R_hat).max()
+    if not big <= MATRIX_LIMIT:
+        return _failed(out, st.NONFINITE, _R_HAT, big)
+    status, q_hat, u = estimate_6_23(R_hat, sign, state)  # (6-22), (6-23)
+    if status != st.OK:
+        return _failed(out, status, _ESTIMATE, 0.0)
+    status, lam = scale_6_6(M_f, R_hat)  # (6-6): lam M = R_hat + x_h n^T
+    if status != st.OK:
+        return _failed(out, status, _SCALE, lam)
+    ratio = lam * dot(M_f[2], m_star[i])  # z_i / z_i* (6-4)
+    if not ratio > 0.0:
+        return _failed(out, st.NEGATIVE_DEPTH, _RATIO, ratio)
+    e_hat = translation_error_6_37(ratio, m[i], m_star[i])  # (6-37)
+    twist = twist_6_33_6_36(K_v, e_hat, K_w, q_hat)  # (6-36), (6-33)
+    out[0:6] = twist
+    if not within(twist, limit):
+        return _failed(out, st.UNBOUNDED, _TWIST, 0.0)
+    out[6:9], out[9:13], out[13] = e_hat, q_hat, np.nan
+    out[14:14 + 2 * n] = p_d
+    out[14 + 2 * n] = ratio
+    state[:] = u
+    return st.OK
+
+
+class CalibrationErrorController(KernelController):
+    """Camera-in-hand regulation under calibration error, (6-33) and (6-36). Each tick is
+    one compiled :func:`step_6`.
 
     Parameters
     ----------
@@ -98,7 +172,10 @@ class CalibrationErrorController(ServoController):
     Notes
     -----
     ``update`` receives the pixels of the N feature points followed by the M
-    vanishing points (the order of the simulation loop).
+    vanishing points (the order of the simulation loop). It returns ``twist = (v_c,
+    w_c)``, ``e = e_hat`` (6-37), ``q_tilde = q_hat`` (6-22), (6-23), ``z_hat = nan`` (no
+    depth estimate in this law), ``p_d`` the desired features and vanishing points, and
+    the extra signal ``depth_ratio`` = z_i / z_i* (from (6-4), (6-6)).
 
     Raises
     ------
@@ -110,7 +187,9 @@ class CalibrationErrorController(ServoController):
         ``quaternion_sign`` not +1 or -1.
     """
 
-    _state_names = ("estimator",)
+    _state_names = ("estimator",)  # the kernel changes estimator.u on success
+    where = "calibration-error law (6-36)"
+    extra_signals = (("depth_ratio", ()),)
 
     def __init__(self, A_hat: np.ndarray, p_star: np.ndarray, p_v_star: np.ndarray,
                  gains: CalibrationErrorGains | None = None, quaternion_sign: int = 1,
@@ -128,6 +207,15 @@ class CalibrationErrorController(ServoController):
         self.m_star = normalized_estimates(self.A_hat_inv, self.p_star)  # (6-2)
         self.features = ReferenceHomography(self.m_star, True, "desired features")
         self.p_d = np.vstack((self.p_star, self.rotation.p_v_star))
+        f, v = self.features, self.rotation.reference
+        self.out = np.zeros(15 + 2 * self.n_rows)
+        self.kernel_args = (np.stack((self.A_hat_inv, f.T_ref, f.C_ref, v.T_ref, v.C_ref)),
+                            f.x_ref, v.x_ref,
+                            np.array([self.N, self.i, self.gains.K_w, self.gains.K_v,
+                                      self.estimator.sign, self.limit], dtype=float),
+                            self.estimator.u, self.p_d.ravel(), self.out)
+
+    kernel = staticmethod(step_6)
 
     @property
     def quaternion_sign(self) -> int:
@@ -138,27 +226,25 @@ class CalibrationErrorController(ServoController):
         """Forget the chosen sign of ``u_hat``."""
         self.estimator.reset()
 
-    def log_shapes(self) -> dict[str, tuple[int, ...]]:
-        """Extra logged signal: ``depth_ratio`` = z_i / z_i* (from (6-4), (6-6))."""
-        return {"depth_ratio": ()}
-
-    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        """``twist = (v_c, w_c)``, ``e = e_hat`` (6-37), ``q_tilde = q_hat`` (6-22), (6-23),
-        ``z_hat = nan`` (no depth estimate in this law), ``p_d`` the desired features and
-        vanishing points. ``p`` is (N + M, 2) float64 and finite (ServoController.update)."""
-        N, i, g = self.N, self.i, self.gains
-        m = _normalized_estimates(self.A_hat_inv, p[:N])  # (6-1); p is checked
-        M_f = self.features.homography(m, "current features")  # (6-4), any scale
-        R_hat = self.rotation.rotation(p[N:])  # (6-9)-(6-13)
-        q_hat = self.estimator.update(R_hat)  # (6-22), (6-23)
-        lam = _homography_scale(M_f, R_hat)  # (6-6): lam M = R_hat + x_h n^T
-        ratio = lam * dot(M_f[2], self.m_star[i])  # z_i / z_i* (6-4)
-        if not ratio > 0.0:
-            raise DecompositionError(f"non-positive depth ratio z_i/z_i* = {ratio:.3g}")
-        e_hat = translation_error_6_37(ratio, m[i], self.m_star[i])  # (6-37)
-        twist = twist_6_33_6_36(g.K_v, e_hat, g.K_w, q_hat)  # (6-36), (6-33)
-        return ServoOutput(twist, e_hat, q_hat, math.nan, self.p_d,
-                           extra={"depth_ratio": ratio})
+    def _explain(self, p: np.ndarray, status: int) -> None:
+        """The typed error of the stage that failed, with the old messages."""
+        stage, value = int(self.out[13]), float(self.out[14])
+        if stage in (_FEATURES, _VANISHING):
+            name = ("current features", "current vanishing points")[stage]
+            st.raise_for(status, name, "the points are too close together" if value else "")
+        if stage == _ROTATION:
+            st.raise_for(status, "vanishing-point homography")
+        if stage == _R_HAT and math.isfinite(value):
+            raise InvalidMeasurementError(f"R_hat: magnitude {value:.3g} out of range "
+                                          f"(> {MATRIX_LIMIT:.3g})")
+        if stage in (_R_HAT, _ESTIMATE):
+            raise_for_estimate(status)
+        if stage == _SCALE:
+            raise_for_scale(status, value)
+        if stage == _RATIO:
+            raise DecompositionError(f"non-positive depth ratio z_i/z_i* = {value:.3g}")
+        if stage == _TWIST:
+            raise twist_error(self.out[0:6].copy())
 
 
 def lyapunov_6_44(q: np.ndarray, e: np.ndarray, sign: int) -> np.ndarray:

@@ -17,7 +17,7 @@ fixes its own way (:func:`similar_rotation_axis`).
 
 The feature homography of the same image has a scale that the rotation fixes: ``W =
 R^-1 M`` has a double eigenvalue ``mu`` (the plane directions), ``lambda = 1/mu``,
-(6-6) and Appendix E (:func:`double_eigenvalue`).
+(6-6) and Appendix E (:func:`double_eigenvalue`, :func:`scale_6_6`).
 
 Modules:
 
@@ -31,6 +31,7 @@ from armservo.geometry.vanishing.quaternion import (
     QuaternionEstimator,
     estimate_6_23,
     quaternion_estimate,
+    raise_for_estimate,
     similar_rotation_axis,
     skew_part_sign,
 )
@@ -48,6 +49,8 @@ from armservo.geometry.vanishing.scale import (
     double_eigenvalue,
     homography_scale,
     point_homography,
+    raise_for_scale,
+    scale_6_6,
 )
 
 __all__ = [
@@ -59,7 +62,10 @@ __all__ = [
     "similar_rotation_axis",
     "skew_part_sign",
     "double_eigenvalue",
+    "scale_6_6",
+    "raise_for_scale",
     "estimate_6_23",
+    "raise_for_estimate",
     "rotation_from_homography",
     "estimated_rotation",
     "VanishingRotation",

@@ -15,7 +15,7 @@ from armservo.geometry.checks import as_matrix3
 from armservo.geometry.linalg3 import adjugate, all_finite, dot
 
 __all__ = ["TRACE_TOL", "similar_rotation_axis", "skew_part_sign", "estimate_6_23",
-           "quaternion_estimate", "QuaternionEstimator"]
+           "raise_for_estimate", "quaternion_estimate", "QuaternionEstimator"]
 
 
 TRACE_TOL = 5e-2
@@ -95,8 +95,7 @@ def quaternion_estimate(R_hat: np.ndarray, sign: int = 1,
     sign = _sign(sign)
     R_hat = as_matrix3(R_hat, "R_hat")
     status, q0, s, u = similar_rotation_axis(R_hat)
-    st.raise_for(status, "R_hat", "tr(R_hat) outside [-1, 3]: R_hat is not similar to a "
-                                  "rotation" if status == st.NOT_ROTATION else "")
+    raise_for_estimate(status)
     if s == 0.0:
         return np.array([q0, 0.0, 0.0, 0.0])
     k = sign * skew_part_sign(R_hat, u) * s
@@ -150,13 +149,27 @@ class QuaternionEstimator:
         """
         R_hat = as_matrix3(R_hat, "R_hat")
         status, q, u = estimate_6_23(R_hat, self.sign, self.u)
-        st.raise_for(status, "R_hat", "tr(R_hat) outside [-1, 3]: R_hat is not similar to a "
-                                      "rotation" if status == st.NOT_ROTATION else "")
+        raise_for_estimate(status)
         self.u[:] = u
         if out is None:
             return q
         out[:] = q
         return out
+
+
+def raise_for_estimate(status: int) -> None:
+    """The typed error of a :func:`similar_rotation_axis` or :func:`estimate_6_23` status
+    (nothing for ``OK``).
+
+    Raises
+    ------
+    DecompositionError
+        ``tr(R_hat)`` outside ``[-1, 3]``.
+    InvalidMeasurementError
+        NaN or inf in ``R_hat``.
+    """
+    st.raise_for(status, "R_hat", "tr(R_hat) outside [-1, 3]: R_hat is not similar to a "
+                                  "rotation" if status == st.NOT_ROTATION else "")
 
 
 def _sign(sign) -> int:

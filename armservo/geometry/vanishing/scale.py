@@ -13,10 +13,11 @@ from armservo import status as st
 from armservo._jit import kernel
 from armservo.errors import DecompositionError
 from armservo.geometry.checks import as_matrix3
-from armservo.geometry.linalg3 import adjugate, all_finite
+from armservo.geometry.linalg3 import adjugate, all_finite, det3, mm
 from armservo.geometry.projective import ReferenceHomography
 
-__all__ = ["RANK_ONE_TOL", "double_eigenvalue", "point_homography", "homography_scale"]
+__all__ = ["RANK_ONE_TOL", "double_eigenvalue", "scale_6_6", "raise_for_scale", "point_homography",
+           "homography_scale"]
 
 
 RANK_ONE_TOL = 2e-2
@@ -63,6 +64,42 @@ def double_eigenvalue(W: np.ndarray) -> tuple[int, float]:
     return st.OK, mu
 
 
+@kernel
+def scale_6_6(M: np.ndarray, R_hat: np.ndarray) -> tuple[int, float]:
+    """``lambda`` with ``lambda M = R_hat + x_hat n_hat^T``, (6-6): ``1/lambda`` is the
+    double eigenvalue of ``R_hat^-1 M`` (:func:`double_eigenvalue`), ``R_hat^-1 =
+    adj(R_hat)`` since ``det R_hat = 1`` (6-11).
+
+    Returns
+    -------
+    status : int
+        ``OK``, ``NOT_ROTATION`` (``det R_hat`` not 1 to 1e-6; then the value is the
+        determinant) or a status of :func:`double_eigenvalue`.
+    lam : float
+    """
+    d = det3(R_hat)
+    if not abs(d - 1.0) < 1e-6:
+        return st.NOT_ROTATION, d
+    status, mu = double_eigenvalue(mm(adjugate(R_hat), M))
+    if status != st.OK:
+        return status, mu
+    return st.OK, 1.0 / mu
+
+
+def raise_for_scale(status: int, value: float) -> None:
+    """The typed error of a :func:`scale_6_6` status (nothing for ``OK``).
+
+    Raises
+    ------
+    DecompositionError
+        ``det R_hat != 1`` (``value`` the determinant), or ``R_hat^-1 M`` with no double
+        eigenvalue or singular.
+    """
+    if status == st.NOT_ROTATION:
+        raise DecompositionError(f"R_hat must have det 1 (6-11), got {value:.9g}")
+    st.raise_for(status, "feature homography")
+
+
 def point_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> np.ndarray:
     """Homography ``M`` (any scale) with ``m_cur ~ M m_ref``, (6-4).
 
@@ -93,9 +130,6 @@ def homography_scale(M: np.ndarray, R_hat: np.ndarray) -> float:
 
 def _homography_scale(M: np.ndarray, R_hat: np.ndarray) -> float:
     """:func:`homography_scale` of checked matrices."""
-    d = float(np.linalg.det(R_hat))
-    if not abs(d - 1.0) < 1e-6:
-        raise DecompositionError(f"R_hat must have det 1 (6-11), got {d:.9g}")
-    status, mu = double_eigenvalue(adjugate(R_hat) @ M)  # det R_hat = 1: R_hat^-1 = adj
-    st.raise_for(status, "feature homography")
-    return 1.0 / mu
+    status, lam = scale_6_6(M, R_hat)
+    raise_for_scale(status, lam)
+    return lam
