@@ -4,20 +4,35 @@ Pixel convention: OpenCV's, pixel centres at integers (the image spans ``[-0.5, 
 the same pixels :meth:`PinholeCamera.project` and :meth:`CatadioptricCamera.project`
 return, so a rendered X-corner lies where the camera projects its feature point.
 
-Pinhole: the plane is imaged exactly by the homography ``A [r1 r2 t]`` composed with the
-texture's ``H_patch_texture`` (``cv2.warpPerspective``) on a canvas ``supersample`` times
-finer, averaged down by ``cv2.resize(INTER_AREA)``. A canvas pixel ``U`` covers the frame
-coordinate ``u = (U + 0.5) / k - 0.5``: the canvas map is ``u -> k u + (k - 1) / 2``, so the
-average of a ``k x k`` block is centred on its frame pixel. A target partly behind the
-camera is ray cast instead (per-pixel rays cut with the plane).
+The frame is supersampled ``k x k`` (``supersample``): a frame pixel ``u`` is the mean of
+the bilinear samples of the texture at the frame points ``u + (b + 0.5) / k - 0.5``
+(``b = 0 .. k - 1``, each axis), the centres of the ``k x k`` canvas pixels of a canvas
+``k`` times finer (the canvas map ``u -> k u + (k - 1) / 2``), which is what warping that
+canvas and averaging it down by ``INTER_AREA`` gives. The texture is zero outside, and
+its coverage (the same samples of 1 inside, 0 outside) composites it, premultiplied,
+over the background: ``background (1 - coverage) + grey``.
+
+Pinhole: the plane is imaged by the homography ``A [r1 r2 t]`` composed with the
+texture's ``H_patch_texture``. Only the block of frame pixels around the projected
+texture is drawn, and only where needed at ``k x k``: a code texture (per cell of 2x2
+texels: its grey, whether it is outside, and its distance to the nearest cell whose
+texels differ), warped once at frame resolution (``cv2.warpPerspective``, nearest), tells
+each pixel whether all its samples read one grey (then it is that grey, or the
+background alone outside the texture) or not (near an edge of the print or of the
+texture); those alone are supersampled, by a compiled kernel
+(:mod:`armservo.vision._render_kernel`) following the homography's tangent map at the
+pixel's centre (off the exact samples by less than 1e-3 texel at usual tilts). A target
+partly behind the camera is ray cast instead (per-pixel rays cut with the plane, on the
+whole ``k x`` canvas of its block, ``cv2.remap``).
 
 Catadioptric: every canvas pixel is lifted onto the unit sphere (the inverse of the
 unified model, :meth:`CatadioptricCamera.lift`), its ray cut with the patch plane and the
 texture sampled there (``cv2.remap``); outside the mirror's rim the frame is black.
 
-The texture is composited over the background with its warped coverage (premultiplied),
-then blur, exposure gain, Gaussian noise and 8-bit rounding are applied in that order. A
-target seen from behind shows a plain board.
+Blur, exposure gain, Gaussian noise and 8-bit rounding (to nearest, ties to even,
+clipped) follow the compositing in that order; a frame with none of the first three is
+rounded block by block (the background's rounding is cached). A target seen from behind
+shows a plain board.
 """
 
 from __future__ import annotations
@@ -118,21 +133,52 @@ def _number(x, name: str, lo: float, hi: float = math.inf, lo_open: bool = False
 
 
 _ONE = 65280.0  # coverage 1 (and grey 255) in the uint16 layers: 255 * 256
+_PAD = 32  # texels of "outside" around the code texture
 
 
 def _layers(target: Target) -> dict:
-    """The uint16 (grey * 256, coverage) textures of the front and of the back.
+    """The textures of the front and of the back (cached on the target).
 
-    Sixteen bits keep 1/256 of a grey level through the interpolation, at half the cost
-    of float32.
+    Each face is a dict: ``tex``, the grey (uint8); ``grey`` and ``cov``, the uint16
+    layers of the ray-cast path (grey * 256, coverage * 65280; sixteen bits keep 1/256 of
+    a grey level through the interpolation); ``code``, the uint16 code texture of the
+    homography path, padded by ``_PAD`` texels (see :func:`_code_texture`).
     """
     cache = target._render_layers
     if cache is None:
-        a = np.full(target.shape, _ONE, np.uint16)
-        cache = {"front": np.dstack([target.texture.astype(np.uint16) * 256, a]),
-                 "back": np.dstack([np.full(target.shape, int(_BACK) * 256, np.uint16), a])}
+        one = np.full(target.shape, _ONE, np.uint16)
+        cache = {}
+        for face, tex in (("front", target.texture),
+                          ("back", np.full(target.shape, int(_BACK), np.uint8))):
+            cache[face] = {"tex": np.ascontiguousarray(tex), "code": _code_texture(tex),
+                           "grey": tex.astype(np.uint16) * 256, "cov": one}
         target._render_layers = cache
     return cache
+
+
+def _code_texture(tex: np.ndarray) -> np.ndarray:
+    """The cells of the texture, padded by ``_PAD`` texels of outside, coded on 16 bits.
+
+    Cell ``(i, j)`` is the 2x2 block of texels ``[i, i + 1] x [j, j + 1]`` that a bilinear
+    sample at ``i <= x < i + 1, j <= y < j + 1`` reads. Its code: the grey of texel
+    ``(i, j)`` (bits 0-7), the Chebyshev distance in cells to the nearest cell whose texels
+    are not all alike (bits 8-14, capped; outside differs from any grey) and an outside
+    flag (bit 15). A frame pixel whose samples all fall within that distance of its
+    centre's cell sees a single value: that grey, or the background.
+    """
+    K = _kernel()
+    H, W = tex.shape
+    v = np.full((H + 2 * _PAD, W + 2 * _PAD), 256, np.uint16)  # 256: outside
+    v[_PAD:_PAD + H, _PAD:_PAD + W] = tex
+    cell = np.ones((2, 2), np.uint8)
+    uniform = cv2.dilate(v, cell, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE) == \
+        cv2.erode(v, cell, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+    dist = cv2.distanceTransform(uniform.astype(np.uint8), cv2.DIST_C, 3)
+    code = np.minimum(dist, K.DIST_MAX).astype(np.uint16) << K.DIST_SHIFT
+    code |= v & 255
+    code[v == 256] |= K.OUTSIDE
+    code.setflags(write=False)
+    return code
 
 
 def _texture_maps(camera, R, t, target: Target, us: np.ndarray, vs: np.ndarray):
@@ -178,26 +224,62 @@ def _roi(u: np.ndarray, v: np.ndarray, w: int, h: int) -> tuple[int, int, int, i
     return None if u0 > u1 or v0 > v1 else (u0, v0, u1, v1)
 
 
-def _warp_pinhole(camera, R, t, target, layer, k, w, h):
-    """Premultiplied (grey, coverage) canvas of a block and the block, by the homography."""
-    G = camera.A @ np.c_[R[:, 0], R[:, 1], t] @ target.H_patch_texture  # texture -> frame
+def _texel_scale(Hi: np.ndarray, quad: np.ndarray, shape: tuple[int, int]) -> float:
+    """A bound of the texels per frame pixel (Chebyshev, either axis) near the image
+    ``quad`` (4, 2) of the texture through ``Hi`` (frame -> texture).
+
+    The Jacobian's row ``i`` is ``(Hi[i, :2] - x_i Hi[2, :2]) / w``: its 1-norm is convex
+    in ``x_i`` (largest at an end of the texture, here with a margin) and ``w`` is affine
+    (smallest at a corner of the quad).
+    """
+    w = np.c_[quad, np.ones(4)] @ Hi[2]
+    out = 0.0
+    for i, n in enumerate((shape[1], shape[0])):
+        m = 8.0 + 0.05 * n
+        for x in (-0.5 - m, n - 0.5 + m):
+            out = max(out, float(np.abs(Hi[i, :2] - x * Hi[2, :2]).sum()))
+    return 1.1 * out / float(w.min())
+
+
+def _composite_pinhole(bg, camera, R, t, target, face: dict, k: int, w: int, h: int
+                       ) -> tuple[tuple[int, int, int, int], np.ndarray] | None:
+    """The frame block ``(u0, v0, u1, v1)`` (inclusive) around the projected texture and
+    the target composited over the background ``bg`` there (float32), by the homography;
+    None when the texture misses the frame.
+
+    The code texture (:func:`_code_texture`), warped once at frame resolution (nearest),
+    tells the pixels that see a single grey (or only the background) from those near an
+    edge of the print or of the texture, which alone are supersampled (the compiled
+    kernel, bilinear samples).
+    """
+    G = camera.A @ np.column_stack([R[:, 0], R[:, 1], t]) @ target.H_patch_texture
     p = (target.extent @ R.T + t) @ camera.A.T  # the texture's corners: the bounding box
     p = p[:, :2] / p[:, 2:]
     roi = _roi(p[:, 0], p[:, 1], w, h)
     if roi is None:
         return None
     u0, v0, u1, v1 = roi
-    # frame -> canvas of the block: U = k (u - u0) + (k - 1) / 2
-    S = np.array([[k, 0.0, k * (0.5 - u0) - 0.5], [0.0, k, k * (0.5 - v0) - 0.5],
-                  [0.0, 0.0, 1.0]])
-    size = ((u1 - u0 + 1) * k, (v1 - v0 + 1) * k)
-    canvas = cv2.warpPerspective(layer, S @ G, size, flags=cv2.INTER_LINEAR,
-                                 borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0))
-    return canvas, roi
+    Hi = np.linalg.inv(G)  # frame -> texture
+    # the farthest cell of a pixel's samples from its centre's (+1: a rounding tie)
+    radius = math.floor((k - 1) / (2 * k) * _texel_scale(Hi, p, target.shape)) + 2
+    M = G.copy()  # padded texture -> the block's pixels, the cell's corner rounded to
+    M[:, 2] += (0.5 - _PAD) * (G[:, 0] + G[:, 1])  # its cell: floor(x) = round(x - 1/2)
+    M[0] -= u0 * M[2]
+    M[1] -= v0 * M[2]
+    K = _kernel()
+    beyond = K.OUTSIDE | ((_PAD - 1) << K.DIST_SHIFT)  # past the padding: far outside
+    codes = cv2.warpPerspective(face["code"], M, (u1 - u0 + 1, v1 - v0 + 1),
+                                flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                                borderValue=beyond)
+    block = np.array(bg[v0:v1 + 1, u0:u1 + 1])  # a C-contiguous copy
+    K.composite_block(block, codes, u0, v0, min(radius, K.DIST_MAX + 1), Hi, face["tex"],
+                      k)
+    return roi, block
 
 
-def _warp_rays(camera, R, t, target, layer, k, w, h):
-    """Premultiplied (grey, coverage) canvas of a block and the block, by ray casting."""
+def _warp_rays(camera, R, t, target, face: dict, k: int, w: int, h: int):
+    """Premultiplied grey and coverage canvases (uint16) of a block and the block, by
+    ray casting."""
     H, W = target.shape
     us, vs = np.arange(w, dtype=float), np.arange(h, dtype=float)
     col, row = _texture_maps(camera, R, t, target, us, vs)
@@ -208,9 +290,35 @@ def _warp_rays(camera, R, t, target, layer, k, w, h):
     u0, v0, u1, v1 = _roi(iu.astype(float), iv.astype(float), w, h)
     col, row = _texture_maps(camera, R, t, target, _frame_coords(u0, u1 - u0 + 1, k),
                              _frame_coords(v0, v1 - v0 + 1, k))
-    canvas = cv2.remap(layer, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                       borderValue=(0, 0))
-    return canvas, (u0, v0, u1, v1)
+    grey, cov = (cv2.remap(face[n], col, row, cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+                 for n in ("grey", "cov"))  # two 1-channel remaps: far cheaper than one 2
+    return grey, cov, (u0, v0, u1, v1)
+
+
+def _composite_rays(img, camera, R, t, target, face: dict, k: int, w: int, h: int
+                    ) -> tuple[int, int, int, int] | None:
+    """Composite the target over ``img`` by ray casting; the frame block it covers."""
+    block = _warp_rays(camera, R, t, target, face, k, w, h)
+    if block is None:
+        return None
+    grey, cov, (u0, v0, u1, v1) = block
+    if k > 1:
+        size = (u1 - u0 + 1, v1 - v0 + 1)
+        grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
+        cov = cv2.resize(cov, size, interpolation=cv2.INTER_AREA)
+    roi = img[v0:v1 + 1, u0:u1 + 1]
+    roi *= 1.0 - cov.astype(np.float32) / _ONE
+    roi += grey.astype(np.float32) / 256.0
+    return u0, v0, u1, v1
+
+
+@lru_cache(maxsize=1)
+def _kernel():
+    """The compiled kernel's module (numba is imported on the first frame only)."""
+    from armservo.vision import _render_kernel
+
+    return _render_kernel
 
 
 def render(camera, T_camera_patch, target: Target, *, supersample: int = 4,
@@ -265,22 +373,26 @@ def render(camera, T_camera_patch, target: Target, *, supersample: int = 4,
         raise ConfigError(f"render: rng must be a numpy Generator or a seed, got {rng!r}")
     R, t = pose_matrix(T_camera_patch)
     w, h = check_render_size(camera.resolution, k)
-    img = _background_image(background, w, h)
+    bg = _background_image(background, w, h)
 
     front = float(-(R[:, 2] @ t)) > 0.0  # the camera on the patch's +z side
-    layer = _layers(target)["front" if front else "back"]
+    face = _layers(target)["front" if front else "back"]
     catadioptric = getattr(camera, "model", "pinhole") == "catadioptric"
-    in_front = np.all((target.extent @ R.T + t)[:, 2] > 1e-9)
-    warp = _warp_pinhole if in_front and not catadioptric else _warp_rays
-    block = warp(camera, R, t, target, layer, k, w, h)
-    if block is not None:
-        canvas, (u0, v0, u1, v1) = block
-        if k > 1:
-            canvas = cv2.resize(canvas, (u1 - u0 + 1, v1 - v0 + 1), interpolation=cv2.INTER_AREA)
-        canvas = canvas.astype(np.float32)
-        roi = img[v0:v1 + 1, u0:u1 + 1]
-        roi *= 1.0 - canvas[..., 1] / _ONE
-        roi += canvas[..., 0] / 256.0
+    if not catadioptric and np.all((target.extent @ R.T + t)[:, 2] > 1e-9):
+        drawn = _composite_pinhole(bg, camera, R, t, target, face, k, w, h)
+        if blur_sigma == 0.0 and exposure == 1.0 and noise_sigma == 0.0:  # 8 bits now
+            out = _default_u8(w, h).copy() if background is None else _to_u8(bg)
+            if drawn is not None:
+                (u0, v0, u1, v1), block = drawn
+                out[v0:v1 + 1, u0:u1 + 1] = _to_u8(block)
+            return out
+        img = bg.copy()
+        if drawn is not None:
+            (u0, v0, u1, v1), block = drawn
+            img[v0:v1 + 1, u0:u1 + 1] = block
+    else:  # partly behind the camera, or catadioptric: ray cast
+        img = bg.copy()
+        _composite_rays(img, camera, R, t, target, face, k, w, h)
     if catadioptric:  # black beyond the mirror's rim
         Ai = camera.A_inv
         vs = np.arange(h, dtype=float)[:, None]
@@ -294,13 +406,26 @@ def render(camera, T_camera_patch, target: Target, *, supersample: int = 4,
     if noise_sigma > 0.0:
         gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         img += gen.normal(0.0, noise_sigma, img.shape).astype(np.float32)
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    return _to_u8(img)
+
+
+def _to_u8(img: np.ndarray) -> np.ndarray:
+    """``clip(rint(img), 0, 255)`` as uint8 (to nearest, ties to even), in one pass."""
+    return cv2.add(img, 0.0, dtype=cv2.CV_8U)
+
+
+@lru_cache(maxsize=8)
+def _default_u8(width: int, height: int) -> np.ndarray:
+    """The default background in 8 bits (read only)."""
+    out = _to_u8(default_background((width, height)))
+    out.setflags(write=False)
+    return out
 
 
 def _background_image(background, w: int, h: int) -> np.ndarray:
-    """A writable float32 copy of the background."""
+    """The background in float32: the cached default (read only) or a new array."""
     if background is None:
-        return default_background((w, h)).copy()
+        return default_background((w, h))
     if isinstance(background, numbers.Real):
         g = _number(background, "background", 0.0, 255.0)
         return np.full((h, w), g, np.float32)

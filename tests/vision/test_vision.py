@@ -22,12 +22,13 @@ from armservo.vision import (
     Target,
     VideoIOError,
     VideoWriter,
+    default_background,
     overlay,
     read_video,
     render,
     write_video,
 )
-from armservo.vision.render import _layers, _warp_pinhole, _warp_rays
+from armservo.vision.render import _composite_pinhole, _composite_rays, _layers
 
 HALF_SIDE = 0.35 * 0.45 * math.tan(math.radians(27.0))  # the arm scenarios' patch, ~0.08 m
 SUBPIX = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-5)
@@ -166,17 +167,65 @@ def test_rendered_corners_at_projections_catadioptric(target):
 def test_render_homography_and_ray_casting_agree(target):
     cam = pinhole()
     T = facing(0.5, 0.4, 0.3, 0.7)
-    layer = _layers(target)["front"]
-    a, ra = _warp_pinhole(cam, T.rotation, T.translation, target, layer, 4, 640, 480)
-    b, rb = _warp_rays(cam, T.rotation, T.translation, target, layer, 4, 640, 480)
-    u0, v0 = max(ra[0], rb[0]), max(ra[1], rb[1])
-    u1, v1 = min(ra[2], rb[2]), min(ra[3], rb[3])
+    R, t = T.rotation, T.translation
+    face = _layers(target)["front"]
+    bg = np.full((480, 640), 128.0, np.float32)
+    (u0, v0, u1, v1), block = _composite_pinhole(bg, cam, R, t, target, face, 4, 640, 480)
+    rays = bg.copy()
+    _composite_rays(rays, cam, R, t, target, face, 4, 640, 480)
+    d = np.abs(block - rays[v0:v1 + 1, u0:u1 + 1])
+    assert d.mean() < 0.01 and d.max() < 1.0
 
-    def crop(c, r):
-        return c[4 * (v0 - r[1]):4 * (v1 - r[1] + 1), 4 * (u0 - r[0]):4 * (u1 - r[0] + 1)]
 
-    d = np.abs(crop(a, ra).astype(float) - crop(b, rb)) / 256.0
-    assert d.mean() < 0.01 and d.max() < 16.0
+def reference_render(camera, T, target, supersample: int = 4, background=128.0):
+    """The plain algorithm: the whole block around the projected texture warped on the
+    ``k x`` canvas (grey premultiplied by its coverage, and the coverage, two float32
+    warps), averaged down by INTER_AREA, composited over the background, rounded."""
+    k = supersample
+    R, t = T.rotation, T.translation
+    w, h = camera.resolution
+    img = np.full((h, w), background, np.float32) if np.isscalar(background) else \
+        np.array(background, np.float32)
+    G = camera.A @ np.c_[R[:, 0], R[:, 1], t] @ target.H_patch_texture
+    p = (target.extent @ R.T + t) @ camera.A.T
+    p = p[:, :2] / p[:, 2:]
+    u0, u1 = max(math.floor(p[:, 0].min()) - 1, 0), min(math.ceil(p[:, 0].max()) + 1, w - 1)
+    v0, v1 = max(math.floor(p[:, 1].min()) - 1, 0), min(math.ceil(p[:, 1].max()) + 1, h - 1)
+    if u0 <= u1 and v0 <= v1:
+        front = float(-(R[:, 2] @ t)) > 0.0
+        grey = target.texture.astype(np.float32) if front else \
+            np.full(target.shape, 90.0, np.float32)
+        S = np.array([[k, 0.0, k * (0.5 - u0) - 0.5], [0.0, k, k * (0.5 - v0) - 0.5],
+                      [0.0, 0.0, 1.0]])  # frame -> canvas: block centres on frame pixels
+        size = ((u1 - u0 + 1) * k, (v1 - v0 + 1) * k)
+        g, c = (cv2.resize(cv2.warpPerspective(layer, S @ G, size, flags=cv2.INTER_LINEAR,
+                                               borderMode=cv2.BORDER_CONSTANT, borderValue=0),
+                           (u1 - u0 + 1, v1 - v0 + 1), interpolation=cv2.INTER_AREA)
+                for layer in (grey, np.ones(target.shape, np.float32)))
+        roi = img[v0:v1 + 1, u0:u1 + 1]
+        roi *= 1.0 - c
+        roi += g
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("supersample", [4, 3, 1])
+def test_render_equals_the_plain_supersampled_reference(target, supersample):
+    """Only the pixels near an edge are supersampled, and only around the target: the
+    frame is the plain algorithm's within a grey level (a frame pixel's samples at the
+    same canvas points; a float rounding may tip a level)."""
+    cam = pinhole()
+    back = facing(0.45) * pin.SE3(pin.utils.rotate("y", math.pi), np.zeros(3))
+    poses = [facing(0.45, 0.15, 0.5, 0.2), facing(0.3, 0.6, 1.0, 0.7),
+             facing(0.45, offset=(0.17, 0.0)),  # partly out of the frame
+             facing(0.5, 0.3, 2.0, 1.0, offset=(-0.12, 0.1)),  # across the frame's corner
+             facing(0.9, 0.2, 0.1, 0.3), facing(0.2, 0.2, 0.1, 0.3), back]
+    for T in poses:
+        for background in (128.0, None):
+            bg = default_background((640, 480)) if background is None else background
+            new = render(cam, T, target, supersample=supersample, background=background)
+            ref = reference_render(cam, T, target, supersample, bg)
+            d = np.abs(new.astype(int) - ref)
+            assert d.max() <= 1 and np.mean(d > 0) < 0.01, (T, background, d.max())
 
 
 def test_render_options(target):
@@ -235,8 +284,8 @@ def test_detection_noise_free(target, fx):
     errs = [det.detect(render(cam, T, target)) - truth(cam, T, target)
             for T in random_poses(cam, target, 12, seed=int(fx))]
     e = np.concatenate(errs)
-    assert rms(e) <= 0.1
-    assert np.hypot(*e.T).max() <= 0.2
+    assert rms(e) <= 0.05
+    assert np.hypot(*e.T).max() <= 0.1
 
 
 def test_detection_with_noise(target):
