@@ -23,10 +23,15 @@ DIST_MAX = 127
 
 
 @kernel
-def composite_block(img: np.ndarray, codes: np.ndarray, u0: int, v0: int, radius: int,
-                    Hi: np.ndarray, tex: np.ndarray, k: int) -> int:
-    """Composite the texture over the frame block ``img`` (float32, in place; its pixel
-    ``(i, j)`` is the frame pixel ``(u0 + j, v0 + i)``, ``codes`` is of the same shape).
+def composite_block(frame8: np.ndarray, block: np.ndarray, eight_bits: bool, bg: np.ndarray,
+                    codes: np.ndarray, u0: int, v0: int, radius: int, Hi: np.ndarray,
+                    tex: np.ndarray, k: int) -> int:
+    """Composite the texture over the background ``bg`` (float32, the frame's) on a block
+    of the frame: ``codes``' pixel ``(i, j)`` is the frame pixel ``(u0 + j, v0 + i)``.
+
+    With ``eight_bits``, the pixels the target changes are written into ``frame8`` (the
+    uint8 frame, holding the background rounded), rounded to nearest (ties to even) and
+    clipped; otherwise every pixel of ``block`` (float32, ``codes``' shape) is written.
 
     ``codes`` holds the code of the cell (2x2 texels) under each pixel's centre. A pixel
     all of whose samples fall in cells within that cell's distance to a non-uniform cell
@@ -35,7 +40,7 @@ def composite_block(img: np.ndarray, codes: np.ndarray, u0: int, v0: int, radius
     other pixel is supersampled: the mean of ``k x k`` bilinear samples (zero outside the
     texture) at the frame points ``u + (b + 0.5) / k - 0.5``, mapped by the tangent of
     ``Hi`` (frame pixels to texture ``(col, row)``) at the pixel's centre, composited
-    premultiplied (``img (1 - coverage) + grey``).
+    premultiplied (``bg (1 - coverage) + grey``).
 
     Returns
     -------
@@ -57,13 +62,20 @@ def composite_block(img: np.ndarray, codes: np.ndarray, u0: int, v0: int, radius
         for j in range(nw):
             c = codes[i, j]
             d = (c >> DIST_SHIFT) & DIST_MAX
+            u = u0 + j
             if d > radius:  # uniform around, by the block's bound of the footprint
                 if c < OUTSIDE:
-                    img[i, j] = c & 255
+                    if eight_bits:
+                        frame8[v, u] = c & 255
+                    else:
+                        block[i, j] = float(c & 255)
+                elif not eight_bits:
+                    block[i, j] = bg[v, u]
                 continue
-            u = u0 + j
             Z = h20 * u + h21 * v + h22
             if not Z > 0.0:  # beyond the horizon: off the texture
+                if not eight_bits:
+                    block[i, j] = bg[v, u]
                 continue
             rz = 1.0 / Z
             xc = (h00 * u + h01 * v + h02) * rz  # the centre's texel and the Jacobian
@@ -82,13 +94,40 @@ def composite_block(img: np.ndarray, codes: np.ndarray, u0: int, v0: int, radius
                 m += 1
             if d > m:  # uniform around, by the pixel's own footprint
                 if c < OUTSIDE:
-                    img[i, j] = c & 255
+                    if eight_bits:
+                        frame8[v, u] = c & 255
+                    else:
+                        block[i, j] = float(c & 255)
+                elif not eight_bits:
+                    block[i, j] = bg[v, u]
                 continue
             n_super += 1
             g = 0.0
             cov = 0.0
             x0 = xc + first * (xu + xv)  # the first sample
             y0 = yc + first * (yu + yv)
+            if xc - rx >= 0.0 and yc - ry >= 0.0 and xc + rx < W - 1 and yc + ry < H - 1:
+                for _ in range(k):  # every sample's texels on the texture
+                    x, y = x0, y0
+                    for _ in range(k):
+                        ix = int(x)
+                        iy = int(y)
+                        fx = x - ix
+                        fy = y - iy
+                        a00 = float(tex[iy, ix])
+                        a10 = float(tex[iy + 1, ix])
+                        t0 = a00 + fx * (float(tex[iy, ix + 1]) - a00)
+                        t1 = a10 + fx * (float(tex[iy + 1, ix + 1]) - a10)
+                        g += t0 + fy * (t1 - t0)
+                        x += xu * step
+                        y += yu * step
+                    x0 += xv * step
+                    y0 += yv * step
+                if eight_bits:
+                    frame8[v, u] = _round8(g * norm)
+                else:
+                    block[i, j] = g * norm
+                continue
             for _ in range(k):
                 x, y = x0, y0
                 for _ in range(k):
@@ -110,8 +149,18 @@ def composite_block(img: np.ndarray, codes: np.ndarray, u0: int, v0: int, radius
                     y += yu * step
                 x0 += xv * step
                 y0 += yv * step
-            img[i, j] = img[i, j] * (1.0 - cov * norm) + g * norm
+            if eight_bits:
+                frame8[v, u] = _round8(bg[v, u] * (1.0 - cov * norm) + g * norm)
+            else:
+                block[i, j] = bg[v, u] * (1.0 - cov * norm) + g * norm
     return n_super
+
+
+@kernel
+def _round8(value: float) -> int:
+    """``value`` rounded to nearest (ties to even) and clipped to 0-255."""
+    r = np.rint(value)
+    return 0 if r < 0.0 else (255 if r > 255.0 else int(r))
 
 
 @kernel

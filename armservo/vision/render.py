@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 from functools import lru_cache
 
 import cv2
@@ -232,32 +233,33 @@ def _texel_scale(Hi: np.ndarray, quad: np.ndarray, shape: tuple[int, int]) -> fl
     in ``x_i`` (largest at an end of the texture, here with a margin) and ``w`` is affine
     (smallest at a corner of the quad).
     """
-    w = np.c_[quad, np.ones(4)] @ Hi[2]
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = Hi.tolist()
+    w = min(c0 * u + c1 * v + c2 for u, v in quad.tolist())
     out = 0.0
-    for i, n in enumerate((shape[1], shape[0])):
-        m = 8.0 + 0.05 * n
+    for r0, r1, n in ((a0, a1, shape[1]), (b0, b1, shape[0])):
+        m = 8.0 + 0.05 * n  # a margin: pixels just off the texture
         for x in (-0.5 - m, n - 0.5 + m):
-            out = max(out, float(np.abs(Hi[i, :2] - x * Hi[2, :2]).sum()))
-    return 1.1 * out / float(w.min())
+            out = max(out, abs(r0 - x * c0) + abs(r1 - x * c1))
+    return 1.1 * out / w
 
 
-def _composite_pinhole(bg, camera, R, t, target, face: dict, k: int, w: int, h: int
-                       ) -> tuple[tuple[int, int, int, int], np.ndarray] | None:
-    """The frame block ``(u0, v0, u1, v1)`` (inclusive) around the projected texture and
-    the target composited over the background ``bg`` there (float32), by the homography;
-    None when the texture misses the frame.
+def _composite_pinhole(bg, out, camera, R, t, target, face: dict, k: int, w: int, h: int
+                       ) -> None:
+    """Composite the target over the background ``bg`` (float32) by the homography, into
+    ``out``: the uint8 frame holding ``bg`` rounded, or a float32 frame.
 
-    The code texture (:func:`_code_texture`), warped once at frame resolution (nearest),
-    tells the pixels that see a single grey (or only the background) from those near an
-    edge of the print or of the texture, which alone are supersampled (the compiled
-    kernel, bilinear samples).
+    Only the block of pixels around the projected texture is drawn. The code texture
+    (:func:`_code_texture`), warped once at frame resolution (nearest), tells the pixels
+    that see a single grey (or only the background) from those near an edge of the print
+    or of the texture, which alone are supersampled (the compiled kernel). A large block
+    is drawn by two threads (the kernel releases the GIL), a half each.
     """
     G = camera.A @ np.column_stack([R[:, 0], R[:, 1], t]) @ target.H_patch_texture
     p = (target.extent @ R.T + t) @ camera.A.T  # the texture's corners: the bounding box
     p = p[:, :2] / p[:, 2:]
     roi = _roi(p[:, 0], p[:, 1], w, h)
     if roi is None:
-        return None
+        return
     u0, v0, u1, v1 = roi
     Hi = np.linalg.inv(G)  # frame -> texture
     # the farthest cell of a pixel's samples from its centre's (+1: a rounding tie)
@@ -271,10 +273,38 @@ def _composite_pinhole(bg, camera, R, t, target, face: dict, k: int, w: int, h: 
     codes = cv2.warpPerspective(face["code"], M, (u1 - u0 + 1, v1 - v0 + 1),
                                 flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
                                 borderValue=beyond)
-    block = np.array(bg[v0:v1 + 1, u0:u1 + 1])  # a C-contiguous copy
-    K.composite_block(block, codes, u0, v0, min(radius, K.DIST_MAX + 1), Hi, face["tex"],
-                      k)
-    return roi, block
+    eight = out.dtype == np.uint8
+    frame8, block = (out, _NO_BLOCK) if eight else (_NO_FRAME, np.empty(codes.shape, np.float32))
+    bg = bg.view()
+    bg.flags.writeable = False  # one compiled signature for every background
+    rest = (Hi, face["tex"], k)
+    r = min(radius, K.DIST_MAX + 1)
+    m = codes.shape[0] // 2
+    if codes.size < _SPLIT:
+        K.composite_block(frame8, block, eight, bg, codes, u0, v0, r, *rest)
+    else:  # the kernel releases the GIL: the top half on a second thread
+        top = _helper().submit(K.composite_block, frame8, block[:m], eight, bg, codes[:m],
+                               u0, v0, r, *rest)
+        K.composite_block(frame8, block[m:], eight, bg, codes[m:], u0, v0 + m, r, *rest)
+        top.result()
+    if not eight:
+        out[v0:v1 + 1, u0:u1 + 1] = block
+
+
+_NO_BLOCK = np.zeros((0, 0), np.float32)
+_NO_FRAME = np.zeros((0, 0), np.uint8)
+_SPLIT = 40000  # pixels of a block above which two threads draw it
+_pool: list = []  # [(pid, executor)]: the helper thread, made again after a fork
+
+
+def _helper():
+    """A one-thread executor of this process."""
+    pid = os.getpid()
+    if not _pool or _pool[0][0] != pid:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _pool[:] = [(pid, ThreadPoolExecutor(1, thread_name_prefix="armservo-render"))]
+    return _pool[0][1]
 
 
 def _warp_rays(camera, R, t, target, face: dict, k: int, w: int, h: int):
@@ -379,17 +409,12 @@ def render(camera, T_camera_patch, target: Target, *, supersample: int = 4,
     face = _layers(target)["front" if front else "back"]
     catadioptric = getattr(camera, "model", "pinhole") == "catadioptric"
     if not catadioptric and np.all((target.extent @ R.T + t)[:, 2] > 1e-9):
-        drawn = _composite_pinhole(bg, camera, R, t, target, face, k, w, h)
         if blur_sigma == 0.0 and exposure == 1.0 and noise_sigma == 0.0:  # 8 bits now
             out = _default_u8(w, h).copy() if background is None else _to_u8(bg)
-            if drawn is not None:
-                (u0, v0, u1, v1), block = drawn
-                out[v0:v1 + 1, u0:u1 + 1] = _to_u8(block)
+            _composite_pinhole(bg, out, camera, R, t, target, face, k, w, h)
             return out
         img = bg.copy()
-        if drawn is not None:
-            (u0, v0, u1, v1), block = drawn
-            img[v0:v1 + 1, u0:u1 + 1] = block
+        _composite_pinhole(bg, img, camera, R, t, target, face, k, w, h)
     else:  # partly behind the camera, or catadioptric: ray cast
         img = bg.copy()
         _composite_rays(img, camera, R, t, target, face, k, w, h)

@@ -170,11 +170,12 @@ def test_render_homography_and_ray_casting_agree(target):
     R, t = T.rotation, T.translation
     face = _layers(target)["front"]
     bg = np.full((480, 640), 128.0, np.float32)
-    (u0, v0, u1, v1), block = _composite_pinhole(bg, cam, R, t, target, face, 4, 640, 480)
-    rays = bg.copy()
+    homography, rays = bg.copy(), bg.copy()
+    _composite_pinhole(bg, homography, cam, R, t, target, face, 4, 640, 480)
     _composite_rays(rays, cam, R, t, target, face, 4, 640, 480)
-    d = np.abs(block - rays[v0:v1 + 1, u0:u1 + 1])
+    d = np.abs(homography - rays)
     assert d.mean() < 0.01 and d.max() < 1.0
+    assert np.ptp(homography) > 150  # the target is there
 
 
 def reference_render(camera, T, target, supersample: int = 4, background=128.0):
