@@ -309,6 +309,10 @@ def load_kernels(plant, camera, controller, sensor=None, dt: float = 1e-3) -> No
         CompiledTick(plant, camera, controller,
                      SignalLog(1, log_shapes(plant, controller))).load()
         return
+    if getattr(sensor, "target", None) is not None:  # rendered frames
+        from armservo.vision.render import load_kernel
+
+        load_kernel()
     T_wc, X, D = plant.sense(0.0)  # as log_shapes: the state of tick 0
     try:
         p = np.ascontiguousarray(measure(camera, T_wc, X, D), dtype=float)

@@ -49,7 +49,7 @@ from armservo.errors import ConfigError, InvalidMeasurementError, WorkLimitError
 from armservo.vision.target import Target
 
 __all__ = ["render", "default_background", "pose_matrix", "check_render_size",
-           "MAX_CANVAS_SIDE"]
+           "load_kernel", "MAX_CANVAS_SIDE"]
 
 _BACK = 90.0  # grey of the target's back
 
@@ -149,8 +149,9 @@ def _layers(target: Target) -> dict:
     if cache is None:
         one = np.full(target.shape, _ONE, np.uint16)
         cache = {}
-        for face, tex in (("front", target.texture),
-                          ("back", np.full(target.shape, int(_BACK), np.uint8))):
+        back = np.full(target.shape, int(_BACK), np.uint8)
+        back.setflags(write=False)  # read only as the front: one compiled signature
+        for face, tex in (("front", target.texture), ("back", back)):
             cache[face] = {"tex": np.ascontiguousarray(tex), "code": _code_texture(tex),
                            "grey": tex.astype(np.uint16) * 256, "cov": one}
         target._render_layers = cache
@@ -341,6 +342,20 @@ def _composite_rays(img, camera, R, t, target, face: dict, k: int, w: int, h: in
     roi *= 1.0 - cov.astype(np.float32) / _ONE
     roi += grey.astype(np.float32) / 256.0
     return u0, v0, u1, v1
+
+
+def load_kernel() -> None:
+    """Compile, or load from the disk cache, the renderer's kernel without drawing (a run
+    with rendered frames calls it before its loop)."""
+    from armservo._jit import preload
+
+    K = _kernel()
+    frame8, block = np.zeros((1, 1), np.uint8), np.zeros((1, 1), np.float32)
+    bg, tex = np.zeros((1, 1), np.float32), np.zeros((2, 2), np.uint8)
+    bg.setflags(write=False)
+    tex.setflags(write=False)
+    preload(K.composite_block, frame8, block, True, bg, np.zeros((1, 1), np.uint16), 0, 0,
+            0, np.eye(3), tex, 4)
 
 
 @lru_cache(maxsize=1)
