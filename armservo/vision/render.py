@@ -115,12 +115,17 @@ def pose_matrix(T) -> tuple[np.ndarray, np.ndarray]:
             raise InvalidMeasurementError(f"pose: expected a pinocchio.SE3 or a 4x4 matrix, "
                                           f"got {type(T).__name__}")
         R, t = M[:3, :3], M[:3, 3]
-    if R.shape != (3, 3) or t.shape != (3,) or not (np.all(np.isfinite(R))
-                                                    and np.all(np.isfinite(t))):
+    if R.shape != (3, 3) or t.shape != (3,) or not (np.isfinite(R).all()
+                                                    and np.isfinite(t).all()):
         raise InvalidMeasurementError("pose: NaN, inf or a wrong shape")
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0.0:
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if np.abs(R.T @ R - _EYE3).max() > 1e-6 or det < 0.0:
         raise InvalidMeasurementError("pose: the rotation is not orthonormal")
     return R, t
+
+
+_EYE3 = np.eye(3)
 
 
 def _number(x, name: str, lo: float, hi: float = math.inf, lo_open: bool = False) -> float:
@@ -244,8 +249,8 @@ def _texel_scale(Hi: np.ndarray, quad: np.ndarray, shape: tuple[int, int]) -> fl
     return 1.1 * out / w
 
 
-def _composite_pinhole(bg, out, camera, R, t, target, face: dict, k: int, w: int, h: int
-                       ) -> None:
+def _composite_pinhole(bg, out, camera, R, t, corners, target, face: dict, k: int, w: int,
+                       h: int) -> None:
     """Composite the target over the background ``bg`` (float32) by the homography, into
     ``out``: the uint8 frame holding ``bg`` rounded, or a float32 frame.
 
@@ -256,7 +261,7 @@ def _composite_pinhole(bg, out, camera, R, t, target, face: dict, k: int, w: int
     is drawn by two threads (the kernel releases the GIL), a half each.
     """
     G = camera.A @ np.column_stack([R[:, 0], R[:, 1], t]) @ target.H_patch_texture
-    p = (target.extent @ R.T + t) @ camera.A.T  # the texture's corners: the bounding box
+    p = corners @ camera.A.T  # the texture's corners in the frame: the bounding box
     p = p[:, :2] / p[:, 2:]
     roi = _roi(p[:, 0], p[:, 1], w, h)
     if roi is None:
@@ -423,13 +428,14 @@ def render(camera, T_camera_patch, target: Target, *, supersample: int = 4,
     front = float(-(R[:, 2] @ t)) > 0.0  # the camera on the patch's +z side
     face = _layers(target)["front" if front else "back"]
     catadioptric = getattr(camera, "model", "pinhole") == "catadioptric"
-    if not catadioptric and np.all((target.extent @ R.T + t)[:, 2] > 1e-9):
+    corners = target.extent @ R.T + t  # the texture's corners, camera frame
+    if not catadioptric and (corners[:, 2] > 1e-9).all():
         if blur_sigma == 0.0 and exposure == 1.0 and noise_sigma == 0.0:  # 8 bits now
             out = _default_u8(w, h).copy() if background is None else _to_u8(bg)
-            _composite_pinhole(bg, out, camera, R, t, target, face, k, w, h)
+            _composite_pinhole(bg, out, camera, R, t, corners, target, face, k, w, h)
             return out
         img = bg.copy()
-        _composite_pinhole(bg, img, camera, R, t, target, face, k, w, h)
+        _composite_pinhole(bg, img, camera, R, t, corners, target, face, k, w, h)
     else:  # partly behind the camera, or catadioptric: ray cast
         img = bg.copy()
         _composite_rays(img, camera, R, t, target, face, k, w, h)

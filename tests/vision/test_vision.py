@@ -171,7 +171,8 @@ def test_render_homography_and_ray_casting_agree(target):
     face = _layers(target)["front"]
     bg = np.full((480, 640), 128.0, np.float32)
     homography, rays = bg.copy(), bg.copy()
-    _composite_pinhole(bg, homography, cam, R, t, target, face, 4, 640, 480)
+    corners = target.extent @ R.T + t
+    _composite_pinhole(bg, homography, cam, R, t, corners, target, face, 4, 640, 480)
     _composite_rays(rays, cam, R, t, target, face, 4, 640, 480)
     d = np.abs(homography - rays)
     assert d.mean() < 0.01 and d.max() < 1.0
