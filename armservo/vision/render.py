@@ -21,9 +21,10 @@ each pixel whether all its samples read one grey (then it is that grey, or the
 background alone outside the texture) or not (near an edge of the print or of the
 texture); those alone are supersampled, by a compiled kernel
 (:mod:`armservo.vision._render_kernel`) following the homography's tangent map at the
-pixel's centre (off the exact samples by less than 1e-3 texel at usual tilts). A target
-partly behind the camera is ray cast instead (per-pixel rays cut with the plane, on the
-whole ``k x`` canvas of its block, ``cv2.remap``).
+pixel's centre (off the exact samples by at most 5e-4 texel at 17 deg of tilt, 2e-3 at
+34 deg, 0.02 at 69 deg; a texel is by default 1/128 of a checker square). A target partly
+behind the camera is ray cast instead (per-pixel rays cut with the plane, on the whole
+``k x`` canvas of its block, ``cv2.remap``).
 
 Catadioptric: every canvas pixel is lifted onto the unit sphere (the inverse of the
 unified model, :meth:`CatadioptricCamera.lift`), its ray cut with the patch plane and the

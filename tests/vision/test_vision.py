@@ -220,7 +220,8 @@ def test_render_equals_the_plain_supersampled_reference(target, supersample):
     poses = [facing(0.45, 0.15, 0.5, 0.2), facing(0.3, 0.6, 1.0, 0.7),
              facing(0.45, offset=(0.17, 0.0)),  # partly out of the frame
              facing(0.5, 0.3, 2.0, 1.0, offset=(-0.12, 0.1)),  # across the frame's corner
-             facing(0.9, 0.2, 0.1, 0.3), facing(0.2, 0.2, 0.1, 0.3), back]
+             facing(0.9, 0.2, 0.1, 0.3), facing(0.2, 0.2, 0.1, 0.3),
+             facing(0.45, 1.2, 0.3, 0.4), back]  # 69 deg of tilt
     for T in poses:
         for background in (128.0, None):
             bg = default_background((640, 480)) if background is None else background
