@@ -43,6 +43,7 @@ from armservo.control.uncalibrated_regressor import (
 )
 from armservo.errors import GainConditionError, InvalidMeasurementError
 from armservo.geometry.camera import as_array, as_index
+from armservo.geometry.linalg3 import within
 from armservo.geometry.uncalibrated import UncalibratedReconstructor, uncalibrated_measurement
 
 __all__ = [
@@ -107,21 +108,6 @@ def parameter_update_7_36(phi: np.ndarray, Gamma: np.ndarray, Y1: np.ndarray, Y2
 
 
 @kernel
-def _bounded(x: np.ndarray, limit: float) -> bool:
-    """``|x| <= limit`` everywhere (False for NaN), as the controllers' output check."""
-    for v in x:
-        if not abs(v) <= limit:
-            return False
-    return True
-
-
-BEYOND_LIMIT = 102
-"""The status of :func:`step_7` for a twist or estimate beyond the controller's limit (or
-NaN); the controller raises the :class:`~armservo.errors.InvalidMeasurementError` of every
-controller's output check."""
-
-
-@kernel
 def step_7(p: np.ndarray, t: float, dt: float, x_ref_v: np.ndarray, x_ref_f: np.ndarray,
            bases: np.ndarray, p_star: np.ndarray, par: np.ndarray, phi: np.ndarray,
            phi_tick: np.ndarray, out: np.ndarray) -> int:
@@ -136,7 +122,7 @@ def step_7(p: np.ndarray, t: float, dt: float, x_ref_v: np.ndarray, x_ref_f: np.
     the estimates (33), ``phi_tick``: those the last tick used. ``out``: the twist (6),
     ``e`` (3), ``q_bar`` (4), NaN (no depth estimate), ``p*`` (2(N + M)), then ``phi_hat``
     used (33), ``alpha`` (N), ``q_bar`` (4). The state changes only when the tick
-    succeeds. Returns a status: :data:`BEYOND_LIMIT` when the twist or the new estimates
+    succeeds. Returns a status: ``UNBOUNDED`` when the twist or the new estimates
     leave ``limit`` (then ``out`` holds the twist and, in place of ``phi_hat``, the
     rejected estimates).
     """
@@ -156,9 +142,9 @@ def step_7(p: np.ndarray, t: float, dt: float, x_ref_v: np.ndarray, x_ref_f: np.
     phi_next = parameter_update_7_36(phi, Gamma, Y1, Y2, Y3, e, dt)  # (7-36)
     j = 14 + 2 * rows
     out[0:3], out[3:6] = v_c, w_c
-    if not (_bounded(out[0:6], limit) and _bounded(phi_next, limit)):
+    if not (within(out[0:6], limit) and within(phi_next, limit)):
         out[j:j + phi.shape[0]] = phi_next  # for the message
-        return BEYOND_LIMIT
+        return st.UNBOUNDED
     out[6:9], out[9:13], out[13] = e, q_bar, np.nan
     out[14:j] = p_star.ravel()
     out[j:j + phi.shape[0]] = phi
@@ -264,7 +250,7 @@ class UncalibratedServo(KernelController):
         """A twist or estimate beyond ``limit`` raises the error of every controller's
         output check, on the state the sample would have left (``update`` restores it);
         other failures are explained by the measurement."""
-        if status == BEYOND_LIMIT:
+        if status == st.UNBOUNDED:
             j = 14 + 2 * p.shape[0]
             self.phi_hat_tick[:] = self._phi
             self._phi[:] = self.out[j:j + self._phi.shape[0]]
