@@ -45,16 +45,17 @@ R_EXTRA = 11  # R has 3 nv + R_EXTRA slots
 OK, BAD_Q, BAD_TWIST, INFEASIBLE = 0, 1, 2, 3
 
 
-@kernel(inline="always")
-def _joint_bounds(a: int, q: np.ndarray, k: float, P: np.ndarray) -> tuple[float, float]:
-    """The velocity bounds of velocity ``a`` at ``q``."""
-    nv = P.shape[1]
-    lb, ub = -P[nv + 5, a], P[nv + 5, a]  # -v_max, v_max
-    i = int(P[nv + 6, a])  # q index, -1 without position limits
-    if i >= 0:
-        lb = max(lb, P[nv + 3, a] - k * q[i])  # lb = max(-v_max, k q_min - k q)
-        ub = min(ub, P[nv + 4, a] - k * q[i])  # ub = min(v_max, k q_max - k q)
-    return lb, ub
+@kernel
+def check_inputs(q: np.ndarray, twist: np.ndarray) -> int:
+    """The first two checks of :func:`check_tick`: 1 if ``q`` is not finite (or beyond
+    ``MAX_MAGNITUDE``), 2 the same for ``twist``, else 0."""
+    for i in range(q.shape[0]):
+        if not -MAX_MAGNITUDE <= q[i] <= MAX_MAGNITUDE:  # NaN too
+            return BAD_Q
+    for r in range(6):
+        if not -MAX_MAGNITUDE <= twist[r] <= MAX_MAGNITUDE:
+            return BAD_TWIST
+    return OK
 
 
 @kernel
@@ -62,16 +63,12 @@ def check_tick(q: np.ndarray, twist: np.ndarray, wd: np.ndarray, P: np.ndarray) 
     """Whether a tick can be set up, writing nothing: 1 if ``q`` is not finite (or
     beyond ``MAX_MAGNITUDE``), 2 the same for ``twist``, 3 if the bounds of
     :func:`qp_bounds` would be infeasible (``lb > ub``), else 0."""
-    for i in range(q.shape[0]):
-        if not -MAX_MAGNITUDE <= q[i] <= MAX_MAGNITUDE:  # NaN too
-            return BAD_Q
-    for r in range(6):
-        if not -MAX_MAGNITUDE <= twist[r] <= MAX_MAGNITUDE:
-            return BAD_TWIST
-    for a in range(P.shape[1]):
-        lb, ub = _joint_bounds(a, q, wd[7], P)
-        if not lb <= ub:
-            return INFEASIBLE
+    status = check_inputs(q, twist)
+    if status != OK:
+        return status
+    nv = P.shape[1]
+    if not bounds_into(q, wd, P, np.empty(nv), np.empty(nv)):  # scratch: writes nothing
+        return INFEASIBLE
     return OK
 
 
@@ -101,11 +98,24 @@ def qp_bounds(q: np.ndarray, wd: np.ndarray, P: np.ndarray) -> bool:
     """The velocity bounds at ``q`` into ``P``'s lb and ub rows. Returns whether they are
     feasible (``lb <= ub``; False for NaN as well)."""
     nv = P.shape[1]
-    lb, ub = P[nv + 1], P[nv + 2]
+    return bounds_into(q, wd, P, P[nv + 1], P[nv + 2])
+
+
+@kernel
+def bounds_into(q: np.ndarray, wd: np.ndarray, P: np.ndarray, lb: np.ndarray,
+                ub: np.ndarray) -> bool:
+    """:func:`qp_bounds` into ``lb`` and ``ub`` (length nv)."""
+    nv = P.shape[1]
+    k = wd[7]
     ok = True
     for a in range(nv):
-        lb[a], ub[a] = _joint_bounds(a, q, wd[7], P)
-        ok = ok and lb[a] <= ub[a]
+        lo, hi = -P[nv + 5, a], P[nv + 5, a]  # -v_max, v_max
+        i = int(P[nv + 6, a])  # q index, -1 without position limits
+        if i >= 0:
+            lo = max(lo, P[nv + 3, a] - k * q[i])  # lb = max(-v_max, k q_min - k q)
+            hi = min(hi, P[nv + 4, a] - k * q[i])  # ub = min(v_max, k q_max - k q)
+        lb[a], ub[a] = lo, hi
+        ok = ok and lo <= hi
     return ok
 
 
@@ -118,6 +128,14 @@ def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, wd: np.ndarray,
 
     Returns whether the bounds are feasible (``lb <= ub``; False for NaN as well).
     """
+    qp_cost(J, twist, wd, P)
+    return qp_bounds(q, wd, P)
+
+
+@kernel
+def qp_cost(J: np.ndarray, twist: np.ndarray, wd: np.ndarray, P: np.ndarray) -> None:
+    """The cost part of :func:`qp_setup`: ``J`` and ``twist`` kept, ``H`` and ``f``, the
+    singularity damping."""
     nv = J.shape[1]
     P[nv + 7:nv + 13] = J
     wd[10:16] = twist
@@ -129,7 +147,6 @@ def qp_setup(J: np.ndarray, twist: np.ndarray, q: np.ndarray, wd: np.ndarray,
         lam2 = singularity_damping(J, twist, wd)
         for a in range(nv):
             H[a, a] += lam2  # H = J^T W^2 J + (damping + lambda^2) I
-    return qp_bounds(q, wd, P)
 
 
 @kernel
@@ -250,18 +267,23 @@ LEAN_REJECTED, LEAN_INFEASIBLE, LEAN_SET_UP, LEAN_SOLVED = -1, 0, 1, 2
 @kernel
 def qp_lean(J: np.ndarray, twist: np.ndarray, q: np.ndarray, wd: np.ndarray, P: np.ndarray,
             C: np.ndarray, R: np.ndarray) -> int:
-    """:func:`check_tick`, :func:`qp_setup`, then, when no bound binds, the closed form
-    (:func:`qp_unconstrained`) and :func:`qp_post` into ``R``, in one call. Returns
-    ``LEAN_REJECTED`` (the check failed: nothing written), ``LEAN_SOLVED`` (``R``
-    written), ``LEAN_SET_UP`` (a QP solver must solve ``P``'s QP) or ``LEAN_INFEASIBLE``
-    (``lb > ub``)."""
-    if check_tick(q, twist, wd, P) != OK:
+    """:func:`check_tick` and :func:`qp_setup` (the bounds computed once, in ``C``'s
+    scratch rows until they are known feasible), then, when no bound binds, the closed
+    form (:func:`qp_unconstrained`) and :func:`qp_post` into ``R``, in one call. Returns
+    ``LEAN_REJECTED`` (``q`` or ``twist`` not finite, or the bounds infeasible: nothing
+    written), ``LEAN_SOLVED`` (``R`` written) or ``LEAN_SET_UP`` (a QP solver must solve
+    ``P``'s QP). ``LEAN_INFEASIBLE`` is not returned (the check refuses first)."""
+    if check_inputs(q, twist) != OK:
         return LEAN_REJECTED
-    if not qp_setup(J, twist, q, wd, P):
-        return LEAN_INFEASIBLE
+    nv = P.shape[1]
+    m = min(nv, 6)
+    lb, ub = C[m, :nv], C[m + 1, :nv]
+    if not bounds_into(q, wd, P, lb, ub):
+        return LEAN_REJECTED
+    P[nv + 1], P[nv + 2] = lb, ub
+    qp_cost(J, twist, wd, P)
     if not qp_unconstrained(P, wd, C):
         return LEAN_SET_UP
-    nv = P.shape[1]
-    if not math.isfinite(qp_post(C[min(nv, 6), :nv], P, wd, R)):
+    if not math.isfinite(qp_post(C[m, :nv], P, wd, R)):
         return LEAN_SET_UP  # an overflow: the solver's path says what it is
     return LEAN_SOLVED
