@@ -24,8 +24,8 @@ from armservo.errors import ConfigError
 from armservo.geometry.camera import PinholeCamera
 from armservo.geometry.catadioptric import CatadioptricCamera
 from armservo.geometry.rotations import rot_x
-from armservo.robot import load_robot
 from armservo.robot.obstacles import CollisionSettings, Obstacle, Scene
+from armservo.scenarios.cache import cached_robot
 from armservo.scenarios.model import ArmSpec, Rig, ScenarioOptions, View
 from armservo.sim.motion import Motion, drone_path, smooth_displacement
 from armservo.sim.plants import CameraMount
@@ -110,7 +110,7 @@ def catadioptric_from_config(robot, xi_default: float = 0.8) -> CatadioptricCame
 
 def _arm(options: ScenarioOptions, frame: str = "camera", offset: float = 0.0,
          patch: str = "side"):
-    robot = load_robot(options.robot or "ur5")
+    robot = cached_robot(options.robot or "ur5")  # this run's own copy
     robot.require_full_twist()
     if frame == "camera":
         fid = robot.camera_frame_id

@@ -12,6 +12,7 @@ phase, the time, the quantity and a remedy.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -20,7 +21,8 @@ from tqdm import tqdm
 from armservo.errors import ArmservoError, FeasibilityError
 from armservo.robot import VelocityResolver
 from armservo.robot.conditioning import with_path_sigma_min
-from armservo.robot.ik import follow_poses, reach_pose_run
+from armservo.robot.ik import PathFollowing, follow_poses, reach_pose_run
+from armservo.scenarios import cache
 from armservo.scenarios.model import Rig, Teaching, View
 from armservo.sim.loop import measure
 
@@ -91,31 +93,85 @@ def _with_sigma(err: FeasibilityError, arm, qs: np.ndarray, dt: float,
     return with_path_sigma_min(err, arm.robot, arm.frame_id, qs, dt, what)
 
 
-_TAUGHT: dict[str, object] = {}  # per process: the arm's following of a taught path
-_TAUGHT_KEEP = 8
+@dataclass(frozen=True)
+class _Taught:
+    """The arm's following of a taught path (shared by the runs that teach it: read
+    only), and the achieved poses as ``(x, y, z, quaternion)`` rows."""
+
+    run: PathFollowing
+    vec: np.ndarray
 
 
-def _follow_taught(arm, q_d0: np.ndarray, path: list, dt: float):
-    """:func:`follow_poses` of the taught path, remembered per process: runs that differ
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a = np.array(a)
+    a.setflags(write=False)
+    return a
+
+
+def _frozen(run: PathFollowing) -> PathFollowing:
+    """``run`` with read-only arrays and a tuple of poses, to be shared."""
+    return PathFollowing(_read_only(run.q), tuple(run.poses), _read_only(run.translation_error),
+                         _read_only(run.rotation_error), _read_only(run.active_bounds))
+
+
+def _key(*parts) -> str | None:
+    """The cache key of ``parts``, or None when one cannot be keyed exactly."""
+    if any(p is None for p in parts):
+        return None
+    try:
+        return cache.fingerprint(*parts)
+    except cache.Unkeyable:
+        return None
+
+
+def _reach(arm, T_goal: pin.SE3, robot_key: str | None) -> tuple:
+    """:func:`reach_pose_run` from the arm's home to ``T_goal``, remembered per process
+    (:data:`~armservo.scenarios.cache.REACHED`): ``(q, et, er, way)``, ``q`` the run's
+    own copy."""
+    key = _key("reach", robot_key, arm.frame_id, arm.q_home, T_goal)
+    hit = cache.REACHED.get(key)
+    if hit is None:
+        q, et, er, way = reach_pose_run(arm.robot, arm.frame_id, arm.q_home, T_goal)
+        hit = (_read_only(q), et, er, _frozen(way))
+        cache.REACHED.put(key, hit)
+    return (np.array(hit[0]), *hit[1:])
+
+
+def _taught(rig: Rig, n_move: int, n_follow: int, dt: float, robot_key: str | None
+            ) -> _Taught:
+    """The arm reaches the desired start from home and follows the taught path there:
+    the desired motion's first ``n_move`` steps and ``n_follow - n_move`` held ones.
+
+    Remembered per process (:data:`~armservo.scenarios.cache.TAUGHT`): runs that differ
     only in their start, camera or gains (a sweep) teach the same path. The key is the
-    robot's config, limits and frame, ``q_d0``, every pose of the path and ``dt``; the
-    result is shared (read only)."""
-    import hashlib
+    robot (:func:`~armservo.scenarios.cache.robot_fingerprint`), the frame, the home, the
+    desired start, the motion (its functions' code and closures), the step counts and
+    ``dt``: everything the path and its following are computed from.
 
-    robot = arm.robot
-    h = hashlib.sha256()
-    h.update(repr((robot.config, robot.nq, arm.frame_id, dt)).encode())
-    for a in (robot.q_lim, robot.v_max, q_d0,
-              robot.model.frames[arm.frame_id].placement.homogeneous,
-              np.stack([T.homogeneous for T in path])):
-        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
-    key = h.hexdigest()
-    if key not in _TAUGHT:
-        if len(_TAUGHT) >= _TAUGHT_KEEP:
-            _TAUGHT.pop(next(iter(_TAUGHT)))
-        _TAUGHT[key] = follow_poses(robot, arm.frame_id, q_d0, path, dt,
-                                    VelocityResolver(robot, arm.frame_id, dt))
-    return _TAUGHT[key]
+    Raises
+    ------
+    FeasibilityError
+        The desired start is out of reach.
+    """
+    arm = rig.arm
+    key = _key("taught", robot_key, arm.frame_id, arm.q_home, rig.desired_start, rig.motion,
+               n_move, n_follow, dt)
+    hit = cache.TAUGHT.get(key)
+    if hit is not None:
+        return hit
+    q_d0, et, er, way = _reach(arm, rig.desired_start, robot_key)
+    if et > IK_TOLERANCE[0] or er > IK_TOLERANCE[1]:
+        raise _with_sigma(FeasibilityError(
+            "teaching", 0.0, f"the desired start is {1e3 * et:.2f} mm and "
+            f"{math.degrees(er):.3f} deg out of reach", _REMEDY), arm, way.q, 1e-2,
+            "way from home to the desired start")
+    rel = rig.motion.poses(n_move, dt)
+    path = [rig.desired_start * rel[min(k, n_move)] for k in range(n_follow + 1)]
+    run = follow_poses(arm.robot, arm.frame_id, q_d0, path, dt,
+                       VelocityResolver(arm.robot, arm.frame_id, dt))
+    taught = _Taught(_frozen(run), _read_only([pin.SE3ToXYZQUAT(T) for T in run.poses]))
+    cache.TAUGHT.put(key, taught)
+    return taught
 
 
 def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teaching:
@@ -140,27 +196,20 @@ def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teach
         int(round((max(duration, span) + 0.5) / dt))
     n_move = n_path if not np.isfinite(rig.motion.span) else \
         min(n_path, int(round(rig.motion.span / dt)))
-    rel = rig.motion.poses(n_move, dt)
     q_end, q0 = None, None
+    robot_key = None if rig.arm is None else cache.robot_fingerprint(rig.arm.robot)
     if rig.arm is None:
-        poses = [rig.desired_start * T for T in rel]
+        poses = [rig.desired_start * T for T in rig.motion.poses(n_move, dt)]
+        vec = np.array([pin.SE3ToXYZQUAT(T) for T in poses])
     else:
-        arm = rig.arm
-        q_d0, et, er, way = reach_pose_run(arm.robot, arm.frame_id, arm.q_home,
-                                           rig.desired_start)
-        if et > IK_TOLERANCE[0] or er > IK_TOLERANCE[1]:
-            raise _with_sigma(FeasibilityError(
-                "teaching", 0.0, f"the desired start is {1e3 * et:.2f} mm and "
-                f"{math.degrees(er):.3f} deg out of reach", _REMEDY), arm, way.q, 1e-2,
-                "way from home to the desired start")
         n_follow = min(n_path, n_move + 1)  # one held step after the motion
-        path = [rig.desired_start * rel[min(k, n_move)] for k in range(n_follow + 1)]
-        run = _follow_taught(arm, q_d0, path, dt)
+        taught = _taught(rig, n_move, n_follow, dt, robot_key)
+        run = taught.run
         try:
             _check_following(run, "teaching", dt)
         except FeasibilityError as err:
-            raise _with_sigma(err, arm, run.q, dt, "taught path") from None
-        poses = run.poses
+            raise _with_sigma(err, rig.arm, run.q, dt, "taught path") from None
+        poses, vec = run.poses, taught.vec
         q_end = run.q[-1].copy()
     held = len(poses) - 1  # ticks after this one hold its pose
 
@@ -186,7 +235,7 @@ def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teach
     T0 = rig.start
     if rig.arm is not None:
         arm = rig.arm
-        q0, et, er, way = reach_pose_run(arm.robot, arm.frame_id, arm.q_home, rig.start)
+        q0, et, er, way = _reach(arm, rig.start, robot_key)
         if et > IK_TOLERANCE[0] or er > IK_TOLERANCE[1]:
             raise _with_sigma(FeasibilityError(
                 "start", None, f"the start pose is {1e3 * et:.2f} mm and "
@@ -196,8 +245,7 @@ def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teach
         T0 = arm.robot.frame_pose(arm.frame_id)
     p0 = _image_checked(rig, rig.view, T0, 0.0, "start", "the first image", margin,
                         measured=True)
-    vec = np.array([pin.SE3ToXYZQUAT(T) for T in poses])
-    desired = vec[-1:] if rig.regulation else vec
+    desired = vec[-1:].copy() if rig.regulation else np.array(vec)  # the run's own
     frames = vec[np.minimum(idx, held)]
     info: dict = {"q_teach_end": q_end}
     if rig.regulation and n_move >= 3:  # views along the taught motion (the normal n*)
