@@ -8,13 +8,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from armservo.robot.redundancy import joint_limit_margin
 from armservo.sim.log import SignalLog
 from armservo.sim.loop import RunResult, log_shapes
 from armservo.sim.signals import ChunkWriter, iter_chunks
 from armservo.sim.stats import RunStats
 
-__all__ = ["post_process", "PLOT_POINTS"]
+__all__ = ["post_process", "joint_limit_margins", "PLOT_POINTS"]
 
 PLOT_POINTS = 2000  # rows kept for the plots and the replay's path
 
@@ -52,6 +51,31 @@ def _sigma_min(arm, q: np.ndarray) -> np.ndarray:
     robot, data, fid = arm
     J = np.array([pin.computeFrameJacobian(robot.model, data, qk, fid, pin.LOCAL) for qk in q])
     return np.linalg.svd(J, compute_uv=False)[:, -1] if len(q) else np.zeros(0)
+
+
+def joint_limit_margins(robot, q: np.ndarray) -> np.ndarray:
+    """:func:`~armservo.robot.redundancy.joint_limit_margin` at every row of ``q``, as one
+    numpy expression over the log (the same numbers, bit for bit, NaN rows included).
+
+    Parameters
+    ----------
+    robot : Robot
+    q : numpy.ndarray, shape (n, nq)
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        The smallest distance of a limited joint to its nearest limit (inf without
+        limited joints).
+    """
+    q = np.asarray(q, dtype=float)
+    b = robot.bounded_q_idx
+    if len(b) == 0:
+        return np.full(len(q), math.inf)
+    qb = q[:, b]
+    lo = np.min(qb - robot.q_min[b], axis=1)
+    hi = np.min(robot.q_max[b] - qb, axis=1)
+    return np.where(hi < lo, hi, lo)  # Python's min(lo, hi): lo unless hi is smaller
 
 
 def _closest(model, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -107,8 +131,7 @@ def post_process(built, result: RunResult, writer: ChunkWriter, stats: RunStats,
             log.add(key, values)
         if arm is not None:
             log.add("sigma_min", _sigma_min(arm, log["q"]))
-            log.add("joint_limit_margin", np.array([joint_limit_margin(body.robot, q)
-                                                    for q in log["q"]]))
+            log.add("joint_limit_margin", joint_limit_margins(body.robot, log["q"]))
         if built.collision is not None:
             d, pair = _closest(built.collision, log["q"])
             log.add("collision_distance", d)
