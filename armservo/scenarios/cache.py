@@ -18,6 +18,7 @@ import enum
 import functools
 import hashlib
 import pickle
+import threading
 import types
 from collections import OrderedDict
 from pathlib import Path
@@ -26,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 __all__ = ["Unkeyable", "fingerprint", "robot_fingerprint", "LRU", "ROBOTS", "TAUGHT",
-           "REACHED", "cached_robot", "clear", "stats"]
+           "TAUGHT_MAX_POSES", "REACHED", "cached_robot", "clear", "stats"]
 
 
 class Unkeyable(TypeError):
@@ -170,30 +171,34 @@ class LRU:
         self.size = int(size)
         self.data: OrderedDict = OrderedDict()
         self.hits = self.misses = 0
+        self._lock = threading.Lock()
 
     def get(self, key: str | None):
         """The value of ``key`` (now the most recently used), or None (also for a None
         key: nothing could be keyed)."""
-        if key is None or key not in self.data:
-            self.misses += 1
-            return None
-        self.hits += 1
-        self.data.move_to_end(key)
-        return self.data[key]
+        with self._lock:
+            if key is None or key not in self.data:
+                self.misses += 1
+                return None
+            self.hits += 1
+            self.data.move_to_end(key)
+            return self.data[key]
 
     def put(self, key: str | None, value) -> None:
         """Keep ``value`` under ``key`` (nothing for a None key)."""
         if key is None:
             return
-        self.data[key] = value
-        self.data.move_to_end(key)
-        while len(self.data) > self.size:
-            self.data.popitem(last=False)
+        with self._lock:
+            self.data[key] = value
+            self.data.move_to_end(key)
+            while len(self.data) > self.size:
+                self.data.popitem(last=False)
 
     def clear(self) -> None:
         """Drop every entry and the counts."""
-        self.data.clear()
-        self.hits = self.misses = 0
+        with self._lock:
+            self.data.clear()
+            self.hits = self.misses = 0
 
     def __len__(self) -> int:
         return len(self.data)
@@ -201,6 +206,7 @@ class LRU:
 
 ROBOTS = LRU(4)  # pristine robots, never handed out (copied for each run)
 TAUGHT = LRU(8)  # a taught path's following by the arm (a few MB each)
+TAUGHT_MAX_POSES = 100_000  # a longer path (100 s at 1 kHz) is not kept
 REACHED = LRU(64)  # IK reaches from home: the desired starts and the starts
 
 

@@ -170,7 +170,8 @@ def _taught(rig: Rig, n_move: int, n_follow: int, dt: float, robot_key: str | No
     run = follow_poses(arm.robot, arm.frame_id, q_d0, path, dt,
                        VelocityResolver(arm.robot, arm.frame_id, dt))
     taught = _Taught(_frozen(run), _read_only([pin.SE3ToXYZQUAT(T) for T in run.poses]))
-    cache.TAUGHT.put(key, taught)
+    if len(path) <= cache.TAUGHT_MAX_POSES:  # bounded memory: a long one is not kept
+        cache.TAUGHT.put(key, taught)
     return taught
 
 

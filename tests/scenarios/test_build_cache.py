@@ -165,3 +165,10 @@ def test_the_caches_are_bounded():
     lru.put(None, "x")
     assert len(lru) == 2 and lru.get(None) is None
     assert math.isfinite(cache.TAUGHT.size) and cache.TAUGHT.size <= 16
+
+
+def test_a_long_taught_path_is_not_kept(monkeypatch):
+    cache.clear()
+    monkeypatch.setattr(cache, "TAUGHT_MAX_POSES", 10)
+    REGISTRY["arm-regulation"].build(ScenarioOptions(robot="ur5", duration=0.2))
+    assert len(cache.TAUGHT) == 0 and len(cache.REACHED) == 2
