@@ -37,7 +37,7 @@ from armservo.sim.sensor import SensorOptions
 from armservo.sim.signals import ChunkWriter
 from armservo.sim.stats import RunStats
 
-__all__ = ["run_scenario", "run_built", "RunStats"]
+__all__ = ["run_scenario", "run_built", "warm_kernels", "RunStats"]
 
 def _options(robot, duration, dt, solver, quaternion_sign, motion_scale, **more
              ) -> ScenarioOptions:
@@ -85,6 +85,78 @@ def _aborter(ctx: dict):
         if "folder" in ctx:
             _aborted(ctx["folder"], ctx["head"], signum)
     return abort
+
+
+def _checked(name: str, robot, duration, dt, solver, quaternion_sign, motion_scale,
+             resolver, secondary, collision, scene, sensor, desired_video, controller,
+             start_scale, calibration_error, gains, speed: float = 1.0) -> tuple:
+    """The scenario and its :class:`ScenarioOptions`, every option checked (see
+    :func:`run_scenario`)."""
+    if name not in REGISTRY:
+        raise UnknownScenarioError(
+            f"unknown scenario {name!r}; known: {', '.join(sorted(REGISTRY))}")
+    scenario = REGISTRY[name]
+    check_run_options(scenario.default_duration if duration is None else duration, dt,
+                      sensor, speed, motion_scale, start_scale, calibration_error, gains)
+    options = _options(robot, duration, dt, solver, quaternion_sign, motion_scale,
+                       resolver=resolver, secondary=secondary, collision=collision,
+                       scene=None if scene is None else str(scene), sensor=sensor,
+                       desired_video=None if desired_video is None else str(desired_video),
+                       controller=controller, start_scale=start_scale,
+                       calibration_error=calibration_error, gains=freeze_gains(gains))
+    scenario.validate(options)
+    return scenario, options
+
+
+def warm_kernels(name: str, robot: str | None = None, duration: float | None = None,
+                 dt: float = 1e-3, solver: str = "daqp", quaternion_sign: int = 1,
+                 motion_scale: float = 1.0, resolver: str | None = None,
+                 secondary: str | None = None, collision: bool = True,
+                 scene: str | Path | None = None, sensor: SensorOptions | None = None,
+                 desired_video: str | Path | None = None, controller: str = "hu",
+                 start_scale: float = 1.0, calibration_error: float | None = None,
+                 gains: dict | None = None) -> int:
+    """Compile, or load from the disk cache, the kernels that a run of scenario ``name``
+    with these options calls in its loop: it is built (taught) as :func:`run_scenario`
+    builds it, and its kernels loaded (:func:`armservo.sim.loop.load_kernels`); nothing
+    runs and nothing is written. A sweep does it once before its workers start, so that
+    they load the kernels instead of compiling them side by side.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`armservo.scenarios.REGISTRY`.
+    robot, duration, dt, solver, quaternion_sign, motion_scale, resolver, secondary
+        As :func:`run_scenario`.
+    collision, scene, sensor, desired_video, controller, start_scale, calibration_error
+        As :func:`run_scenario`.
+    gains : dict, optional
+        As :func:`run_scenario`.
+
+    Returns
+    -------
+    int
+        Kernels compiled (0: all were on disk, or none is needed).
+
+    Raises
+    ------
+    ConfigError, FeasibilityError
+        As :func:`run_scenario`'s checks and build.
+    """
+    from armservo.sim.loop import load_kernels
+
+    scenario, options = _checked(name, robot, duration, dt, solver, quaternion_sign,
+                                 motion_scale, resolver, secondary, collision, scene, sensor,
+                                 desired_video, controller, start_scale, calibration_error,
+                                 gains)
+    with CompileWatch() as compiling:
+        built = scenario.build(options, progress=False)
+        try:
+            load_kernels(built.plant, built.camera, built.controller, built.sensor, built.dt)
+        finally:
+            if built.sensor is not None:
+                built.sensor.close()
+    return compiling.count
 
 
 def run_scenario(name: str, robot: str | None = None, duration: float | None = None,
@@ -181,19 +253,10 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
     OutputError
         The folder cannot be created or written (the message says what was kept).
     """
-    if name not in REGISTRY:
-        raise UnknownScenarioError(
-            f"unknown scenario {name!r}; known: {', '.join(sorted(REGISTRY))}")
-    scenario = REGISTRY[name]
-    check_run_options(scenario.default_duration if duration is None else duration, dt,
-                      sensor, speed, motion_scale, start_scale, calibration_error, gains)
-    options = _options(robot, duration, dt, solver, quaternion_sign, motion_scale,
-                       resolver=resolver, secondary=secondary, collision=collision,
-                       scene=None if scene is None else str(scene), sensor=sensor,
-                       desired_video=None if desired_video is None else str(desired_video),
-                       controller=controller, start_scale=start_scale,
-                       calibration_error=calibration_error, gains=freeze_gains(gains))
-    scenario.validate(options)
+    scenario, options = _checked(name, robot, duration, dt, solver, quaternion_sign,
+                                 motion_scale, resolver, secondary, collision, scene, sensor,
+                                 desired_video, controller, start_scale, calibration_error,
+                                 gains, speed)
     _check_folder(out, name, overwrite)
     started = time.strftime("%Y-%m-%dT%H:%M:%S")
     ctx: dict = {}

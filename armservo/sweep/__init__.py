@@ -106,11 +106,12 @@ def run_sweep(spec, out: str | Path | None = None, workers: int | None = None,
     SweepLockedError
         Another sweep is writing the folder.
     """
+    import os
     import shutil
     import sys
 
     from armservo.errors import OutputError
-    from armservo.sweep.execute import LocalPool, execute
+    from armservo.sweep.execute import LocalPool, execute, warm_kernels
     from armservo.sweep.folder import check_out
     from armservo.sweep.report import write_plots, write_summary
     from armservo.sweep.results import RowStore, lock, write_tables
@@ -150,6 +151,11 @@ def run_sweep(spec, out: str | Path | None = None, workers: int | None = None,
         shutil.rmtree(folder / ".tmp", ignore_errors=True)
         res = {"done": 0, "lost": [], "signal": None, "dropped": 0}
         if todo:
+            n = local_cluster or max(1, int(workers or os.cpu_count() or 1))
+            if not scheduler and n > 1:  # the workers load the kernels, not compile them
+                warm_kernels(todo, say=(lambda msg: print(
+                    f"armservo: before the workers start: {msg}", file=sys.stderr))
+                    if progress else None)
             if scheduler or local_cluster:
                 from armservo.sweep.cluster import DaskCluster
 

@@ -6,6 +6,9 @@
   (three times at most), the others carry on.
   Workers die with the sweep: a worker whose parent is gone (SIGKILL) exits at once
   (``PR_SET_PDEATHSIG`` on Linux, and a thread that watches the parent's pid).
+- :func:`warm_kernels`: before a pool or a local cluster of several workers starts, the
+  parent compiles (or loads) once the kernels of each kind of run, so that the workers
+  load them from the disk cache instead of each compiling them at once on the same cores.
 - :class:`~armservo.sweep.cluster.DaskCluster`: a :class:`distributed.Client` on an
   existing scheduler (``tcp://HOST:PORT``) or on a quiet local cluster it starts. Dask
   reschedules the runs of a lost worker itself; a run that kills its workers
@@ -30,7 +33,7 @@ from pathlib import Path
 
 from armservo.sweep.task import run_task
 
-__all__ = ["run_task", "LocalPool", "execute", "die_with_parent", "BLAS_ENV"]
+__all__ = ["run_task", "LocalPool", "execute", "die_with_parent", "warm_kernels", "BLAS_ENV"]
 
 
 BLAS_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
@@ -87,6 +90,74 @@ def die_with_parent(parent: int) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, name="armservo-parent-watch", daemon=True).start()
+
+
+WARM_GROUPS = 8
+"""The most kinds of run :func:`warm_kernels` builds (the rest compile in the workers)."""
+
+_WARMED: set = set()  # the kinds of run whose kernels this process has loaded
+
+
+def _kernel_group(run, kw: dict) -> tuple:
+    """What decides which kernels a run's loop calls: its scenario, robot (and its
+    default resolver and null-space objective), controller, resolver, objective,
+    obstacles and whether the sensor is the ideal camera (the compiled tick)."""
+    sensor = kw.get("sensor")
+    return (run.scenario, kw.get("robot"), kw.get("controller"), kw.get("resolver"),
+            kw.get("secondary"), kw.get("scene") is not None, bool(kw.get("collision")),
+            kw.get("desired_video") is not None, sensor is None or sensor.ideal,
+            None if sensor is None else sensor.features)
+
+
+def warm_kernels(runs: list, say=None, limit: int = WARM_GROUPS) -> dict:
+    """Compile, or load from the disk cache, in this process the kernels of each kind of
+    run in ``runs`` (:func:`armservo.runner.warm_kernels` of the first run of each kind,
+    at most ``limit`` kinds), once per process.
+
+    A run that cannot be built here is skipped (it reports its own error when it runs),
+    and the next run of its kind is tried instead (``2 * limit`` builds at most).
+
+    Parameters
+    ----------
+    runs : list of Run
+    say : callable, optional
+        ``say(message)`` once, when a kernel starts compiling.
+    limit : int
+        The most kinds built.
+
+    Returns
+    -------
+    dict
+        ``kinds`` (warmed now), ``failed`` (builds that raised), ``compiled`` (kernels
+        compiled), ``seconds``.
+    """
+    from armservo._jit import CompileWatch
+    from armservo.runner import warm_kernels as warm_run
+    from armservo.sweep.runs import parse_run_args, run_kwargs
+
+    t0 = time.perf_counter()
+    kinds = failed = compiled = 0
+    with CompileWatch(say):  # announces the first compile only
+        for run in runs:
+            if kinds >= limit or kinds + failed >= 2 * limit:
+                break
+            try:
+                kw = run_kwargs(parse_run_args(list(run.argv)))
+                group = _kernel_group(run, kw)
+            except Exception:  # noqa: BLE001 - the run says why when it runs
+                failed += 1
+                continue
+            if group in _WARMED:
+                continue
+            try:
+                compiled += warm_run(run.scenario, **kw)
+            except Exception:  # noqa: BLE001 - as above; another run of its kind may build
+                failed += 1
+                continue
+            _WARMED.add(group)
+            kinds += 1
+    return {"kinds": kinds, "failed": failed, "compiled": compiled,
+            "seconds": time.perf_counter() - t0}
 
 
 @contextlib.contextmanager

@@ -4,6 +4,7 @@ never raises."""
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -36,7 +37,10 @@ def run_task(task: dict) -> dict:
     -------
     dict
         ``run_id``, ``status``, ``error``, ``traceback``, ``metrics``, ``version``,
-        ``wall_s``, ``finished_at``, ``interrupted`` (stopped by a signal: not a result).
+        ``wall_s``, ``finished_at``, ``interrupted`` (stopped by a signal: not a result),
+        ``worker`` (the pid of the process that ran it), ``span`` (its start and end,
+        ``time.time()`` seconds) and ``cpu_s`` (the CPU time of its process meanwhile):
+        throughput measurements, not stored in the rows.
     """
     import shutil
     import tempfile
@@ -46,7 +50,7 @@ def run_task(task: dict) -> dict:
     from armservo.errors import RunInterrupted
     from armservo.sweep.runs import parse_run_args, run_kwargs
 
-    t0 = time.perf_counter()
+    t0, start, cpu = time.perf_counter(), time.time(), time.process_time()
     out = {"run_id": task["run_id"], "status": None, "error": None, "traceback": None,
            "metrics": {}, "version": armservo.__version__, "interrupted": False}
     tmp = None
@@ -76,5 +80,7 @@ def run_task(task: dict) -> dict:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
     out["wall_s"] = round(time.perf_counter() - t0, 4)
+    out["worker"], out["span"] = os.getpid(), (start, time.time())
+    out["cpu_s"] = round(time.process_time() - cpu, 4)
     out["finished_at"] = time.strftime("%Y-%m-%dT%H:%M:%S")
     return out
