@@ -30,7 +30,7 @@ from armservo.interrupts import Interrupts
 from armservo.run_limits import check_run_options
 from armservo.scenarios import REGISTRY, ScenarioOptions
 from armservo.sim.log import SignalLog
-from armservo.sim.loop import log_shapes
+from armservo.sim.loop import load_kernels, log_shapes
 from armservo.sim.run import loop_and_post, report, signame
 from armservo.sim.run_folder import RunFolder
 from armservo.sim.sensor import SensorOptions
@@ -143,8 +143,6 @@ def warm_kernels(name: str, robot: str | None = None, duration: float | None = N
     ConfigError, FeasibilityError
         As :func:`run_scenario`'s checks and build.
     """
-    from armservo.sim.loop import load_kernels
-
     scenario, options = _checked(name, robot, duration, dt, solver, quaternion_sign,
                                  motion_scale, resolver, secondary, collision, scene, sensor,
                                  desired_video, controller, start_scale, calibration_error,
