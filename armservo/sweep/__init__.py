@@ -7,9 +7,10 @@ success criterion. Every run is checked before any starts.
 
 Runs execute on all local cores by default (a process pool), on a Dask cluster with
 ``--scheduler tcp://HOST:PORT``, or on a Dask LocalCluster with ``--local-cluster N``
-(:mod:`armservo.sweep.execute`). Each finished run is appended to ``DIR/rows.jsonl``
-at once; ``DIR/results.parquet`` and ``.csv`` (one row per run), ``summary.md`` and
-``plots/`` are written from it (:mod:`armservo.sweep.results`,
+(:mod:`armservo.sweep.execute`); before several local workers start, this process
+loads (or compiles once) the kernels they need. Each finished run is appended to
+``DIR/rows.jsonl`` at once; ``DIR/results.parquet`` and ``.csv`` (one row per run),
+``summary.md`` and ``plots/`` are written from it (:mod:`armservo.sweep.results`,
 :mod:`armservo.sweep.report`). The same command started again runs only the missing
 runs (a run is identified by a hash of its options). Each row's ``command`` column is
 the ``armservo run`` command that reproduces it exactly.
@@ -151,7 +152,7 @@ def run_sweep(spec, out: str | Path | None = None, workers: int | None = None,
         shutil.rmtree(folder / ".tmp", ignore_errors=True)
         res = {"done": 0, "lost": [], "signal": None, "dropped": 0}
         if todo:
-            n = local_cluster or max(1, int(workers or os.cpu_count() or 1))
+            n = min(len(todo), local_cluster or max(1, int(workers or os.cpu_count() or 1)))
             if not scheduler and n > 1:  # the workers load the kernels, not compile them
                 warm_kernels(todo, say=(lambda msg: print(
                     f"armservo: before the workers start: {msg}", file=sys.stderr))
