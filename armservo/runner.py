@@ -108,6 +108,11 @@ def _checked(name: str, robot, duration, dt, solver, quaternion_sign, motion_sca
     return scenario, options
 
 
+WARM_S = 0.05
+"""Seconds of the short run :func:`warm_kernels` makes (the kernels' types do not depend
+on the duration)."""
+
+
 def warm_kernels(name: str, robot: str | None = None, duration: float | None = None,
                  dt: float = 1e-3, solver: str = "daqp", quaternion_sign: int = 1,
                  motion_scale: float = 1.0, resolver: str | None = None,
@@ -116,18 +121,20 @@ def warm_kernels(name: str, robot: str | None = None, duration: float | None = N
                  desired_video: str | Path | None = None, controller: str = "hu",
                  start_scale: float = 1.0, calibration_error: float | None = None,
                  gains: dict | None = None) -> int:
-    """Compile, or load from the disk cache, the kernels that a run of scenario ``name``
-    with these options calls in its loop: it is built (taught) as :func:`run_scenario`
-    builds it, and its kernels loaded (:func:`armservo.sim.loop.load_kernels`); nothing
-    runs and nothing is written. A sweep does it once before its workers start, so that
-    they load the kernels instead of compiling them side by side.
+    """Compile, or load from the disk cache, every kernel that a run of scenario ``name``
+    with these options calls: it is built (taught) as :func:`run_scenario` builds it for
+    :data:`WARM_S` seconds (at least one tick), its loop's kernels loaded
+    (:func:`armservo.sim.loop.load_kernels`, whatever the sensor's latency and rate), and
+    it runs in a temporary folder, removed after, for the post-step's kernels. A sweep
+    does it once before its workers start, so that they load the kernels instead of
+    compiling them side by side.
 
     Parameters
     ----------
     name : str
         A key of :data:`armservo.scenarios.REGISTRY`.
     robot, duration, dt, solver, quaternion_sign, motion_scale, resolver, secondary
-        As :func:`run_scenario`.
+        As :func:`run_scenario` (``duration``: checked, then shortened).
     collision, scene, sensor, desired_video, controller, start_scale, calibration_error
         As :func:`run_scenario`.
     gains : dict, optional
@@ -136,24 +143,34 @@ def warm_kernels(name: str, robot: str | None = None, duration: float | None = N
     Returns
     -------
     int
-        Kernels compiled (0: all were on disk, or none is needed).
+        Kernels compiled (0: all were on disk).
 
     Raises
     ------
     ConfigError, FeasibilityError
         As :func:`run_scenario`'s checks and build.
+    RunInterrupted
+        SIGINT or SIGTERM during it.
     """
+    import tempfile
+    from dataclasses import replace
+
     scenario, options = _checked(name, robot, duration, dt, solver, quaternion_sign,
                                  motion_scale, resolver, secondary, collision, scene, sensor,
                                  desired_video, controller, start_scale, calibration_error,
                                  gains)
+    full = scenario.default_duration if duration is None else float(duration)
+    options = replace(options, duration=min(full, max(WARM_S, float(dt))))
     with CompileWatch() as compiling:
         built = scenario.build(options, progress=False)
-        try:
-            load_kernels(built.plant, built.camera, built.controller, built.sensor, built.dt)
-        finally:
-            if built.sensor is not None:
-                built.sensor.close()
+        load_kernels(built.plant, built.camera, built.controller, built.sensor, built.dt)
+        with tempfile.TemporaryDirectory(prefix="armservo-warm-") as tmp:
+            summary = run_built(built, Path(tmp) / "run", headless=True, progress=False,
+                                replay=False, plots=False)
+    if summary.get("status") in ("interrupted", "aborted"):
+        import signal
+
+        raise RunInterrupted(signal.Signals[summary.get("signal", "SIGINT")])
     return compiling.count
 
 

@@ -265,10 +265,15 @@ def cached_robot(name_or_path: str | Path):
         robot = Robot.from_config(cfg)
         if key is None:
             return robot
-        pristine = copy.deepcopy(robot)  # kept apart from the one this run gets
-        ROBOTS.put(key, pristine)
+        ROBOTS.put(key, _copy(robot))  # kept apart from the one this run gets
         return robot
-    return copy.deepcopy(pristine)
+    return _copy(pristine)
+
+
+def _copy(robot):
+    """A deep copy of ``robot`` that shares its config: frozen, with read-only arrays (a
+    copy would make them writeable, another type for the kernels that take them)."""
+    return copy.deepcopy(robot, {id(robot.config): robot.config})
 
 
 def clear() -> None:

@@ -172,3 +172,26 @@ def test_a_long_taught_path_is_not_kept(monkeypatch):
     monkeypatch.setattr(cache, "TAUGHT_MAX_POSES", 10)
     REGISTRY["arm-regulation"].build(ScenarioOptions(robot="ur5", duration=0.2))
     assert len(cache.TAUGHT) == 0 and len(cache.REACHED) == 2
+
+
+def _array_types(x, path: str = "robot", depth: int = 0) -> dict:
+    """The numba type of every array reachable through the attributes of ``x``."""
+    import numba
+
+    if isinstance(x, np.ndarray):
+        return {path: numba.typeof(x)}
+    out: dict = {}
+    if depth < 4 and hasattr(x, "__dict__"):
+        for k, v in vars(x).items():
+            out.update(_array_types(v, f"{path}.{k}", depth + 1))
+    return out
+
+
+def test_a_cached_robot_hands_the_kernels_the_same_types():
+    cache.clear()
+    fresh = load_robot("ur5")
+    first, second = cache.cached_robot("ur5"), cache.cached_robot("ur5")
+    want = _array_types(fresh)
+    assert want["robot.config.camera.A"].mutable is False  # read-only: a type of its own
+    assert _array_types(first) == want and _array_types(second) == want
+    assert second.config is not fresh.config and second.model is not first.model
