@@ -270,10 +270,25 @@ def cached_robot(name_or_path: str | Path):
     return _copy(pristine)
 
 
+def _read_only_arrays(x, found: dict, depth: int = 0) -> dict:
+    """``{id: array}`` of the read-only arrays in ``x`` (dataclasses, containers)."""
+    if isinstance(x, np.ndarray):
+        if not x.flags.writeable:
+            found[id(x)] = x
+    elif depth < 6 and dataclasses.is_dataclass(x) and not isinstance(x, type):
+        for f in dataclasses.fields(x):
+            _read_only_arrays(getattr(x, f.name), found, depth + 1)
+    elif depth < 6 and isinstance(x, list | tuple | dict):
+        for v in (x.values() if isinstance(x, dict) else x):
+            _read_only_arrays(v, found, depth + 1)
+    return found
+
+
 def _copy(robot):
-    """A deep copy of ``robot`` that shares its config: frozen, with read-only arrays (a
-    copy would make them writeable, another type for the kernels that take them)."""
-    return copy.deepcopy(robot, {id(robot.config): robot.config})
+    """A deep copy of ``robot`` that shares its read-only arrays (the config's camera
+    ``A`` and home): a copy would make them writeable, another type for the kernels that
+    take them."""
+    return copy.deepcopy(robot, _read_only_arrays(vars(robot), {}))
 
 
 def clear() -> None:

@@ -194,4 +194,5 @@ def test_a_cached_robot_hands_the_kernels_the_same_types():
     want = _array_types(fresh)
     assert want["robot.config.camera.A"].mutable is False  # read-only: a type of its own
     assert _array_types(first) == want and _array_types(second) == want
-    assert second.config is not fresh.config and second.model is not first.model
+    assert second.config is not first.config and second.model is not first.model
+    assert second.config.camera.A is first.config.camera.A  # read-only: shared
