@@ -277,6 +277,9 @@ class ResolverBench:
     def round(self, sl: slice, acc: dict) -> None:
         pairs = list(zip(self.states[sl], self.twists[sl], strict=True))
         self._interleaved(pairs, acc)
+        # in a block, as the floor's calls are timed (warm caches): the floor's ratio
+        _timed(self.res.solve, [(q, tw, True, self.out) for q, tw in pairs],
+               acc["resolver_block"])
         _timed(self._fk, [(q,) for q, _ in pairs], acc["floor_fk"])
         _timed(self.daqp, self.qps[sl], acc["floor_qp"])
         _timed(self.cv2.getPerspectiveTransform, self.hom[sl], acc["floor_homography"])
@@ -335,8 +338,9 @@ def bench(robot: str, samples: int, rounds: int, with_libs: bool,
         except Exception as err:  # a scenario this robot cannot run: say so
             path_benches[label] = f"{type(err).__name__}: {err}"
     rb = ResolverBench(robot, samples, with_libs)
-    keys = ["tick", "free", "resolver", "floor_fk", "floor_qp", "floor_homography",
-            "floor_integrate", "lean_fk", "lean_qp", "lean_homography", "lean_integrate",
+    keys = ["tick", "free", "resolver", "resolver_block", "floor_fk", "floor_qp",
+            "floor_homography", "floor_integrate", "lean_fk", "lean_qp", "lean_homography",
+            "lean_integrate",
             "pink", "mink", "mink_backend", "collision", "secondary", "tick_posture",
             *path_benches]
     acc: dict = {k: [] for k in keys}
@@ -362,8 +366,9 @@ def bench(robot: str, samples: int, rounds: int, with_libs: bool,
     floor_tick = sum(med[k][0] for k in ("floor_fk", "floor_qp", "floor_homography",
                                          "floor_integrate"))
     floor_res = med["floor_fk"][0] + med["floor_qp"][0]
-    lean_tick = sum(med[k][0] for k in ("lean_fk", "lean_qp", "lean_homography",
-                                        "lean_integrate"))
+    # q + v dt: the cheaper of the two calls timed (the tick does it inside a kernel)
+    lean_int = min(med["lean_integrate"][0], med["floor_integrate"][0])
+    lean_tick = med["lean_fk"][0] + med["lean_qp"][0] + med["lean_homography"][0] + lean_int
     lean_res = med["lean_fk"][0] + med["lean_qp"][0]
     out = {"robot": robot, "samples": per * rounds,
            "tick_median_us": med["tick"][0], "tick_p99_us": med["tick"][1],
@@ -375,13 +380,16 @@ def bench(robot: str, samples: int, rounds: int, with_libs: bool,
            "floor_tick_us": floor_tick, "floor_resolver_us": floor_res,
            "lean_fk_us": med["lean_fk"][0], "lean_qp_us": med["lean_qp"][0],
            "lean_homography_us": med["lean_homography"][0],
-           "lean_integrate_us": med["lean_integrate"][0],
+           "lean_integrate_us": lean_int,
+           "resolver_block_median_us": med["resolver_block"][0],
+           "resolver_block_p99_us": med["resolver_block"][1],
            "lean_floor_tick_us": lean_tick, "lean_floor_resolver_us": lean_res,
            "closed_form_fraction": rb.closed_fraction,
            "tick_over_floor": med["tick"][0] / floor_tick,
            "tick_over_lean_floor": med["tick"][0] / lean_tick,
            "resolver_over_floor": med["resolver"][0] / floor_res,
-           "resolver_over_lean_floor": med["resolver"][0] / lean_res}
+           "resolver_over_lean_floor": med["resolver_block"][0] / lean_res,
+           "resolver_interleaved_over_lean_floor": med["resolver"][0] / lean_res}
     if "pink" in med:
         out.update(pink_median_us=med["pink"][0], pink_p99_us=med["pink"][1],
                    pink_over_resolver=med["pink"][0] / med["resolver"][0])
@@ -430,6 +438,17 @@ def _allocations_subprocess(robot: str) -> dict:
     r = subprocess.run([sys.executable, __file__, "--allocations", robot], env=env,
                        capture_output=True, text=True, check=True)
     return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def _script(name: str):
+    """Another benchmark script of this folder, as a module."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), f"{name}.py")
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def cold_compile() -> dict:
@@ -499,7 +518,10 @@ def readme_table(result: dict) -> str:
                      else "n/a" for r in R]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
     for label, key in (("tick / lean floor (target <= 2.5)", "tick_over_lean_floor"),
-                       ("resolver / lean floor (target <= 2.0)", "resolver_over_lean_floor"),
+                       ("resolver / lean floor, in blocks as the floor (target <= 2.0)",
+                        "resolver_over_lean_floor"),
+                       ("resolver / lean floor, interleaved with pink and mink",
+                        "resolver_interleaved_over_lean_floor"),
                        ("tick / old floor", "tick_over_floor"),
                        ("resolver / old floor", "resolver_over_floor"),
                        ("pink / resolver, interleaved (target >= 10)", "pink_over_resolver"),
@@ -538,6 +560,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-paths", action="store_true", help="skip the per-law paths")
     ap.add_argument("--cold", action="store_true",
                     help="also time a run with an empty kernel cache (cold_compile_s)")
+    ap.add_argument("--no-render", action="store_true", help="skip scripts/bench_render.py")
+    ap.add_argument("--no-sweep", action="store_true", help="skip scripts/bench_sweep.py")
     ap.add_argument("--allocations", help=argparse.SUPPRESS)  # the subprocess's job
     args = ap.parse_args(argv)
     if args.allocations:
@@ -560,6 +584,13 @@ def main(argv: list[str] | None = None) -> int:
             load = os.getloadavg()[0]
             result.update(wall_10s_ch3_s=loop, wall_10s_ch3_build_s=build,
                           cached_start_s=cached_start(), cached_start_load=load)
+        if not args.no_render:
+            render = _script("bench_render").measure()
+            result.update(render_over_warp=render["render_over_warp"], render=render)
+        if not args.no_sweep:
+            sweep = _script("bench_sweep").measure()
+            result.update({k: v for k, v in sweep.items() if k.startswith("sweep_")},
+                          sweep=sweep)
         if args.cold:
             result.update(cold_compile())
     if args.save:
