@@ -23,14 +23,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armservo import status as st
 from armservo._jit import kernel
 from armservo.control.base import (
-    ServoController,
-    ServoOutput,
+    KernelController,
     TrackingGains,
     angular_velocity_3_19,
     depth_update,
+    estimate_error,
     minimal_error_quaternion,
+    twist_error,
 )
 from armservo.control.desired import (
     check_desired_images,
@@ -39,14 +41,17 @@ from armservo.control.desired import (
     fit_desired_channels,
     sample_views,
 )
+from armservo.control.spline import sample_cubic
 from armservo.errors import ConfigError, InvalidMeasurementError, PointsBehindCameraError
 from armservo.geometry.camera import as_array, as_index, as_scalar
 from armservo.geometry.catadioptric import (
     CatadioptricCamera,
     SphereReconstructor,
     estimate_sphere_normal,
+    lift_5_6,
 )
-from armservo.geometry.linalg3 import mv
+from armservo.geometry.catadioptric.reconstruction import reconstruct_5_16
+from armservo.geometry.linalg3 import mv, within
 from armservo.geometry.rotations import quaternion_2_20
 
 __all__ = [
@@ -58,6 +63,9 @@ __all__ = [
     "interaction_5_33",
     "interaction_5_34",
     "linear_velocity_5_37",
+    "desired_5_29",
+    "feature_5_25",
+    "step_5",
     "select_feature",
     "build_catadioptric_tracker",
 ]
@@ -101,6 +109,91 @@ def linear_velocity_5_37(beta: float, m_e: np.ndarray, m_d: np.ndarray, e: np.nd
         - beta_d * mv(interaction_5_33(m_d[0], m_d[1]), rho_dot)
     L_inv = np.array(((1.0, 0.0, m_e[0]), (0.0, 1.0, m_e[1]), (0.0, 0.0, 1.0)))  # (5-33)^-1
     return mv(L_inv, K_v * e + z_hat * W) / beta, W
+
+
+@kernel
+def feature_5_25(s_i: np.ndarray, alpha_i: float, zs_star: float, rho_d: np.ndarray):
+    """The feature of (5-24) from its sphere point ``m_si`` (``z_i/L_i > 0``): ``m_e``
+    (5-25), ``beta_i = z_i*/z_i = alpha_i (z_i*/L_i*)/(z_i/L_i)``, ``m_d`` (5-26) of
+    ``rho_d = m_bar_di / z_i*`` (``rho_d3 = z_di/z_i*``) and ``e = m_e - m_d`` (5-24)
+    with ``e_3 = ln(z_i/z_di)``. Returns ``(m_e, beta, m_d, e)``."""
+    m_e = np.array((s_i[0] / s_i[2], s_i[1] / s_i[2], math.log(s_i[2])))  # (5-25)
+    beta = alpha_i * zs_star / s_i[2]  # beta_i = z_i*/z_i
+    m_d = np.array((rho_d[0] / rho_d[2], rho_d[1] / rho_d[2], rho_d[2]))  # (5-26)
+    e = np.array((m_e[0] - m_d[0], m_e[1] - m_d[1],
+                  -math.log(beta) - math.log(rho_d[2])))  # (5-24): ln(z_i/z_di)
+    return m_e, beta, m_d, e
+
+
+@kernel
+def desired_5_29(times: np.ndarray, coef: np.ndarray, h: float, t: float, n: int):
+    """The desired signals at ``t`` from the fitted channels ``u (n), v (n), rho_d (3),
+    q (4)``: ``p_d`` (n, 2), ``rho_d = m_bar_di / z_i*`` (5-29) and its rate, ``q_d``
+    and ``w_cd`` (3-14)."""
+    y, yd = sample_cubic(times, coef, h, t)
+    p_d = np.empty((n, 2))
+    p_d[:, 0], p_d[:, 1] = y[:n], y[n:2 * n]
+    q_d, w_cd = desired_rotation_3_14(y[2 * n + 3:], yd[2 * n + 3:])
+    return p_d, y[2 * n:2 * n + 3].copy(), yd[2 * n:2 * n + 3].copy(), q_d, w_cd
+
+
+@kernel
+def step_5(p: np.ndarray, t: float, dt: float, geo: np.ndarray, s_ref: np.ndarray,
+           times: np.ndarray, coef: np.ndarray, par: np.ndarray, state: np.ndarray,
+           out: np.ndarray) -> int:
+    """One tick of Section 5.5 from the pixels ``p``: the lifting (5-6), the
+    reconstruction on the sphere (5-16), the desired signals (5-29), the error
+    quaternion (5-22), (5-35), the feature (5-24)-(5-26), (5-37) and (5-38).
+
+    ``geo`` (4, 3, 3): ``A^-1``, the reference homography data ``T_ref, C_ref``, the
+    previous ``R``; ``par``: ``h, gamma, i, K_w (3), K_v (3), xi, z_i*/L_i*``, the bound of
+    the twist and the estimate; ``state``: ``z_hat``, whether a previous ``R`` exists,
+    whether ``n*`` is known, ``n*`` (3). ``out``: the twist ``(v_c, w_c)`` (6), ``e`` (3),
+    ``q~`` (4), the ``z_hat`` used (1), ``p_d`` (2N), ``beta_i`` (1), ``m_e`` (3), the
+    angles off axis (N, deg). The state changes only when the tick succeeds. Returns a
+    status: ``BEHIND`` when the feature has ``z_i/L_i <= _MIN_Z``; ``UNBOUNDED`` when the
+    twist (``out[13] = 0``, the twist in ``out[0:6]``) or ``z_hat`` (1) would be NaN, inf
+    or beyond the bound.
+    """
+    n = p.shape[0]
+    status, s = lift_5_6(geo[0], par[9], p)  # (5-17), (5-6)
+    if status != st.OK:
+        return status
+    status, R, _, n_rec, alpha, _ = reconstruct_5_16(
+        s, s_ref, geo[1], geo[2], state[3:6], state[2] > 0.0, geo[3], state[1] > 0.0,
+        True)  # (5-16)
+    if status != st.OK:
+        return status
+    h, gamma, i = par[0], par[1], int(par[2])
+    K_w, K_v, zs_star, limit = par[3:6], par[6:9], par[10], par[11]
+    p_d, rho_d, rho_d_dot, q_d, w_cd = desired_5_29(times, coef, h, t, n)  # (5-29)
+    qt = minimal_error_quaternion(quaternion_2_20(R), q_d)  # (5-22)
+    w_c = angular_velocity_3_19(K_w, qt, w_cd)  # (5-35), R~ = R R_d^T (5-21)
+    if not s[i, 2] > _MIN_Z:
+        return st.BEHIND
+    m_e, beta, m_d, e = feature_5_25(s[i], alpha[i], zs_star, rho_d)  # (5-24)-(5-26)
+    z_hat = state[0]
+    v_c, W = linear_velocity_5_37(beta, m_e, m_d, e, rho_d_dot, w_c, K_v, z_hat)  # (5-37)
+    z_next = depth_update(z_hat, gamma, e, W, dt)  # (5-38)
+    out[0:3], out[3:6] = v_c, w_c
+    if not within(out[0:6], limit):
+        out[13] = 0.0
+        return st.UNBOUNDED
+    if not abs(z_next) <= limit:
+        out[13] = 1.0
+        return st.UNBOUNDED
+    out[6:9], out[9:13], out[13] = e, qt, z_hat
+    out[14:14 + 2 * n] = p_d.ravel()
+    j = 14 + 2 * n
+    out[j] = beta
+    out[j + 1:j + 4] = m_e
+    for k in range(n):  # the angle of each ray off the optical axis
+        out[j + 4 + k] = math.degrees(math.acos(min(max(s[k, 2], -1.0), 1.0)))
+    state[0], state[1] = z_next, 1.0
+    if state[2] == 0.0 and not np.isnan(n_rec).any():  # accepted: learn the normal
+        state[2], state[3:6] = 1.0, n_rec
+    geo[3] = R
+    return st.OK
 
 
 @dataclass
@@ -184,16 +277,15 @@ class CatadioptricDesiredTrajectory:
         InvalidMeasurementError
             ``t`` not a finite number.
         """
-        y, yd = self._signal(t)
-        n = self.n_points
-        p_d = np.column_stack((y[:n], y[n:2 * n]))
-        q_d, w_cd = desired_rotation_3_14(y[2 * n + 3:], yd[2 * n + 3:])
-        return CatadioptricDesiredSample(p_d, y[2 * n:2 * n + 3], yd[2 * n:2 * n + 3], q_d,
-                                         w_cd)
+        t = as_scalar(t, "time t")
+        sig = self._signal
+        return CatadioptricDesiredSample(*desired_5_29(sig.times, sig.coef, sig.h, t,
+                                                       self.n_points))
 
 
-class CatadioptricTracker(ServoController):
-    """Adaptive tracking controller (5-35), (5-37) with the update law (5-38).
+class CatadioptricTracker(KernelController):
+    """Adaptive tracking controller (5-35), (5-37) with the update law (5-38). Each tick is
+    one compiled :func:`step_5`.
 
     Parameters
     ----------
@@ -212,7 +304,9 @@ class CatadioptricTracker(ServoController):
         different numbers of points.
     """
 
-    _state_names = ("z_hat", "rec")
+    _state_names = ("state", "geo", "rec")  # the kernel changes state and geo[3] on success
+    _estimate_names = ("state",)
+    where = "tracker (5-37)"
 
     def __init__(self, reconstructor: SphereReconstructor,
                  desired: CatadioptricDesiredTrajectory, gains: TrackingGains,
@@ -224,45 +318,57 @@ class CatadioptricTracker(ServoController):
         self.i = desired.feature
         self.camera = reconstructor.camera
         self.A = self.camera.A
-        self.n_rows = desired.n_points
+        self.n_rows = n = desired.n_points
         self.z_hat0 = as_scalar(z_star_hat0, "z_star_hat0", error=ConfigError)
-        self.z_hat = self.z_hat0
         self._zs_star = float(reconstructor.s_ref[self.i, 2])  # z_i*/L_i*
+        self.extra_signals = (("beta", ()), ("m_e", (3,)), ("off_axis_deg", (n,)))
+        s_ref, T_ref, C_ref = reconstructor.kernel_data
+        self.geo = np.stack((self.camera.A_inv, T_ref, C_ref, np.eye(3)))
+        self.state = np.zeros(6)
+        self._initial_state()
+        self.out = np.zeros(18 + 3 * n)
+        sig = desired._signal
+        self.kernel_args = (self.geo, s_ref, sig.times, sig.coef,
+                            np.concatenate(([sig.h, gains.gamma, self.i], gains.K_w, gains.K_v,
+                                            [self.camera.xi, self._zs_star, self.limit])),
+                            self.state, self.out)
+
+    kernel = staticmethod(step_5)
+
+    def _initial_state(self) -> None:
+        normal = self.rec.normal
+        self.state[:] = (self.z_hat0, 0.0, float(normal is not None),
+                         *(np.zeros(3) if normal is None else normal))
+
+    @property
+    def z_hat(self) -> float:
+        """The current estimate ``z_i*-hat``."""
+        return float(self.state[0])
+
+    @z_hat.setter
+    def z_hat(self, value: float) -> None:
+        self.state[0] = as_scalar(value, "z_hat", error=ConfigError)
 
     def reset(self) -> None:
         """Restore the initial depth estimate and forget the decomposition history."""
-        self.z_hat = self.z_hat0
         self.rec.reset()
+        self._initial_state()
 
-    def log_shapes(self) -> dict[str, tuple[int, ...]]:
-        """Extra signals logged every tick."""
-        n = self.desired.n_points
-        return {"beta": (), "m_e": (3,), "off_axis_deg": (n,)}
-
-    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        # p is (N, 2) float64 and finite (ServoController.update)
-        g, i = self.gains, self.i
-        rec = self.rec.reconstruct(p)
-        d = self.desired.sample(t)
-        qt = minimal_error_quaternion(quaternion_2_20(rec.R), d.q_d)  # (5-22)
-        w_c = angular_velocity_3_19(g.K_w, qt, d.w_cd)  # (5-35), R~ = R R_d^T (5-21)
-        s_i = rec.s[i]
-        if s_i[2] <= _MIN_Z:
+    def _explain(self, p: np.ndarray, status: int) -> None:
+        """An unbounded twist or estimate by its name, the feature behind by its depth; the
+        other failures by the reconstruction, given the kernel's priors (``rec`` is
+        restored)."""
+        if status == st.UNBOUNDED:
+            if int(self.out[13]) == 0:
+                raise twist_error(self.out[0:6].copy())
+            raise estimate_error("z_hat", self.limit)
+        if status == st.BEHIND:
+            z = float(self.camera.lift(p)[self.i, 2])
             raise PointsBehindCameraError(
-                f"feature {i + 1} reached z_i <= 0 (z/L = {s_i[2]:.3g}): (5-24) is undefined")
-        m_e = np.array((s_i[0] / s_i[2], s_i[1] / s_i[2], math.log(s_i[2])))  # (5-25)
-        beta = float(rec.alpha[i]) * self._zs_star / s_i[2]  # beta_i = z_i*/z_i
-        rho = d.rho_d  # m_bar_di / z_i*
-        m_d = np.array((rho[0] / rho[2], rho[1] / rho[2], rho[2]))  # (5-26); rho_3 = z_di/z_i*
-        e = np.array((m_e[0] - m_d[0], m_e[1] - m_d[1],
-                      -math.log(beta) - math.log(rho[2])))  # (5-24): ln(z_i/z_di)
-        z_used = self.z_hat
-        v_c, W = linear_velocity_5_37(beta, m_e, m_d, e, d.rho_d_dot, w_c, g.K_v,
-                                      z_used)  # (5-37)
-        self.z_hat = depth_update(z_used, g.gamma, e, W, dt)  # (5-38)
-        off = np.degrees(np.arccos(np.clip(rec.s[:, 2], -1.0, 1.0)))
-        return ServoOutput(np.concatenate((v_c, w_c)), e, qt, z_used, d.p_d,
-                           extra={"beta": beta, "m_e": m_e, "off_axis_deg": off})
+                f"feature {self.i + 1} reached z_i <= 0 (z/L = {z:.3g}): (5-24) is undefined")
+        self.rec.previous_R = self.geo[3].copy() if self.state[1] > 0.0 else None
+        self.rec.normal = self.state[3:6].copy() if self.state[2] > 0.0 else None
+        self.rec.reconstruct(p)
 
 
 def select_feature(camera: CatadioptricCamera, views: list[np.ndarray]) -> int:

@@ -8,26 +8,82 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armservo import status as st
+from armservo._jit import kernel
 from armservo.errors import InvalidMeasurementError
 from armservo.geometry.catadioptric.camera import CatadioptricCamera
 from armservo.geometry.catadioptric.sphere import (
-    _normalize_sphere_homography,
-    _sphere_depth_ratios,
     check_sphere_points,
+    depth_ratios_5_16,
     normalize_sphere_homography,
+    scale_sphere_5_16,
     sphere_homography,
+    sphere_points_status,
 )
 from armservo.geometry.checks import as_pixels, as_scalar
 from armservo.geometry.homography.decomposition import (
-    _decompose_homography,
+    decompose_2_4,
     decompose_homography,
     plane_basis,
+    so3_projection,
 )
-from armservo.geometry.homography.selection import _select_solution, shared_normal
-from armservo.geometry.projective import ReferenceHomography
-from armservo.geometry.rotations import project_to_so3
+from armservo.geometry.homography.selection import select_candidate, shared_normal
+from armservo.geometry.linalg3 import all_finite
+from armservo.geometry.projective import ReferenceHomography, homography_to_reference
 
-__all__ = ["estimate_sphere_normal", "SphereReconstruction", "SphereReconstructor"]
+__all__ = ["estimate_sphere_normal", "reconstruct_5_16", "SphereReconstruction",
+           "SphereReconstructor"]
+
+
+@kernel
+def reconstruct_5_16(s: np.ndarray, s_ref: np.ndarray, T_ref: np.ndarray, C_ref: np.ndarray,
+                     normal: np.ndarray, has_normal: bool, previous_R: np.ndarray,
+                     has_previous: bool, check: bool):
+    """``R``, ``x_f/d*``, ``n*``, ``alpha`` and ``H`` of the sphere points ``s`` against
+    the reference ``s_ref`` (its part precomputed by
+    :func:`~armservo.geometry.projective.reference_basis`, not affine), (5-16).
+
+    With ``check`` and more than four points, :func:`sphere_points_status` first; then the
+    homography, :func:`scale_sphere_5_16`, the decomposition :func:`decompose_2_4` and
+    :func:`select_candidate` (visible, the normal, continuity), and
+    :func:`depth_ratios_5_16`. A pure rotation: ``R`` the rotation nearest ``H``, ``t = 0``
+    and the normal kept (NaN if unknown).
+
+    Returns
+    -------
+    status : int
+        ``OK`` or the first failure; the detail is that of :meth:`SphereReconstructor.
+        reconstruct`.
+    R : (3, 3), t : (3,), n : (3,), alpha : (N,), H : (3, 3)
+    """
+    N = s.shape[0]
+    I3, z3, za = np.eye(3), np.zeros(3), np.zeros(N)
+    if check and N > 4:
+        status = sphere_points_status(s)[0]
+        if status != st.OK:
+            return status, I3, z3, z3, za, I3
+    status, G = homography_to_reference(s_ref, T_ref, C_ref, s, False)
+    if status == st.OK and not all_finite(G):  # points too close for double precision
+        status = st.DEGENERATE
+    if status != st.OK:
+        return status, I3, z3, z3, za, I3
+    status, H = scale_sphere_5_16(G, s_ref, s)  # (5-16)
+    if status != st.OK:
+        return status, I3, z3, z3, za, I3
+    count, Rs, ts, ns, vis = decompose_2_4(H, s_ref)
+    if count == 0:  # pure rotation: x_f = 0, n unobservable
+        R, t = so3_projection(H), z3
+        n = normal.copy() if has_normal else np.full(3, np.nan)
+    else:
+        status, k = select_candidate(ns, Rs, vis, normal, has_normal, previous_R,
+                                     has_previous)
+        if status != st.OK:
+            return status, I3, z3, z3, za, I3
+        R, t, n = Rs[k], ts[k], ns[k]
+    status, alpha = depth_ratios_5_16(H, s_ref)  # (5-16)
+    if status != st.OK:
+        return status, I3, z3, z3, za, I3
+    return st.OK, R, t, n, alpha, H
 
 
 def estimate_sphere_normal(camera: CatadioptricCamera, p_ref: np.ndarray,
@@ -145,20 +201,27 @@ class SphereReconstructor:
                 f"expected {self.s_ref.shape[0]} feature points, got {s.shape[0]}")
         if check and s.shape[0] > 4:
             check_sphere_points(s, "current sphere points")
-        # s is checked (lift): the unchecked steps of the same functions
-        H = _normalize_sphere_homography(self.reference.homography(s, "current sphere points"),
-                                         self.s_ref, s)
-        R, t, n = self._select(H)
-        alpha = _sphere_depth_ratios(H, self.s_ref)
+        if check and s.shape[0] > 4:
+            check_sphere_points(s, "current sphere points")  # the detail of a failure
+        has_prev, has_normal = self.previous_R is not None, self.normal is not None
+        status, R, t, n, alpha, H = reconstruct_5_16(
+            s, self.s_ref, self.reference.T_ref, self.reference.C_ref,
+            self.normal if has_normal else np.zeros(3), has_normal,
+            self.previous_R if has_prev else np.eye(3), has_prev, False)
+        st.raise_for(status, _WHERE.get(status, "sphere homography"),
+                     _DETAIL.get(status, ""))
         if self.normal is None and not np.isnan(n).any():  # accepted: learn the normal
             self.normal = n
         self.previous_R = R
         return SphereReconstruction(R, t, n, alpha, H, s)
 
-    def _select(self, H: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        sols = _decompose_homography(H, self.s_ref, self.normal)  # H normalized above
-        if len(sols) == 1:  # pure rotation: x_f = 0, n unobservable
-            n = self.normal if self.normal is not None else np.full(3, np.nan)
-            return project_to_so3(H), np.zeros(3), n
-        best = _select_solution(sols, self.normal, self.previous_R)
-        return best.R, best.t, best.n
+    @property
+    def kernel_data(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(s_ref, T_ref, C_ref)`` for :func:`reconstruct_5_16`."""
+        return self.s_ref, self.reference.T_ref, self.reference.C_ref
+
+
+# the names and the details of the failures, as the Python steps raised them
+_WHERE = {st.DEGENERATE: "current sphere points", st.NONFINITE: "current sphere points",
+          st.NOT_VISIBLE: "decomposition", st.AMBIGUOUS: "decomposition"}
+_DETAIL = {st.NEGATIVE_DEPTH: "the homography gives depth ratios of both signs"}

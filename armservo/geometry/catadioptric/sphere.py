@@ -15,17 +15,56 @@ import numpy as np
 from armservo import status as st
 from armservo._jit import kernel
 from armservo.errors import (
-    DecompositionError,
     InsufficientFeaturesError,
     InvalidMeasurementError,
     PointsBehindCameraError,
 )
 from armservo.geometry.checks import as_array, as_matrix3, as_points
-from armservo.geometry.linalg3 import all_finite, dot
+from armservo.geometry.linalg3 import all_finite, dot, mv
 from armservo.geometry.projective import COLLINEAR_TOL, point_homography, projective_basis
 
-__all__ = ["check_sphere_points", "sphere_homography", "scale_sphere_5_16",
-           "normalize_sphere_homography", "sphere_depth_ratios", "pinhole_depth_ratios"]
+__all__ = ["sphere_points_status", "check_sphere_points", "sphere_homography",
+           "scale_sphere_5_16", "normalize_sphere_homography", "depth_ratios_5_16",
+           "sphere_depth_ratios", "pinhole_depth_ratios"]
+
+UNIT_TOL = 1e-9
+"""Largest ``| ||m_s|| - 1 |`` of a sphere point (5-1)."""
+
+
+@kernel
+def sphere_points_status(s: np.ndarray) -> tuple[int, int, int]:
+    """Whether finite sphere points (N, 3), N >= 4, can define a homography: unit rows
+    (:data:`UNIT_TOL`), no two rays within
+    :data:`~armservo.geometry.projective.COLLINEAR_TOL`, and some four rays (the first
+    four tried first) that pass the projective basis test.
+
+    Returns
+    -------
+    status : int
+        ``OK``, ``NONFINITE`` (a row that is not a unit vector) or ``DEGENERATE``.
+    i, j : int
+        A pair of coincident rays (-1 if none).
+    """
+    n = s.shape[0]
+    for i in range(n):
+        if abs(math.sqrt(dot(s[i], s[i])) - 1.0) > UNIT_TOL:
+            return st.NONFINITE, -1, -1
+    for i in range(n):
+        for j in range(i + 1, n):
+            d = s[i] - s[j]
+            if math.sqrt(dot(d, d)) <= COLLINEAR_TOL:
+                return st.DEGENERATE, i, j
+    if projective_basis(s[:4])[0] == st.OK:
+        return st.OK, -1, -1
+    q = np.empty((4, 3))
+    for a in range(n):
+        for b in range(a + 1, n):
+            for c in range(b + 1, n):
+                for d4 in range(c + 1, n):
+                    q[0], q[1], q[2], q[3] = s[a], s[b], s[c], s[d4]
+                    if projective_basis(q)[0] == st.OK:
+                        return st.OK, -1, -1
+    return st.DEGENERATE, -1, -1
 
 
 def check_sphere_points(s: np.ndarray, name: str = "sphere points") -> np.ndarray:
@@ -48,16 +87,14 @@ def check_sphere_points(s: np.ndarray, name: str = "sphere points") -> np.ndarra
     n = s.shape[0]
     if n < 4:
         raise InsufficientFeaturesError(f"{name}: a homography needs at least 4 points, got {n}")
-    if np.abs(np.linalg.norm(s, axis=1) - 1.0).max() > 1e-9:
+    status, i, j = sphere_points_status(s)
+    if status == st.NONFINITE:
         raise InvalidMeasurementError(f"{name}: rows must be unit vectors (5-1)")
-    d = np.linalg.norm(s[:, None] - s[None], axis=2) + 2.0 * np.eye(n)
-    if d.min() <= COLLINEAR_TOL:
-        i, j = np.unravel_index(np.argmin(d), d.shape)
+    if status != st.OK and i >= 0:
+        d = np.linalg.norm(s[:, None] - s[None], axis=2) + 2.0 * np.eye(n)
+        i, j = np.unravel_index(np.argmin(d), d.shape)  # the closest pair
         st.raise_for(st.DEGENERATE, name, f"rays {min(i, j) + 1} and {max(i, j) + 1} coincide")
-    from itertools import combinations
-
-    if projective_basis(s[:4])[0] != st.OK and not any(
-            projective_basis(s[list(c)])[0] == st.OK for c in combinations(range(n), 4)):
+    if status != st.OK:
         st.raise_for(st.DEGENERATE, name,
                      "no 4 rays in general position (three features collinear in space)")
     return s
@@ -143,6 +180,20 @@ def _normalize_sphere_homography(G: np.ndarray, s_ref: np.ndarray,
     return H
 
 
+@kernel
+def depth_ratios_5_16(H: np.ndarray, s_ref: np.ndarray) -> tuple[int, np.ndarray]:
+    """``alpha_i = L_i*/L_i = 1 / ||H m_si*||`` (5-16). Returns ``(status, alpha)``:
+    ``SINGULAR`` when ``H`` maps a ray to zero (or the ratio is not finite)."""
+    alpha = np.empty(s_ref.shape[0])
+    for i in range(s_ref.shape[0]):
+        Hs = mv(H, s_ref[i])
+        L = math.sqrt(dot(Hs, Hs))
+        if not (L > 0.0 and math.isfinite(L)):
+            return st.SINGULAR, alpha
+        alpha[i] = 1.0 / L  # (5-16)
+    return st.OK, alpha
+
+
 def sphere_depth_ratios(H: np.ndarray, s_ref: np.ndarray,
                         out: np.ndarray | None = None) -> np.ndarray:
     """Depth ratios ``alpha_i = L_i*/L_i = 1 / ||H m_si*||`` on the sphere, (5-16).
@@ -161,11 +212,12 @@ def sphere_depth_ratios(H: np.ndarray, s_ref: np.ndarray,
 def _sphere_depth_ratios(H: np.ndarray, s_ref: np.ndarray,
                          out: np.ndarray | None = None) -> np.ndarray:
     """:func:`sphere_depth_ratios` of checked arrays."""
-    Hs = s_ref @ H.T
-    L = np.sqrt((Hs * Hs).sum(axis=1))
-    if not np.all((L > 0.0) & np.isfinite(L)):
-        raise DecompositionError("sphere depth ratios: the homography maps a ray to zero")
-    return np.divide(1.0, L, out=out)
+    status, alpha = depth_ratios_5_16(H, s_ref)
+    st.raise_for(status, "sphere depth ratios", "the homography maps a ray to zero")
+    if out is None:
+        return alpha
+    out[...] = alpha
+    return out
 
 
 def pinhole_depth_ratios(alpha: np.ndarray, s_ref: np.ndarray, s_cur: np.ndarray) -> np.ndarray:
