@@ -7,7 +7,7 @@ the state of tick ``k`` and the command applied from it; the last row holds the 
 state with a zero command.
 
 A controller with a compiled step (``kernel``, ``kernel_args``, ``out``), a pinhole
-camera and a camera on the body or fixed run the compiled tick of
+or a central catadioptric camera and a camera on the body or fixed run the compiled tick of
 :mod:`armservo.sim.tick`; everything else runs the same kernels one Python call at a
 time. A tick that fails is replayed through the Python path, which raises the typed
 error with its detail. :func:`load_kernels` (called by :func:`run_closed_loop` before
@@ -111,7 +111,7 @@ class CompiledTick:
     @staticmethod
     def supports(plant, camera, controller) -> bool:
         return (isinstance(plant, ServoPlant) and isinstance(plant.body, ArmBody | FreeBody)
-                and getattr(camera, "model", "") == "pinhole"
+                and getattr(camera, "model", "") in ("pinhole", "catadioptric")
                 and hasattr(controller, "kernel") and hasattr(controller, "kernel_args"))
 
     def __init__(self, plant: ServoPlant, camera, controller, log: SignalLog):
@@ -125,14 +125,20 @@ class CompiledTick:
         self.lay = np.concatenate((log.offsets(K.SIGNALS),
                                    [*counts, int(mount.on_body is not None), 0],
                                    _extra_columns(log, controller))).astype(np.int64)
-        self.cam = np.vstack((camera.A, [*camera.resolution, camera.min_depth]))
+        if camera.model == "catadioptric":  # the unified model (5-4), (5-17)
+            self.sense = K.sense_5_17
+            self.cam = np.vstack((camera.A, [*camera.resolution, camera.min_denominator],
+                                  [camera.xi, camera._cos_rim, 0.0]))
+        else:
+            self.sense = K.sense
+            self.cam = np.vstack((camera.A, [*camera.resolution, camera.min_depth]))
         self.p = np.empty((sum(counts), 2))
         self.path = mount.path if mount.on_body is None else None
         self.M_cam = (mount.on_body if mount.on_body is not None else
                       mount.path(0.0)).homogeneous.copy()
         self.arm = isinstance(body, ArmBody)
         self.J0 = np.zeros((6, 0))
-        self.fused = controller.kernel is step_3_3
+        self.fused = controller.kernel is step_3_3 and self.sense is K.sense
         self._ep = None
         self._closed_inline = False
         if self.arm:
@@ -161,7 +167,7 @@ class CompiledTick:
     def _measure_and_command(self, k: int, t: float, dt: float, M_body, M_cam, J) -> int:
         """The generic path: sense, the controller's own kernel, command (three calls)."""
         log, c = self.log, self.controller
-        s = K.sense(log.buffer, k, t, self.lay, M_body, M_cam, self.pts, self.cam, self.p,
+        s = self.sense(log.buffer, k, t, self.lay, M_body, M_cam, self.pts, self.cam, self.p,
                     self.q, self.q_lim)
         if s != st.OK:
             return s
@@ -236,7 +242,7 @@ class CompiledTick:
         else:
             J, M_body = self.J0, self.M_body
             preload(K.se3_integrate, M_body, c.out[0:6], t)
-        preload(K.sense, buf, k, t, lay, M_body, self.M_cam, self.pts, self.cam, self.p,
+        preload(self.sense, buf, k, t, lay, M_body, self.M_cam, self.pts, self.cam, self.p,
                 self.q, self.q_lim)
         preload(c.kernel, self.p, t, t, *c.kernel_args)
         preload(K.command, buf, k, lay, c.out, J, self.q, *self.qp)

@@ -20,14 +20,15 @@ from armservo import status as st
 from armservo._jit import kernel
 from armservo.control.quaternion_tracking import step_3_3
 from armservo.geometry.camera import project_2_6
+from armservo.geometry.catadioptric import project_5_17
 from armservo.geometry.linalg3 import mm, mv, skew
 from armservo.geometry.rotations import quaternion_2_20
 from armservo.robot.limits import clamp, limit_violation
 from armservo.robot.qp_kernels import qp_unconstrained
 from armservo.robot.resolver import qp_post, qp_setup
 
-__all__ = ["SIGNALS", "xyzquat", "sense", "command", "apply", "apply_closed", "idle", "clamp",
-           "limit_violation", "se3_integrate", "tick_3_3"]
+__all__ = ["SIGNALS", "xyzquat", "sense", "sense_5_17", "command", "apply", "apply_closed",
+           "idle", "clamp", "limit_violation", "se3_integrate", "tick_3_3"]
 
 # the signals the kernels write, in the order of the offsets they are given
 SIGNALS = ["t", "p", "p_d", "e", "q_tilde", "twist", "z_hat", "camera_pose", "body_pose", "q",
@@ -67,17 +68,9 @@ def se3_integrate(M: np.ndarray, twist: np.ndarray, dt: float) -> None:
 
 
 @kernel
-def sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray,
-          M_cam: np.ndarray, pts: np.ndarray, cam: np.ndarray, p: np.ndarray,
-          q: np.ndarray, q_lim: np.ndarray) -> int:
-    """The measurement of tick ``k``: the camera pose, the pixels (checked) and the state.
-
-    ``lay``: the column offsets of :data:`SIGNALS`, then the numbers of body points, world
-    points and directions (rows of ``pts``, body points in the body frame), then 1 when
-    ``M_cam`` is the camera's placement on the body (else its world pose), then the tick
-    of the buffer's first row. ``cam`` (4, 3):
-    ``A``, then width, height and smallest depth. ``p`` receives the pixels.
-    """
+def _camera_points(lay: np.ndarray, M_body: np.ndarray, M_cam: np.ndarray,
+                   pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The camera pose and every point and direction of ``pts`` in the camera frame."""
     nb, nw, nd, on_body = lay[_NB], lay[_NW], lay[_ND], lay[_ON_BODY]
     Mc = mm4(M_body, M_cam) if on_body else M_cam
     R, x = Mc[:3, :3], Mc[:3, 3]
@@ -91,7 +84,14 @@ def sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray
         Xc[j] = mv(R.T, X[j] - x)
     for j in range(nd):  # directions: the rotation only
         Xc[nb + nw + j] = mv(R.T, pts[nb + nw + j])
-    status, pix = project_2_6(cam[:3], Xc, cam[3, 0], cam[3, 1], cam[3, 2], True)
+    return Mc, Xc
+
+
+@kernel
+def _log_sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray,
+               Mc: np.ndarray, q: np.ndarray, q_lim: np.ndarray, status: int,
+               pix: np.ndarray, p: np.ndarray) -> int:
+    """The state of tick ``k`` logged, and the pixels (into ``p``) when ``status`` is OK."""
     row = buf[k - lay[_BASE]]
     row[lay[_T]] = t
     row[lay[_CAM]:lay[_CAM] + 12] = Mc[:3].ravel()  # [R | x], read back as x, quaternion
@@ -104,6 +104,37 @@ def sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray
     p[:] = pix
     row[lay[_P]:lay[_P] + 2 * p.shape[0]] = pix.ravel()
     return st.OK
+
+
+@kernel
+def sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray,
+          M_cam: np.ndarray, pts: np.ndarray, cam: np.ndarray, p: np.ndarray,
+          q: np.ndarray, q_lim: np.ndarray) -> int:
+    """The measurement of tick ``k``: the camera pose, the pixels (checked) and the state.
+
+    ``lay``: the column offsets of :data:`SIGNALS`, then the numbers of body points, world
+    points and directions (rows of ``pts``, body points in the body frame), then 1 when
+    ``M_cam`` is the camera's placement on the body (else its world pose), then the tick
+    of the buffer's first row. ``cam`` (4, 3):
+    ``A``, then width, height and smallest depth. ``p`` receives the pixels.
+    """
+    Mc, Xc = _camera_points(lay, M_body, M_cam, pts)
+    status, pix = project_2_6(cam[:3], Xc, cam[3, 0], cam[3, 1], cam[3, 2], True)
+    return _log_sense(buf, k, t, lay, M_body, Mc, q, q_lim, status, pix, p)
+
+
+@kernel
+def sense_5_17(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray,
+               M_cam: np.ndarray, pts: np.ndarray, cam: np.ndarray, p: np.ndarray,
+               q: np.ndarray, q_lim: np.ndarray) -> int:
+    """:func:`sense` through a central catadioptric camera: the unified model
+    :func:`~armservo.geometry.catadioptric.project_5_17` with the checks of
+    ``CatadioptricCamera.project``. ``cam`` (5, 3): ``A``, then width, height and the
+    smallest denominator, then ``xi`` and the cosine of the rim angle."""
+    Mc, Xc = _camera_points(lay, M_body, M_cam, pts)
+    status, pix = project_5_17(cam[:3], cam[4, 0], Xc, cam[4, 1], cam[3, 0], cam[3, 1],
+                               cam[3, 2], True)
+    return _log_sense(buf, k, t, lay, M_body, Mc, q, q_lim, status, pix, p)
 
 
 @kernel
