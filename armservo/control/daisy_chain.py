@@ -4,7 +4,12 @@ A moving camera I (e.g. on a UAV; its motion is unknown to the controller) films
 controlled patch pi and the fixed reference patch pi*. A fixed reference camera I_R
 filmed pi* (``p_ri*``) and, beforehand, the desired patch pi_d moving relative to pi*
 (the desired video ``p_rd(t)``). The controller (4-52), (4-54) with the adaptive law
-(4-55) drives the pose of F relative to I_R to that of F_d.
+(4-55) drives the pose of F relative to I_R to that of F_d. Each tick is one compiled
+:func:`step_4`::
+
+    w_c = -K_w q~_v + R~ w_cd                                                   (4-52)
+    v_c = -(z_i'/z_ri*) R'^T L_v'^-1 (K_v e - z_hat m_ed_dot) - w_c^x s_i      (4-54)
+    z_hat_dot = -gamma e^T m_ed_dot                                             (4-55)
 
 What the controller receives each tick (``p`` of :meth:`DaisyChainTracker.update`),
 shape (2N, 2): the pixels of pi in camera I (rows 0..N-1, (4-31)) stacked over the
@@ -31,28 +36,36 @@ import math
 
 import numpy as np
 
+from armservo import status as st
 from armservo._jit import kernel
 from armservo.control.base import (
-    ServoController,
-    ServoOutput,
+    KernelController,
     TrackingGains,
     angular_velocity_3_19,
     depth_update,
+    estimate_error,
     minimal_error_quaternion,
+    twist_error,
 )
-from armservo.control.desired import DesiredImageTrajectory
+from armservo.control.desired import DesiredImageTrajectory, desired_3_7
 from armservo.errors import ConfigError, InvalidMeasurementError
-from armservo.geometry.camera import as_scalar, as_vector
+from armservo.geometry.camera import as_scalar, as_vector, normalize_2_6
 from armservo.geometry.daisy_chain import (
     DaisyChainReconstructor,
+    daisy_chain_4_38,
+    daisy_chain_4_39,
     depths_from_known_patch,
+    desired_depth_ratios_4_37,
     desired_rotation_map_441,
-    quaternion_441_from_rotation,
+    quaternion_4_41,
+    raise_desired,
 )
-from armservo.geometry.linalg3 import cross, mv
+from armservo.geometry.homography import features_status
+from armservo.geometry.linalg3 import cross, mv, rows_dot, rows_mv, within
 
-__all__ = ["DaisyChainTracker", "translation_error", "interaction_4_51",
-           "interaction_Lv_prime", "linear_velocity_4_54"]
+__all__ = ["DaisyChainTracker", "translation_error", "translation_error_4_46",
+           "interaction_4_51", "interaction_Lv_prime", "linear_velocity_4_54",
+           "desired_pixels_4_31", "step_4"]
 
 
 @kernel
@@ -77,9 +90,19 @@ def linear_velocity_4_54(z_ratio: float, R_prime: np.ndarray, m_prime: np.ndarra
     return -z_ratio * mv(R_prime.T, mv(L_inv, K_v * e - z_hat * m_ed_dot)) - cross(w_c, s_i)
 
 
+@kernel
+def translation_error_4_46(m_prime_i: np.ndarray, ln_z_ratio: float, m_rd_i: np.ndarray,
+                           ln_z_rd_ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``e = m_e - m_ed`` (4-46) with ``m_e = [x_i', y_i', ln(z_i'/z_ri*)]`` and
+    ``m_ed = [x_rdi, y_rdi, ln(z_rdi/z_ri*)]`` (4-47)."""
+    m_e = np.array((m_prime_i[0], m_prime_i[1], ln_z_ratio))  # (4-47)
+    m_ed = np.array((m_rd_i[0], m_rd_i[1], ln_z_rd_ratio))  # (4-47)
+    return m_e - m_ed, m_e, m_ed  # (4-46)
+
+
 def translation_error(m_prime_i: np.ndarray, ln_z_ratio: float, m_rd_i: np.ndarray,
                       ln_z_rd_ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Translation error ``e = m_e - m_ed`` of (4-46), (4-47).
+    """Translation error ``e = m_e - m_ed`` of (4-46), (4-47) (:func:`translation_error_4_46`).
 
     Parameters
     ----------
@@ -96,18 +119,122 @@ def translation_error(m_prime_i: np.ndarray, ln_z_ratio: float, m_rd_i: np.ndarr
     -------
     e, m_e, m_ed : numpy.ndarray, shape (3,)
     """
-    m_e = np.array((float(m_prime_i[0]), float(m_prime_i[1]), float(ln_z_ratio)))  # (4-47)
-    m_ed = np.array((float(m_rd_i[0]), float(m_rd_i[1]), float(ln_z_rd_ratio)))  # (4-47)
-    return m_e - m_ed, m_e, m_ed  # (4-46)
+    return translation_error_4_46(np.array((float(m_prime_i[0]), float(m_prime_i[1]))),
+                                  float(ln_z_ratio),
+                                  np.array((float(m_rd_i[0]), float(m_rd_i[1]))),
+                                  float(ln_z_rd_ratio))
 
 
-class DaisyChainTracker(ServoController):
-    """Adaptive daisy-chaining tracker (4-52), (4-54), (4-55).
+@kernel
+def desired_pixels_4_31(A1: np.ndarray, m_rd: np.ndarray, alpha_rd: np.ndarray,
+                        m_star: np.ndarray, n_star: np.ndarray, R_r: np.ndarray,
+                        x_hr: np.ndarray) -> np.ndarray:
+    """Pixels (N, 2) of pi at the desired pose F_d, seen by camera I, from measured signals.
+
+    The desired points in I_R in units of d*: ``m_bar_rdj/d* = (z_rj*/d*) m_rdj /
+    alpha_rdj`` with ``z_rj*/d* = (x_hr + R_r m_j*/(n*^T m_j*))_z`` (4-22); then into I
+    by the inverse of (4-12): ``m_bar/d* = R_r^T (m_bar_rdj/d* - x_hr)``; then A1 (4-31).
+    """
+    N = m_rd.shape[0]
+    X_star = m_star / rows_dot(m_star, n_star).reshape((N, 1))  # m_bar_j*/d* in I
+    z_r_star = rows_dot(X_star, R_r[2]) + x_hr[2]  # z_rj*/d* (4-22)
+    X_rd = m_rd * (z_r_star / alpha_rd).reshape((N, 1))  # m_bar_rdj/d* in I_R
+    X_I = rows_mv(R_r.T, X_rd - x_hr)  # R_r^T (X - x_hr) (4-12)
+    pix = rows_mv(A1, X_I / X_I[:, 2:3])  # (4-31)
+    return np.ascontiguousarray(pix[:, :2])
+
+
+@kernel
+def step_4(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_r_star: np.ndarray,
+           times: np.ndarray, coef: np.ndarray, par: np.ndarray, state: np.ndarray,
+           out: np.ndarray) -> int:
+    """One tick of Chapter 4 from the pixels ``p`` (2N, 2) of pi then pi* in camera I: the
+    feature checks, the daisy chain (4-35)-(4-40) on the known normals, the desired
+    signals of the video in I_R, then (4-41)-(4-55) and the desired pixels in I.
+
+    ``geo`` (7, 3, 3): ``A1, A1^-1, A2^-1``, the plane basis ``(a1, a2, n_r*)`` of pi* in
+    I_R, ``R_r*``, and the reference homography data ``T_ref, C_ref`` of ``p_ri*``;
+    ``m_r_star`` (N, 3): pi* in I_R; ``times, coef``: the fitted desired channels;
+    ``par``: ``h, gamma, i, feedforward_lead, K_w (3), K_v (3), s_i (3)``, the bound of
+    the twist and the estimate; ``state``: ``z_hat``. ``out``: the twist ``(v_c, w_c)``
+    (6), ``e`` (3), ``q~`` (4), the ``z_hat`` used (1), ``p_d`` (4N), then ``p_rd`` (2N),
+    ``w_cd`` (3), ``z_i'/z_ri*`` (1). The state changes only when the tick succeeds.
+    Returns a status: ``UNBOUNDED`` when the twist (``out[13] = 0``) or ``z_hat`` (1)
+    would be NaN, inf or beyond the bound; a failure of the desired depth ratios (4-37)
+    leaves its ``which`` in ``out[13]`` (:func:`~armservo.geometry.daisy_chain.
+    raise_desired`).
+    """
+    n = p.shape[0] // 2
+    p_pi, p_star = np.ascontiguousarray(p[:n]), np.ascontiguousarray(p[n:])
+    if n != 4:  # four points: the exact homography refuses degenerate ones itself
+        status = features_status(p_pi)[0]
+        if status != st.OK:
+            return status
+        status = features_status(p_star)[0]
+        if status != st.OK:
+            return status
+    A1, A1_inv, A2_inv, basis_r, R_r_star, T_ref, C_ref = geo[0], geo[1], geo[2], geo[3], \
+        geo[4], geo[5], geo[6]
+    m, m_s = normalize_2_6(A1_inv, p_pi), normalize_2_6(A1_inv, p_star)  # (4-31)
+    status, _, H_r, H, R_r, x_hr, n_star, R_bar, _ = daisy_chain_4_38(
+        m, m_s, m_r_star, basis_r)  # (4-38), (4-35)
+    if status != st.OK:
+        return status
+    status, _, alpha, alpha_r, _, _, _, _, _, _, R_prime, m_prime, z_ratio = \
+        daisy_chain_4_39(H_r, H, m, m_s, m_r_star, R_r, x_hr, n_star, R_bar,
+                         R_r_star)  # (4-36), (4-13), (4-1), (4-39), (4-40)
+    if status != st.OK:
+        return status
+    h, gamma, i, lead = par[0], par[1], int(par[2]), par[3]
+    K_w, K_v, s_i, limit = par[4:7], par[7:10], par[10:13], par[13]
+    p_rd, p_ed, p_ed_dot, q_d, w_cd = desired_3_7(times, coef, h, t, n, i)  # at t
+    if lead > 0.0:  # the feedforward at the middle of the hold
+        _, _, p_ed_dot, _, w_cd = desired_3_7(times, coef, h, t + lead * dt, n, i)
+    qt = minimal_error_quaternion(quaternion_4_41(R_prime), q_d)  # (4-41), (4-44)
+    w_c = angular_velocity_3_19(K_w, qt, w_cd)  # (4-52), R~ = R'^T R_rd (4-43)
+    ln_ratio = math.log(z_ratio[i] * alpha_r[i] / alpha[i])  # ln(z_i'/z_ri*) (Section 4.5)
+    m_rd_i = mv(A2_inv, np.array((p_ed[0], p_ed[1], 1.0)))  # (4-32)
+    m_ed_dot = mv(A2_inv, np.array((p_ed_dot[0], p_ed_dot[1], 0.0)))  # rate of (4-47)
+    m_ed_dot[2] = p_ed_dot[2]
+    e = translation_error_4_46(m_prime[i], ln_ratio, m_rd_i, p_ed[2])[0]  # (4-46), (4-47)
+    z_hat = state[0]
+    v_c = linear_velocity_4_54(math.exp(ln_ratio), R_prime, m_prime[i], e, m_ed_dot, K_v,
+                               z_hat, w_c, s_i)  # (4-54)
+    z_next = depth_update(z_hat, gamma, e, -m_ed_dot, dt)  # (4-55)
+    m_rd = normalize_2_6(A2_inv, p_rd)  # (4-32)
+    status, which, alpha_rd = desired_depth_ratios_4_37(m_r_star, T_ref, C_ref, m_rd, i,
+                                                        math.exp(-p_ed[2]))  # (4-37)
+    if status != st.OK:
+        out[13] = which
+        return status
+    p_d = desired_pixels_4_31(A1, m_rd, alpha_rd, m_s, n_star, R_r, x_hr)
+    out[0:3], out[3:6] = v_c, w_c
+    if not within(out[0:6], limit):
+        out[13] = 0.0
+        return st.UNBOUNDED
+    if not abs(z_next) <= limit:
+        out[13] = 1.0
+        return st.UNBOUNDED
+    out[6:9], out[9:13], out[13] = e, qt, z_hat
+    j = 14 + 4 * n
+    out[14:14 + 2 * n] = p_d.ravel()
+    out[14 + 2 * n:j] = p_star.ravel()  # pi* is not controlled: its desired pixels are its pixels
+    out[j:j + 2 * n] = p_rd.ravel()
+    out[j + 2 * n:j + 2 * n + 3] = w_cd
+    out[j + 2 * n + 3] = math.exp(ln_ratio)
+    state[0] = z_next
+    return st.OK
+
+
+class DaisyChainTracker(KernelController):
+    """Adaptive daisy-chaining tracker (4-52), (4-54), (4-55). Each tick is one compiled
+    :func:`step_4`.
 
     Parameters
     ----------
     chain : DaisyChainReconstructor
-        Holds A1, A2, ``p_ri*`` and ``R_r*``; reconstructs (4-35)-(4-40) each tick.
+        Holds A1, A2, ``p_ri*`` and ``R_r*``; reconstructs (4-35)-(4-40) each tick (its
+        ``"known-normal"`` branch; the ``"decompose"`` one is not compiled).
     desired : DesiredImageTrajectory
         The desired video of I_R, reconstructed against ``p_ri*`` by (4-37) with
         ``rotation_map = desired_rotation_map_441(R_r*)``: its ``q_d`` is the (4-42)
@@ -126,9 +253,20 @@ class DaisyChainTracker(ServoController):
         the O(dt) lag of the hold, which otherwise leaves ``||q~_v|| ~ dt |w_cd_dot| /
         (2 K_w)``. The errors ``q~`` and ``e`` use the desired signals at ``t``. 0 gives
         the literal sampled law.
+
+    Raises
+    ------
+    ConfigError
+        A bad ``z_star_hat0`` or ``feedforward_lead``, or a chain of the ``"decompose"``
+        branch.
+    InvalidMeasurementError
+        A bad ``s_i``, or desired images with another number of points than ``p_r*``.
     """
 
-    _state_names = ("z_hat", "chain", "last")
+    _state_names = ("state", "chain")  # the kernel changes state only on success
+    _estimate_names = ("state",)
+    where = "daisy-chain tracker (4-54)"
+    kernel = staticmethod(step_4)
 
     def __init__(self, chain: DaisyChainReconstructor, desired: DesiredImageTrajectory,
                  s_i: np.ndarray, gains: TrackingGains, z_star_hat0: float,
@@ -141,6 +279,9 @@ class DaisyChainTracker(ServoController):
         feedforward_lead = as_scalar(feedforward_lead, "feedforward_lead", error=ConfigError)
         if not 0.0 <= feedforward_lead <= 1.0:
             raise ConfigError(f"feedforward_lead must be in [0, 1], got {feedforward_lead}")
+        if chain.branch != "known-normal":
+            raise ConfigError(f"the tracker runs the 'known-normal' branch of the chain, got "
+                              f"{chain.branch!r}")
         self.feedforward_lead = feedforward_lead
         self.chain = chain
         self.desired = desired
@@ -150,9 +291,26 @@ class DaisyChainTracker(ServoController):
         self.n = chain.n_points
         self.n_rows = 2 * self.n
         self.z_hat0 = z_star_hat0
-        self.z_hat = self.z_hat0
-        self.last = None  # last DaisyChainReconstruction (for diagnostics)
-        self._p_d = np.empty((2 * self.n, 2))
+        self.extra_signals = (("p_rd", (self.n, 2)), ("w_cd", (3,)), ("z_prime_ratio", ()))
+        ref = chain._ref_r
+        self.geo = np.stack((chain.A1, chain.A1_inv, chain.A2_inv, chain._basis_r,
+                             chain.R_r_star, ref.T_ref, ref.C_ref))
+        sig = desired._signal
+        self.state = np.array([self.z_hat0])
+        self.out = np.zeros(14 + 6 * self.n + 4)
+        par = np.concatenate(([sig.h, gains.gamma, self.i, feedforward_lead], gains.K_w,
+                              gains.K_v, s_i, [self.limit]))
+        self.kernel_args = (self.geo, chain.m_r_star, sig.times, sig.coef, par, self.state,
+                            self.out)
+
+    @property
+    def z_hat(self) -> float:
+        """The current estimate ``z_ri*-hat``."""
+        return float(self.state[0])
+
+    @z_hat.setter
+    def z_hat(self, value: float) -> None:
+        self.state[0] = as_scalar(value, "z_hat", error=ConfigError)
 
     @classmethod
     def from_images(cls, A1: np.ndarray, A2: np.ndarray, p_r_star: np.ndarray,
@@ -169,23 +327,16 @@ class DaisyChainTracker(ServoController):
                                          rotation_map=desired_rotation_map_441(R_r_star))
         return cls(chain, desired, s[0], gains, z_star_hat0)
 
-    def log_shapes(self) -> dict[str, tuple[int, ...]]:
-        """Extra logged signals: desired pixels in I_R and ``w_cd``."""
-        return {"p_rd": (self.n, 2), "w_cd": (3,), "z_prime_ratio": ()}
-
     def reset(self) -> None:
         """Restore the initial estimate and forget the decomposition history."""
-        self.z_hat = self.z_hat0
+        self.state[0] = self.z_hat0
         self.chain.reset()
 
     def desired_pixels_in_I(self, rec, p_rd: np.ndarray, alpha_rd_i: float,
                             out: np.ndarray) -> np.ndarray:
-        """Pixels of pi at the desired pose F_d, seen by camera I, from measured signals.
-
-        The desired points in I_R in units of d*: ``m_bar_rdj/d* = (z_rj*/d*) m_rdj /
-        alpha_rdj`` with ``z_rj*/d* = (x_hr + R_r m_j*/(n*^T m_j*))_z`` (4-22) and
-        ``alpha_rdj`` of (4-37) at the fitted desired image; then into I by the inverse
-        of (4-12): ``m_bar/d* = R_r^T (m_bar_rdj/d* - x_hr)``; then A1 (4-31).
+        """Pixels of pi at the desired pose F_d, seen by camera I, from measured signals
+        (:func:`desired_pixels_4_31` with ``alpha_rdj`` of (4-37) at the fitted desired
+        image).
 
         Parameters
         ----------
@@ -198,45 +349,21 @@ class DaisyChainTracker(ServoController):
         out : numpy.ndarray, shape (N, 2)
         """
         ch = self.chain
-        m_rd = np.empty((self.n, 3))
-        m_rd[:, :2] = p_rd
-        m_rd[:, 2] = 1.0
-        m_rd = m_rd @ ch.A2_inv.T
+        m_rd = normalize_2_6(ch.A2_inv, np.ascontiguousarray(p_rd, dtype=float))  # (4-32)
         alpha_rd = ch.desired_depth_ratios(m_rd, self.i, alpha_rd_i)  # (4-37)
-        X_star = rec.m_star / (rec.m_star @ rec.n_star)[:, None]  # m_bar_j*/d* in I
-        z_r_star = X_star @ rec.R_r[2] + rec.x_hr[2]  # z_rj*/d* (4-22)
-        X_rd = m_rd * (z_r_star / alpha_rd)[:, None]  # m_bar_rdj/d* in I_R
-        X_I = (X_rd - rec.x_hr) @ rec.R_r  # R_r^T (X - x_hr), row-wise
-        pix = (X_I / X_I[:, 2:3]) @ ch.A1.T
-        out[:, :] = pix[:, :2]
+        out[:, :] = desired_pixels_4_31(ch.A1, m_rd, alpha_rd, rec.m_star, rec.n_star,
+                                        np.ascontiguousarray(rec.R_r),
+                                        np.ascontiguousarray(rec.x_hr))
         return out
 
-    def _update(self, p: np.ndarray, t: float, dt: float) -> ServoOutput:
-        # p is (2N, 2) float64 and finite, pi then pi* (ServoController.update)
+    def _explain(self, p: np.ndarray, status: int) -> None:
+        """An unbounded twist or estimate by its name; a failed reconstruction by the
+        chain's stage-by-stage one (its detail; ``chain`` is restored); then the desired
+        depth ratios (4-37)."""
+        if status == st.UNBOUNDED:
+            if int(self.out[13]) == 0:
+                raise twist_error(self.out[0:6].copy())
+            raise estimate_error("z_hat", self.limit)
         n = self.n
-        g, i = self.gains, self.i
-        rec = self.chain.reconstruct(p[:n], p[n:])  # (4-35)-(4-40)
-        d = self.desired.sample(t)  # desired signals at the measurement time
-        f = self.desired.sample(t + self.feedforward_lead * dt) if self.feedforward_lead \
-            else d  # feedforward at the middle of the hold
-        q = quaternion_441_from_rotation(rec.R_prime)  # (4-41)
-        qt = minimal_error_quaternion(q, d.q_d)  # (4-44)
-        w_c = angular_velocity_3_19(g.K_w, qt, f.w_cd)  # (4-52), R~ = R'^T R_rd (4-43)
-        ln_ratio = rec.log_z_prime_over_z_r_star(i)  # ln(z_i'/z_ri*) (Section 4.5)
-        A2_inv = self.chain.A2_inv
-        m_rd_i = A2_inv @ np.array((d.p_ed[0], d.p_ed[1], 1.0))  # (4-32)
-        m_ed_dot = A2_inv @ np.array((f.p_ed_dot[0], f.p_ed_dot[1], 0.0))  # rate of (4-47)
-        m_ed_dot[2] = f.p_ed_dot[2]
-        e, _, _ = translation_error(rec.m_prime[i], ln_ratio, m_rd_i,
-                                    float(d.p_ed[2]))  # (4-46), (4-47)
-        z_used = self.z_hat
-        v_c = linear_velocity_4_54(math.exp(ln_ratio), rec.R_prime, rec.m_prime[i], e,
-                                   m_ed_dot, g.K_v, z_used, w_c, self.s_i)  # (4-54)
-        self.z_hat = depth_update(z_used, g.gamma, e, -m_ed_dot, dt)  # (4-55)
-        p_d = self._p_d
-        self.desired_pixels_in_I(rec, d.p_d, math.exp(-float(d.p_ed[2])), p_d[:n])
-        p_d[n:] = p[n:]  # pi* is not controlled: its desired pixels are its pixels
-        self.last = rec  # restored with the state if the base rejects the sample
-        return ServoOutput(np.concatenate((v_c, w_c)), e, qt, z_used, p_d.copy(),
-                           {"p_rd": d.p_d, "w_cd": f.w_cd,
-                            "z_prime_ratio": math.exp(ln_ratio)})
+        self.chain.reconstruct(p[:n], p[n:])
+        raise_desired(status, int(self.out[13]))

@@ -27,7 +27,9 @@ Modules:
 - :mod:`~armservo.geometry.daisy_chain.homographies`: (4-35)-(4-38) and their
   decomposition on a known normal;
 - :mod:`~armservo.geometry.daisy_chain.reconstruction`: (4-39), (4-40) and
-  :class:`DaisyChainReconstructor`;
+  :class:`DaisyChainReconstructor`; the compiled chain (:func:`daisy_chain_4_38`,
+  :func:`daisy_chain_4_39`, :func:`desired_depth_ratios_4_37`) that the reconstructor and
+  the compiled tick of Chapter 4 share;
 - :mod:`~armservo.geometry.daisy_chain.quaternion_441`: the quaternion convention of (4-41).
 """
 
@@ -36,16 +38,24 @@ from armservo.geometry.daisy_chain.homographies import (
     depths_from_known_patch,
     normalized_homography,
     reference_normal,
+    scaled_homography,
 )
 from armservo.geometry.daisy_chain.quaternion_441 import (
+    quaternion_4_41,
     quaternion_441_from_rotation,
     rotation_from_quaternion_441,
 )
 from armservo.geometry.daisy_chain.reconstruction import (
     DaisyChainReconstruction,
     DaisyChainReconstructor,
+    daisy_chain_4_38,
+    daisy_chain_4_39,
+    desired_depth_ratios_4_37,
     desired_reconstructor,
     desired_rotation_map_441,
+    m_prime_4_39,
+    raise_chain,
+    raise_desired,
     reconstruct_m_prime,
 )
 
@@ -61,4 +71,12 @@ __all__ = [
     "DaisyChainReconstructor",
     "desired_reconstructor",
     "desired_rotation_map_441",
+    "scaled_homography",
+    "quaternion_4_41",
+    "m_prime_4_39",
+    "daisy_chain_4_38",
+    "daisy_chain_4_39",
+    "desired_depth_ratios_4_37",
+    "raise_chain",
+    "raise_desired",
 ]

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from armservo import status as st
+from armservo._jit import kernel
 from armservo.errors import (
     DecompositionError,
     DegenerateFeaturesError,
@@ -21,17 +22,28 @@ from armservo.geometry.linalg3 import inverse3, is_singular
 from armservo.geometry.projective import _normalized_coordinates, point_homography
 
 __all__ = ["normalized_homography", "reference_normal", "decompose_with_normal",
-           "depths_from_known_patch"]
+           "depths_from_known_patch", "scaled_homography", "raise_homography",
+           "raise_known_normal"]
 
-_FIT_TOL = 0.5  # how far H u1, H u2 may be from orthonormal with the known normal
+FIT_TOL = 0.5  # how far H u1, H u2 may be from orthonormal with the known normal
 
 
-def _fix_scale(H: np.ndarray, m_ref: np.ndarray) -> np.ndarray:
-    """``H`` scaled to a middle singular value of 1, signed for positive depths."""
-    status, H = scale_euclidean_2_4(np.ascontiguousarray(H), m_ref)
+def raise_homography(status: int) -> None:
+    """The typed error of a :func:`scaled_homography` status (nothing for ``OK``)."""
     st.raise_for(status, "homography", "the homography maps some reference points behind "
                  "the camera" if status == st.NEGATIVE_DEPTH else "")
-    return H
+
+
+@kernel
+def scaled_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> tuple[int, np.ndarray]:
+    """``H`` with ``m_cur ~ H m_ref`` (:func:`~armservo.geometry.projective.point_homography`)
+    scaled to a middle singular value of 1 and signed for positive depths
+    (:func:`~armservo.geometry.homography.scale_euclidean_2_4`): the normalized
+    homographies of (4-35)-(4-38)."""
+    status, H = point_homography(m_ref, m_cur, True)
+    if status != st.OK:
+        return status, H
+    return scale_euclidean_2_4(H, m_ref)
 
 
 def _inverse3(H: np.ndarray) -> np.ndarray:
@@ -64,9 +76,9 @@ def normalized_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> np.ndarray:
 
 def _normalized_homography(m_ref: np.ndarray, m_cur: np.ndarray) -> np.ndarray:
     """:func:`normalized_homography` of checked coordinates."""
-    status, H = point_homography(m_ref, m_cur, True)
-    st.raise_for(status, "homography")
-    return _fix_scale(H, m_ref)
+    status, H = scaled_homography(m_ref, m_cur)
+    raise_homography(status)
+    return H
 
 
 def reference_normal(R_r_star: np.ndarray, m_r_star: np.ndarray,
@@ -135,10 +147,16 @@ def _decompose_with_normal(H: np.ndarray, basis: tuple, m_ref: np.ndarray
     """:func:`decompose_with_normal` of checked arrays and the normal's
     :func:`~armservo.geometry.homography.plane_basis`."""
     a1, a2, nn = basis
-    status, _, R, t = known_normal_2_4(np.ascontiguousarray(H), nn, a1, a2, m_ref, _FIT_TOL)
+    status, _, R, t = known_normal_2_4(np.ascontiguousarray(H), nn, a1, a2, m_ref, FIT_TOL)
+    raise_known_normal(status)
+    return R, t
+
+
+def raise_known_normal(status: int) -> None:
+    """The typed error of a :func:`~armservo.geometry.homography.known_normal_2_4` status
+    (nothing for ``OK``)."""
     st.raise_for(status, "homography", "the homography does not fit the known plane normal"
                  if status == st.INCONSISTENT else "")
-    return R, t
 
 
 def depths_from_known_patch(A: np.ndarray, p: np.ndarray, s: np.ndarray) -> np.ndarray:

@@ -1,6 +1,7 @@
 """The quaternion convention of (4-41): ``R(q) = (q0^2 - qv.qv) I + 2 qv qv^T + 2 q0 [qv]x``,
 the transpose of the (2-15) matrix used internally. :func:`quaternion_441_from_rotation`
-and :func:`rotation_from_quaternion_441` are the only conversions."""
+(compiled: :func:`quaternion_4_41`) and :func:`rotation_from_quaternion_441` are the only
+conversions."""
 
 from __future__ import annotations
 
@@ -8,11 +9,12 @@ import math
 
 import numpy as np
 
+from armservo._jit import kernel
 from armservo.errors import InvalidMeasurementError
 from armservo.geometry.checks import as_matrix3, as_vector
-from armservo.geometry.rotations import quaternion_from_rotation
+from armservo.geometry.rotations import quaternion_2_20
 
-__all__ = ["rotation_from_quaternion_441", "quaternion_441_from_rotation"]
+__all__ = ["rotation_from_quaternion_441", "quaternion_441_from_rotation", "quaternion_4_41"]
 
 _I3 = np.eye(3)
 
@@ -64,4 +66,15 @@ def quaternion_441_from_rotation(R: np.ndarray, out: np.ndarray | None = None) -
     InvalidMeasurementError
         Not a finite 3x3 matrix.
     """
-    return quaternion_from_rotation(as_matrix3(R, "rotation").T, out=out)
+    q = quaternion_4_41(as_matrix3(R, "rotation"))
+    if out is None:
+        return q
+    out[:] = q
+    return out
+
+
+@kernel
+def quaternion_4_41(R: np.ndarray) -> np.ndarray:
+    """:func:`quaternion_441_from_rotation` of a finite 3x3 matrix: the (2-20) quaternion
+    of ``R^T``."""
+    return quaternion_2_20(np.ascontiguousarray(R.T))

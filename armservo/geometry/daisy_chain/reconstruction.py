@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from armservo import status as st
+from armservo._jit import kernel
 from armservo.errors import (
     ConfigError,
     DecompositionError,
@@ -32,22 +34,43 @@ from armservo.geometry.checks import (
     as_vector,
 )
 from armservo.geometry.daisy_chain.homographies import (
-    _decompose_with_normal,
-    _inverse3,
+    FIT_TOL,
     _normalized_homography,
+    raise_homography,
+    raise_known_normal,
     reference_normal,
+    scaled_homography,
 )
-from armservo.geometry.homography.decomposition import _decompose_homography, plane_basis
+from armservo.geometry.homography.decomposition import (
+    _decompose_homography,
+    known_normal_2_4,
+    plane_basis_rows,
+)
 from armservo.geometry.homography.estimation import check_features
 from armservo.geometry.homography.reconstruction import (
     EuclideanReconstructor,
-    _depth_ratios,
-    depth_ratios,
+    depth_ratios_2_4,
 )
-from armservo.geometry.projective import ReferenceHomography, _normalized_coordinates
+from armservo.geometry.linalg3 import (
+    all_finite,
+    dot,
+    inverse3,
+    is_singular,
+    mm,
+    mv,
+    rows_dot,
+    rows_mv,
+)
+from armservo.geometry.projective import (
+    ReferenceHomography,
+    _normalized_coordinates,
+    homography_to_reference,
+)
 
 __all__ = ["reconstruct_m_prime", "DaisyChainReconstruction", "DaisyChainReconstructor",
-           "desired_reconstructor", "desired_rotation_map_441"]
+           "desired_reconstructor", "desired_rotation_map_441", "m_prime_4_39",
+           "daisy_chain_4_38", "daisy_chain_4_39", "desired_depth_ratios_4_37",
+           "raise_chain", "raise_desired"]
 
 _I3 = np.eye(3)
 _TIE = 1e-9  # two branches whose scores differ by less are a tie
@@ -99,16 +122,184 @@ def reconstruct_m_prime(R_r: np.ndarray, x_hr: np.ndarray, alpha: np.ndarray,
 def _m_prime(R_r: np.ndarray, x_hr: np.ndarray, alpha: np.ndarray, n_star: np.ndarray,
              n: np.ndarray, m_star: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`reconstruct_m_prime` of checked arrays."""
-    nm = m @ n  # n^T m_i
-    if not nm.min() > 0.0:
+    stage, m_prime, z_ratio = m_prime_4_39(R_r, x_hr, np.ascontiguousarray(alpha), n_star, n,
+                                           m_star, m)
+    raise_chain(st.NEGATIVE_DEPTH if stage else st.OK, stage)
+    return m_prime, z_ratio
+
+
+# where a compiled daisy-chain step failed (its message in raise_chain)
+HOMOGRAPHY, INVERSE, KNOWN_NORMAL, RATIO_INFINITE, RATIO_SIGN, BEHIND_I, BEHIND_I_R = range(1, 8)
+
+
+def raise_chain(status: int, stage: int) -> None:
+    """The typed error of a failed stage of :func:`daisy_chain_4_38`,
+    :func:`daisy_chain_4_39` or :func:`m_prime_4_39` (nothing for ``OK``)."""
+    if status == st.OK:
+        return
+    if stage == HOMOGRAPHY:
+        raise_homography(status)
+    if stage == INVERSE:
+        st.raise_for(st.SINGULAR, "homography")
+    if stage == KNOWN_NORMAL:
+        raise_known_normal(status)
+    if stage == RATIO_INFINITE:
+        raise DecompositionError("depth ratios: the homography maps a point to infinity")
+    if stage == BEHIND_I:
         raise DecompositionError("pi is not in front of camera I (n^T m_i <= 0)")
-    c = alpha * (m_star @ n_star) / nm  # alpha_i n*^T m_i* / n^T m_i
+    if stage == BEHIND_I_R:
+        raise DecompositionError("pi is not in front of the reference camera I_R")
+    st.raise_for(status, "reconstruction")
+
+
+@kernel
+def m_prime_4_39(R_r: np.ndarray, x_hr: np.ndarray, alpha: np.ndarray, n_star: np.ndarray,
+                 n: np.ndarray, m_star: np.ndarray, m: np.ndarray
+                 ) -> tuple[int, np.ndarray, np.ndarray]:
+    """``m_i' = (R_r + x_hr c_i n^T) m_i / z_ratio_i`` (4-39) and ``z_i'/z_i`` (4-40),
+    ``c_i = alpha_i n*^T m_i* / n^T m_i``. Returns ``(stage, m_prime, z_ratio)``: stage
+    0, or ``BEHIND_I`` / ``BEHIND_I_R`` when pi is not in front of I or of I_R."""
+    N = m.shape[0]
+    nm = rows_dot(m, n)  # n^T m_i
+    if not nm.min() > 0.0:
+        return BEHIND_I, np.zeros((N, 3)), nm
+    c = alpha * rows_dot(m_star, n_star) / nm
     # (R_r + x_hr c_i n^T) m_i = R_r m_i + x_hr c_i (n^T m_i)
-    w = m @ R_r.T + np.outer(c * nm, x_hr)
+    w = rows_mv(R_r, m) + np.outer(c * nm, x_hr)
     z_ratio = w[:, 2].copy()  # (4-40)
     if not z_ratio.min() > 0.0:
-        raise DecompositionError("pi is not in front of the reference camera I_R")
-    return w / z_ratio[:, None], z_ratio  # (4-39)
+        return BEHIND_I_R, np.zeros((N, 3)), z_ratio
+    return 0, w / z_ratio.reshape((N, 1)), z_ratio  # (4-39)
+
+
+@kernel
+def daisy_chain_4_38(m: np.ndarray, m_s: np.ndarray, m_r_star: np.ndarray,
+                     basis_r: np.ndarray):
+    """The homographies (4-38) ``G_r`` and (4-35) ``G`` and their decompositions on the
+    known normals (the ``"known-normal"`` branch of :class:`DaisyChainReconstructor`).
+
+    Parameters
+    ----------
+    m, m_s : numpy.ndarray, shape (N, 3)
+        pi and pi* in camera I.
+    m_r_star : numpy.ndarray, shape (N, 3)
+        pi* in I_R.
+    basis_r : numpy.ndarray, shape (3, 3)
+        Rows ``a1, a2, n_r*`` (:func:`~armservo.geometry.homography.plane_basis_rows`).
+
+    Returns
+    -------
+    status, stage : int
+        ``OK`` and 0, or the failure and where (:func:`raise_chain`).
+    H_r, H, R_r : (3, 3), x_hr, n_star : (3,), R_bar : (3, 3), x_h : (3,)
+    """
+    I3, z3 = np.eye(3), np.zeros(3)
+    # (4-38): m_ri* = alpha_ri (R_r + x_hr n*^T) m_i*
+    status, H_r = scaled_homography(m_s, m_r_star)
+    if status != st.OK:
+        return status, HOMOGRAPHY, I3, I3, I3, z3, z3, I3, z3
+    status, H = scaled_homography(m_s, m)  # (4-35)
+    if status != st.OK:
+        return status, HOMOGRAPHY, I3, I3, I3, z3, z3, I3, z3
+    if is_singular(H_r):
+        return st.SINGULAR, INVERSE, I3, I3, I3, z3, z3, I3, z3
+    # n_r* is known, so H_r^-1 = R_r^T + y n_r*^T has one decomposition
+    status, _, Rt, _ = known_normal_2_4(inverse3(H_r), basis_r[2], basis_r[0], basis_r[1],
+                                        m_r_star, FIT_TOL)
+    if status != st.OK:
+        return status, KNOWN_NORMAL, I3, I3, I3, z3, z3, I3, z3
+    R_r = Rt.T.copy()
+    n_star = mv(Rt, basis_r[2])  # n* = R_r^T n_r* (4-18)
+    x_hr = mv(H_r, n_star) - mv(R_r, n_star)  # H_r n* = R_r n* + x_hr
+    # ... and G shares n*: one decomposition again
+    B = plane_basis_rows(n_star / math.sqrt(dot(n_star, n_star)))
+    status, _, R_bar, x_h = known_normal_2_4(H, B[2], B[0], B[1], m_s, FIT_TOL)
+    if status != st.OK:
+        return status, KNOWN_NORMAL, I3, I3, I3, z3, z3, I3, z3
+    return st.OK, 0, H_r, H, R_r, x_hr, n_star, R_bar, x_h
+
+
+@kernel
+def daisy_chain_4_39(H_r: np.ndarray, H: np.ndarray, m: np.ndarray, m_s: np.ndarray,
+                     m_r_star: np.ndarray, R_r: np.ndarray, x_hr: np.ndarray,
+                     n_star: np.ndarray, R_bar: np.ndarray, R_r_star: np.ndarray):
+    """From the decomposed ``G_r`` (4-38) and ``G`` (4-35): the depth ratios, (4-36),
+    the rotations (4-13), (4-1) and pi in I_R, (4-39), (4-40).
+
+    Returns
+    -------
+    status, stage : int
+        ``OK`` and 0, or the failure and where (:func:`raise_chain`).
+    alpha, alpha_r : (N,), H_n, R_n : (3, 3), n, x_nh : (3,), R_star, R, R_prime : (3, 3),
+    m_prime : (N, 3), z_ratio : (N,)
+    """
+    I3, z3, zN, zm = np.eye(3), np.zeros(3), np.zeros(m.shape[0]), np.zeros(m.shape)
+    alpha_r = depth_ratios_2_4(H_r, m_s, m_r_star)
+    alpha = depth_ratios_2_4(H, m_s, m)
+    if not (all_finite(alpha_r) and all_finite(alpha)):
+        return st.SINGULAR, RATIO_INFINITE, zN, zN, I3, I3, z3, z3, I3, I3, I3, zm, zN
+    if not min(alpha.min(), alpha_r.min()) > 0.0:
+        return st.NEGATIVE_DEPTH, RATIO_SIGN, zN, zN, I3, I3, z3, z3, I3, I3, I3, zm, zN
+    # (4-36): m_i* = (1/alpha_i)(R_n + x_nh n^T) m_i with G_n ~ G^-1. Its physical
+    # branch is the one consistent with G: R_n = R* R^T = R_bar^T and n = R_bar n*
+    # (the normal of pi rotates with the patch), so x_nh = (H_n - R_n) n.
+    if is_singular(H):
+        return st.SINGULAR, INVERSE, zN, zN, I3, I3, z3, z3, I3, I3, I3, zm, zN
+    H_n = inverse3(H)  # inv(H): also has a middle singular value of 1
+    R_n = R_bar.T.copy()
+    n = mv(R_bar, n_star)
+    x_nh = mv(H_n - R_n, n)
+    R_star = mm(R_r.T, R_r_star)  # (4-13): R_r = R_r* R*^T
+    R = mm(R_bar, R_star)  # (4-13): R_bar = R R*^T
+    R_prime = mm(mm(R_r_star, R_star.T), R)  # (4-1)
+    stage, m_prime, z_ratio = m_prime_4_39(R_r, x_hr, alpha, n_star, n, m_s, m)
+    if stage:
+        return st.NEGATIVE_DEPTH, stage, zN, zN, I3, I3, z3, z3, I3, I3, I3, zm, zN
+    return (st.OK, 0, alpha, alpha_r, H_n, R_n, n, x_nh, R_star, R, R_prime, m_prime,
+            z_ratio)
+
+
+@kernel
+def desired_depth_ratios_4_37(m_r_star: np.ndarray, T_ref: np.ndarray, C_ref: np.ndarray,
+                              m_rd: np.ndarray, i: int, alpha_rd_i: float
+                              ) -> tuple[int, int, np.ndarray]:
+    """``alpha_rdj = z_rj*/z_rdj`` of a desired image, (4-37): the homography of ``m_rd``
+    against ``p_ri*`` (its reference part precomputed), up to scale, scaled so that
+    feature ``i`` has the depth ratio ``alpha_rd_i``.
+
+    Returns
+    -------
+    status : int
+    which : int
+        On failure: 0 the homography's status, 1 points too close together for double
+        precision, 2 a point mapped to infinity, 3 a bad ``alpha_rd_i``.
+    alpha_rd : (N,)
+    """
+    za = np.zeros(m_rd.shape[0])
+    if not (alpha_rd_i > 0.0 and math.isfinite(alpha_rd_i)):
+        return st.NONFINITE, 3, za
+    status, H = homography_to_reference(m_r_star, T_ref, C_ref, m_rd, True)  # ~ G_rd
+    if status != st.OK:
+        return status, 0, za
+    if not all_finite(H):
+        return st.DEGENERATE, 1, za
+    a = depth_ratios_2_4(H, m_r_star, m_rd)
+    if not all_finite(a):
+        return st.SINGULAR, 2, za
+    return st.OK, 0, a * (alpha_rd_i / a[i])
+
+
+def raise_desired(status: int, which: int) -> None:
+    """The typed error of a :func:`desired_depth_ratios_4_37` status (nothing for ``OK``)."""
+    if status == st.OK:
+        return
+    if which == 1:
+        st.raise_for(status, "desired image", "the points are too close together")
+    if which == 2:
+        raise DecompositionError("depth ratios: the homography maps a point to infinity")
+    if which == 3:
+        raise InvalidMeasurementError("alpha_rd_i: expected a positive finite number")
+    st.raise_for(status, "desired image")
 
 
 @dataclass
@@ -238,7 +429,7 @@ class DaisyChainReconstructor:
         self.n_points = self.p_r_star.shape[0]
         self.m_r_star = _normalized_coordinates(self.A2_inv, self.p_r_star)  # (4-32)
         self.n_r_star = reference_normal(self.R_r_star, self.m_r_star, patch_normal)
-        self._basis_r = plane_basis(self.n_r_star)  # of the known-normal decomposition
+        self._basis_r = plane_basis_rows(self.n_r_star)  # rows a1, a2, n_r*
         self._ref_r = ReferenceHomography(self.m_r_star, True, "reference features p_r*")
         # (4-37) homographies of desired images against p_r* (stateless use only)
         self.desired_rec = desired_reconstructor(self.A2, self.p_r_star, self.n_r_star)
@@ -304,20 +495,15 @@ class DaisyChainReconstructor:
             p_star = as_pixels(p_star, "features of pi*", rows=self.n_points)
         m = _normalized_coordinates(self.A1_inv, p)  # (4-31)
         m_s = _normalized_coordinates(self.A1_inv, p_star)
-        # (4-38): m_ri* = alpha_ri (R_r + x_hr n*^T) m_i*
         # p, p_star are checked: the unchecked steps of the public functions from here
-        H_r = _normalized_homography(m_s, self.m_r_star)
-        H = _normalized_homography(m_s, m)  # (4-35)
-        n_r = self.n_r_star
         if self.branch == "known-normal":
-            # n_r* is known, so H_r^-1 = R_r^T + y n_r*^T has one decomposition
-            Rt, _ = _decompose_with_normal(_inverse3(H_r), self._basis_r, self.m_r_star)
-            R_r = Rt.T
-            n_star = Rt @ n_r  # n* = R_r^T n_r* (4-18)
-            x_hr = H_r @ n_star - R_r @ n_star  # H_r n* = R_r n* + x_hr
-            # ... and G shares n*: one decomposition again
-            R_bar, x_h = _decompose_with_normal(H, plane_basis(n_star), m_s)
+            status, stage, H_r, H, R_r, x_hr, n_star, R_bar, x_h = daisy_chain_4_38(
+                m, m_s, self.m_r_star, self._basis_r)  # (4-38), (4-35)
+            raise_chain(status, stage)
         else:
+            n_r = self.n_r_star
+            H_r = _normalized_homography(m_s, self.m_r_star)  # (4-38)
+            H = _normalized_homography(m_s, m)  # (4-35)
             cr = [c for c in _decompose_homography(H_r, m_s, None) if c.visible]
             # physics: R_r n* must be the known normal n_r* of pi* in I_R
             sr = _pick(cr, lambda c: float((c.R @ c.n) @ n_r), self.previous_R_r, "G_r (4-38)")
@@ -328,21 +514,11 @@ class DaisyChainReconstructor:
             cg = [c for c in _decompose_homography(H, m_s, n_star) if c.visible]
             sg = _pick(cg, lambda c: float(c.n @ n_star), self.previous_R_bar, "G (4-35)")
             R_bar, x_h = sg.R, sg.t
-        alpha_r = _depth_ratios(H_r, m_s, self.m_r_star)
-        alpha = _depth_ratios(H, m_s, m)
-        if not min(alpha.min(), alpha_r.min()) > 0.0:
-            raise DecompositionError("non-positive depth ratio")
-        # (4-36): m_i* = (1/alpha_i)(R_n + x_nh n^T) m_i with G_n ~ G^-1. Its physical
-        # branch is the one consistent with G: R_n = R* R^T = R_bar^T and n = R_bar n*
-        # (the normal of pi rotates with the patch), so x_nh = (H_n - R_n) n.
-        H_n = _inverse3(H)  # inv(H): also has a middle singular value of 1
-        R_n = R_bar.T
-        n = R_bar @ n_star
-        x_nh = (H_n - R_n) @ n
-        R_star = R_r.T @ self.R_r_star  # (4-13): R_r = R_r* R*^T
-        R = R_bar @ R_star  # (4-13): R_bar = R R*^T
-        R_prime = self.R_r_star @ R_star.T @ R  # (4-1)
-        m_prime, z_ratio = _m_prime(R_r, x_hr, alpha, n_star, n, m_s, m)
+        status, stage, alpha, alpha_r, H_n, R_n, n, x_nh, R_star, R, R_prime, m_prime, \
+            z_ratio = daisy_chain_4_39(H_r, H, m, m_s, self.m_r_star, np.ascontiguousarray(R_r),
+                                       np.ascontiguousarray(x_hr), np.ascontiguousarray(n_star),
+                                       np.ascontiguousarray(R_bar), self.R_r_star)
+        raise_chain(status, stage)
         self.previous_R_r, self.previous_R_bar = R_r, R_bar
         return DaisyChainReconstruction(m, m_s, H, H_n, H_r, alpha, alpha_r, R_bar, R_n, R_r,
                                         x_h, x_nh, x_hr, n_star, n, R_star, R, R_prime,
@@ -371,9 +547,11 @@ class DaisyChainReconstructor:
         """
         i = as_index(i, self.n_points, "feature index")
         alpha_rd_i = as_scalar(alpha_rd_i, "alpha_rd_i", positive=True)
-        H = self._ref_r(m_rd, "desired image")  # ~ G_rd in normalized coordinates
-        a = depth_ratios(H, self.m_r_star, m_rd)
-        return a * (alpha_rd_i / float(a[i]))
+        m_rd = as_points(m_rd, 3, "desired image", rows=self.n_points)
+        status, which, a = desired_depth_ratios_4_37(self.m_r_star, self._ref_r.T_ref,
+                                                     self._ref_r.C_ref, m_rd, i, alpha_rd_i)
+        raise_desired(status, which)
+        return a
 
     def desired_reconstructor(self) -> EuclideanReconstructor:
         """The (4-37) reconstructor of the desired images (:func:`desired_reconstructor`)."""

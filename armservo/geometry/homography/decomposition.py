@@ -17,7 +17,7 @@ from armservo.geometry.rotations import project_to_so3
 
 __all__ = ["PURE_ROTATION_TOL", "NORMALIZED_TOL", "KNOWN_NORMAL_TOL", "decompose_2_4",
            "known_normal_2_4", "so3_projection", "HomographySolution", "decompose_homography",
-           "plane_basis"]
+           "plane_basis", "plane_basis_rows"]
 
 
 PURE_ROTATION_TOL = 1e-12
@@ -211,7 +211,16 @@ def plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     InvalidMeasurementError
         ``n`` not 3 finite numbers, or zero.
     """
-    n = as_vector(n, 3, "plane normal", unit=True)
-    a1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-    a1 /= np.linalg.norm(a1)
-    return a1, np.cross(n, a1), n
+    B = plane_basis_rows(as_vector(n, 3, "plane normal", unit=True))
+    return B[0], B[1], B[2]
+
+
+@kernel
+def plane_basis_rows(n: np.ndarray) -> np.ndarray:
+    """:func:`plane_basis` of a unit normal, as the rows ``a1, a2, n`` of a (3, 3) array."""
+    e = np.array((1.0, 0.0, 0.0)) if abs(n[0]) < 0.9 else np.array((0.0, 1.0, 0.0))
+    a1 = cross(n, e)
+    a1 = a1 / math.sqrt(dot(a1, a1))
+    B = np.empty((3, 3))
+    B[0], B[1], B[2] = a1, cross(n, a1), n
+    return B
