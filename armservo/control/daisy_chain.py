@@ -149,14 +149,16 @@ def step_4(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_r_star: np.nda
            times: np.ndarray, coef: np.ndarray, par: np.ndarray, state: np.ndarray,
            out: np.ndarray) -> int:
     """One tick of Chapter 4 from the pixels ``p`` (2N, 2) of pi then pi* in camera I: the
-    feature checks, the daisy chain (4-35)-(4-40) on the known normals, the desired
-    signals of the video in I_R, then (4-41)-(4-55) and the desired pixels in I.
+    feature checks, the daisy chain (4-35)-(4-40), the desired signals of the video in
+    I_R, then (4-41)-(4-55) and the desired pixels in I.
 
-    ``geo`` (7, 3, 3): ``A1, A1^-1, A2^-1``, the plane basis ``(a1, a2, n_r*)`` of pi* in
-    I_R, ``R_r*``, and the reference homography data ``T_ref, C_ref`` of ``p_ri*``;
+    ``geo`` (9, 3, 3): ``A1, A1^-1, A2^-1``, the plane basis ``(a1, a2, n_r*)`` of pi* in
+    I_R, ``R_r*``, the reference homography data ``T_ref, C_ref`` of ``p_ri*``, and the
+    previous ``R_r``, ``R_bar`` (the continuity prior of the ``"decompose"`` branch);
     ``m_r_star`` (N, 3): pi* in I_R; ``times, coef``: the fitted desired channels;
     ``par``: ``h, gamma, i, feedforward_lead, K_w (3), K_v (3), s_i (3)``, the bound of
-    the twist and the estimate; ``state``: ``z_hat``. ``out``: the twist ``(v_c, w_c)``
+    the twist and the estimate, whether the branch is ``"known-normal"``; ``state``:
+    ``z_hat``, whether a previous ``R_r``, ``R_bar`` exists. ``out``: the twist ``(v_c, w_c)``
     (6), ``e`` (3), ``q~`` (4), the ``z_hat`` used (1), ``p_d`` (4N), then ``p_rd`` (2N),
     ``w_cd`` (3), ``z_i'/z_ri*`` (1). The state changes only when the tick succeeds.
     Returns a status: ``UNBOUNDED`` when the twist (``out[13] = 0``) or ``z_hat`` (1)
@@ -177,7 +179,7 @@ def step_4(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_r_star: np.nda
         geo[4], geo[5], geo[6]
     m, m_s = normalize_2_6(A1_inv, p_pi), normalize_2_6(A1_inv, p_star)  # (4-31)
     status, _, H_r, H, R_r, x_hr, n_star, R_bar, _ = daisy_chain_4_38(
-        m, m_s, m_r_star, basis_r)  # (4-38), (4-35)
+        m, m_s, m_r_star, basis_r, par[14] > 0.0, geo[7:9], state[1] > 0.0)  # (4-38), (4-35)
     if status != st.OK:
         return status
     status, _, alpha, alpha_r, _, _, _, _, _, _, R_prime, m_prime, z_ratio = \
@@ -222,7 +224,8 @@ def step_4(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_r_star: np.nda
     out[j:j + 2 * n] = p_rd.ravel()
     out[j + 2 * n:j + 2 * n + 3] = w_cd
     out[j + 2 * n + 3] = math.exp(ln_ratio)
-    state[0] = z_next
+    state[0], state[1] = z_next, 1.0
+    geo[7], geo[8] = R_r, R_bar
     return st.OK
 
 
@@ -233,8 +236,8 @@ class DaisyChainTracker(KernelController):
     Parameters
     ----------
     chain : DaisyChainReconstructor
-        Holds A1, A2, ``p_ri*`` and ``R_r*``; reconstructs (4-35)-(4-40) each tick (its
-        ``"known-normal"`` branch; the ``"decompose"`` one is not compiled).
+        Holds A1, A2, ``p_ri*``, ``R_r*`` and the branch of the decompositions; the tick
+        reconstructs (4-35)-(4-40) as :meth:`DaisyChainReconstructor.reconstruct` does.
     desired : DesiredImageTrajectory
         The desired video of I_R, reconstructed against ``p_ri*`` by (4-37) with
         ``rotation_map = desired_rotation_map_441(R_r*)``: its ``q_d`` is the (4-42)
@@ -257,13 +260,12 @@ class DaisyChainTracker(KernelController):
     Raises
     ------
     ConfigError
-        A bad ``z_star_hat0`` or ``feedforward_lead``, or a chain of the ``"decompose"``
-        branch.
+        A bad ``z_star_hat0`` or ``feedforward_lead``.
     InvalidMeasurementError
         A bad ``s_i``, or desired images with another number of points than ``p_r*``.
     """
 
-    _state_names = ("state", "chain")  # the kernel changes state only on success
+    _state_names = ("state", "geo", "chain")  # the kernel changes state, geo[7:9] on success
     _estimate_names = ("state",)
     where = "daisy-chain tracker (4-54)"
     kernel = staticmethod(step_4)
@@ -279,9 +281,6 @@ class DaisyChainTracker(KernelController):
         feedforward_lead = as_scalar(feedforward_lead, "feedforward_lead", error=ConfigError)
         if not 0.0 <= feedforward_lead <= 1.0:
             raise ConfigError(f"feedforward_lead must be in [0, 1], got {feedforward_lead}")
-        if chain.branch != "known-normal":
-            raise ConfigError(f"the tracker runs the 'known-normal' branch of the chain, got "
-                              f"{chain.branch!r}")
         self.feedforward_lead = feedforward_lead
         self.chain = chain
         self.desired = desired
@@ -294,12 +293,12 @@ class DaisyChainTracker(KernelController):
         self.extra_signals = (("p_rd", (self.n, 2)), ("w_cd", (3,)), ("z_prime_ratio", ()))
         ref = chain._ref_r
         self.geo = np.stack((chain.A1, chain.A1_inv, chain.A2_inv, chain._basis_r,
-                             chain.R_r_star, ref.T_ref, ref.C_ref))
+                             chain.R_r_star, ref.T_ref, ref.C_ref, np.eye(3), np.eye(3)))
         sig = desired._signal
-        self.state = np.array([self.z_hat0])
+        self.state = np.array([self.z_hat0, 0.0])
         self.out = np.zeros(14 + 6 * self.n + 4)
         par = np.concatenate(([sig.h, gains.gamma, self.i, feedforward_lead], gains.K_w,
-                              gains.K_v, s_i, [self.limit]))
+                              gains.K_v, s_i, [self.limit, chain.branch == "known-normal"]))
         self.kernel_args = (self.geo, chain.m_r_star, sig.times, sig.coef, par, self.state,
                             self.out)
 
@@ -329,7 +328,7 @@ class DaisyChainTracker(KernelController):
 
     def reset(self) -> None:
         """Restore the initial estimate and forget the decomposition history."""
-        self.state[0] = self.z_hat0
+        self.state[:] = (self.z_hat0, 0.0)
         self.chain.reset()
 
     def desired_pixels_in_I(self, rec, p_rd: np.ndarray, alpha_rd_i: float,
@@ -358,12 +357,15 @@ class DaisyChainTracker(KernelController):
 
     def _explain(self, p: np.ndarray, status: int) -> None:
         """An unbounded twist or estimate by its name; a failed reconstruction by the
-        chain's stage-by-stage one (its detail; ``chain`` is restored); then the desired
-        depth ratios (4-37)."""
+        chain's (its detail, given the kernel's continuity prior; ``chain`` is restored);
+        then the desired depth ratios (4-37)."""
         if status == st.UNBOUNDED:
             if int(self.out[13]) == 0:
                 raise twist_error(self.out[0:6].copy())
             raise estimate_error("z_hat", self.limit)
-        n = self.n
-        self.chain.reconstruct(p[:n], p[n:])
+        n, ch = self.n, self.chain
+        has_prev = self.state[1] > 0.0
+        ch.previous_R_r = self.geo[7].copy() if has_prev else None
+        ch.previous_R_bar = self.geo[8].copy() if has_prev else None
+        ch.reconstruct(p[:n], p[n:])
         raise_desired(status, int(self.out[13]))

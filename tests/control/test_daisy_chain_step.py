@@ -13,7 +13,6 @@ import pytest
 from armservo.control.base import angular_velocity_3_19, minimal_error_quaternion
 from armservo.control.daisy_chain import DaisyChainTracker, step_4
 from armservo.errors import (
-    ConfigError,
     DecompositionError,
     DegenerateFeaturesError,
     InvalidMeasurementError,
@@ -180,13 +179,15 @@ def test_a_rejected_sample_changes_no_state(case):
     z0 = ctrl.z_hat
     if case == "huge z_hat":
         ctrl.z_hat = 1e305
-    before = ctrl.state.copy()
+    before, geo = ctrl.state.copy(), ctrl.geo.copy()
     with pytest.raises(error, match=re.escape(words) if words else None):
         ctrl.update(bad, 2 * DT, dt)
     np.testing.assert_array_equal(ctrl.state, before)
+    np.testing.assert_array_equal(ctrl.geo, geo)
     if bad.shape == p.shape and np.isfinite(bad).all():  # the kernel itself keeps its state
         assert step_4(bad, 2 * DT, dt, *ctrl.kernel_args) != 0
         np.testing.assert_array_equal(ctrl.state, before)
+        np.testing.assert_array_equal(ctrl.geo, geo)
     ctrl.z_hat = z0
     twin = _tracker(case)[1]  # the same ticks without the rejected one
     twin.update(p, 0.0, DT)
@@ -207,11 +208,30 @@ def test_the_reconstructor_keeps_its_python_api():
     d = ctrl.desired.sample(0.3)
     ctrl.desired_pixels_in_I(rec, d.p_d, math.exp(-float(d.p_ed[2])), p_d)
     np.testing.assert_allclose(p_d, out.p_d[:n], rtol=0, atol=1e-9)
-    with pytest.raises(ConfigError, match="known-normal"):
-        DaisyChainTracker(DaisyChainReconstructor(ctrl.chain.A1, ctrl.chain.A2,
-                                                  ctrl.chain.p_r_star, ctrl.chain.R_r_star,
-                                                  branch="decompose"),
-                          ctrl.desired, ctrl.s_i, ctrl.gains, 1.0)
+
+
+@pytest.mark.parametrize("name", ["ch4-daisy-chain", "arm-daisy-chain"])
+def test_the_decompose_branch_is_compiled_too(name):
+    """Both branches of the chain in step_4: identical on exact data, the continuity prior
+    kept by the kernel, and the Python reconstructor of that branch agrees."""
+    built = build(name)
+    ctrl = built.controller
+    ch = ctrl.chain
+    chain = DaisyChainReconstructor(ch.A1, ch.A2, ch.p_r_star, ch.R_r_star, branch="decompose")
+    other = DaisyChainTracker(chain, ctrl.desired, ctrl.s_i, ctrl.gains, ctrl.z_hat0)
+    n, worst = ctrl.n, 0.0
+    for k in range(100):
+        t = k * 5e-3
+        p = pixels(built, t)
+        a, b = ctrl.update(p, t, 5e-3), other.update(p, t, 5e-3)
+        rec = chain.reconstruct(p[:n], p[n:])  # the Python path of the same branch
+        worst = max(worst, rel(a.twist, b.twist), rel(a.p_d, b.p_d), rel(a.e, b.e),
+                    rel(other.geo[7], rec.R_r), rel(other.geo[8], rec.R_bar))
+        built.plant.apply(a.twist, 5e-3)
+    assert worst <= 1e-9, worst
+    assert other.state[1] == 1.0
+    other.reset()
+    assert other.state[1] == 0.0 and other.z_hat == ctrl.z_hat0
 
 
 class _PythonOnly:

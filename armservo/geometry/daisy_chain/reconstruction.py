@@ -6,6 +6,11 @@ Branches of the decompositions are chosen with the physics: positive depths
 (cheirality), the known normal ``n_r* = R_r* e3`` of pi* in I_R (from ``R_r*`` and the
 patch plane), consistency of the normals between homographies, then continuity with
 the previous tick.
+
+The chain is compiled (:func:`daisy_chain_4_38`, :func:`daisy_chain_4_39`,
+:func:`desired_depth_ratios_4_37`): :class:`DaisyChainReconstructor` and the compiled tick
+of Chapter 4 (:func:`~armservo.control.daisy_chain.step_4`) call the same kernels; a
+failed stage is named by :func:`raise_chain`.
 """
 
 from __future__ import annotations
@@ -35,16 +40,16 @@ from armservo.geometry.checks import (
 )
 from armservo.geometry.daisy_chain.homographies import (
     FIT_TOL,
-    _normalized_homography,
     raise_homography,
     raise_known_normal,
     reference_normal,
     scaled_homography,
 )
 from armservo.geometry.homography.decomposition import (
-    _decompose_homography,
+    decompose_2_4,
     known_normal_2_4,
     plane_basis_rows,
+    so3_projection,
 )
 from armservo.geometry.homography.estimation import check_features
 from armservo.geometry.homography.reconstruction import (
@@ -70,7 +75,7 @@ from armservo.geometry.projective import (
 __all__ = ["reconstruct_m_prime", "DaisyChainReconstruction", "DaisyChainReconstructor",
            "desired_reconstructor", "desired_rotation_map_441", "m_prime_4_39",
            "daisy_chain_4_38", "daisy_chain_4_39", "desired_depth_ratios_4_37",
-           "raise_chain", "raise_desired"]
+           "raise_chain", "raise_desired", "pick_candidate"]
 
 _I3 = np.eye(3)
 _TIE = 1e-9  # two branches whose scores differ by less are a tie
@@ -129,7 +134,8 @@ def _m_prime(R_r: np.ndarray, x_hr: np.ndarray, alpha: np.ndarray, n_star: np.nd
 
 
 # where a compiled daisy-chain step failed (its message in raise_chain)
-HOMOGRAPHY, INVERSE, KNOWN_NORMAL, RATIO_INFINITE, RATIO_SIGN, BEHIND_I, BEHIND_I_R = range(1, 8)
+HOMOGRAPHY, INVERSE, KNOWN_NORMAL, RATIO_INFINITE, RATIO_SIGN, BEHIND_I, BEHIND_I_R, \
+    PICK_G_R, PICK_G = range(1, 10)
 
 
 def raise_chain(status: int, stage: int) -> None:
@@ -149,6 +155,9 @@ def raise_chain(status: int, stage: int) -> None:
         raise DecompositionError("pi is not in front of camera I (n^T m_i <= 0)")
     if stage == BEHIND_I_R:
         raise DecompositionError("pi is not in front of the reference camera I_R")
+    if stage in (PICK_G_R, PICK_G):
+        raise DecompositionError(f"{'G_r (4-38)' if stage == PICK_G_R else 'G (4-35)'}: no "
+                                 "solution puts the plane in front of the camera")
     st.raise_for(status, "reconstruction")
 
 
@@ -173,10 +182,32 @@ def m_prime_4_39(R_r: np.ndarray, x_hr: np.ndarray, alpha: np.ndarray, n_star: n
 
 
 @kernel
+def pick_candidate(R: np.ndarray, score: np.ndarray, visible: np.ndarray, count: int,
+                   previous: np.ndarray, has_previous: bool) -> int:
+    """The best-scoring of the first ``count`` candidates that are visible; a tie
+    (:data:`_TIE`) is broken by continuity with ``previous`` (the larger
+    ``sum(R * previous)``). -1 when none is visible."""
+    best, second = -1, -1
+    for k in range(count):
+        if not visible[k]:
+            continue
+        if best < 0 or score[k] > score[best]:
+            best, second = k, best
+        elif second < 0 or score[k] > score[second]:
+            second = k
+    if second < 0 or score[best] - score[second] > _TIE or not has_previous:
+        return best
+    if np.sum(R[second] * previous) > np.sum(R[best] * previous):
+        return second
+    return best
+
+
+@kernel
 def daisy_chain_4_38(m: np.ndarray, m_s: np.ndarray, m_r_star: np.ndarray,
-                     basis_r: np.ndarray):
-    """The homographies (4-38) ``G_r`` and (4-35) ``G`` and their decompositions on the
-    known normals (the ``"known-normal"`` branch of :class:`DaisyChainReconstructor`).
+                     basis_r: np.ndarray, known_normal: bool, previous: np.ndarray,
+                     has_previous: bool):
+    """The homographies (4-38) ``G_r`` and (4-35) ``G`` and their physical decompositions
+    (the two branches of :class:`DaisyChainReconstructor`).
 
     Parameters
     ----------
@@ -186,6 +217,11 @@ def daisy_chain_4_38(m: np.ndarray, m_s: np.ndarray, m_r_star: np.ndarray,
         pi* in I_R.
     basis_r : numpy.ndarray, shape (3, 3)
         Rows ``a1, a2, n_r*`` (:func:`~armservo.geometry.homography.plane_basis_rows`).
+    known_normal : bool
+        The closed form on the known normals, else every candidate of
+        :func:`~armservo.geometry.homography.decompose_2_4` scored by the physics.
+    previous : numpy.ndarray, shape (2, 3, 3)
+        The previous ``R_r`` and ``R_bar`` (ties of the candidates), if ``has_previous``.
 
     Returns
     -------
@@ -194,6 +230,7 @@ def daisy_chain_4_38(m: np.ndarray, m_s: np.ndarray, m_r_star: np.ndarray,
     H_r, H, R_r : (3, 3), x_hr, n_star : (3,), R_bar : (3, 3), x_h : (3,)
     """
     I3, z3 = np.eye(3), np.zeros(3)
+    n_r = basis_r[2]
     # (4-38): m_ri* = alpha_ri (R_r + x_hr n*^T) m_i*
     status, H_r = scaled_homography(m_s, m_r_star)
     if status != st.OK:
@@ -201,21 +238,43 @@ def daisy_chain_4_38(m: np.ndarray, m_s: np.ndarray, m_r_star: np.ndarray,
     status, H = scaled_homography(m_s, m)  # (4-35)
     if status != st.OK:
         return status, HOMOGRAPHY, I3, I3, I3, z3, z3, I3, z3
-    if is_singular(H_r):
-        return st.SINGULAR, INVERSE, I3, I3, I3, z3, z3, I3, z3
-    # n_r* is known, so H_r^-1 = R_r^T + y n_r*^T has one decomposition
-    status, _, Rt, _ = known_normal_2_4(inverse3(H_r), basis_r[2], basis_r[0], basis_r[1],
-                                        m_r_star, FIT_TOL)
-    if status != st.OK:
-        return status, KNOWN_NORMAL, I3, I3, I3, z3, z3, I3, z3
-    R_r = Rt.T.copy()
-    n_star = mv(Rt, basis_r[2])  # n* = R_r^T n_r* (4-18)
-    x_hr = mv(H_r, n_star) - mv(R_r, n_star)  # H_r n* = R_r n* + x_hr
-    # ... and G shares n*: one decomposition again
-    B = plane_basis_rows(n_star / math.sqrt(dot(n_star, n_star)))
-    status, _, R_bar, x_h = known_normal_2_4(H, B[2], B[0], B[1], m_s, FIT_TOL)
-    if status != st.OK:
-        return status, KNOWN_NORMAL, I3, I3, I3, z3, z3, I3, z3
+    if known_normal:
+        if is_singular(H_r):
+            return st.SINGULAR, INVERSE, I3, I3, I3, z3, z3, I3, z3
+        # n_r* is known, so H_r^-1 = R_r^T + y n_r*^T has one decomposition
+        status, _, Rt, _ = known_normal_2_4(inverse3(H_r), n_r, basis_r[0], basis_r[1],
+                                            m_r_star, FIT_TOL)
+        if status != st.OK:
+            return status, KNOWN_NORMAL, I3, I3, I3, z3, z3, I3, z3
+        R_r = Rt.T.copy()
+        n_star = mv(Rt, n_r)  # n* = R_r^T n_r* (4-18)
+        x_hr = mv(H_r, n_star) - mv(R_r, n_star)  # H_r n* = R_r n* + x_hr
+        # ... and G shares n*: one decomposition again
+        B = plane_basis_rows(n_star / math.sqrt(dot(n_star, n_star)))
+        status, _, R_bar, x_h = known_normal_2_4(H, B[2], B[0], B[1], m_s, FIT_TOL)
+        if status != st.OK:
+            return status, KNOWN_NORMAL, I3, I3, I3, z3, z3, I3, z3
+        return st.OK, 0, H_r, H, R_r, x_hr, n_star, R_bar, x_h
+    count, Rs, ts, ns, vis = decompose_2_4(H_r, m_s)
+    if count == 0:  # pure rotation of I relative to I_R: the normal is unobservable
+        R_r, x_hr = so3_projection(H_r), z3
+        n_star = mv(R_r.T, n_r)
+    else:
+        score = np.array([dot(mv(Rs[k], ns[k]), n_r) for k in range(4)])  # R_r n* = n_r*
+        k = pick_candidate(Rs, score, vis, count, previous[0], has_previous)
+        if k < 0:
+            return st.NOT_VISIBLE, PICK_G_R, I3, I3, I3, z3, z3, I3, z3
+        R_r, x_hr, n_star = Rs[k].copy(), ts[k].copy(), ns[k].copy()
+    # (4-35): m_i = alpha_i (R_bar + x_h n*^T) m_i*, n* shared with G_r
+    count, Rs, ts, ns, vis = decompose_2_4(H, m_s)
+    if count == 0:
+        R_bar, x_h = so3_projection(H), z3
+    else:
+        score = np.array([dot(ns[k], n_star) for k in range(4)])
+        k = pick_candidate(Rs, score, vis, count, previous[1], has_previous)
+        if k < 0:
+            return st.NOT_VISIBLE, PICK_G, I3, I3, I3, z3, z3, I3, z3
+        R_bar, x_h = Rs[k].copy(), ts[k].copy()
     return st.OK, 0, H_r, H, R_r, x_hr, n_star, R_bar, x_h
 
 
@@ -363,18 +422,6 @@ def _check_rotation(R: np.ndarray, name: str) -> np.ndarray:
     return R
 
 
-def _pick(cands: list, score, previous: np.ndarray | None, what: str):
-    """The best-scoring candidate; a tie is broken by continuity with ``previous``."""
-    if not cands:
-        raise DecompositionError(f"{what}: no solution puts the plane in front of the camera")
-    if len(cands) == 1:
-        return cands[0]
-    scored = sorted(cands, key=score, reverse=True)
-    if score(scored[0]) - score(scored[1]) > _TIE or previous is None:
-        return scored[0]
-    return max(scored[:2], key=lambda s: float(np.sum(s.R * previous)))
-
-
 class DaisyChainReconstructor:
     """Reconstruction of Section 4.4 from the pixels of camera I and the constant ``p_ri*``.
 
@@ -496,28 +543,16 @@ class DaisyChainReconstructor:
         m = _normalized_coordinates(self.A1_inv, p)  # (4-31)
         m_s = _normalized_coordinates(self.A1_inv, p_star)
         # p, p_star are checked: the unchecked steps of the public functions from here
-        if self.branch == "known-normal":
-            status, stage, H_r, H, R_r, x_hr, n_star, R_bar, x_h = daisy_chain_4_38(
-                m, m_s, self.m_r_star, self._basis_r)  # (4-38), (4-35)
-            raise_chain(status, stage)
-        else:
-            n_r = self.n_r_star
-            H_r = _normalized_homography(m_s, self.m_r_star)  # (4-38)
-            H = _normalized_homography(m_s, m)  # (4-35)
-            cr = [c for c in _decompose_homography(H_r, m_s, None) if c.visible]
-            # physics: R_r n* must be the known normal n_r* of pi* in I_R
-            sr = _pick(cr, lambda c: float((c.R @ c.n) @ n_r), self.previous_R_r, "G_r (4-38)")
-            R_r, x_hr, n_star = sr.R, sr.t, sr.n
-            if not np.all(np.isfinite(n_star)):  # pure rotation of I relative to I_R
-                n_star = R_r.T @ n_r
-            # (4-35): m_i = alpha_i (R_bar + x_h n*^T) m_i*, n* shared with G_r
-            cg = [c for c in _decompose_homography(H, m_s, n_star) if c.visible]
-            sg = _pick(cg, lambda c: float(c.n @ n_star), self.previous_R_bar, "G (4-35)")
-            R_bar, x_h = sg.R, sg.t
+        has_prev = self.previous_R_r is not None and self.previous_R_bar is not None
+        prev = np.stack((self.previous_R_r, self.previous_R_bar)) if has_prev else \
+            np.zeros((2, 3, 3))
+        status, stage, H_r, H, R_r, x_hr, n_star, R_bar, x_h = daisy_chain_4_38(
+            m, m_s, self.m_r_star, self._basis_r, self.branch == "known-normal", prev,
+            has_prev)  # (4-38), (4-35)
+        raise_chain(status, stage)
         status, stage, alpha, alpha_r, H_n, R_n, n, x_nh, R_star, R, R_prime, m_prime, \
-            z_ratio = daisy_chain_4_39(H_r, H, m, m_s, self.m_r_star, np.ascontiguousarray(R_r),
-                                       np.ascontiguousarray(x_hr), np.ascontiguousarray(n_star),
-                                       np.ascontiguousarray(R_bar), self.R_r_star)
+            z_ratio = daisy_chain_4_39(H_r, H, m, m_s, self.m_r_star, R_r, x_hr, n_star, R_bar,
+                                       self.R_r_star)
         raise_chain(status, stage)
         self.previous_R_r, self.previous_R_bar = R_r, R_bar
         return DaisyChainReconstruction(m, m_s, H, H_n, H_r, alpha, alpha_r, R_bar, R_n, R_r,
