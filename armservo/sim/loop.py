@@ -8,8 +8,9 @@ state with a zero command.
 
 A controller with a compiled step (``kernel``, ``kernel_args``, ``out``), a pinhole
 camera and a camera on the body or fixed run the compiled tick of
-:mod:`armservo.sim.tick`; everything else runs the same kernels one Python call at a
-time. A tick that fails is replayed through the Python path, which raises the typed
+:mod:`armservo.sim.tick`, with the sensor's frame rate, latency and pixel noise of exact
+features in :mod:`armservo.sim.sensor_tick`; everything else (rendered features) runs
+the same kernels one Python call at a time. A tick that fails is replayed through the Python path, which raises the typed
 error with its detail. :func:`load_kernels` (called by :func:`run_closed_loop` before
 its first tick) compiles or loads from the cache the kernels of a run, so that none is
 loaded inside the loop.
@@ -38,9 +39,11 @@ from armservo.errors import (
     ResolverError,
     RunInterrupted,
 )
+from armservo.sim import sensor_tick as SK
 from armservo.sim import tick as K
 from armservo.sim.log import SignalLog
 from armservo.sim.plants import ArmBody, FreeBody, ServoPlant
+from armservo.sim.sensor import Sensor
 
 __all__ = ["RunResult", "CompiledTick", "run_closed_loop", "load_kernels", "measure",
            "se3_to_vec", "log_shapes"]
@@ -114,7 +117,16 @@ class CompiledTick:
                 and getattr(camera, "model", "") == "pinhole"
                 and hasattr(controller, "kernel") and hasattr(controller, "kernel_args"))
 
-    def __init__(self, plant: ServoPlant, camera, controller, log: SignalLog):
+    @staticmethod
+    def senses(sensor) -> bool:
+        """Whether the compiled tick does what ``sensor`` does: none, or exact features
+        (frame rate, latency and pixel noise in :mod:`armservo.sim.sensor_tick`)."""
+        return sensor is None or (
+            isinstance(sensor, Sensor) and sensor.options.features == "exact"
+            and type(sensor).__call__ is Sensor.__call__
+            and type(sensor)._expose is Sensor._expose)
+
+    def __init__(self, plant: ServoPlant, camera, controller, log: SignalLog, sensor=None):
         self.plant, self.controller, self.log = plant, controller, log
         body, mount = plant.body, plant.mount
         parts = [x for x in (plant.body_points, plant.world_points, plant.directions)
@@ -127,6 +139,8 @@ class CompiledTick:
                                    _extra_columns(log, controller))).astype(np.int64)
         self.cam = np.vstack((camera.A, [*camera.resolution, camera.min_depth]))
         self.p = np.empty((sum(counts), 2))
+        # the sensor's schedule, delay queue, noise and held measurement, compiled
+        self.held = None if sensor is None else SK.HeldSensor(sensor, log, sum(counts))
         self.path = mount.path if mount.on_body is None else None
         self.M_cam = (mount.on_body if mount.on_body is not None else
                       mount.path(0.0)).homogeneous.copy()
@@ -157,6 +171,8 @@ class CompiledTick:
         """Bring the plant's Python state up to the kernels' (before a Python tick)."""
         if not self.arm:
             self.plant.body.T = pin.SE3(self.M_body)
+        if self.held is not None:
+            self.held.sync()
 
     def _measure_and_command(self, k: int, t: float, dt: float, M_body, M_cam, J) -> int:
         """The generic path: sense, the controller's own kernel, command (three calls)."""
@@ -165,6 +181,10 @@ class CompiledTick:
                     self.q, self.q_lim)
         if s != st.OK:
             return s
+        if self.held is not None:
+            s = SK.hold(log.buffer, k, t, self.lay, self.p, *self.held.arrays)
+            if s != st.OK:
+                return s
         s = c.kernel(self.p, t, dt, *c.kernel_args)
         if s != st.OK:
             return s
@@ -177,9 +197,17 @@ class CompiledTick:
         """Ticks ``k0 .. k1 - 1``; returns ``(k, status)`` of the first that failed, or
         ``(k1, OK)``. ``timer`` (length ``k1 - k0``) receives each tick's duration, s."""
         self.wd[8] = dt
-        if self.arm:
-            return self._run_arm(k0, k1, n, dt, timer)
-        return self._run_free(k0, k1, n, dt, timer)
+        run = self._run_arm if self.arm else self._run_free
+        if self.held is None:
+            return run(k0, k1, n, dt, timer)
+        while True:  # the sensor's noise drawn ahead, block by block
+            self.held.refill(k1 - k0)
+            k, s = run(k0, k1, n, dt, timer)
+            if s != SK.NEED_NOISE:
+                return k, s
+            if timer is not None:
+                timer = timer[k - k0:]
+            k0 = k
 
     def _run_free(self, k0, k1, n, dt, timer):
         log, M_body, M_cam, path = self.log, self.M_body, self.M_cam, self.path
@@ -208,9 +236,14 @@ class CompiledTick:
             J, M, x = np.zeros((6, nv)), np.eye(4), np.zeros(nv)
             buf, lay, q = self.log.buffer, self.lay, self.q
             wd, P = self.qp
-            tick = entry_point(K.tick_3_3, buf, 0, lay, M, self.M_cam, self.pts, self.cam,
-                               self.p, q, self.q_lim, *c.kernel_args[:6], c.out, J, wd,
-                               P) if self.fused else None
+            args = (buf, 0, lay, M, self.M_cam, self.pts, self.cam, self.p, q, self.q_lim,
+                    *c.kernel_args[:6], c.out, J, wd, P)
+            if not self.fused:
+                tick = None
+            elif self.held is None:
+                tick = entry_point(K.tick_3_3, *args)
+            else:
+                tick = entry_point(SK.tick_3_3_held, *args, *self.held.arrays)
             self._ep = (tick,
                         entry_point(K.apply, buf, 0, lay, x, P, wd, self.R, self.qd, self.v,
                                     q, self.q_lim, True),
@@ -238,6 +271,8 @@ class CompiledTick:
             preload(K.se3_integrate, M_body, c.out[0:6], t)
         preload(K.sense, buf, k, t, lay, M_body, self.M_cam, self.pts, self.cam, self.p,
                 self.q, self.q_lim)
+        if self.held is not None:
+            preload(SK.hold, buf, k, t, lay, self.p, *self.held.arrays)
         preload(c.kernel, self.p, t, t, *c.kernel_args)
         preload(K.command, buf, k, lay, c.out, J, self.q, *self.qp)
 
@@ -259,6 +294,9 @@ class CompiledTick:
         geo, m_ref, times, coef, par, state = kargs[:6] if fused else (None,) * 6
         LOCAL = pin.LOCAL
         tick, apply, clamp, apply_closed = self._entry_points()
+        held = self.held is not None
+        if held:  # noise: this block's array
+            sf, si, ring_t, ring_m, ring_p, cur, noise = self.held.arrays
         for k in range(k0, k1):
             t0 = clock()
             pin.computeJointJacobians(model, data, q)  # kinematics
@@ -266,7 +304,11 @@ class CompiledTick:
             J = pin.getFrameJacobian(model, data, fid, LOCAL) if k < n else J0
             if path is not None:
                 M_cam = path(k * dt).homogeneous
-            if fused:
+            if fused and held:
+                s = tick(buf, k, lay, M_body, M_cam, pts, cam, p, q, q_lim, geo, m_ref,
+                         times, coef, par, state, out, J, wd, P, sf, si, ring_t, ring_m,
+                         ring_p, cur, noise)
+            elif fused:
                 s = tick(buf, k, lay, M_body, M_cam, pts, cam, p, q, q_lim, geo, m_ref,
                          times, coef, par, state, out, J, wd, P)
             else:
@@ -336,9 +378,9 @@ def load_kernels(plant, camera, controller, sensor=None, dt: float = 1e-3) -> No
     plant, camera, controller, sensor, dt
         As :func:`run_closed_loop`.
     """
-    if sensor is None and CompiledTick.supports(plant, camera, controller):
+    if CompiledTick.senses(sensor) and CompiledTick.supports(plant, camera, controller):
         CompiledTick(plant, camera, controller,
-                     SignalLog(1, log_shapes(plant, controller))).load()
+                     SignalLog(1, log_shapes(plant, controller, sensor)), sensor).load()
         return
     if getattr(sensor, "target", None) is not None:  # rendered frames
         from armservo.vision.render import load_kernel
@@ -401,13 +443,15 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
         Pace the loop to ``speed`` times real time (None or 0: as fast as it runs).
     sensor : armservo.sim.sensor.Sensor, optional
         What the controller receives instead of the exact projection of every tick
-        (rendered frames, detection, frame rate, latency, noise); Python ticks.
+        (rendered frames, detection, frame rate, latency, noise): compiled for exact
+        features (:meth:`CompiledTick.senses`), else Python ticks.
     """
     n_steps = int(round(duration / dt))
     cap = n_steps + 1 if sink is None else min(n_steps + 1, max(1, int(chunk_s / dt + 1e-9)))
     log = SignalLog(cap, log_shapes(plant, controller, sensor), sink)
-    fast = CompiledTick(plant, camera, controller, log) \
-        if sensor is None and CompiledTick.supports(plant, camera, controller) else None
+    fast = CompiledTick(plant, camera, controller, log, sensor) \
+        if CompiledTick.senses(sensor) and CompiledTick.supports(plant, camera, controller) \
+        else None
     if fast is not None:
         fast.load()  # no kernel loads inside the loop (nothing to do once loaded)
     else:
@@ -425,7 +469,8 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
                 k, s = fast.run(k, k1, n_steps, dt)
                 if s != st.OK:  # replay the tick in Python: the typed error and its detail
                     fast.sync()
-                    _python_tick(plant, camera, controller, log, k, k * dt, dt, k == n_steps)
+                    _python_tick(plant, camera, controller, log, k, k * dt, dt, k == n_steps,
+                                 sensor)
                     if s == st.DEGENERATE:
                         raise InfeasibleQPError(f"the QP of tick {k} failed")
                     st.raise_for(s, f"tick {k}")

@@ -1,0 +1,100 @@
+"""The sensor of exact features in the compiled tick (issue 19): frame rate, latency and
+pixel noise measured as the Python sensor measures them, the tick compiled."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from armservo.geometry.camera import PinholeCamera
+from armservo.scenarios import REGISTRY, ScenarioOptions
+from armservo.sim import loop
+from armservo.sim.loop import CompiledTick, run_closed_loop
+from armservo.sim.sensor import SensorOptions
+
+FULL = SensorOptions(fps=30.0, latency=0.02, pixel_noise=0.5, seed=7)
+
+
+def _build(name: str, sensor: SensorOptions, duration: float):
+    kw = {"robot": "ur5"} if name.startswith("arm") else {}
+    return REGISTRY[name].build(ScenarioOptions(duration=duration, sensor=sensor, **kw))
+
+
+def _run(built, compiled: bool, monkeypatch, camera=None):
+    """The run, and the ticks that went through the Python tick."""
+    python_ticks = []
+    tick = loop._python_tick
+
+    def counted(*args, **kwargs):
+        python_ticks.append(args[4])
+        return tick(*args, **kwargs)
+
+    with monkeypatch.context() as m:
+        m.setattr(loop, "_python_tick", counted)
+        if not compiled:
+            m.setattr(CompiledTick, "supports", staticmethod(lambda *a: False))
+        r = run_closed_loop(built.plant, camera or built.camera, built.controller,
+                            built.duration, built.dt, progress=False, sensor=built.sensor)
+    return r, python_ticks
+
+
+def _same(a, b, keys) -> None:
+    for key in keys:
+        x, y = a.log[key], b.log[key]
+        assert x.shape == y.shape and np.all(np.isfinite(x)), key
+        assert np.abs(x - y).max() <= 1e-9 * max(1.0, np.abs(y).max()), key
+
+
+# Section 3.5's printed gains lose the features at 30 fps (about 0.1 s in, both paths:
+# see the test below); ch3-tracking runs its sensor at 100 fps
+@pytest.mark.parametrize(("name", "options"), [
+    ("arm-tracking", FULL),
+    ("ch3-tracking", SensorOptions(fps=100.0, latency=0.003, pixel_noise=0.5, seed=7)),
+    ("ch3-tracking", SensorOptions(latency=0.008)),  # a frame every tick, queued
+    ("ch3-tracking", SensorOptions(pixel_noise=0.3, seed=2)),  # noise every tick
+    ("ch3-tracking", SensorOptions(fps=1500.0, latency=0.004, pixel_noise=1.0)),  # > 1/dt
+])
+def test_the_compiled_sensor_logs_what_the_python_sensor_logs(name, options, monkeypatch):
+    fast, slow = _build(name, options, 1.2), _build(name, options, 1.2)
+    assert CompiledTick.senses(fast.sensor)
+    a, ticks_a = _run(fast, True, monkeypatch)
+    b, ticks_b = _run(slow, False, monkeypatch)
+    assert ticks_a == [] and len(ticks_b) == b.steps  # compiled, then every tick in Python
+    assert a.status == b.status == "finished" and a.steps == b.steps
+    keys = ["p", "p_true", "measurement_age", "twist", "e", "p_d", "camera_pose"]
+    _same(a, b, keys + (["q", "qd"] if name.startswith("arm") else ["body_pose"]))
+    sa, sb = fast.sensor.summary(), slow.sensor.summary()
+    assert sa["frames"] == sb["frames"] > 0
+    assert sa["measurement_rms_px"] == pytest.approx(sb["measurement_rms_px"], rel=1e-12)
+    assert sa["measurement_max_px"] == pytest.approx(sb["measurement_max_px"], rel=1e-12)
+    # the sensor is left as the Python one: its generator, queue and held measurement
+    assert fast.sensor.rng.bit_generator.state == slow.sensor.rng.bit_generator.state
+    assert fast.sensor.next_exposure == slow.sensor.next_exposure
+    assert len(fast.sensor.queue) == len(slow.sensor.queue)
+    for x, y in zip(fast.sensor.current, slow.sensor.current, strict=True):
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-9)  # the projections: 1e-13
+
+
+def test_rendered_features_stay_on_the_python_tick() -> None:
+    built = _build("arm-tracking", SensorOptions(features="detect", fps=30.0), 0.1)
+    assert not CompiledTick.senses(built.sensor)
+    assert CompiledTick.senses(None)
+
+
+@pytest.mark.parametrize(("name", "camera"), [
+    ("arm-tracking", lambda A: PinholeCamera(A, (640, 330))),
+    ("ch3-tracking", lambda A: PinholeCamera(A, (1280, 740))),
+    ("ch3-tracking", lambda A: None)])  # its own camera: lost at 30 fps
+def test_features_leaving_the_image_stop_both_paths_at_the_same_tick(name, camera,
+                                                                     monkeypatch):
+    runs = []
+    for compiled in (True, False):
+        built = _build(name, FULL, 4.0 if name.startswith("arm") else 3.0)
+        r, ticks = _run(built, compiled, monkeypatch, camera(built.camera.A))
+        runs.append((r, ticks, built.sensor.summary()))
+    (a, ticks_a, sa), (b, _, sb) = runs
+    assert a.status.startswith("stopped: FeaturesOutOfViewError"), a.status
+    assert a.status == b.status and a.steps == b.steps
+    assert ticks_a == [a.steps]  # the failing tick replayed in Python, with the sensor
+    _same(a, b, ["p", "p_true", "measurement_age", "twist"])
+    assert sa == sb
