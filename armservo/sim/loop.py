@@ -8,12 +8,13 @@ state with a zero command.
 
 A controller with a compiled step (``kernel``, ``kernel_args``, ``out``), a pinhole
 camera and a camera on the body or fixed run the compiled tick of
-:mod:`armservo.sim.tick`, with the sensor's frame rate, latency and pixel noise of exact
-features in :mod:`armservo.sim.sensor_tick`; everything else (rendered features) runs
-the same kernels one Python call at a time. A tick that fails is replayed through the Python path, which raises the typed
-error with its detail. :func:`load_kernels` (called by :func:`run_closed_loop` before
-its first tick) compiles or loads from the cache the kernels of a run, so that none is
-loaded inside the loop.
+:mod:`armservo.sim.tick`, with the sensor's frame rate, latency, held measurement and
+exact features' pixel noise in :mod:`armservo.sim.sensor_tick` (rendered frames are
+exposed in Python, on their ticks only); everything else runs the same kernels one
+Python call at a time. A tick that fails is replayed through the Python path, which
+raises the typed error with its detail. :func:`load_kernels` (called by
+:func:`run_closed_loop` before its first tick) compiles or loads from the cache the
+kernels of a run, so that none is loaded inside the loop.
 """
 
 from __future__ import annotations
@@ -119,11 +120,11 @@ class CompiledTick:
 
     @staticmethod
     def senses(sensor) -> bool:
-        """Whether the compiled tick does what ``sensor`` does: none, or exact features
-        (frame rate, latency and pixel noise in :mod:`armservo.sim.sensor_tick`)."""
+        """Whether the compiled tick does what ``sensor`` does: none, or a sensor whose
+        frame rate, latency and (exact features') pixel noise
+        :mod:`armservo.sim.sensor_tick` runs, rendered frames exposed in Python."""
         return sensor is None or (
-            isinstance(sensor, Sensor) and sensor.options.features == "exact"
-            and type(sensor).__call__ is Sensor.__call__
+            isinstance(sensor, Sensor) and type(sensor).__call__ is Sensor.__call__
             and type(sensor)._expose is Sensor._expose)
 
     def __init__(self, plant: ServoPlant, camera, controller, log: SignalLog, sensor=None):
@@ -181,7 +182,11 @@ class CompiledTick:
                     self.q, self.q_lim)
         if s != st.OK:
             return s
+        exposed = False
         if self.held is not None:
+            if self.held.rendered and self.held.due(t):
+                self._expose(t, M_body, M_cam)
+                exposed = True
             s = SK.hold(log.buffer, k, t, self.lay, self.p, *self.held.arrays)
             if s != st.OK:
                 return s
@@ -190,7 +195,18 @@ class CompiledTick:
             return s
         if not K.command(log.buffer, k, self.lay, c.out, J, self.q, *self.qp):
             return st.DEGENERATE
+        if exposed:  # the frame's video overlay: this tick's desired pixels
+            n = self.p.shape[0]
+            self.held.sensor.desired = c.out[14:14 + 2 * n].reshape(n, 2).copy()
         return st.OK
+
+    def _expose(self, t: float, M_body, M_cam) -> None:
+        """A rendered frame exposed at ``t`` by the sensor, in Python (after
+        :func:`~armservo.sim.tick.sense`: ``p`` holds the exact pixels)."""
+        T_body = pin.SE3(np.array(M_body))
+        T_wc = self.plant.mount.pose(t, T_body) if self.path is None else pin.SE3(
+            np.array(M_cam))
+        self.held.expose(t, T_wc, T_body, self.p.copy())
 
     def run(self, k0: int, k1: int, n: int, dt: float,
             timer: np.ndarray | None = None) -> tuple[int, int]:
@@ -260,10 +276,14 @@ class CompiledTick:
         buf = log.buffer
         if self.path is not None:
             self.path(0.0)  # the camera's path: whatever it evaluates
+        if self.held is not None and self.held.rendered:
+            from armservo.vision.render import load_kernel
+
+            load_kernel()
         if self.arm:
             self._entry_points()
             preload(K.idle, buf, k, lay, self.q.shape[0])
-            if self.fused:
+            if self.fused and (self.held is None or not self.held.rendered):
                 return
             J, M_body = np.zeros((6, self.robot.nv)), np.eye(4)
         else:
@@ -295,8 +315,10 @@ class CompiledTick:
         LOCAL = pin.LOCAL
         tick, apply, clamp, apply_closed = self._entry_points()
         held = self.held is not None
+        rendered = held and self.held.rendered  # frames exposed in Python when due
         if held:  # noise: this block's array
             sf, si, ring_t, ring_m, ring_p, cur, noise = self.held.arrays
+            due = self.held.due
         for k in range(k0, k1):
             t0 = clock()
             pin.computeJointJacobians(model, data, q)  # kinematics
@@ -304,11 +326,11 @@ class CompiledTick:
             J = pin.getFrameJacobian(model, data, fid, LOCAL) if k < n else J0
             if path is not None:
                 M_cam = path(k * dt).homogeneous
-            if fused and held:
+            if fused and held and not (rendered and due(k * dt)):
                 s = tick(buf, k, lay, M_body, M_cam, pts, cam, p, q, q_lim, geo, m_ref,
                          times, coef, par, state, out, J, wd, P, sf, si, ring_t, ring_m,
                          ring_p, cur, noise)
-            elif fused:
+            elif fused and not held:
                 s = tick(buf, k, lay, M_body, M_cam, pts, cam, p, q, q_lim, geo, m_ref,
                          times, coef, par, state, out, J, wd, P)
             else:
@@ -443,8 +465,9 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
         Pace the loop to ``speed`` times real time (None or 0: as fast as it runs).
     sensor : armservo.sim.sensor.Sensor, optional
         What the controller receives instead of the exact projection of every tick
-        (rendered frames, detection, frame rate, latency, noise): compiled for exact
-        features (:meth:`CompiledTick.senses`), else Python ticks.
+        (rendered frames, detection, frame rate, latency, noise): in the compiled tick
+        when :meth:`CompiledTick.senses` it (rendered frames exposed in Python), else
+        Python ticks.
     """
     n_steps = int(round(duration / dt))
     cap = n_steps + 1 if sink is None else min(n_steps + 1, max(1, int(chunk_s / dt + 1e-9)))

@@ -133,11 +133,13 @@ class HeldSensor:
     The pixel noise is drawn by a copy of the sensor's generator, ``N x 2`` normals a
     frame in the order the sensor draws them, so the compiled and the Python sensor
     measure the same pixels; :meth:`refill` draws enough rows for a block of ticks.
+    Rendered features (``"detect"``, ``"klt"``) are exposed by the sensor itself, in
+    Python, on the ticks where a frame is due (:meth:`due`, :meth:`expose`): its own
+    generator draws their noise, and the kernels deliver and hold them.
 
     Parameters
     ----------
     sensor : Sensor
-        ``features == "exact"``.
     log : SignalLog
         The run's log (the columns of ``p_true`` and ``measurement_age``).
     n : int
@@ -147,7 +149,8 @@ class HeldSensor:
     def __init__(self, sensor, log, n: int):
         o, dt = sensor.options, sensor.dt
         self.sensor, self.n, self.dt = sensor, n, dt
-        self.scale = float(o.pixel_noise)
+        self.rendered = o.features != "exact"
+        self.scale = 0.0 if self.rendered else float(o.pixel_noise)  # the kernel's noise
         cap = int(o.latency / dt) + 4  # frames exposed within one latency, and spare
         self.sf = np.array([sensor.next_exposure, sensor.period, o.latency, dt, sensor.sq,
                             sensor.max_err, 0.0])
@@ -175,6 +178,23 @@ class HeldSensor:
         """The arguments of :func:`hold` after ``p``."""
         return (self.sf, self.si, self.ring_t, self.ring_m, self.ring_p, self.cur,
                 self.noise)
+
+    def due(self, t: float) -> bool:
+        """Whether a frame is exposed at ``t`` (as :func:`hold` decides)."""
+        return t + 1e-12 >= self.sf[_NEXT]
+
+    def expose(self, t: float, T_wc, T_body, p_true: np.ndarray) -> None:
+        """The sensor's frame exposed at ``t`` (rendered, its features found, noise
+        added), queued for :func:`hold`. Raises what the sensor raises (features lost)."""
+        s, sf, si = self.sensor, self.sf, self.si
+        item = s._expose(t, T_wc, T_body, p_true)
+        cap = self.ring_t.shape[0]
+        j = (int(si[_HEAD]) + int(si[_COUNT])) % cap
+        self.ring_t[j], self.ring_m[j], self.ring_p[j] = item
+        si[_COUNT] += 1
+        si[_FRAMES], si[_NPX] = s.frames, s.n_px
+        sf[_SQ], sf[_MAX] = s.sq, s.max_err
+        sf[_NEXT] = s.frames * sf[_PERIOD] if sf[_PERIOD] else t + 0.5 * self.dt
 
     def refill(self, ticks: int) -> None:
         """Noise rows for the frames of the next ``ticks`` ticks (at most one a tick),

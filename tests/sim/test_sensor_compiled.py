@@ -75,10 +75,43 @@ def test_the_compiled_sensor_logs_what_the_python_sensor_logs(name, options, mon
         np.testing.assert_allclose(x, y, rtol=0, atol=1e-9)  # the projections: 1e-13
 
 
-def test_rendered_features_stay_on_the_python_tick() -> None:
-    built = _build("arm-tracking", SensorOptions(features="detect", fps=30.0), 0.1)
-    assert not CompiledTick.senses(built.sensor)
-    assert CompiledTick.senses(None)
+@pytest.mark.parametrize("options", [
+    SensorOptions(features="detect", fps=30.0, pixel_noise=0.5, seed=3),
+    SensorOptions(features="klt", fps=30.0, latency=0.02, image_noise=2.0, seed=4)])
+def test_rendered_frames_are_exposed_in_python_and_held_by_the_compiled_tick(options,
+                                                                             monkeypatch):
+    fast, slow = _build("arm-tracking", options, 1.0), _build("arm-tracking", options, 1.0)
+    assert CompiledTick.senses(fast.sensor)
+    exposed = []
+    expose = type(fast.sensor)._expose
+
+    def counted(self, t, *args):
+        exposed.append(t)
+        return expose(self, t, *args)
+
+    monkeypatch.setattr(type(fast.sensor), "_expose", counted)
+    a, ticks_a = _run(fast, True, monkeypatch)
+    n_fast = len(exposed)
+    b, _ = _run(slow, False, monkeypatch)
+    assert ticks_a == [] and a.status == b.status == "finished" and a.steps == b.steps
+    _same(a, b, ["p", "p_true", "measurement_age", "twist", "q", "qd", "p_d"])
+    sa, sb = fast.sensor.summary(), slow.sensor.summary()
+    assert sa["frames"] == sb["frames"] == n_fast == 31  # Python at 30 fps only
+    assert sa["detections"] == sb["detections"]
+    assert sa["measurement_rms_px"] == pytest.approx(sb["measurement_rms_px"], rel=1e-9)
+    assert fast.sensor.rng.bit_generator.state == slow.sensor.rng.bit_generator.state
+
+
+def test_a_subclass_that_measures_otherwise_stays_on_the_python_tick() -> None:
+    from armservo.sim.sensor import Sensor
+
+    class Odd(Sensor):
+        def _expose(self, *args):
+            return super()._expose(*args)
+
+    built = _build("arm-tracking", FULL, 0.1)
+    assert CompiledTick.senses(None) and CompiledTick.senses(built.sensor)
+    assert not CompiledTick.senses(Odd(built.camera, FULL, built.dt))
 
 
 @pytest.mark.parametrize(("name", "camera"), [
