@@ -185,7 +185,7 @@ class CompiledTick:
         exposed = False
         if self.held is not None:
             if self.held.rendered and self.held.due(t):
-                self._expose(t, M_body, M_cam)
+                self._expose(t, M_body)
                 exposed = True
             s = SK.hold(log.buffer, k, t, self.lay, self.p, *self.held.arrays)
             if s != st.OK:
@@ -200,13 +200,11 @@ class CompiledTick:
             self.held.sensor.desired = c.out[14:14 + 2 * n].reshape(n, 2).copy()
         return st.OK
 
-    def _expose(self, t: float, M_body, M_cam) -> None:
+    def _expose(self, t: float, M_body) -> None:
         """A rendered frame exposed at ``t`` by the sensor, in Python (after
         :func:`~armservo.sim.tick.sense`: ``p`` holds the exact pixels)."""
         T_body = pin.SE3(np.array(M_body))
-        T_wc = self.plant.mount.pose(t, T_body) if self.path is None else pin.SE3(
-            np.array(M_cam))
-        self.held.expose(t, T_wc, T_body, self.p.copy())
+        self.held.expose(t, self.plant.mount.pose(t, T_body), T_body, self.p.copy())
 
     def run(self, k0: int, k1: int, n: int, dt: float,
             timer: np.ndarray | None = None) -> tuple[int, int]:

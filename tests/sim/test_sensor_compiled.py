@@ -131,3 +131,55 @@ def test_features_leaving_the_image_stop_both_paths_at_the_same_tick(name, camer
     assert ticks_a == [a.steps]  # the failing tick replayed in Python, with the sensor
     _same(a, b, ["p", "p_true", "measurement_age", "twist"])
     assert sa == sb
+
+
+def test_the_test_bed_sensor_runs_compiled_as_in_python(monkeypatch):
+    """ch3-experiment's camera films the screen (its own frame and pixel mapping)."""
+    fast, slow = (REGISTRY["ch3-experiment"].build(ScenarioOptions(duration=1.0))
+                  for _ in range(2))
+    assert CompiledTick.senses(fast.sensor)
+    a, ticks_a = _run(fast, True, monkeypatch)
+    b, _ = _run(slow, False, monkeypatch)
+    assert ticks_a == [] and a.status == b.status == "finished" and a.steps == b.steps
+    _same(a, b, ["p", "p_true", "measurement_age", "twist", "p_d", "body_pose"])
+    sa, sb = fast.sensor.summary(), slow.sensor.summary()
+    assert sa.pop("measurement_rms_px") == pytest.approx(sb.pop("measurement_rms_px"),
+                                                         rel=1e-9)
+    assert sa.pop("measurement_max_px") == pytest.approx(sb.pop("measurement_max_px"),
+                                                         rel=1e-9)
+    assert sa == sb
+
+
+_LOADS = """
+import gc, json
+from numba.core.dispatcher import Dispatcher
+from armservo.scenarios import REGISTRY, ScenarioOptions
+from armservo.sim import loop
+from armservo.sim.sensor import SensorOptions
+
+def loaded():
+    return sum(len(d.overloads) for d in gc.get_objects() if isinstance(d, Dispatcher))
+
+out = {}
+for features in ("exact", "detect"):
+    o = SensorOptions(features=features, fps=30.0, latency=0.02, pixel_noise=0.5)
+    b = REGISTRY["arm-tracking"].build(ScenarioOptions(robot="ur5", duration=0.1, sensor=o))
+    loop.load_kernels(b.plant, b.camera, b.controller, b.sensor, b.dt)
+    n = loaded()
+    r = loop.run_closed_loop(b.plant, b.camera, b.controller, b.duration, b.dt,
+                             progress=False, sensor=b.sensor)
+    out[features] = {"status": r.status, "in_loop": loaded() - n}
+print(json.dumps(out))
+"""
+
+
+def test_a_sensor_run_loads_every_kernel_before_its_loop():
+    import json
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", _LOADS], capture_output=True, text=True,
+                       timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads(r.stdout.splitlines()[-1])
+    assert res == {f: {"status": "finished", "in_loop": 0} for f in ("exact", "detect")}
