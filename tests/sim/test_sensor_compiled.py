@@ -183,3 +183,26 @@ def test_a_sensor_run_loads_every_kernel_before_its_loop():
     assert r.returncode == 0, r.stderr[-3000:]
     res = json.loads(r.stdout.splitlines()[-1])
     assert res == {f: {"status": "finished", "in_loop": 0} for f in ("exact", "detect")}
+
+
+@pytest.mark.parametrize("name", ["arm-tracking", "ch3-tracking"])
+def test_noise_drawn_a_few_frames_ahead_gives_the_same_run(name, monkeypatch):
+    """The tick asks for more noise rows when a block runs out (NEED_NOISE): the run is
+    the one with the rows drawn a block ahead."""
+    from armservo.sim import sensor_tick
+
+    options = SensorOptions(pixel_noise=0.5, latency=0.002, seed=5)
+    a, _ = _run(_build(name, options, 0.3), True, monkeypatch)
+    refill = sensor_tick.HeldSensor.refill
+    asked = []
+
+    def short(self, ticks):
+        asked.append(ticks)
+        refill(self, 1)  # 8 rows at a time: a frame every tick runs out in 8
+
+    monkeypatch.setattr(sensor_tick.HeldSensor, "refill", short)
+    b, ticks_b = _run(_build(name, options, 0.3), True, monkeypatch)
+    assert ticks_b == [] and len(asked) > 301 // 8
+    assert a.status == b.status == "finished"
+    for key in ("p", "p_true", "measurement_age", "twist"):
+        np.testing.assert_array_equal(a.log[key], b.log[key], err_msg=key)  # the same bits
