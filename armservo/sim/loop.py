@@ -7,12 +7,14 @@ the state of tick ``k`` and the command applied from it; the last row holds the 
 state with a zero command.
 
 A controller with a compiled step (``kernel``, ``kernel_args``, ``out``), a pinhole
-or a central catadioptric camera and a camera on the body or fixed run the compiled tick of
-:mod:`armservo.sim.tick`; everything else runs the same kernels one Python call at a
-time. A tick that fails is replayed through the Python path, which raises the typed
-error with its detail. :func:`load_kernels` (called by :func:`run_closed_loop` before
-its first tick) compiles or loads from the cache the kernels of a run, so that none is
-loaded inside the loop.
+or a central catadioptric camera and a camera on the body or fixed run the compiled tick
+of :mod:`armservo.sim.tick`, with the sensor's frame rate, latency, held measurement and
+exact features' pixel noise in :mod:`armservo.sim.sensor_tick` (rendered frames are
+exposed in Python, on their ticks only); everything else runs the same kernels one
+Python call at a time. A tick that fails is replayed through the Python path, which
+raises the typed error with its detail. :func:`load_kernels` (called by
+:func:`run_closed_loop` before its first tick) compiles or loads from the cache the
+kernels of a run, so that none is loaded inside the loop.
 """
 
 from __future__ import annotations
@@ -38,9 +40,11 @@ from armservo.errors import (
     ResolverError,
     RunInterrupted,
 )
+from armservo.sim import sensor_tick as SK
 from armservo.sim import tick as K
 from armservo.sim.log import SignalLog
 from armservo.sim.plants import ArmBody, FreeBody, ServoPlant
+from armservo.sim.sensor import Sensor
 
 __all__ = ["RunResult", "CompiledTick", "run_closed_loop", "load_kernels", "measure",
            "se3_to_vec", "log_shapes"]
@@ -114,7 +118,16 @@ class CompiledTick:
                 and getattr(camera, "model", "") in ("pinhole", "catadioptric")
                 and hasattr(controller, "kernel") and hasattr(controller, "kernel_args"))
 
-    def __init__(self, plant: ServoPlant, camera, controller, log: SignalLog):
+    @staticmethod
+    def senses(sensor) -> bool:
+        """Whether the compiled tick does what ``sensor`` does: none, or a sensor whose
+        frame rate, latency and (exact features') pixel noise
+        :mod:`armservo.sim.sensor_tick` runs, rendered frames exposed in Python."""
+        return sensor is None or (
+            isinstance(sensor, Sensor) and type(sensor).__call__ is Sensor.__call__
+            and type(sensor)._expose is Sensor._expose)
+
+    def __init__(self, plant: ServoPlant, camera, controller, log: SignalLog, sensor=None):
         self.plant, self.controller, self.log = plant, controller, log
         body, mount = plant.body, plant.mount
         parts = [x for x in (plant.body_points, plant.world_points, plant.directions)
@@ -133,6 +146,8 @@ class CompiledTick:
             self.sense = K.sense
             self.cam = np.vstack((camera.A, [*camera.resolution, camera.min_depth]))
         self.p = np.empty((sum(counts), 2))
+        # the sensor's schedule, delay queue, noise and held measurement, compiled
+        self.held = None if sensor is None else SK.HeldSensor(sensor, log, sum(counts))
         self.path = mount.path if mount.on_body is None else None
         self.M_cam = (mount.on_body if mount.on_body is not None else
                       mount.path(0.0)).homogeneous.copy()
@@ -163,6 +178,8 @@ class CompiledTick:
         """Bring the plant's Python state up to the kernels' (before a Python tick)."""
         if not self.arm:
             self.plant.body.T = pin.SE3(self.M_body)
+        if self.held is not None:
+            self.held.sync()
 
     def _measure_and_command(self, k: int, t: float, dt: float, M_body, M_cam, J) -> int:
         """The generic path: sense, the controller's own kernel, command (three calls)."""
@@ -171,21 +188,46 @@ class CompiledTick:
                     self.q, self.q_lim)
         if s != st.OK:
             return s
+        exposed = False
+        if self.held is not None:
+            if self.held.rendered and self.held.due(t):
+                self._expose(t, M_body)
+                exposed = True
+            s = SK.hold(log.buffer, k, t, self.lay, self.p, *self.held.arrays)
+            if s != st.OK:
+                return s
         s = c.kernel(self.p, t, dt, *c.kernel_args)
         if s != st.OK:
             return s
         if not K.command(log.buffer, k, self.lay, c.out, J, self.q, *self.qp):
             return st.DEGENERATE
+        if exposed:  # the frame's video overlay: this tick's desired pixels
+            n = self.p.shape[0]
+            self.held.sensor.desired = c.out[14:14 + 2 * n].reshape(n, 2).copy()
         return st.OK
+
+    def _expose(self, t: float, M_body) -> None:
+        """A rendered frame exposed at ``t`` by the sensor, in Python (after
+        :func:`~armservo.sim.tick.sense`: ``p`` holds the exact pixels)."""
+        T_body = pin.SE3(np.array(M_body))
+        self.held.expose(t, self.plant.mount.pose(t, T_body), T_body, self.p.copy())
 
     def run(self, k0: int, k1: int, n: int, dt: float,
             timer: np.ndarray | None = None) -> tuple[int, int]:
         """Ticks ``k0 .. k1 - 1``; returns ``(k, status)`` of the first that failed, or
         ``(k1, OK)``. ``timer`` (length ``k1 - k0``) receives each tick's duration, s."""
         self.wd[8] = dt
-        if self.arm:
-            return self._run_arm(k0, k1, n, dt, timer)
-        return self._run_free(k0, k1, n, dt, timer)
+        run = self._run_arm if self.arm else self._run_free
+        if self.held is None:
+            return run(k0, k1, n, dt, timer)
+        while True:  # the sensor's noise drawn ahead, block by block
+            self.held.refill(k1 - k0)
+            k, s = run(k0, k1, n, dt, timer)
+            if s != SK.NEED_NOISE:
+                return k, s
+            if timer is not None:
+                timer = timer[k - k0:]
+            k0 = k
 
     def _run_free(self, k0, k1, n, dt, timer):
         log, M_body, M_cam, path = self.log, self.M_body, self.M_cam, self.path
@@ -214,9 +256,14 @@ class CompiledTick:
             J, M, x = np.zeros((6, nv)), np.eye(4), np.zeros(nv)
             buf, lay, q = self.log.buffer, self.lay, self.q
             wd, P = self.qp
-            tick = entry_point(K.tick_3_3, buf, 0, lay, M, self.M_cam, self.pts, self.cam,
-                               self.p, q, self.q_lim, *c.kernel_args[:6], c.out, J, wd,
-                               P) if self.fused else None
+            args = (buf, 0, lay, M, self.M_cam, self.pts, self.cam, self.p, q, self.q_lim,
+                    *c.kernel_args[:6], c.out, J, wd, P)
+            if not self.fused:
+                tick = None
+            elif self.held is None:
+                tick = entry_point(K.tick_3_3, *args)
+            else:
+                tick = entry_point(SK.tick_3_3_held, *args, *self.held.arrays)
             self._ep = (tick,
                         entry_point(K.apply, buf, 0, lay, x, P, wd, self.R, self.qd, self.v,
                                     q, self.q_lim, True),
@@ -233,10 +280,14 @@ class CompiledTick:
         buf = log.buffer
         if self.path is not None:
             self.path(0.0)  # the camera's path: whatever it evaluates
+        if self.held is not None and self.held.rendered:
+            from armservo.vision.render import load_kernel
+
+            load_kernel()
         if self.arm:
             self._entry_points()
             preload(K.idle, buf, k, lay, self.q.shape[0])
-            if self.fused:
+            if self.fused and (self.held is None or not self.held.rendered):
                 return
             J, M_body = np.zeros((6, self.robot.nv)), np.eye(4)
         else:
@@ -244,6 +295,8 @@ class CompiledTick:
             preload(K.se3_integrate, M_body, c.out[0:6], t)
         preload(self.sense, buf, k, t, lay, M_body, self.M_cam, self.pts, self.cam, self.p,
                 self.q, self.q_lim)
+        if self.held is not None:
+            preload(SK.hold, buf, k, t, lay, self.p, *self.held.arrays)
         preload(c.kernel, self.p, t, t, *c.kernel_args)
         preload(K.command, buf, k, lay, c.out, J, self.q, *self.qp)
 
@@ -265,6 +318,11 @@ class CompiledTick:
         geo, m_ref, times, coef, par, state = kargs[:6] if fused else (None,) * 6
         LOCAL = pin.LOCAL
         tick, apply, clamp, apply_closed = self._entry_points()
+        held = self.held is not None
+        rendered = held and self.held.rendered  # frames exposed in Python when due
+        if held:  # noise: this block's array
+            sf, si, ring_t, ring_m, ring_p, cur, noise = self.held.arrays
+            due = self.held.due
         for k in range(k0, k1):
             t0 = clock()
             pin.computeJointJacobians(model, data, q)  # kinematics
@@ -272,7 +330,11 @@ class CompiledTick:
             J = pin.getFrameJacobian(model, data, fid, LOCAL) if k < n else J0
             if path is not None:
                 M_cam = path(k * dt).homogeneous
-            if fused:
+            if fused and held and not (rendered and due(k * dt)):
+                s = tick(buf, k, lay, M_body, M_cam, pts, cam, p, q, q_lim, geo, m_ref,
+                         times, coef, par, state, out, J, wd, P, sf, si, ring_t, ring_m,
+                         ring_p, cur, noise)
+            elif fused and not held:
                 s = tick(buf, k, lay, M_body, M_cam, pts, cam, p, q, q_lim, geo, m_ref,
                          times, coef, par, state, out, J, wd, P)
             else:
@@ -342,9 +404,9 @@ def load_kernels(plant, camera, controller, sensor=None, dt: float = 1e-3) -> No
     plant, camera, controller, sensor, dt
         As :func:`run_closed_loop`.
     """
-    if sensor is None and CompiledTick.supports(plant, camera, controller):
+    if CompiledTick.senses(sensor) and CompiledTick.supports(plant, camera, controller):
         CompiledTick(plant, camera, controller,
-                     SignalLog(1, log_shapes(plant, controller))).load()
+                     SignalLog(1, log_shapes(plant, controller, sensor)), sensor).load()
         return
     if getattr(sensor, "target", None) is not None:  # rendered frames
         from armservo.vision.render import load_kernel
@@ -407,13 +469,16 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
         Pace the loop to ``speed`` times real time (None or 0: as fast as it runs).
     sensor : armservo.sim.sensor.Sensor, optional
         What the controller receives instead of the exact projection of every tick
-        (rendered frames, detection, frame rate, latency, noise); Python ticks.
+        (rendered frames, detection, frame rate, latency, noise): in the compiled tick
+        when :meth:`CompiledTick.senses` it (rendered frames exposed in Python), else
+        Python ticks.
     """
     n_steps = int(round(duration / dt))
     cap = n_steps + 1 if sink is None else min(n_steps + 1, max(1, int(chunk_s / dt + 1e-9)))
     log = SignalLog(cap, log_shapes(plant, controller, sensor), sink)
-    fast = CompiledTick(plant, camera, controller, log) \
-        if sensor is None and CompiledTick.supports(plant, camera, controller) else None
+    fast = CompiledTick(plant, camera, controller, log, sensor) \
+        if CompiledTick.senses(sensor) and CompiledTick.supports(plant, camera, controller) \
+        else None
     if fast is not None:
         fast.load()  # no kernel loads inside the loop (nothing to do once loaded)
     else:
@@ -431,7 +496,8 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
                 k, s = fast.run(k, k1, n_steps, dt)
                 if s != st.OK:  # replay the tick in Python: the typed error and its detail
                     fast.sync()
-                    _python_tick(plant, camera, controller, log, k, k * dt, dt, k == n_steps)
+                    _python_tick(plant, camera, controller, log, k, k * dt, dt, k == n_steps,
+                                 sensor)
                     if s == st.DEGENERATE:
                         raise InfeasibleQPError(f"the QP of tick {k} failed")
                     st.raise_for(s, f"tick {k}")
