@@ -88,9 +88,9 @@ class TickBench:
         self.n = int(round(b.duration / DT))
         self.sensor = b.sensor
         self.log = SignalLog(self.n + 1, log_shapes(b.plant, b.controller, b.sensor))
-        self.compiled = b.sensor is None and CompiledTick.supports(b.plant, b.camera,
-                                                                   b.controller)
-        self.fast = CompiledTick(b.plant, b.camera, b.controller, self.log) \
+        self.compiled = CompiledTick.senses(b.sensor) and CompiledTick.supports(
+            b.plant, b.camera, b.controller)
+        self.fast = CompiledTick(b.plant, b.camera, b.controller, self.log, b.sensor) \
             if self.compiled else None
         if self.fast is not None:
             self.fast.load()
