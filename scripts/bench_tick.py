@@ -528,6 +528,38 @@ def readme_table(result: dict) -> str:
                        ("mink / resolver, interleaved (target >= 15)", "mink_over_resolver")):
         if all(key in r for r in R):
             lines.append(f"| {label} | " + " | ".join(f"{r[key]:.2f}" for r in R) + " |")
+    paths = [r.get("paths", {}) for r in R]
+    if any(paths):
+        lines += ["", "Every law and sensor mode on the arm (`paths`): median / p99 us, and the "
+                  "median over the lean floor; *Python* where the run takes the Python tick.",
+                  "", "| path | " + " | ".join(result["robots"]) + " |",
+                  "|---|" + "---|" * len(result["robots"])]
+        for label in paths[0]:
+            cells = []
+            for pth in paths:
+                x = pth.get(label, {})
+                cells.append("n/a" if "median_us" not in x else
+                             f"{x['median_us']:.1f} / {x['p99_us']:.1f}, x{x['over_floor']:.2f}"
+                             + ("" if x["compiled"] else " *Python*"))
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    if "allocations_per_tick" in result:
+        a = result["allocations_per_tick"]
+        first = next(iter(a.values()), {})
+        lines += ["", "numba heap allocations per tick (each array crossing into a kernel is "
+                  "one): " + ", ".join(f"{k} {v:.0f}" for k, v in first.items()) + "."]
+    if "render_over_warp" in result:
+        lines += ["", f"A rendered 640x480 frame: {result['render_over_warp']:.2f} x a bare "
+                  f"`cv2.warpPerspective` of the same size (target <= 4)."]
+    if "sweep_runs_per_s_1_worker" in result:
+        lines += ["", f"A 40-run sweep of 2 s `arm-regulation`: "
+                  f"{result['sweep_runs_per_s_1_worker']:.1f} runs/s on one worker, "
+                  f"{result['sweep_runs_per_s_2_workers']:.1f} on two "
+                  f"({result['sweep_speedup_2_workers']:.2f} x, target >= 1.7); the ticks are "
+                  f"{100 * result['sweep_tick_fraction']:.0f} % of a run (target >= 50 %)."]
+    if "cold_compile_s" in result:
+        lines += ["", f"`armservo run arm-tracking` with an empty kernel cache: "
+                  f"{result['cold_compile_s']:.0f} s at a load of "
+                  f"{result['cold_compile_load']:.2f} (target <= 60 s quiet)."]
     if "wall_10s_ch3_s" in result:
         lines += ["", f"10 s of `ch3-tracking` at 1 kHz (no replay, no plots): "
                   f"{result['wall_10s_ch3_s']:.3f} s wall (target <= 0.2 s); a cached "
