@@ -25,12 +25,13 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
-from armservo.errors import GainConditionError, InvalidMeasurementError
+from armservo.errors import ConfigError, GainConditionError, InvalidMeasurementError
 from armservo.geometry.checks import COORDINATE_LIMIT, as_array, as_pixels, as_scalar
 from armservo.geometry.linalg3 import dot, mv
 from armservo.geometry.rotations import error_quaternion_3_5, rotation_2_15
 
-__all__ = ["ServoOutput", "Controller", "ServoController", "KernelController", "TrackingGains",
+__all__ = ["ServoOutput", "Controller", "ServoController", "KernelController", "DepthEstimate",
+           "TrackingGains",
            "positive_gains", "positive_scalars",
            "minimal_error_quaternion", "angular_velocity_3_19", "depth_update",
            "check_time", "twist_error", "estimate_error"]
@@ -179,6 +180,22 @@ class ServoController:
     def log_shapes(self) -> dict[str, tuple[int, ...]]:
         """No extra signals by default."""
         return {}
+
+
+class DepthEstimate:
+    """A compiled law's adaptive depth estimate ``z_hat``, kept in ``state[0]`` (mixed into
+    the laws that estimate one)."""
+
+    state: np.ndarray
+
+    @property
+    def z_hat(self) -> float:
+        """The current depth estimate (``state[0]``)."""
+        return float(self.state[0])
+
+    @z_hat.setter
+    def z_hat(self, value: float) -> None:
+        self.state[0] = as_scalar(value, "z_hat", error=ConfigError)
 
 
 class KernelController(ServoController):

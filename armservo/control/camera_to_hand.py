@@ -19,6 +19,7 @@ import numpy as np
 from armservo import status as st
 from armservo._jit import kernel
 from armservo.control.base import (
+    DepthEstimate,
     KernelController,
     TrackingGains,
     angular_velocity_3_19,
@@ -149,7 +150,7 @@ def step_3_4(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_ref: np.ndar
     return st.OK
 
 
-class CameraToHandTracker(KernelController):
+class CameraToHandTracker(DepthEstimate, KernelController):
     """Adaptive camera-to-hand tracking controller (3-37)-(3-40). Each tick is one
     compiled :func:`step_3_4`.
 
@@ -214,15 +215,6 @@ class CameraToHandTracker(KernelController):
                             self.state, self.out)
 
     kernel = staticmethod(step_3_4)
-
-    @property
-    def z_hat(self) -> float:
-        """The current estimate ``z_i*-hat``."""
-        return float(self.state[0])
-
-    @z_hat.setter
-    def z_hat(self, value: float) -> None:
-        self.state[0] = as_scalar(value, "z_hat", error=ConfigError)
 
     @property
     def s_hat(self) -> np.ndarray:

@@ -26,6 +26,7 @@ import numpy as np
 from armservo import status as st
 from armservo._jit import kernel
 from armservo.control.base import (
+    DepthEstimate,
     KernelController,
     TrackingGains,
     angular_velocity_3_19,
@@ -283,7 +284,7 @@ class CatadioptricDesiredTrajectory:
                                                        self.n_points))
 
 
-class CatadioptricTracker(KernelController):
+class CatadioptricTracker(DepthEstimate, KernelController):
     """Adaptive tracking controller (5-35), (5-37) with the update law (5-38). Each tick is
     one compiled :func:`step_5`.
 
@@ -339,15 +340,6 @@ class CatadioptricTracker(KernelController):
         normal = self.rec.normal
         self.state[:] = (self.z_hat0, 0.0, float(normal is not None),
                          *(np.zeros(3) if normal is None else normal))
-
-    @property
-    def z_hat(self) -> float:
-        """The current estimate ``z_i*-hat``."""
-        return float(self.state[0])
-
-    @z_hat.setter
-    def z_hat(self, value: float) -> None:
-        self.state[0] = as_scalar(value, "z_hat", error=ConfigError)
 
     def reset(self) -> None:
         """Restore the initial depth estimate and forget the decomposition history."""

@@ -39,6 +39,7 @@ import numpy as np
 from armservo import status as st
 from armservo._jit import kernel
 from armservo.control.base import (
+    DepthEstimate,
     KernelController,
     TrackingGains,
     angular_velocity_3_19,
@@ -229,7 +230,7 @@ def step_4(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_r_star: np.nda
     return st.OK
 
 
-class DaisyChainTracker(KernelController):
+class DaisyChainTracker(DepthEstimate, KernelController):
     """Adaptive daisy-chaining tracker (4-52), (4-54), (4-55). Each tick is one compiled
     :func:`step_4`.
 
@@ -301,15 +302,6 @@ class DaisyChainTracker(KernelController):
                               gains.K_v, s_i, [self.limit, chain.branch == "known-normal"]))
         self.kernel_args = (self.geo, chain.m_r_star, sig.times, sig.coef, par, self.state,
                             self.out)
-
-    @property
-    def z_hat(self) -> float:
-        """The current estimate ``z_ri*-hat``."""
-        return float(self.state[0])
-
-    @z_hat.setter
-    def z_hat(self, value: float) -> None:
-        self.state[0] = as_scalar(value, "z_hat", error=ConfigError)
 
     @classmethod
     def from_images(cls, A1: np.ndarray, A2: np.ndarray, p_r_star: np.ndarray,

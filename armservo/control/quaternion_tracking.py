@@ -18,6 +18,7 @@ import numpy as np
 from armservo import status as st
 from armservo._jit import kernel
 from armservo.control.base import (
+    DepthEstimate,
     KernelController,
     ServoOutput,
     TrackingGains,
@@ -125,7 +126,7 @@ def step_3_3(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_ref: np.ndar
     return st.OK
 
 
-class CameraInHandTracker(KernelController):
+class CameraInHandTracker(DepthEstimate, KernelController):
     """Adaptive tracking controller (3-19), (3-21) with the update law (3-22).
 
     Regulation is the case of a desired trajectory with one image. Each tick is one
@@ -175,15 +176,6 @@ class CameraInHandTracker(KernelController):
         self.out = self.kernel_args[6]
 
     kernel = staticmethod(step_3_3)
-
-    @property
-    def z_hat(self) -> float:
-        """The current depth estimate ``z_i*-hat``."""
-        return float(self.state[0])
-
-    @z_hat.setter
-    def z_hat(self, value: float) -> None:
-        self.state[0] = as_scalar(value, "z_hat", error=ConfigError)
 
     @classmethod
     def from_images(cls, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,

@@ -30,7 +30,12 @@ import numpy as np
 from armservo._jit import kernel
 from armservo.geometry.linalg3 import matvec
 from armservo.robot.inputs import MAX_MAGNITUDE
-from armservo.robot.singularity import WD_OUT, above_threshold, singularity_damping
+from armservo.robot.singularity import (
+    WD_OUT,
+    above_threshold,
+    cholesky_pd,
+    singularity_damping,
+)
 
 __all__ = ["ACTIVE_TOLERANCE", "LEAN_INFEASIBLE", "LEAN_REJECTED", "LEAN_SET_UP",
            "LEAN_SOLVED", "R_EXTRA",
@@ -182,22 +187,12 @@ def unconstrained_scratch(nv: int) -> np.ndarray:
 @kernel
 def cholesky_solve(G: np.ndarray, b: np.ndarray) -> bool:
     """``G y = b`` for a symmetric positive definite ``G`` (m, m), in place: ``G``'s
-    lower triangle becomes its Cholesky factor ``L`` (``G = L L^T``) and ``b`` becomes
-    ``y``. Returns False, ``b`` half solved, when a pivot is not positive (or NaN)."""
+    lower triangle becomes its Cholesky factor ``L`` (``G = L L^T``,
+    :func:`~armservo.robot.singularity.cholesky_pd`) and ``b`` becomes ``y``. Returns
+    False, ``b`` untouched, when a pivot is not positive (or NaN)."""
     m = G.shape[0]
-    for j in range(m):
-        s = G[j, j]
-        for k in range(j):
-            s -= G[j, k] * G[j, k]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        G[j, j] = d
-        for i in range(j + 1, m):
-            s = G[i, j]
-            for k in range(j):
-                s -= G[i, k] * G[j, k]
-            G[i, j] = s / d
+    if not cholesky_pd(G, m):
+        return False
     for i in range(m):  # L z = b
         s = b[i]
         for k in range(i):
