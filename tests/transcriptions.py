@@ -30,3 +30,19 @@ def rotation(rng):
 def A_matrix(rng):
     return np.array([[rng.uniform(300, 1500), rng.uniform(-5, 5), rng.uniform(100, 700)],
                      [0.0, rng.uniform(300, 1500), rng.uniform(100, 500)], [0.0, 0.0, 1.0]])
+
+
+class PythonOnly:
+    """The controller without its kernel: the loop runs the Python tick."""
+
+    def __init__(self, ctrl):
+        self.ctrl = ctrl
+
+    def update(self, p, t, dt):
+        return self.ctrl.update(p, t, dt)
+
+    def reset(self):
+        self.ctrl.reset()
+
+    def log_shapes(self):
+        return self.ctrl.log_shapes()

@@ -27,13 +27,13 @@ from armservo import status as st
 from armservo._jit import kernel
 from armservo.errors import ConfigError, GainConditionError, InvalidMeasurementError
 from armservo.geometry.checks import COORDINATE_LIMIT, as_array, as_pixels, as_scalar
-from armservo.geometry.linalg3 import dot, mv
+from armservo.geometry.linalg3 import dot, mv, within
 from armservo.geometry.rotations import error_quaternion_3_5, rotation_2_15
 
 __all__ = ["ServoOutput", "Controller", "ServoController", "KernelController", "DepthEstimate",
            "TrackingGains",
            "positive_gains", "positive_scalars",
-           "minimal_error_quaternion", "angular_velocity_3_19", "depth_update",
+           "minimal_error_quaternion", "angular_velocity_3_19", "depth_update", "bound_output",
            "check_time", "twist_error", "estimate_error"]
 
 
@@ -340,3 +340,19 @@ def depth_update(z_hat: float, gamma: float, e: np.ndarray, W: np.ndarray, dt: f
     """One explicit Euler step of ``z_hat_dot = gamma e^T W``: (3-22), (3-39), (4-55) and
     (5-38), each with its own regressor ``W``."""
     return z_hat + gamma * dot(e, W) * dt
+
+
+@kernel
+def bound_output(out: np.ndarray, v: np.ndarray, w: np.ndarray, z_next: float,
+                 limit: float) -> bool:
+    """``out[0:6] = (v, w)``, the twist of a compiled step; False, with ``out[13]`` = 0
+    (the twist) or 1 (the next ``z_hat``), when either is NaN or beyond ``limit`` (the
+    step then returns ``UNBOUNDED``)."""
+    out[0:3], out[3:6] = v, w
+    if not within(out[0:6], limit):
+        out[13] = 0.0
+        return False
+    if not abs(z_next) <= limit:
+        out[13] = 1.0
+        return False
+    return True

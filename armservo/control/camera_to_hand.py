@@ -23,6 +23,7 @@ from armservo.control.base import (
     KernelController,
     TrackingGains,
     angular_velocity_3_19,
+    bound_output,
     depth_update,
     estimate_error,
     minimal_error_quaternion,
@@ -132,12 +133,7 @@ def step_3_4(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_ref: np.ndar
                                s_hat)  # (3-38)
     z_next = depth_update(z_hat, gamma, e, -p_ed_dot, dt)  # (3-39)
     s_next = patch_point_update_3_40(s_hat, alpha[i], Gamma, w_e, R, L_v, e, dt)  # (3-40)
-    out[0:3], out[3:6] = v_e, w_e
-    if not within(out[0:6], limit):
-        out[13] = 0.0
-        return st.UNBOUNDED
-    if not abs(z_next) <= limit:
-        out[13] = 1.0
+    if not bound_output(out, v_e, w_e, z_next, limit):
         return st.UNBOUNDED
     if not within(s_next, limit):
         out[13] = 2.0

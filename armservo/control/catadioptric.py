@@ -30,6 +30,7 @@ from armservo.control.base import (
     KernelController,
     TrackingGains,
     angular_velocity_3_19,
+    bound_output,
     depth_update,
     estimate_error,
     minimal_error_quaternion,
@@ -52,7 +53,7 @@ from armservo.geometry.catadioptric import (
     lift_5_6,
 )
 from armservo.geometry.catadioptric.reconstruction import reconstruct_5_16
-from armservo.geometry.linalg3 import mv, within
+from armservo.geometry.linalg3 import mv
 from armservo.geometry.rotations import quaternion_2_20
 
 __all__ = [
@@ -176,12 +177,7 @@ def step_5(p: np.ndarray, t: float, dt: float, geo: np.ndarray, s_ref: np.ndarra
     z_hat = state[0]
     v_c, W = linear_velocity_5_37(beta, m_e, m_d, e, rho_d_dot, w_c, K_v, z_hat)  # (5-37)
     z_next = depth_update(z_hat, gamma, e, W, dt)  # (5-38)
-    out[0:3], out[3:6] = v_c, w_c
-    if not within(out[0:6], limit):
-        out[13] = 0.0
-        return st.UNBOUNDED
-    if not abs(z_next) <= limit:
-        out[13] = 1.0
+    if not bound_output(out, v_c, w_c, z_next, limit):
         return st.UNBOUNDED
     out[6:9], out[9:13], out[13] = e, qt, z_hat
     out[14:14 + 2 * n] = p_d.ravel()

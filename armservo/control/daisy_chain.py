@@ -43,6 +43,7 @@ from armservo.control.base import (
     KernelController,
     TrackingGains,
     angular_velocity_3_19,
+    bound_output,
     depth_update,
     estimate_error,
     minimal_error_quaternion,
@@ -62,7 +63,7 @@ from armservo.geometry.daisy_chain import (
     raise_desired,
 )
 from armservo.geometry.homography import features_status
-from armservo.geometry.linalg3 import cross, mv, rows_dot, rows_mv, within
+from armservo.geometry.linalg3 import cross, mv, rows_dot, rows_mv
 
 __all__ = ["DaisyChainTracker", "translation_error", "translation_error_4_46",
            "interaction_4_51", "interaction_Lv_prime", "linear_velocity_4_54",
@@ -211,12 +212,7 @@ def step_4(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_r_star: np.nda
         out[13] = which
         return status
     p_d = desired_pixels_4_31(A1, m_rd, alpha_rd, m_s, n_star, R_r, x_hr)
-    out[0:3], out[3:6] = v_c, w_c
-    if not within(out[0:6], limit):
-        out[13] = 0.0
-        return st.UNBOUNDED
-    if not abs(z_next) <= limit:
-        out[13] = 1.0
+    if not bound_output(out, v_c, w_c, z_next, limit):
         return st.UNBOUNDED
     out[6:9], out[9:13], out[13] = e, qt, z_hat
     j = 14 + 4 * n

@@ -9,6 +9,7 @@ import re
 
 import numpy as np
 import pytest
+from transcriptions import PythonOnly
 
 from armservo.control.base import angular_velocity_3_19, minimal_error_quaternion
 from armservo.control.daisy_chain import DaisyChainTracker, step_4
@@ -234,29 +235,13 @@ def test_the_decompose_branch_is_compiled_too(name):
     assert other.state[1] == 0.0 and other.z_hat == ctrl.z_hat0
 
 
-class _PythonOnly:
-    """The controller without its kernel: the loop runs the Python tick."""
-
-    def __init__(self, ctrl):
-        self.ctrl = ctrl
-
-    def update(self, p, t, dt):
-        return self.ctrl.update(p, t, dt)
-
-    def reset(self):
-        self.ctrl.reset()
-
-    def log_shapes(self):
-        return self.ctrl.log_shapes()
-
-
 @pytest.mark.parametrize("name", ["ch4-daisy-chain", "arm-daisy-chain"])
 def test_the_scenario_runs_compiled_and_logs_what_the_python_tick_logs(name):
     fast, slow = build(name), build(name)
     assert CompiledTick.supports(fast.plant, fast.camera, fast.controller)
-    assert not CompiledTick.supports(slow.plant, slow.camera, _PythonOnly(slow.controller))
+    assert not CompiledTick.supports(slow.plant, slow.camera, PythonOnly(slow.controller))
     a = run_closed_loop(fast.plant, fast.camera, fast.controller, 1.0, fast.dt, progress=False)
-    b = run_closed_loop(slow.plant, slow.camera, _PythonOnly(slow.controller), 1.0, slow.dt,
+    b = run_closed_loop(slow.plant, slow.camera, PythonOnly(slow.controller), 1.0, slow.dt,
                         progress=False)
     assert a.status == b.status == "finished" and a.steps == b.steps
     for key in a.log.columns:

@@ -8,6 +8,7 @@ import re
 
 import numpy as np
 import pytest
+from transcriptions import PythonOnly
 
 from armservo.control.uncalibrated import step_7
 from armservo.control.uncalibrated_regressor import (
@@ -140,29 +141,13 @@ def test_a_rejected_sample_changes_no_state(case):
     np.testing.assert_array_equal(ctrl._phi, twin._phi)
 
 
-class _PythonOnly:
-    """The controller without its kernel: the loop runs the Python tick."""
-
-    def __init__(self, ctrl):
-        self.ctrl = ctrl
-
-    def update(self, p, t, dt):
-        return self.ctrl.update(p, t, dt)
-
-    def reset(self):
-        self.ctrl.reset()
-
-    def log_shapes(self):
-        return self.ctrl.log_shapes()
-
-
 @pytest.mark.parametrize("name", ["ch7-uncalibrated", "arm-uncalibrated"])
 def test_the_scenario_runs_compiled_and_logs_what_the_python_tick_logs(name):
     fast, slow = build(name), build(name)
     assert CompiledTick.supports(fast.plant, fast.camera, fast.controller)
-    assert not CompiledTick.supports(slow.plant, slow.camera, _PythonOnly(slow.controller))
+    assert not CompiledTick.supports(slow.plant, slow.camera, PythonOnly(slow.controller))
     a = run_closed_loop(fast.plant, fast.camera, fast.controller, 1.0, fast.dt, progress=False)
-    b = run_closed_loop(slow.plant, slow.camera, _PythonOnly(slow.controller), 1.0, slow.dt,
+    b = run_closed_loop(slow.plant, slow.camera, PythonOnly(slow.controller), 1.0, slow.dt,
                         progress=False)
     assert a.status == b.status == "finished" and a.steps == b.steps
     for key in ("p", "twist", "e", "q_tilde", "phi_hat", "alpha", "q_bar"):
