@@ -1,5 +1,5 @@
-"""Command line: ``armservo scenarios | robots | run SCENARIO | compare SCENARIO |
-sweep SPEC [...]``."""
+"""Command line: ``armservo scenarios | robots | calibrate SOURCE | run SCENARIO |
+compare SCENARIO | sweep SPEC [...]``."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import functools
 import json
 import sys
 
+from armservo.calibrate_command import add_calibrate_parser
 from armservo.errors import ArmservoError
 from armservo.options import RUN
 from armservo.run_parser import UsageParser, add_run_options, run_options
@@ -72,6 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list the scenarios").set_defaults(func=_cmd_scenarios)
     sub.add_parser("robots", help="list the shipped robot configs").set_defaults(
         func=_cmd_robots)
+    add_calibrate_parser(sub)
     r = sub.add_parser("run", help="run a scenario and write its folder")
     r.add_argument("scenario")
     r.add_argument("--headless", action="store_true", help="open nothing, wait for no viewer")

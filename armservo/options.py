@@ -157,6 +157,9 @@ RUN_OPTIONS: tuple[RunOption, ...] = (
        domain=Domain(0.0, 255.0, unit=" grey levels"), metavar="GREY", sensor=True),
     _O("seed", "--seed", "int", 0, "seed of the noise",
        domain=Domain(0, 2**32 - 1), metavar="N", sensor=True),
+    _O("undistort", "--no-undistort", "bool", True,
+       "hand the law the distorted pixels of the camera's lens (the robot config's "
+       "distortion) instead of undistorting them", sensor=True),
     _O("desired_video", "--desired-video", "str", None,
        "a video of the target whose frames are the desired images", metavar="FILE",
        path=True),

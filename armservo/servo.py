@@ -104,6 +104,13 @@ class Servo:
     resolution : (int, int), optional
         Image width and height, px; default the robot config's. A feature outside the
         image is lost (a controlled stop).
+    distortion : sequence of float, optional
+        The lens, OpenCV's ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``; default the robot
+        config's ``distortion`` when ``camera`` is None, else none.
+    undistort : bool
+        Undo the lens on every pixel the servo is handed (the desired images, ``step``'s
+        pixels and the features found in its frames) before the law, which assumes a
+        pinhole. False: they are already undistorted.
     detector : CornerDetector, optional
         Measures the features in a frame (``step`` given an image, a desired video); any
         object with ``detect(frame) -> (N, 2)`` pixels.
@@ -130,12 +137,14 @@ class Servo:
 
     def __init__(self, robot, desired, *, times=None, reference=None, normal=None,
                  views=(), law: str = "hu",
-                 camera=None, resolution=None, detector=None,
+                 camera=None, resolution=None, distortion=None, undistort: bool = True,
+                 detector=None,
                  dt: float = 1e-3, gains=None, z_star_hat0: float = 0.3,
                  dynamics_limits: bool = True, frame_period: float | None = None,
                  watchdog_periods: int = WATCHDOG_PERIODS):
         from armservo.control.base import TrackingGains
         from armservo.geometry.camera import PinholeCamera
+        from armservo.geometry.camera.lens import Lens
         from armservo.robot import Robot, VelocityResolver, load_robot
 
         if law != "hu":
@@ -159,12 +168,19 @@ class Servo:
         if self.A.shape != (3, 3) or not np.isfinite(self.A).all():
             raise ConfigError(f"camera must be a 3x3 intrinsic matrix, got {camera!r}")
         res = self.robot.config.camera.resolution if resolution is None else resolution
-        self.camera = PinholeCamera(self.A, res)  # CameraParameterError if bad
+        if distortion is None and camera is None:
+            lens = self.robot.config.camera.lens
+        else:
+            lens = None if distortion is None else Lens(distortion)
+        self.camera = PinholeCamera(self.A, res, lens=lens)  # CameraParameterError if bad
+        self.lens = self.camera.lens if undistort else None
         if detector is not None and not callable(getattr(detector, "detect", None)):
             raise ConfigError(f"detector must have detect(frame), got {detector!r}")
         self.detector = detector
-        self.times, self.images = _desired(desired, times, detector)
-        p_star = self.images[-1] if reference is None else _desired(reference, None)[1][0]
+        times, images = _desired(desired, times, detector)
+        self.times, self.images = times, np.array([self._pinhole(p) for p in images])
+        p_star = self.images[-1] if reference is None else \
+            self._pinhole(_desired(reference, None)[1][0])
         if p_star.shape != self.images.shape[1:]:
             raise InvalidMeasurementError(f"reference must be {self.images.shape[1:]} pixels,"
                                           f" got {p_star.shape}")
@@ -300,6 +316,10 @@ class Servo:
             raise InvalidRobotInputError(f"t went back: {t} s after {self._t_prev} s")
         return t
 
+    def _pinhole(self, p: np.ndarray) -> np.ndarray:
+        """Pixels of the camera as the pinhole sees them (undistorted through the lens)."""
+        return p if self.lens is None else self.lens.undistort(p, self.A)
+
     def _build(self, p0: np.ndarray) -> None:
         from armservo.control.desired import DesiredImageTrajectory
         from armservo.control.quaternion_tracking import CameraInHandTracker
@@ -330,6 +350,7 @@ class Servo:
                 f"pixels must be ({self.n_features}, 2) finite numbers, got shape "
                 f"{p.shape}" + ("" if p.shape != (self.n_features, 2) else " with NaN/inf"))
         self.camera.check_in_image(p)  # FeaturesOutOfViewError: lost
+        p = self._pinhole(p)
         if self.law is None:
             self._build(p)
         step = self.dt if self._t_prev is None or t <= self._t_prev else t - self._t_prev
@@ -411,4 +432,4 @@ def _desired_video(path: Path, detector) -> tuple[np.ndarray, np.ndarray]:
     if detector is None:
         raise ConfigError(f"desired video {path}: the Servo needs a detector= to measure it")
     check_desired_video(path)
-    return measure_video(path, detector)
+    return measure_video(path, detector, undistort=False)  # the Servo undistorts

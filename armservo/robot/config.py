@@ -165,8 +165,14 @@ def _parse_camera(t: _Table) -> CameraSpec:
     ):
         raise t.err("resolution", f"expected [width, height] integers, got {res!r}")
     xi = t.float_("xi", None)
+    dist = t.raw("distortion", None)
+    if dist is not None and not (isinstance(dist, list) and all(
+            isinstance(x, int | float) and not isinstance(x, bool) for x in dist)):
+        raise t.err("distortion", f"expected a list of 4, 5 or 8 numbers (k1, k2, p1, p2[, "
+                    f"k3[, k4, k5, k6]]), got {dist!r}")
     t.check_unused()
-    return CameraSpec(model=model, A=A, resolution=(res[0], res[1]), xi=xi)
+    return CameraSpec(model=model, A=A, resolution=(res[0], res[1]), xi=xi,
+                      distortion=None if dist is None else tuple(dist))
 
 
 def _limits(t: _Table, k: str) -> tuple[float, ...] | None:

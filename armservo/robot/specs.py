@@ -89,6 +89,9 @@ class CameraSpec:
         Image (width, height) in pixels, both positive.
     xi : float or None
         Mirror parameter of the catadioptric model, ``0 < xi <= 1``; None for pinhole.
+    distortion : tuple of float or None
+        The pinhole's lens, OpenCV's ``(k1, k2, p1, p2[, k3[, k4, k5, k6]])``
+        (:class:`~armservo.geometry.camera.lens.Lens`); None: no lens.
 
     Raises
     ------
@@ -100,6 +103,7 @@ class CameraSpec:
     A: np.ndarray
     resolution: tuple[int, int]
     xi: float | None = None
+    distortion: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.model not in CAMERA_MODELS:
@@ -140,6 +144,24 @@ class CameraSpec:
             )
         object.__setattr__(self, "A", _readonly(A))
         object.__setattr__(self, "resolution", (int(res[0]), int(res[1])))
+        if self.distortion is not None:
+            from armservo.geometry.camera.lens import Lens
+
+            if self.model != "pinhole":
+                raise CameraParameterError("distortion is the pinhole's lens model; the "
+                                           f"{self.model} camera takes none")
+            lens = Lens(self.distortion)
+            lens.check_invertible(A, self.resolution)
+            object.__setattr__(self, "distortion", lens.coefficients)
+
+    @property
+    def lens(self):
+        """The :class:`~armservo.geometry.camera.lens.Lens`, or None (no distortion)."""
+        if self.distortion is None or not any(self.distortion):
+            return None
+        from armservo.geometry.camera.lens import Lens
+
+        return Lens(self.distortion)
 
     @property
     def width(self) -> int:

@@ -98,7 +98,7 @@ def pinhole_from_config(robot) -> PinholeCamera:
         raise ConfigError(
             f"{robot.config.name}: this scenario needs a pinhole camera, the config has "
             f"model = {spec.model!r} (the catadioptric camera runs in arm-catadioptric)")
-    return PinholeCamera(spec.A, spec.resolution)
+    return PinholeCamera(spec.A, spec.resolution, lens=spec.lens)
 
 
 def catadioptric_from_config(robot, xi_default: float = 0.8) -> CatadioptricCamera:

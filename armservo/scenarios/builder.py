@@ -140,7 +140,9 @@ def _sensor(rig, info: dict, options: ScenarioOptions, dt: float):
         if callable(default):
             return default(rig, o, dt)
         o = default
-    if o is None or o.ideal:
+    lens_shows = getattr(rig.view.camera, "lens", None) is not None and o is not None \
+        and not o.undistort  # the distorted pixels reach the law
+    if o is None or (o.ideal and not lens_shows):
         return None
     return Sensor(rig.view.camera, o, dt, sensor_patch(rig, info))
 
@@ -168,14 +170,15 @@ def _teach_by_showing(rig, info: dict, teaching, options: ScenarioOptions) -> No
 
     patch = sensor_patch(rig, info)
     if options.desired_video is not None:
-        times, images = detect_desired_images(options.desired_video, rig, patch)
+        times, images = detect_desired_images(options.desired_video, rig, patch,
+                                              undistort=o is None or o.undistort)
         teaching.times, teaching.images = times, images
         teaching.info["desired_video"] = str(options.desired_video)
         return
     if patch is None:
         return  # the Sensor refuses it with the reason
     video = film_teaching(rig, teaching, patch)  # in memory; the runner saves it
-    times, images = detect_desired_images(video, rig, patch)
+    times, images = detect_desired_images(video, rig, patch, undistort=o.undistort)
     teaching.info["desired_video_file"] = video
     teaching.info["desired_video_residual_px"] = float(
         np.max(np.linalg.norm(images - video.exact, axis=2)))

@@ -153,8 +153,8 @@ def film_teaching(rig, teaching, patch) -> FilmedTeaching:
                           np.array([pin.SE3ToXYZQUAT(T) for T in bodies]), np.array(exact))
 
 
-def detect_desired_images(path: str | Path, rig, patch, fps: float | None = None
-                          ) -> tuple[np.ndarray, np.ndarray]:
+def detect_desired_images(path: str | Path, rig, patch, fps: float | None = None,
+                          undistort: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The desired image sequence detected, frame by frame, in a video.
 
     Parameters
@@ -168,6 +168,9 @@ def detect_desired_images(path: str | Path, rig, patch, fps: float | None = None
         ``(points_patch, patch_pose)``: the target the frames show.
     fps : float, optional
         The frame rate (default: the file's; 30 for a PNG folder).
+    undistort : bool
+        Undo the teaching camera's lens on the detected corners, as the sensor does on
+        the measured ones (no effect without a lens).
 
     Returns
     -------
@@ -189,12 +192,12 @@ def detect_desired_images(path: str | Path, rig, patch, fps: float | None = None
                           "scenario's features are not one")
     if isinstance(path, FilmedTeaching):  # filmed in memory
         return path.times.copy(), _measure(path.frames(), path.name, _detector(rig, patch),
-                                           len(path.times))
-    return measure_video(path, _detector(rig, patch), fps)
+                                           len(path.times), undistort)
+    return measure_video(path, _detector(rig, patch), fps, undistort)
 
 
-def measure_video(path: str | Path, detector, fps: float | None = None
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def measure_video(path: str | Path, detector, fps: float | None = None,
+                  undistort: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """The features ``detector`` measures in each frame of a video, at its frame rate.
 
     Parameters
@@ -205,6 +208,8 @@ def measure_video(path: str | Path, detector, fps: float | None = None
         Any object with ``detect(frame) -> (N, 2)`` pixels.
     fps : float, optional
         The frame rate (default: the file's; 30 for a PNG folder).
+    undistort : bool
+        Undo the lens of ``detector.camera`` (if it has one) on the detected features.
 
     Returns
     -------
@@ -229,18 +234,23 @@ def measure_video(path: str | Path, detector, fps: float | None = None
             cap.release()
     if not (math.isfinite(fps) and fps > 0):
         raise ConfigError(f"the desired video's frame rate must be > 0, got {fps}")
-    images = _measure(read_video(path), path, detector)
+    images = _measure(read_video(path), path, detector, None, undistort)
     return np.arange(len(images)) / fps, images
 
 
-def _measure(frames, name, det, expected: int | None = None) -> np.ndarray:
-    """The corners detected in each frame, fitted by a local cubic (K, N, 2)."""
+def _measure(frames, name, det, expected: int | None = None, undistort: bool = True
+             ) -> np.ndarray:
+    """The corners detected in each frame (undistorted through the camera's lens, if
+    any), fitted by a local cubic (K, N, 2)."""
     from armservo.vision.errors import FeatureLostError
 
+    camera = getattr(det, "camera", None)
+    lens = getattr(camera, "lens", None) if undistort else None
     images = []
     for k, frame in enumerate(frames):
         try:
-            images.append(det.detect(frame))
+            uv = det.detect(frame)
+            images.append(uv if lens is None else lens.undistort(uv, camera.A))
         except FeatureLostError as err:
             raise FeatureLostError(f"desired video {name}, frame {k}: {err}") from err
     if not images:

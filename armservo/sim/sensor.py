@@ -50,6 +50,9 @@ class SensorOptions:
         Standard deviation of Gaussian noise on the rendered frames, grey levels.
     seed : int
         Seed of the noise.
+    undistort : bool
+        Undo the camera's lens on the measured features before the law (Hu's laws assume
+        a pinhole); False hands the law the distorted pixels. No effect without a lens.
     """
 
     features: str = "exact"
@@ -58,6 +61,7 @@ class SensorOptions:
     pixel_noise: float = 0.0
     image_noise: float = 0.0
     seed: int = 0
+    undistort: bool = True
 
     def __post_init__(self) -> None:
         if self.features not in FEATURE_MODES:
@@ -102,6 +106,7 @@ class Sensor:
 
     def __init__(self, camera, options: SensorOptions, dt: float, patch=None):
         self.camera, self.options, self.dt = camera, options, float(dt)
+        self.lens = getattr(camera, "lens", None)
         self.rng = np.random.default_rng(options.seed)
         self.period = 0.0 if options.fps is None else 1.0 / options.fps
         self.next_exposure = 0.0
@@ -146,13 +151,17 @@ class Sensor:
                       noise_sigma=self.options.image_noise, rng=self.rng)
 
     def measured(self, uv: np.ndarray) -> np.ndarray:
-        """The controller's pixels from the features found in a frame (the same here)."""
-        return uv
+        """The controller's pixels from the features found in a frame: undistorted
+        through the lens (``cv2.undistortPoints`` in pixel units), if any."""
+        if self.lens is None or not self.options.undistort:
+            return uv
+        return self.lens.undistort(uv, self.camera.A)
 
     def _expose(self, t: float, T_wc: pin.SE3, T_body: pin.SE3, p_true: np.ndarray):
         o = self.options
-        if o.features == "exact":
-            m = p_true.copy()
+        if o.features == "exact":  # through the lens, and back if undistorted
+            m = p_true.copy() if self.lens is None or o.undistort else \
+                self.lens.distort(p_true, self.camera.A)
         else:
             frame = self.frame(t, T_wc, T_body)
             self.last_frame = frame
@@ -204,7 +213,10 @@ class Sensor:
             return
         from armservo.vision.video import overlay
 
-        self.video.write(overlay(frame, measured, self._desired, text=f"t = {t:.3f} s"))
+        desired = self._desired  # drawn where the lens shows it
+        if desired is not None and self.lens is not None:
+            desired = self.lens.distort(desired, self.camera.A)
+        self.video.write(overlay(frame, measured, desired, text=f"t = {t:.3f} s"))
 
     def close(self) -> None:
         """Finish the video, if any (the last frame with the last desired pixels), and
@@ -251,6 +263,8 @@ class Sensor:
         projection at each exposure), ``frames``, and the options."""
         o = self.options
         return {"features": o.features, "fps": o.fps, "latency_s": o.latency,
+                "lens": None if self.lens is None else list(self.lens.coefficients),
+                "undistort": bool(o.undistort and self.lens is not None),
                 "pixel_noise_px": o.pixel_noise, "image_noise": o.image_noise,
                 "frames": self.frames,
                 "measurement_rms_px": math.sqrt(self.sq / self.n_px) if self.n_px else None,

@@ -135,10 +135,11 @@ class CornerDetector:
 
     # -- geometry -------------------------------------------------------------------
     def rays(self, uv: np.ndarray) -> np.ndarray:
-        """Rays of pixels ``uv`` (N, 2) of the camera."""
+        """Rays of pixels ``uv`` (N, 2) of the camera (through its lens, if any)."""
         if getattr(self.camera, "model", "pinhole") == "catadioptric":
             return self.camera.lift(uv)
-        return self.camera.normalize(uv)
+        lens = getattr(self.camera, "lens", None)
+        return self.camera.normalize(uv if lens is None else lens.undistort(uv, self.camera.A))
 
     def project_plane(self, G: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """Pixels of patch points ``(x, y)`` through the plane homography ``G``.
@@ -150,7 +151,9 @@ class CornerDetector:
         """
         r = np.c_[xy[:, :2], np.ones(len(xy))] @ G.T
         try:
-            return self.camera.project(r, check_bounds=False)
+            p = self.camera.project(r, check_bounds=False)
+            lens = getattr(self.camera, "lens", None)
+            return p if lens is None else lens.distort(p, self.camera.A)
         except (PointsBehindCameraError, InvalidMeasurementError) as exc:  # no image
             raise FeaturesOutOfViewError(f"feature point(s) outside the camera's view: "
                                          f"{exc}") from exc

@@ -424,6 +424,16 @@ def render(camera, T_camera_patch, target: Target, *, supersample: int = 4,
         raise ConfigError(f"render: rng must be a numpy Generator or a seed, got {rng!r}")
     R, t = pose_matrix(T_camera_patch)
     w, h = check_render_size(camera.resolution, k)
+    lens = getattr(camera, "lens", None)
+    if lens is not None:  # the pinhole view, then the lens (a remap), then the sensor
+        if background is not None and not isinstance(background, numbers.Real):
+            raise ConfigError("render: a camera with a lens takes the default or a uniform"
+                              " background, not an image")
+        ideal = _ideal_camera(camera)
+        img = render(ideal, T_camera_patch, target, supersample=k, background=background)
+        img = cv2.remap(img.astype(np.float32), ideal.map_u, ideal.map_v, cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+        return _sensor_effects(img, blur_sigma, exposure, noise_sigma, rng)
     bg = _background_image(background, w, h)
 
     front = float(-(R[:, 2] @ t)) > 0.0  # the camera on the patch's +z side
@@ -446,6 +456,12 @@ def render(camera, T_camera_patch, target: Target, *, supersample: int = 4,
         mx = Ai[0, 0] * np.arange(w, dtype=float)[None, :] + Ai[0, 1] * vs + Ai[0, 2]
         my = Ai[1, 1] * vs + Ai[1, 2]
         img[np.hypot(mx, my) > camera.rim_radius] = 0.0
+    return _sensor_effects(img, blur_sigma, exposure, noise_sigma, rng)
+
+
+def _sensor_effects(img: np.ndarray, blur_sigma: float, exposure: float, noise_sigma: float,
+                    rng) -> np.ndarray:
+    """Blur, exposure gain, noise and 8-bit rounding, in that order."""
     if blur_sigma > 0.0:
         img = cv2.GaussianBlur(img, (0, 0), blur_sigma, borderType=cv2.BORDER_REFLECT)
     if exposure != 1.0:
@@ -454,6 +470,32 @@ def render(camera, T_camera_patch, target: Target, *, supersample: int = 4,
         gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         img += gen.normal(0.0, noise_sigma, img.shape).astype(np.float32)
     return _to_u8(img)
+
+
+class _IdealView:
+    """The pinhole camera a lens's frame is remapped from (:meth:`Lens.ideal_view`)."""
+
+    model = "pinhole"
+    lens = None
+
+    def __init__(self, camera):
+        self.A, self.resolution, self.map_u, self.map_v = camera.lens.ideal_view(
+            camera.A, camera.resolution)
+        self.A_inv = np.linalg.inv(self.A)
+
+
+@lru_cache(maxsize=8)
+def _ideal_view(coefficients: tuple, A_bytes: bytes, w: int, h: int) -> _IdealView:
+    from armservo.geometry.camera.lens import Lens
+    from armservo.geometry.camera.pinhole import PinholeCamera
+
+    A = np.frombuffer(A_bytes).reshape(3, 3)
+    return _IdealView(PinholeCamera(A, (w, h), lens=Lens(coefficients)))
+
+
+def _ideal_camera(camera) -> _IdealView:
+    return _ideal_view(camera.lens.coefficients, np.asarray(camera.A, float).tobytes(),
+                       *camera.resolution)
 
 
 def _to_u8(img: np.ndarray) -> np.ndarray:

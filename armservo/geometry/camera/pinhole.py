@@ -9,6 +9,7 @@ import numpy as np
 from armservo._jit import kernel
 from armservo.errors import CameraParameterError, InvalidMeasurementError, PointsBehindCameraError
 from armservo.geometry.camera.intrinsics import validate_intrinsics, validate_resolution
+from armservo.geometry.camera.lens import Lens
 from armservo.geometry.camera.sensor import ImageSensor, in_image_kernel
 from armservo.geometry.checks import as_pixels, as_points, as_scalar
 from armservo.geometry.linalg3 import all_finite
@@ -56,22 +57,33 @@ class PinholeCamera(ImageSensor):
         Image width and height in pixels; features must lie in ``[0, w] x [0, h]``.
     min_depth : float
         Smallest depth accepted in front of the camera (the epsilon of (2-3)), m.
+    lens : Lens, optional
+        The lens's distortion (:mod:`~armservo.geometry.camera.lens`): it shapes the
+        rendered frames and is undone on their measured features; :meth:`project` stays
+        the pinhole's, as Hu's laws assume. None or all zeros: no lens.
 
     Raises
     ------
     CameraParameterError
-        Bad ``A`` (:func:`validate_intrinsics`), resolution or ``min_depth``.
+        Bad ``A`` (:func:`validate_intrinsics`), resolution, ``min_depth``, or a lens that
+        is not one-to-one over the image.
     """
 
     model = "pinhole"
 
-    def __init__(self, A: np.ndarray, resolution: Sequence[int], min_depth: float = 1e-6):
+    def __init__(self, A: np.ndarray, resolution: Sequence[int], min_depth: float = 1e-6,
+                 lens: Lens | None = None):
         self.A = validate_intrinsics(A)
         self.resolution = validate_resolution(resolution)
         self.min_depth = as_scalar(min_depth, "min_depth", error=CameraParameterError)
         if self.min_depth < 0.0:
             raise CameraParameterError(f"min_depth must not be negative, got {min_depth}")
         self.A_inv = np.linalg.inv(self.A)
+        if lens is not None and not isinstance(lens, Lens):
+            raise CameraParameterError(f"lens must be a Lens, got {type(lens).__name__}")
+        self.lens = None if lens is None or lens.is_identity else lens
+        if self.lens is not None:
+            self.lens.check_invertible(self.A, self.resolution)
 
     # -- projection ---------------------------------------------------------------
     def project(self, points: np.ndarray, check_bounds: bool = True,
@@ -149,4 +161,5 @@ class PinholeCamera(ImageSensor):
         return float(np.min(np.arctan(np.hypot(m[:, 0], m[:, 1]))))
 
     def __repr__(self) -> str:
-        return f"PinholeCamera(A={self.A.tolist()}, resolution={self.resolution})"
+        lens = "" if self.lens is None else f", lens={self.lens}"
+        return f"PinholeCamera(A={self.A.tolist()}, resolution={self.resolution}{lens})"
