@@ -1,5 +1,5 @@
 """Command line: ``armservo scenarios | robots | calibrate SOURCE | run SCENARIO |
-compare SCENARIO | sweep SPEC [...]``."""
+compare SCENARIO | sweep SPEC | servo --camera SOURCE [...]``."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import json
 import sys
 
 from armservo.calibrate_command import add_calibrate_parser
-from armservo.errors import ArmservoError
+from armservo.errors import ArmservoError, ConfigError
 from armservo.options import RUN
 from armservo.run_parser import UsageParser, add_run_options, run_options
 
@@ -65,6 +65,77 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 3 if status.startswith(("stopped", "infeasible")) else 0
 
 
+def _cmd_servo(args: argparse.Namespace) -> int:
+    import contextlib
+    import signal
+
+    from armservo.interrupts import exit_status
+    from armservo.servo_run import run_servo
+
+    q = None
+    if args.q is not None:
+        try:
+            q = [float(x) for x in args.q.split(",")]
+        except ValueError:
+            raise ConfigError(f"--q takes comma-separated numbers, got {args.q!r}") from None
+    words = contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext()
+    with words:
+        summary = run_servo(camera=args.camera, desired_video=args.desired_video,
+                            driver=args.driver, host=args.host, robot=args.robot, q=q,
+                            out=args.out, overwrite=args.overwrite, dt=args.dt,
+                            duration=args.duration, target_half_side=args.target_half_side,
+                            watchdog_periods=args.watchdog_periods,
+                            dynamics_limits=not args.no_dynamics_limits,
+                            video=not args.no_video, plots=not args.no_plots)
+    if args.json:
+        print(json.dumps(summary))
+    status = summary["status"]
+    if status == "interrupted":
+        return exit_status(getattr(signal, summary.get("signal", "SIGINT")))
+    return 0 if status == "finished" else 3
+
+
+def _add_servo_parser(sub) -> None:
+    from armservo.servo_run import DRIVERS, TARGET_HALF_SIDE
+
+    s = sub.add_parser("servo", help="run the servo on a robot (or a dry run) with a camera",
+                       description="Run Hu's camera-in-hand servo (Section 3.3) on a driver, "
+                       "fed by a camera source, and write its run folder. --driver none is a"
+                       " dry run: the arm model rests at --q and the commands it would have "
+                       "been sent are recorded, their limits checked.")
+    s.add_argument("--driver", choices=DRIVERS, default="none",
+                   help="none (a dry run) or franky (a Franka; pip install armservo[franka])")
+    s.add_argument("--host", default=None, help="the robot's address (franky)")
+    s.add_argument("--robot", default=None,
+                   help="a shipped robot or a robot TOML (default ur5; franky: the FR3 of "
+                        "the URDF the robot serves)")
+    s.add_argument("--camera", required=True, metavar="SOURCE",
+                   help="file:clip.mp4 (at its own rate), opencv:0, opencv:/dev/video2, "
+                        "rtsp://...")
+    s.add_argument("--desired-video", required=True, metavar="FILE",
+                   help="a video of the target whose frames are the desired images")
+    s.add_argument("--q", default=None, metavar="Q1,Q2,...",
+                   help="the dry run's configuration (default the config's home)")
+    s.add_argument("--out", default=None, metavar="DIR",
+                   help="output folder, new or empty (default runs/servo/YYYYMMDD-HHMMSS)")
+    s.add_argument("--overwrite", action="store_true",
+                   help="replace an earlier run in --out (nothing else)")
+    s.add_argument("--dt", type=float, default=1e-3, help="control period, s")
+    s.add_argument("--duration", type=float, default=None,
+                   help="robot time, s, after which the servo stops (default: until the "
+                        "camera ends or stalls)")
+    s.add_argument("--target-half-side", type=float, default=TARGET_HALF_SIDE, metavar="M",
+                   help="half side of the printed target's square of feature points, m")
+    s.add_argument("--watchdog-periods", type=int, default=5, metavar="N",
+                   help="frame periods without a new frame before a controlled stop")
+    s.add_argument("--no-dynamics-limits", action="store_true",
+                   help="do not bound the commands' joint acceleration and jerk")
+    s.add_argument("--no-video", action="store_true", help="skip camera.mp4")
+    s.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    s.add_argument("--json", action="store_true", help="print the summary as JSON")
+    s.set_defaults(func=_cmd_servo)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``armservo`` command."""
     p = UsageParser(prog="armservo", description=__doc__, allow_abbrev=False)
@@ -96,6 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     w = sub.add_parser("sweep", help="run a sweep spec (TOML) on local cores or a Dask cluster")
     sweep.add_arguments(w)
     w.set_defaults(func=sweep.command)
+    _add_servo_parser(sub)
     return p
 
 
@@ -108,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     early.__enter__()     # installs its own handling (nothing written yet)
     try:
         args = build_parser().parse_args(argv)
-        if args.command != "run":  # compare and sweep handle their signals themselves
+        if args.command not in ("run", "servo"):  # compare and sweep: their own handling
             early.__exit__()
         return args.func(args)
     except RunInterrupted as err:  # before any folder existed: nothing written

@@ -55,6 +55,8 @@ class Command:
         Largest distance of a measured feature to its desired pixel (NaN unknown).
     t : float
         The robot time of the tick, s.
+    p_d : numpy.ndarray or None
+        The desired pixels of the tick ``(N, 2)``, the pinhole's (None while stopping).
     """
 
     qd: np.ndarray
@@ -64,6 +66,7 @@ class Command:
     q_tilde: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
     pixel_error_px: float = math.nan
     t: float = math.nan
+    p_d: np.ndarray | None = None
 
     @property
     def stopped(self) -> bool:
@@ -364,7 +367,7 @@ class Servo:
         self._t_prev = t
         err = float(np.max(np.linalg.norm(p - out.p_d[:self.n_features], axis=1)))
         return Command(res.qd.copy(), "servoing", np.array(out.twist), np.array(out.e),
-                       np.array(out.q_tilde), err, t)
+                       np.array(out.q_tilde), err, t, np.array(out.p_d[:self.n_features]))
 
     def _begin_stop(self, q: np.ndarray, t: float, reason: str) -> Command:
         self._stop_reason = reason
