@@ -18,7 +18,13 @@ Each is imported on first use: ``import armservo`` imports nothing heavy. Everyt
 else is internal.
 """
 
+import os as _os
+
 __version__ = "0.1.0"
+
+# MuJoCo picks its OpenGL backend when first imported: EGL renders offscreen without a
+# display (the 3-D camera); MUJOCO_GL set by the user wins
+_os.environ.setdefault("MUJOCO_GL", "egl")
 
 _API = {  # public name -> the module that holds it (and its name there)
     "run": ("armservo.api", "run"),

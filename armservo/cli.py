@@ -86,7 +86,8 @@ def _cmd_servo(args: argparse.Namespace) -> int:
                             duration=args.duration, target_half_side=args.target_half_side,
                             watchdog_periods=args.watchdog_periods,
                             dynamics_limits=not args.no_dynamics_limits,
-                            video=not args.no_video, plots=not args.no_plots)
+                            video=not args.no_video, plots=not args.no_plots,
+                            realtime=not args.no_realtime)
     if args.json:
         print(json.dumps(summary))
     status = summary["status"]
@@ -130,6 +131,8 @@ def _add_servo_parser(sub) -> None:
                    help="frame periods without a new frame before a controlled stop")
     s.add_argument("--no-dynamics-limits", action="store_true",
                    help="do not bound the commands' joint acceleration and jerk")
+    s.add_argument("--no-realtime", action="store_true",
+                   help="franky: do not require a real-time kernel (a simulator)")
     s.add_argument("--no-video", action="store_true", help="skip camera.mp4")
     s.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     s.add_argument("--json", action="store_true", help="print the summary as JSON")

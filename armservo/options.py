@@ -157,6 +157,10 @@ RUN_OPTIONS: tuple[RunOption, ...] = (
        domain=Domain(0.0, 255.0, unit=" grey levels"), metavar="GREY", sensor=True),
     _O("seed", "--seed", "int", 0, "seed of the noise",
        domain=Domain(0, 2**32 - 1), metavar="N", sensor=True),
+    _O("camera_model", "--camera-model", "str", "plane",
+       "how rendered frames are drawn: plane (the printed patch warped into the image) or "
+       "mujoco (the scene in 3-D: the arm, obstacles and floor can hide the target)",
+       choices=("plane", "mujoco"), sensor=True),
     _O("undistort", "--no-undistort", "bool", True,
        "hand the law the distorted pixels of the camera's lens (the robot config's "
        "distortion) instead of undistorting them", sensor=True),

@@ -61,7 +61,8 @@ def _check(driver: str, host: str | None, desired_video, out, overwrite: bool, d
         RunFolder.check(out, overwrite)
 
 
-def _robot_and_driver(driver: str, host, robot, q, dt: float, live: bool):
+def _robot_and_driver(driver: str, host, robot, q, dt: float, live: bool,
+                      realtime: bool = True):
     import numpy as np
 
     from armservo.robot import load_robot
@@ -70,7 +71,7 @@ def _robot_and_driver(driver: str, host, robot, q, dt: float, live: bool):
         from armservo.drivers.franky_driver import FrankyDriver
 
         drv = FrankyDriver(host, None if robot is None else load_robot(robot), dt=dt,
-                           realtime=True)
+                           realtime=realtime)
         return drv.robot, drv
     from armservo.drivers.resting import RestingDriver
 
@@ -126,7 +127,7 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
               dt: float = 1e-3, duration: float | None = None,
               target_half_side: float = TARGET_HALF_SIDE, watchdog_periods: int = 5,
               dynamics_limits: bool = True, video: bool = True, plots: bool = True,
-              verbose: bool = True) -> dict:
+              realtime: bool = True, verbose: bool = True) -> dict:
     """Run the servo on ``driver`` with frames from ``camera`` and write the run folder.
 
     Parameters
@@ -154,6 +155,8 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
         Half side of the printed target's square of feature points, m.
     watchdog_periods : int
         Frame periods without a new frame before the stop.
+    realtime : bool
+        franky: require a real-time kernel (libfranka's default); False for a simulator.
 
     Returns
     -------
@@ -180,7 +183,7 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
     started = time.strftime("%Y-%m-%dT%H:%M:%S")
     source = open_source(camera)
     try:
-        rob, drv = _robot_and_driver(driver, host, robot, q, dt, source.live)
+        rob, drv = _robot_and_driver(driver, host, robot, q, dt, source.live, realtime)
         try:
             spec = rob.config.camera
             cam = PinholeCamera(spec.A, spec.resolution, lens=spec.lens)

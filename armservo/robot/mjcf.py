@@ -142,9 +142,26 @@ def _urdf_spec(robot: Robot):
                                    f" {urdf_path(robot)}: {exc}")) from None
 
 
+def primitive_geom(g) -> dict[str, Any] | None:
+    """MuJoCo's ``type`` and ``size`` of a Coal box, sphere, cylinder or capsule; None
+    for any other shape."""
+    import coal
+    import mujoco
+
+    T = mujoco.mjtGeom
+    if isinstance(g, coal.Box):
+        return {"type": T.mjGEOM_BOX, "size": np.asarray(g.halfSide, dtype=float)}
+    if isinstance(g, coal.Sphere):
+        return {"type": T.mjGEOM_SPHERE, "size": [g.radius, 0.0, 0.0]}
+    if isinstance(g, coal.Cylinder):
+        return {"type": T.mjGEOM_CYLINDER, "size": [g.radius, g.halfLength, 0.0]}
+    if isinstance(g, coal.Capsule):
+        return {"type": T.mjGEOM_CAPSULE, "size": [g.radius, g.halfLength, 0.0]}
+    return None
+
+
 def _add_collision_geoms(spec, robot: Robot) -> list[str]:
     """One geom per object of the robot's Pinocchio collision model; their names."""
-    import coal
     import mujoco
 
     T = mujoco.mjtGeom
@@ -159,15 +176,9 @@ def _add_collision_geoms(spec, robot: Robot) -> list[str]:
         link_frame = model.frames[model.getFrameId(link, pin.FrameType.BODY)]
         M = link_frame.placement.inverse() * go.placement
         g = go.geometry
-        kw: dict[str, Any] = {}
-        if isinstance(g, coal.Box):
-            kw = {"type": T.mjGEOM_BOX, "size": np.asarray(g.halfSide, dtype=float)}
-        elif isinstance(g, coal.Sphere):
-            kw = {"type": T.mjGEOM_SPHERE, "size": [g.radius, 0.0, 0.0]}
-        elif isinstance(g, coal.Cylinder):
-            kw = {"type": T.mjGEOM_CYLINDER, "size": [g.radius, g.halfLength, 0.0]}
-        elif isinstance(g, coal.Capsule):
-            kw = {"type": T.mjGEOM_CAPSULE, "size": [g.radius, g.halfLength, 0.0]}
+        kw: dict[str, Any] | None = primitive_geom(g)
+        if kw is not None:
+            pass
         elif hasattr(g, "vertices") or hasattr(g, "points"):
             verts = np.asarray(g.vertices() if hasattr(g, "vertices") else g.points(),
                                dtype=float)

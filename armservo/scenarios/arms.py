@@ -30,11 +30,12 @@ from armservo.scenarios.model import ArmSpec, Rig, ScenarioOptions, View
 from armservo.sim.motion import Motion, drone_path, smooth_displacement
 from armservo.sim.plants import CameraMount
 from armservo.sim.scene import look_at, square_patch
+from armservo.sim.sensor import SensorOptions
 
 __all__ = ["Workspace", "IN_HAND", "EYE_TO_HAND", "DAISY", "pinhole_from_config",
            "catadioptric_from_config", "daisy_initial_pixels", "camera_in_hand_rig",
            "eye_to_hand_rig", "turned_start_rig", "turn_outcome", "daisy_chain_rig",
-           "add_patch_frame", "obstacle_rig", "elbow_pole"]
+           "add_patch_frame", "obstacle_rig", "elbow_pole", "occluded_rig", "OCCLUDED_VIEW"]
 
 
 @dataclass(frozen=True)
@@ -234,9 +235,11 @@ def turn_outcome(summary: dict) -> str:
     return f"{summary.get('controller', '?')}: {status.split(':')[0]}; " + ", ".join(words)
 
 
-def eye_to_hand_rig(options: ScenarioOptions, w: Workspace = EYE_TO_HAND) -> tuple:
-    """The patch on the end effector, a fixed camera facing it at home (Section 3.4)."""
-    robot, fid, T_ps = _arm(options, "patch", 0.06, "side")
+def eye_to_hand_rig(options: ScenarioOptions, w: Workspace = EYE_TO_HAND,
+                    offset: float = 0.06) -> tuple:
+    """The patch on the end effector (``offset`` m off the flange's axis), a fixed camera
+    facing it at home (Section 3.4)."""
+    robot, fid, T_ps = _arm(options, "patch", offset, "side")
     camera = pinhole_from_config(robot)
     # the patch faces the camera w.distance along its optical axis, tilted (as in hand)
     T_wc = T_ps * pin.SE3(rot_x(math.pi + w.tilt), np.array([0.0, 0.0, w.distance])).inverse()
@@ -249,6 +252,31 @@ def eye_to_hand_rig(options: ScenarioOptions, w: Workspace = EYE_TO_HAND) -> tup
               body_points=square_patch(w.patch_fraction * ut).points,
               arm=ArmSpec(robot, fid, robot.q_home), frame_rate=w.frame_rate)
     return rig, {"target_pose": T_ps, "summary": {"camera_distance_m": w.distance}}
+
+
+OCCLUDED_VIEW = (math.radians(20.0), math.radians(45.0), 1.0)
+"""arm-occluded's fixed camera: the patch's normal at home turned by these angles about
+its x and y axes (rad), the camera this far along it (m), looking at the patch. On the
+UR5 the forearm crosses its line of sight ~5 s into the taught motion."""
+
+
+OCCLUDED_PATCH_OFFSET = 0.11
+"""arm-occluded's patch: this far off the flange's axis (m), clear of the wrist."""
+
+
+def occluded_rig(options: ScenarioOptions) -> tuple:
+    """:func:`eye_to_hand_rig` with the camera moved where the arm's own links come
+    between it and the patch mid-run (rendered in 3-D: ``--camera-model mujoco``)."""
+    rig, info = eye_to_hand_rig(options, offset=OCCLUDED_PATCH_OFFSET)
+    T_ps = rig.desired_start
+    a, b, distance = OCCLUDED_VIEW
+    normal = pin.exp3(T_ps.rotation @ np.array([a, b, 0.0])) @ T_ps.rotation[:, 2]
+    T_wc = look_at(T_ps.translation + distance * normal, T_ps.translation)
+    info["summary"].update(camera_distance_m=distance,
+                           camera_turn_deg=[math.degrees(a), math.degrees(b)])
+    # its own camera unless the options ask for another one: 3-D frames at 30 fps
+    info["sensor"] = SensorOptions("detect", 30.0, camera_model="mujoco")
+    return replace(rig, view=View(rig.view.camera, CameraMount.fixed(T_wc))), info
 
 
 @dataclass(frozen=True)

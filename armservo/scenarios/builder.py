@@ -126,7 +126,11 @@ def validate(options: ScenarioOptions, scenario) -> tuple[float, float]:
     return float(duration), float(dt)
 
 
-def _sensor(rig, info: dict, options: ScenarioOptions, dt: float):
+FLOOR_CLEARANCE = 0.05
+"""The 3-D camera's floor lies this far below the robot's base or the patch, m."""
+
+
+def _sensor(rig, info: dict, options: ScenarioOptions, dt: float, plant=None, scene=None):
     """The run's :class:`~armservo.sim.sensor.Sensor`, or None for exact projections at
     every tick: the options' if they ask for anything but the ideal camera, else the
     scenario's ``info["sensor"]`` (SensorOptions, or ``sensor(rig, options, dt)``). A
@@ -144,7 +148,17 @@ def _sensor(rig, info: dict, options: ScenarioOptions, dt: float):
         and not o.undistort  # the distorted pixels reach the law
     if o is None or (o.ideal and not lens_shows):
         return None
-    return Sensor(rig.view.camera, o, dt, sensor_patch(rig, info))
+    robot = None if rig.arm is None else rig.arm.robot
+    patch = sensor_patch(rig, info)
+    floor = 0.0
+    if patch is not None:  # below the robot's base and the patch at the start
+        T = patch[1](0.0, rig.start)
+        floor = min(0.0, float(np.min(patch[0] @ T.rotation.T[:, 2] + T.translation[2])))
+        floor -= FLOOR_CLEARANCE
+    sensor = Sensor(rig.view.camera, o, dt, patch, (robot, scene, floor))
+    if plant is not None:
+        sensor.bind(plant)
+    return sensor
 
 
 def sensor_patch(rig, info: dict):
@@ -254,7 +268,7 @@ def build(scenario, options: ScenarioOptions, progress: bool = False
                          _description(rig, info, teaching, robot, scene),
                          info.get("pixel_groups"), nf,
                          None if scene is None else _collision_model(robot, scene),
-                         _sensor(rig, info, options, dt), info.get("outcome"),
+                         _sensor(rig, info, options, dt, plant, scene), info.get("outcome"),
                          law_gains(scenario, law, options))
 
 

@@ -43,6 +43,7 @@ CATALOG: dict[str, Entry] = {
     "arm-obstacle": Entry(_ARM, 10.0, True),
     "arm-regulation": Entry(_ARM, 10.0, True),
     "arm-eye-to-hand": Entry(_ARM, 10.0),
+    "arm-occluded": Entry(_ARM, 10.0),
     "rotation-180": Entry(_ARM, 10.0, True),
     "large-rotation-offaxis": Entry(_ARM, 10.0, True),
     "ch4-daisy-chain": Entry(_FREE, 25.0),

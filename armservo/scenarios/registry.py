@@ -27,6 +27,7 @@ from armservo.scenarios.arms import (
     daisy_chain_rig,
     eye_to_hand_rig,
     obstacle_rig,
+    occluded_rig,
     turned_start_rig,
 )
 from armservo.scenarios.model import BuiltScenario, ScenarioOptions
@@ -93,6 +94,14 @@ _register("arm-eye-to-hand", "arm", 10.0, lambda o: eye_to_hand_rig(o),
                               lambda s: 0.5 * s), """
     Section 3.4 on a robot arm: the patch rides on the end effector, a fixed camera films
     it, and the QP resolves the patch frame's body twist.""")
+
+_register("arm-occluded", "arm", 10.0, lambda o: occluded_rig(o),
+          laws.camera_to_hand(TrackingGains(2.0, 4.0, 2e-3), 4e-4, 0.7 * EYE_TO_HAND.distance,
+                              lambda s: 0.5 * s), """
+    arm-eye-to-hand with the fixed camera turned off the patch's normal, rendered in 3-D
+    (--camera-model mujoco, detected features at 30 fps): on the UR5 the forearm crosses
+    the line of sight mid-run, the detector loses the patch, and the run stops with
+    FeatureLostError naming what hid it.""")
 
 # --- the classical failure cases (Chaumette 1998), for comparisons ----------------------
 # gamma 2e-4: from a 70 deg start, the arm scenarios' 2e-3 swings z_hat below 0 for 0.3 s

@@ -26,9 +26,13 @@ import pinocchio as pin
 
 from armservo.errors import ConfigError
 
-__all__ = ["FEATURE_MODES", "SensorOptions", "Sensor"]
+__all__ = ["FEATURE_MODES", "CAMERA_MODELS", "SensorOptions", "Sensor", "checker_samples"]
 
 FEATURE_MODES = ("exact", "detect", "klt")
+CAMERA_MODELS = ("plane", "mujoco")
+"""How rendered frames are drawn: the printed patch warped into the image (exact for the
+plane, never hidden), or the whole scene in 3-D by MuJoCo (the arm, the obstacles, the
+floor: occlusion; :class:`~armservo.vision.scene_camera.SceneCamera`)."""
 SUPERSAMPLE = 4  # canvas pixels per frame pixel of the rendered frames
 
 
@@ -53,6 +57,8 @@ class SensorOptions:
     undistort : bool
         Undo the camera's lens on the measured features before the law (Hu's laws assume
         a pinhole); False hands the law the distorted pixels. No effect without a lens.
+    camera_model : str
+        One of :data:`CAMERA_MODELS`: how rendered frames are drawn.
     """
 
     features: str = "exact"
@@ -62,11 +68,18 @@ class SensorOptions:
     image_noise: float = 0.0
     seed: int = 0
     undistort: bool = True
+    camera_model: str = "plane"
 
     def __post_init__(self) -> None:
         if self.features not in FEATURE_MODES:
             raise ConfigError(f"features must be one of {list(FEATURE_MODES)}, got "
                               f"{self.features!r}")
+        if self.camera_model not in CAMERA_MODELS:
+            raise ConfigError(f"camera_model must be one of {list(CAMERA_MODELS)}, got "
+                              f"{self.camera_model!r}")
+        if self.camera_model != "plane" and self.features == "exact":
+            raise ConfigError(f"--camera-model {self.camera_model} renders camera frames: "
+                              "use it with --features detect or klt")
         if self.fps is not None and not (math.isfinite(self.fps) and self.fps > 0):
             raise ConfigError(f"fps must be a finite number > 0, got {self.fps!r}")
         for name in ("latency", "pixel_noise", "image_noise"):
@@ -79,6 +92,13 @@ class SensorOptions:
         """Exact features at every tick, no latency, no noise (the compiled fast path)."""
         return (self.features == "exact" and self.fps is None and self.latency == 0
                 and self.pixel_noise == 0)
+
+
+def checker_samples(detector) -> np.ndarray:
+    """The patch-frame offsets (S, 3) from a feature point of the grey samples its
+    X-corner check reads (:meth:`CornerDetector.check_contrast`): a feature is hidden
+    when any of them, or the point itself, is."""
+    return np.c_[detector._quadrants, np.zeros(len(detector._quadrants))]
 
 
 class Sensor:
@@ -94,18 +114,27 @@ class Sensor:
         ``(points_patch (N, 3), patch_pose)`` for rendered frames: the feature points in
         the patch frame (z = 0) and ``patch_pose(t, T_body) -> pinocchio.SE3``, the patch
         in the world.
+    world : tuple, optional
+        ``(robot, scene, floor_height)`` for ``camera_model = "mujoco"``: the arm (its
+        configuration read from the plant given to :meth:`bind`), the obstacles (a Scene
+        or None) and the floor's height, m.
 
     Raises
     ------
     ConfigError
-        Rendered features without a planar patch (e.g. vanishing points).
+        Rendered features without a planar patch (e.g. vanishing points); the 3-D
+        camera without an arm.
     WorkLimitError
         Rendered features of an image above the renderer's limit (4096 x 4096 px,
         :func:`~armservo.vision.render.check_render_size`).
     """
 
-    def __init__(self, camera, options: SensorOptions, dt: float, patch=None):
+    def __init__(self, camera, options: SensorOptions, dt: float, patch=None, world=None):
         self.camera, self.options, self.dt = camera, options, float(dt)
+        self.scene_camera = None  # the 3-D renderer (camera_model "mujoco")
+        self.plant = None  # whose q the 3-D renderer shows (bind)
+        self.occluded_frames, self.first_occlusion_t = 0, None
+        self.occluders: dict[str, int] = {}
         self.lens = getattr(camera, "lens", None)
         self.rng = np.random.default_rng(options.seed)
         self.period = 0.0 if options.fps is None else 1.0 / options.fps
@@ -133,9 +162,25 @@ class Sensor:
 
             points, self.patch_pose = patch
             self.target = Target(points)
+            if options.camera_model == "mujoco":
+                if world is None or world[0] is None:
+                    raise ConfigError("--camera-model mujoco renders the arm and its scene:"
+                                      " an arm scenario only")
+                if getattr(camera, "model", "pinhole") != "pinhole":
+                    raise ConfigError("--camera-model mujoco renders a pinhole camera (the "
+                                      "catadioptric one is drawn by the plane model)")
+                from armservo.vision.scene_camera import SceneCamera
+
+                robot, scene, floor = world
+                self.scene_camera = SceneCamera(robot, camera, self.target, scene=scene,
+                                                floor_height=floor)
             self.detector = CornerDetector(self.target, camera)
             if options.features == "klt":
                 self.tracker = KLTTracker(self.detector)
+
+    def bind(self, plant) -> None:
+        """The plant whose configuration the 3-D camera renders (``plant.body.q``)."""
+        self.plant = plant
 
     def log_shapes(self, n: int) -> dict[str, tuple[int, ...]]:
         """The signals this sensor adds: the exact pixels now (ground truth) and the age
@@ -144,11 +189,54 @@ class Sensor:
 
     def frame(self, t: float, T_wc: pin.SE3, T_body: pin.SE3) -> np.ndarray:
         """The camera frame exposed at ``t`` (the simulator's side: true poses)."""
+        if self.scene_camera is not None:
+            return self._scene_frame(t, T_wc, T_body)
         from armservo.vision.render import render
 
         T_cp = T_wc.inverse() * self.patch_pose(t, T_body)
         return render(self.camera, T_cp, self.target, supersample=SUPERSAMPLE,
                       noise_sigma=self.options.image_noise, rng=self.rng)
+
+    def _q(self):
+        if self.plant is None:
+            raise ConfigError("the 3-D camera renders the arm: Sensor.bind(plant) first")
+        return self.plant.body.q
+
+    def _scene_frame(self, t: float, T_wc: pin.SE3, T_body: pin.SE3) -> np.ndarray:
+        """The 3-D frame; what hides a feature is counted (ground truth, for the summary
+        and the message of a lost feature only)."""
+        T_wp = self.patch_pose(t, T_body)
+        q = self._q()
+        img = self.scene_camera.render(q, T_wc, T_wp)
+        hidden = self._hidden(q, T_wc, T_wp)
+        if hidden:
+            self.occluded_frames += 1
+            if self.first_occlusion_t is None:
+                self.first_occlusion_t = float(t)
+            for name in set(hidden.values()):
+                self.occluders[name] = self.occluders.get(name, 0) + 1
+        self._last_hidden = hidden
+        if self.options.image_noise:
+            noisy = img + self.rng.normal(0.0, self.options.image_noise, img.shape)
+            img = np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+        return img
+
+    def _hidden(self, q, T_wc: pin.SE3, T_wp: pin.SE3) -> dict[int, str]:
+        """Feature number (from 1) -> what hides it: the point or one of the samples of
+        its checker quadrants that the detector reads (its X-corner, partly hidden)."""
+        X = self.target.points @ T_wp.rotation.T + T_wp.translation
+        samples = checker_samples(self.detector)  # (S, 3) in the patch frame
+        n = len(X)
+        pts = (self.target.points[:, None, :] + samples[None]).reshape(-1, 3)
+        who = self.scene_camera.occluders(q, T_wc, np.vstack(
+            [X, pts @ T_wp.rotation.T + T_wp.translation]))
+        out = {}
+        for i in range(n):
+            names = [who[i]] + who[n + i * len(samples):n + (i + 1) * len(samples)]
+            hit = next((w for w in names if w is not None), None)
+            if hit is not None:
+                out[i + 1] = hit
+        return out
 
     def measured(self, uv: np.ndarray) -> np.ndarray:
         """The controller's pixels from the features found in a frame: undistorted
@@ -169,8 +257,15 @@ class Sensor:
             try:
                 uv = self.tracker.track(frame) if self.tracker is not None \
                     else self.detector.detect(frame)
-            except Exception:
+            except Exception as err:
                 self._pending = (frame, None, t)  # the frame that lost them, in the video
+                from armservo.vision.errors import FeatureLostError
+
+                hidden = getattr(self, "_last_hidden", None)
+                if hidden and isinstance(err, FeatureLostError):
+                    what = ", ".join(f"{i} by {w}" for i, w in sorted(hidden.items()))
+                    raise FeatureLostError(f"{err} (occluded at t = {t:.3f} s: feature "
+                                           f"{what})") from err
                 raise
             if self.video is not None:  # written once this tick's p_d is known
                 self._pending = (frame, uv, t)
@@ -220,7 +315,10 @@ class Sensor:
 
     def close(self) -> None:
         """Finish the video, if any (the last frame with the last desired pixels), and
-        rename it into place (:class:`~armservo.vision.video.VideoWriter`)."""
+        rename it into place (:class:`~armservo.vision.video.VideoWriter`); free the 3-D
+        renderer."""
+        if self.scene_camera is not None:
+            self.scene_camera.close()
         if self.video is not None:
             try:
                 self._flush()
@@ -262,7 +360,12 @@ class Sensor:
         """``measurement_rms_px`` and ``measurement_max_px`` (measured against the exact
         projection at each exposure), ``frames``, and the options."""
         o = self.options
-        return {"features": o.features, "fps": o.fps, "latency_s": o.latency,
+        occl = {} if self.scene_camera is None else {
+            "occluded_frames": self.occluded_frames,
+            "first_occlusion_t_s": self.first_occlusion_t,
+            "occluders": dict(self.occluders)}
+        return {"features": o.features, "camera_model": o.camera_model, **occl,
+                "fps": o.fps, "latency_s": o.latency,
                 "lens": None if self.lens is None else list(self.lens.coefficients),
                 "undistort": bool(o.undistort and self.lens is not None),
                 "pixel_noise_px": o.pixel_noise, "image_noise": o.image_noise,

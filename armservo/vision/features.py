@@ -244,9 +244,11 @@ class CornerDetector:
         return out
 
     def check_contrast(self, img: np.ndarray, uv: np.ndarray, G: np.ndarray) -> None:
-        """Raise :class:`FeatureLostError` unless each corner's dark quadrants (those of
-        the ink squares) are darker than its light ones by ``min_contrast``, near the
-        corner (a fifth of a square along the diagonals) and half a square away."""
+        """Raise :class:`FeatureLostError` unless, near each corner (a fifth of a square
+        along the diagonals) and half a square away, both dark quadrants (those of the
+        ink squares) are darker than both light ones by ``min_contrast``, and the two of
+        each kind agree to half the contrast: a quadrant hidden by something else (an
+        arm, an obstacle) breaks one of the two."""
         P = self.target.points[:, :2]
         for i, (O, p) in enumerate(zip(P, uv, strict=True)):
             q = self.project_plane(G, np.vstack([O, O + self._quadrants]))
@@ -254,11 +256,19 @@ class CornerDetector:
             g = cv2.remap(img, q[:, 0:1].astype(np.float32), q[:, 1:2].astype(np.float32),
                           cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 4)
             g = g.astype(float)
-            contrast = float(np.min(0.5 * (g[:, 2] + g[:, 3] - g[:, 0] - g[:, 1])))
+            contrast = float(np.min(np.minimum(g[:, 2], g[:, 3]) - np.maximum(g[:, 0],
+                                                                             g[:, 1])))
             if not contrast >= self.min_contrast:
                 raise FeatureLostError(f"feature point {i + 1}: no checker corner there "
                                        f"(contrast {contrast:.1f} < {self.min_contrast:g} "
                                        f"grey levels)")
+            mean = 0.5 * (g[:, 2] + g[:, 3] - g[:, 0] - g[:, 1])
+            odd = np.maximum(np.abs(g[:, 0] - g[:, 1]), np.abs(g[:, 2] - g[:, 3]))
+            if not np.all(odd <= 0.5 * mean):
+                k = int(np.argmax(odd / mean))
+                raise FeatureLostError(f"feature point {i + 1}: its checker quadrants "
+                                       f"disagree ({odd[k]:.0f} grey levels between two of a"
+                                       f" kind, contrast {mean[k]:.0f}): partly hidden")
 
     def detect(self, frame) -> np.ndarray:
         """X-corners of the target (N, 2), in the target's order.

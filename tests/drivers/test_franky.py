@@ -11,6 +11,7 @@ checked on the commands franky sent (``FrankyDriver(record=True)``).
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import signal
@@ -333,3 +334,55 @@ def test_model_from_the_served_urdf(driver):
     # franky's maxima cap the datasheet's on joint 2 only (7.5 rad/s^2, 3750 rad/s^3)
     np.testing.assert_array_equal(driver.acceleration_limit, [10, 7.5, 10, 10, 10, 10, 10])
     np.testing.assert_array_equal(driver.jerk_limit, [5e3, 3750, 5e3, 5e3, 5e3, 5e3, 5e3])
+
+
+SERVO_HOST = "127.0.0.3"  # the server of the command-line test
+
+
+def test_the_servo_command_on_franky(tmp_path):
+    """``armservo servo --driver franky``: the loop on the robot's clock, fed by a camera
+    file (the FR3 camera's view of the target, rendered), stops at --duration with every
+    command within the limits and leaves the arm at rest."""
+    from armservo.cli import main
+    from armservo.drivers.franky_driver import FR3_CAMERA
+    from armservo.servo_run import TARGET_HALF_SIDE
+    from armservo.vision import Target, render, write_video
+
+    cam = PinholeCamera(FR3_CAMERA.A, FR3_CAMERA.resolution)
+    target = Target.square_patch(TARGET_HALF_SIDE)
+
+    def view(t: float) -> pin.SE3:  # the patch 0.4 m ahead, turning and closing in
+        s = min(t, 1.0)
+        R = pin.exp3(np.array([0.0, 0.1 * s, 0.05 * s])) @ rot_x(math.pi)
+        return pin.SE3(R, np.array([0.01 * s, 0.0, 0.42 - 0.04 * s]))
+
+    fps = 30.0
+    desired = write_video(tmp_path / "desired.avi",
+                          [render(cam, view(k / fps), target) for k in range(31)], fps)
+    offset = pin.exp6(np.array([0.01, -0.01, 0.0, 0.02, -0.02, 0.04]))
+    clip = write_video(tmp_path / "clip.avi",
+                       [render(cam, view(k / fps) * offset, target) for k in range(60)], fps)
+    proc = _start_server(SERVO_HOST, tmp_path / "server.log")
+    try:
+        out = tmp_path / "run"
+        code = main(["servo", "--driver", "franky", "--host", SERVO_HOST, "--camera",
+                     f"file:{clip}", "--desired-video", str(desired), "--out", str(out),
+                     "--duration", "1.0", "--no-video", "--no-plots", "--no-realtime"])
+        s = json.loads((out / "summary.json").read_text())
+        assert code == 0, s["status"]
+        assert s["status"] == "finished" and s["driver"] == "franky"
+        assert s["robot"] == "fr3" or s["robot"].startswith("fr3")
+        assert "duration reached" in s["stops"][-1]["reason"]
+        assert 1.0 <= s["duration_s"] < 1.5  # robot time
+        # the clip plays on the robot's clock, which runs on while the loop computes: a
+        # frame passed by during a slow tick is dropped, and counted
+        assert s["frames_delivered"] >= 15
+        assert s["frames_read"] - 1 <= s["frames_delivered"] + s["frames_dropped"] \
+            <= s["frames_read"]
+        assert s["commands_within_limits"] and s["max_joint_velocity_ratio"] > 1e-4
+        a = np.load(out / "signals" / "commands.npz")
+        assert a["status"][-1] == 2 and np.abs(a["qd"][-1]).max() == 0.0
+        d = FrankyDriver(SERVO_HOST)  # a new connection: the arm is at rest
+        assert np.abs(d.read_state()[2]).max() < AT_REST
+    finally:
+        _end(proc)
