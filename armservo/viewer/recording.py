@@ -24,7 +24,7 @@ try:  # coal shapes need an offset like pinocchio applies in updatePlacements
 except ImportError:  # pragma: no cover - pinocchio 3+ ships coal
     _PLANE_TYPES = ()
 
-__all__ = ["ReplayRecorder", "read_replay_commands"]
+__all__ = ["ReplayRecorder", "read_replay_commands", "camera_panel", "MAX_EMBEDDED_VIDEO"]
 
 _COMMAND_RE = re.compile(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)")
 
@@ -46,6 +46,44 @@ def read_replay_commands(html: str | os.PathLike[str]) -> list[dict[str, Any]]:
     if isinstance(html, os.PathLike):
         html = Path(html).read_text(encoding="utf-8")
     return [umsgpack.unpackb(base64.b64decode(m)) for m in _COMMAND_RE.findall(html)]
+
+
+MAX_EMBEDDED_VIDEO = 64 * 2**20
+"""Largest camera video embedded in a replay, bytes (a larger one stays beside it)."""
+
+_PANEL = """<div id="armservo-camera" style="position:absolute;left:8px;bottom:8px;
+width:34%;max-width:520px;z-index:10;background:#000;border:1px solid #777">
+<video id="armservo-camera-video" muted playsinline preload="auto"
+ src="data:video/mp4;base64,{data}" style="width:100%;display:block"></video>
+<div style="color:#ddd;font:12px sans-serif;padding:2px 5px">camera: the rendered frame,
+detected (green) and desired (red) features</div></div>
+<script>
+(function () {{  // the camera's frame at the animation's time (both from the run's t = 0)
+  const v = document.getElementById("armservo-camera-video");
+  function sync() {{
+    const a = (typeof viewer !== "undefined") ? viewer.animator : null;
+    if (a && a.actions.length && v.readyState >= 1 && !v.seeking) {{
+      const t = a.actions.reduce((m, x) => Math.max(m, x.time), 0);
+      const want = Math.min(t, v.duration || t);
+      if (Math.abs(v.currentTime - want) > 0.015) v.currentTime = want;
+    }}
+    requestAnimationFrame(sync);
+  }}
+  requestAnimationFrame(sync);
+}})();
+</script>
+"""
+
+
+def camera_panel(video: Path) -> str:
+    """The replay's camera panel: ``video`` (H.264 MP4) embedded, sought to the scene
+    animation's time on every browser frame; a note instead if it is too large."""
+    size = video.stat().st_size
+    if size > MAX_EMBEDDED_VIDEO:
+        return (f'<div id="armservo-camera" style="position:absolute;left:8px;bottom:8px;'
+                f'color:#ddd;font:12px sans-serif">camera: {video.name} ({size >> 20} MB, '
+                f'not embedded)</div>')
+    return _PANEL.format(data=base64.b64encode(video.read_bytes()).decode("ascii"))
 
 
 def _geometry_track_matrix(geom: pin.GeometryObject, oMg: pin.SE3) -> tuple[np.ndarray, bool]:
@@ -196,6 +234,7 @@ class ReplayRecorder:
         paths: Mapping[str, np.ndarray] | None = None,
         *,
         play: bool = True,
+        camera_video: str | os.PathLike[str] | None = None,
     ) -> Path:
         """Write a self-contained HTML replay of the recorded frames.
 
@@ -211,6 +250,9 @@ class ReplayRecorder:
             Polylines to draw first (see ``set_path``; colour of the same-named camera).
         play : bool
             Start playing when the page opens.
+        camera_video : path-like, optional
+            An MP4 of the camera's frames (``camera.mp4``, its time the run's): embedded
+            beside the scene and kept on the animation's time (:func:`camera_panel`).
 
         Returns
         -------
@@ -225,6 +267,8 @@ class ReplayRecorder:
             self.update(q0, mats0)  # type: ignore[attr-defined]
         self.vis.set_animation(self.build_animation(), play=play, repetitions=1)
         html = self.vis.static_html()
+        if camera_video is not None:
+            html = html.replace("</body>", camera_panel(Path(camera_video)) + "</body>", 1)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(html, encoding="utf-8")
         return out

@@ -125,10 +125,14 @@ class ViewerSession:
         self.scene.set_camera_image("camera", frame, *self._cam)
 
     def export(self, path: Path, log) -> Path:
-        """Write the self-contained replay HTML with the controlled frame's path."""
+        """Write the self-contained replay HTML with the controlled frame's path, and the
+        camera's rendered frames beside the scene (``camera.mp4``, if written)."""
         xyz = log["body_pose" if self.patch else "camera_pose"][:, :3]
         paths = {"camera": xyz[:: max(1, len(xyz) // 2000)]} if len(xyz) > 1 else {}
-        return self.scene.export_replay(path, paths)
+        video = getattr(self.sensor, "video_path", None)  # the rendered frames, if any
+        video = video if video is not None and Path(video).suffix == ".mp4" \
+            and Path(video).is_file() else None
+        return self.scene.export_replay(path, paths, camera_video=video)
 
     def show_recording(self) -> None:
         """After a live run: the final state, with the recorded animation attached."""

@@ -12,6 +12,7 @@ import pinocchio as pin
 import pytest
 
 from armservo.viewer import ServoScene, read_replay_commands
+from armservo.vision import write_video
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -101,10 +102,14 @@ def replay(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, ServoScene]:
         T = _tool_pose(model, data, q)
         path.append(T.translation)
         assert scene.record(k / 25, q, {"eye": T})
-    out = scene.export_replay(
-        tmp_path_factory.mktemp("replay") / "ur5.html", paths={"eye": np.array(path)}
-    )
+    folder = tmp_path_factory.mktemp("replay")
+    out = scene.export_replay(folder / "ur5.html", paths={"eye": np.array(path)})
     assert out.stat().st_size > 1_000_000  # the meshes are embedded
+    # the same replay with a camera video beside it: frame k (at k / 25 s, as the
+    # recorded frames) a uniform grey of 10 k + 20
+    frames = [np.full((240, 320), 10 * k + 20, np.uint8) for k in range(20)]
+    video = write_video(folder / "camera.mp4", frames, fps=25.0)
+    scene.export_replay(folder / "ur5_camera.html", camera_video=video)
     scene.close()
     return out, scene
 
@@ -208,3 +213,55 @@ def test_replay_renders_and_plays_in_chromium(replay: tuple[Path, ServoScene]) -
             hits += bool(np.median(np.abs(patch - bg).max(axis=2)) > 0.1)
     print(f"link centres on the arm: {hits} of {len(end)}")
     assert hits >= 4, [link["pixel"] for link in end.values()]
+
+
+JS_VIDEO_AT = """async (t) => {
+  viewer.animator.pause();
+  viewer.animator.seek(t);
+  const v = document.getElementById("armservo-camera-video");
+  const deadline = performance.now() + 10000;
+  while (performance.now() < deadline) {
+    await new Promise(r => requestAnimationFrame(r));
+    if (v.readyState >= 2 && !v.seeking && Math.abs(v.currentTime - t) < 0.02) break;
+  }
+  await new Promise(r => v.seeking ? v.addEventListener("seeked", r, {once: true}) : r());
+  const c = document.createElement("canvas");
+  c.width = v.videoWidth; c.height = v.videoHeight;
+  const g = c.getContext("2d");
+  g.drawImage(v, 0, 0);
+  const px = g.getImageData(c.width >> 1, c.height >> 1, 1, 1).data;
+  return {time: v.currentTime, width: v.videoWidth, grey: px[0], ready: v.readyState};
+}"""
+
+
+def test_replay_shows_the_camera_frame_of_the_animation_time(
+        replay: tuple[Path, ServoScene]) -> None:
+    """The camera panel's video (H.264, embedded) is sought to the scene animation's
+    time: at t = k / 25 it shows frame k (grey 10 k + 20)."""
+    import base64
+    import re
+
+    from playwright import sync_api
+
+    out = replay[0].with_name("ur5_camera.html")
+    html = out.read_text()
+    data = re.search(r'src="data:video/mp4;base64,([A-Za-z0-9+/=]+)"', html).group(1)
+    assert base64.b64decode(data) == out.with_name("camera.mp4").read_bytes()
+    errors: list[str] = []
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(
+            executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
+        )
+        try:
+            page = browser.new_page(viewport={"width": WIDTH, "height": HEIGHT})
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(out.as_uri(), wait_until="load", timeout=20_000)
+            page.wait_for_function(JS_READY, timeout=20_000)
+            shown = [page.evaluate(JS_VIDEO_AT, k / 25) for k in (3, 11, 17)]
+        finally:
+            browser.close()
+    assert not errors, errors
+    for k, got in zip((3, 11, 17), shown, strict=True):
+        assert got["width"] == 320 and got["ready"] >= 2, got
+        assert got["time"] == pytest.approx(k / 25, abs=0.02), got
+        assert abs(got["grey"] - (10 * k + 20)) <= 4, got  # frame k, to H.264's rounding
