@@ -25,13 +25,17 @@ DATA = np.load(Path(__file__).with_name("data") / "reference_trajectories.npz")
 # the test-bed scenarios (30 s of rendered frames each) are checked by
 # tests/scenarios/test_experiment.py
 LATER = {"ch3-experiment", "ch3-experiment-regulation"}
+# arm-occluded's camera is the 3-D render (MuJoCo through EGL's software rasterizer): its
+# pixels are not bit-reproducible across CPUs; tests/scenarios/test_camera_model.py
+# checks its run against its own geometry instead
+RENDERED_3D = {"arm-occluded"}
 
 
 def test_every_scenario_has_a_reference():
-    assert set(REGISTRY) <= set(DATA.files)
+    assert set(REGISTRY) - RENDERED_3D <= set(DATA.files)
 
 
-@pytest.mark.parametrize("name", sorted(set(REGISTRY) - LATER))
+@pytest.mark.parametrize("name", sorted(set(REGISTRY) - LATER - RENDERED_3D))
 def test_trajectory_matches_the_reference_to_1e_9_px(run_once, name):
     # the references are the kinematic setting: no acceleration or jerk limits (issue 20)
     kwargs = {"robot": "ur5", "dynamics_limits": False} if REGISTRY[name].kind == "arm" \

@@ -230,8 +230,13 @@ def measure_video(path: str | Path, detector, fps: float | None = None,
             import cv2
 
             cap = cv2.VideoCapture(str(path))
-            fps = float(cap.get(cv2.CAP_PROP_FPS)) or 30.0
+            opened = cap.isOpened()
+            fps = float(cap.get(cv2.CAP_PROP_FPS)) if opened else 0.0
             cap.release()
+            if not opened:
+                raise VideoIOError(f"desired video {path}: cannot open it (not a video "
+                                   "OpenCV can read)")
+            fps = fps if math.isfinite(fps) and fps > 0 else 30.0  # none stored: 30
     if not (math.isfinite(fps) and fps > 0):
         raise ConfigError(f"the desired video's frame rate must be > 0, got {fps}")
     images = _measure(read_video(path), path, detector, None, undistort)

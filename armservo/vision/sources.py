@@ -17,6 +17,7 @@ delivering, and the servo's watchdog stops the arm.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
 import time
@@ -179,7 +180,8 @@ class CaptureSource:
         import cv2
 
         self.spec = spec
-        self._cap = cv2.VideoCapture(target)
+        with _quiet_opencv(cv2):  # its own warnings of a missing device: ours says it
+            self._cap = cv2.VideoCapture(target)
         if not self._cap.isOpened():
             self._cap.release()
             raise VideoIOError(f"camera {spec}: cannot open it (no such device or stream, "
@@ -280,6 +282,20 @@ def open_source(spec: str, fps: float | None = None) -> FileSource | CaptureSour
     if scheme in ("rtsp", "rtsps", "http", "https") and rest.startswith("//"):
         return CaptureSource(spec, spec)
     raise ConfigError(f"--camera {spec!r}: expected one of {list(SOURCE_FORMS)}")
+
+
+@contextlib.contextmanager
+def _quiet_opencv(cv2):
+    log = getattr(getattr(cv2, "utils", None), "logging", None)
+    if log is None:
+        yield
+        return
+    level = log.getLogLevel()
+    log.setLogLevel(log.LOG_LEVEL_ERROR)
+    try:
+        yield
+    finally:
+        log.setLogLevel(level)
 
 
 def _grey(img: np.ndarray, spec: str) -> np.ndarray:

@@ -224,7 +224,7 @@ def test_obstacle_name_must_be_a_node_name() -> None:
 
 ARM_SCENARIOS = ["arm-tracking", "arm-regulation", "arm-eye-to-hand", "arm-daisy-chain",
                  "arm-catadioptric", "arm-calibration-error", "arm-uncalibrated",
-                 "arm-obstacle", "rotation-180", "large-rotation-offaxis"]
+                 "arm-obstacle", "rotation-180", "large-rotation-offaxis", "arm-occluded"]
 
 
 def test_every_arm_scenario_is_listed() -> None:

@@ -13,6 +13,7 @@ UR5's old path, example-robot-data issue #177) scores low.
 from __future__ import annotations
 
 import base64
+import contextlib
 import os
 import signal
 import threading
@@ -260,39 +261,42 @@ def silhouettes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
 
     out = tmp_path_factory.mktemp("meshes")
     results: dict[str, dict] = {}
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(
-            executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
-        )
-        try:
-            for name in ("ur5", "panda", "ur10"):
-                info = _export(name, out)
-                for attempt in (1, 2):  # a renderer that hangs is killed, then retried
-                    watchdog = threading.Timer(RENDER_TIMEOUT_S, _kill_renderers)
-                    watchdog.start()
+    for name in ("ur5", "panda", "ur10"):
+        info = _export(name, out)
+        for attempt in (1, 2):  # a browser that hangs is killed, then retried afresh
+            watchdog = threading.Timer(RENDER_TIMEOUT_S, _kill_browsers)
+            watchdog.start()
+            try:
+                with sync_api.sync_playwright() as pw:
+                    browser = pw.chromium.launch(
+                        executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
+                    )
                     try:
                         results[name] = _silhouettes_of(browser, info)
-                        break
-                    except sync_api.Error:
-                        if attempt == 2:
-                            raise
                     finally:
-                        watchdog.cancel()
-        finally:
-            browser.close()
+                        with contextlib.suppress(Exception):
+                            browser.close()
+                break
+            except Exception:  # the page crashed, or its driver was killed
+                if attempt == 2:
+                    raise
+            finally:
+                watchdog.cancel()
     _print_worst(results)
     return results
 
 
-def _kill_renderers() -> None:
-    """SIGKILL the Chromium renderers this process started (a hung page then raises, and
-    the fixture retries it once)."""
+def _kill_browsers() -> None:
+    """SIGKILL the Playwright drivers (node) and the Chromium processes this process
+    started: a hung page, renderer or driver then raises, and the fixture retries once.
+    (A hung driver was seen spinning at full CPU while its renderer was idle.)"""
     me = os.getpid()
     for d in Path("/proc").iterdir():
         if not d.name.isdigit():
             continue
         try:
-            if b"--type=renderer" not in (d / "cmdline").read_bytes():
+            cmd = (d / "cmdline").read_bytes()
+            if b"chromium" not in cmd and b"playwright" not in cmd:
                 continue
             pid = p = int(d.name)
             for _ in range(12):  # renderer <- zygote <- browser <- node <- pytest
