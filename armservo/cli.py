@@ -72,16 +72,12 @@ def _cmd_servo(args: argparse.Namespace) -> int:
     from armservo.interrupts import exit_status
     from armservo.servo_run import run_servo
 
-    q = None
-    if args.q is not None:
-        try:
-            q = [float(x) for x in args.q.split(",")]
-        except ValueError:
-            raise ConfigError(f"--q takes comma-separated numbers, got {args.q!r}") from None
+    q, normal = (_numbers(flag, v) for flag, v in (("--q", args.q), ("--normal", args.normal)))
     words = contextlib.redirect_stdout(sys.stderr) if args.json else contextlib.nullcontext()
     with words:
         summary = run_servo(camera=args.camera, desired_video=args.desired_video,
                             driver=args.driver, host=args.host, robot=args.robot, q=q,
+                            normal=normal,
                             out=args.out, overwrite=args.overwrite, dt=args.dt,
                             duration=args.duration, target_half_side=args.target_half_side,
                             watchdog_periods=args.watchdog_periods,
@@ -94,6 +90,15 @@ def _cmd_servo(args: argparse.Namespace) -> int:
     if status == "interrupted":
         return exit_status(getattr(signal, summary.get("signal", "SIGINT")))
     return 0 if status == "finished" else 3
+
+
+def _numbers(flag: str, text: str | None) -> list[float] | None:
+    if text is None:
+        return None
+    try:
+        return [float(x) for x in text.split(",")]
+    except ValueError:
+        raise ConfigError(f"{flag} takes comma-separated numbers, got {text!r}") from None
 
 
 def _add_servo_parser(sub) -> None:
@@ -117,6 +122,9 @@ def _add_servo_parser(sub) -> None:
                    help="a video of the target whose frames are the desired images")
     s.add_argument("--q", default=None, metavar="Q1,Q2,...",
                    help="the dry run's configuration (default the config's home)")
+    s.add_argument("--normal", default=None, metavar="NX,NY,NZ",
+                   help="the target plane's normal n* in the desired camera frame: needed "
+                        "when the desired video does not move (one view)")
     s.add_argument("--out", default=None, metavar="DIR",
                    help="output folder, new or empty (default runs/servo/YYYYMMDD-HHMMSS)")
     s.add_argument("--overwrite", action="store_true",

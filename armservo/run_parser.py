@@ -86,7 +86,8 @@ def run_options(args: argparse.Namespace) -> dict:
 
 
 def _shown(action: argparse.Action, value: str | None) -> str:
-    """``[--flag VALUE]`` (``...`` when repeatable) or ``[--flag]``."""
+    """``[--flag VALUE]`` (``...`` when repeatable), ``[--flag]``, or ``--flag VALUE``
+    when required."""
     flag = action.option_strings[0]
     if action.nargs == 0:
         return f"[{flag}]"
@@ -94,7 +95,7 @@ def _shown(action: argparse.Action, value: str | None) -> str:
         value = ("|".join(map(str, action.choices)) if action.choices is not None
                  else action.metavar or action.dest.upper())
     more = " ..." if isinstance(action, argparse._AppendAction) else ""
-    return f"[{flag} {value}{more}]"
+    return f"{flag} {value}{more}" if action.required else f"[{flag} {value}{more}]"
 
 
 def synopsis(parser: argparse.ArgumentParser, head: str, indent: int = 22,

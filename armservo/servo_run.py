@@ -123,7 +123,8 @@ def _ratios(a: dict, robot, dt: float) -> dict:
 
 
 def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | None = None,
-              robot: str | None = None, q=None, out=None, overwrite: bool = False,
+              robot: str | None = None, q=None, normal=None, out=None,
+              overwrite: bool = False,
               dt: float = 1e-3, duration: float | None = None,
               target_half_side: float = TARGET_HALF_SIDE, watchdog_periods: int = 5,
               dynamics_limits: bool = True, video: bool = True, plots: bool = True,
@@ -145,6 +146,9 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
         the robot serves).
     q : array_like, optional
         The dry run's configuration (default the config's home).
+    normal : array_like, optional
+        The target plane's normal ``n*`` in the desired camera frame (Section 3.3); needed
+        when the desired video shows one view (it does not move).
     out : path, optional
         The run folder (default ``runs/servo/<time>``).
     dt : float
@@ -189,7 +193,7 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
             cam = PinholeCamera(spec.A, spec.resolution, lens=spec.lens)
             detector = CornerDetector(Target.square_patch(target_half_side), cam)
             period = 1.0 / source.fps if source.fps else dt
-            servo = Servo(rob, Path(desired_video), detector=detector, dt=dt,
+            servo = Servo(rob, Path(desired_video), normal=normal, detector=detector, dt=dt,
                           frame_period=period, watchdog_periods=watchdog_periods,
                           dynamics_limits=dynamics_limits)
             folder = RunFolder(out, overwrite) if out is not None else \

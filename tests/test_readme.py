@@ -45,3 +45,20 @@ def test_the_real_robot_loop_runs_and_converges():
     want = camera.pixels(driver.robot.q_home)
     assert np.linalg.norm(camera.pixels(q) - want, axis=1).max() < 0.1  # true error
     assert last.stopped and np.abs(qd).max() < 1e-2  # at rest
+
+
+def test_the_board_snippet_makes_frames_that_calibrate(tmp_path, monkeypatch):
+    """The "Cameras" section's board frames, as written, calibrate back to their A."""
+    from armservo.vision.calibration import Board, calibrate
+    from armservo.vision.video import read_video
+
+    text = README.read_text()
+    section = text[text.index("No board to hand?"):]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    exec(code, {})
+    res = calibrate(read_video(tmp_path / "board.avi"), Board.parse("chessboard:9x6:0.025"))
+    assert res.views_used >= 10
+    assert abs(res.A[0, 0] / 800.0 - 1) < 0.005 and abs(res.A[1, 1] / 800.0 - 1) < 0.005
+    assert np.abs(res.A[:2, 2] - [320.0, 240.0]).max() < 1.0
+    assert res.rms_px < 0.2

@@ -237,3 +237,21 @@ def test_sigint_mid_run_stops_the_arm_and_writes_the_folder(videos, tmp_path):
     a = np.load(out / "signals" / "commands.npz")
     assert a["status"][-1] == 2 and np.abs(a["qd"][-1]).max() == 0.0
     assert s["commands_within_limits"] and s["duration_s"] < 39.0
+
+
+def test_a_still_desired_video_needs_the_plane_normal(videos, tmp_path):
+    """One desired view (a still video): the normal n* (--normal) fixes the plane; the
+    clip converges onto that view."""
+    spec = load_robot_config("ur5").camera
+    cam = PinholeCamera(spec.A, spec.resolution)
+    target = Target.square_patch(TARGET_HALF_SIDE)
+    T_d = desired_pose(2.0)
+    still = write_video(tmp_path / "still.avi", [render(cam, T_d, target)] * 5, FPS)
+    n_star = -T_d.rotation[:, 2]  # the patch's normal, toward the camera: (sin 0.1, 0, cos 0.1)
+    s = run_servo(camera=f"file:{videos['clip']}", desired_video=still, normal=n_star,
+                  out=tmp_path / "still_run", verbose=False, video=False, plots=False)
+    assert s["status"] == "finished", s["status"]
+    assert s["final_pixel_error_px"] == pytest.approx(videos["error"][-1], abs=0.3)
+    bare = run_servo(camera=f"file:{videos['clip']}", desired_video=still,
+                     out=tmp_path / "still_bare", verbose=False, video=False, plots=False)
+    assert bare["status"].startswith("stopped: ") and "normal" in bare["status"]

@@ -8,9 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from armservo.errors import JointLimitError
 from armservo.robot import Robot, integrate
-from armservo.robot.inputs import check_dt, check_vector
+from armservo.robot.inputs import check_dt, check_start, check_vector
 
 __all__ = ["KinematicDriver"]
 
@@ -35,9 +34,7 @@ class KinematicDriver:
     """
 
     def __init__(self, robot: Robot, q0: np.ndarray, dt: float) -> None:
-        q0 = check_vector(q0, robot.nq, "q0")
-        if robot.limit_violation(q0) > 0.0:
-            raise JointLimitError(f"initial configuration outside the joint limits: {q0}")
+        q0 = check_start(robot, q0)
         self.robot = robot
         self.dt = check_dt(dt)
         self.q = np.array(q0, dtype=float)

@@ -43,9 +43,9 @@ import math
 import numpy as np
 
 from armservo.drivers.base import DriverError
-from armservo.errors import ConfigError, JointLimitError
+from armservo.errors import ConfigError
 from armservo.robot import Robot
-from armservo.robot.inputs import check_dt, check_vector
+from armservo.robot.inputs import check_dt, check_start, check_vector
 from armservo.robot.limits import clamp
 from armservo.robot.mjcf import build_mujoco
 from armservo.robot.obstacles import Scene
@@ -130,9 +130,7 @@ class MujocoDriver:
                  obstacle_contacts: bool = True) -> None:
         import mujoco
 
-        q0 = check_vector(q0, robot.nq, "q0")
-        if robot.limit_violation(q0) > 0.0:
-            raise JointLimitError(f"initial configuration outside the joint limits: {q0}")
+        q0 = check_start(robot, q0)
         dt = check_dt(dt, error=ConfigError)
         physics_dt = check_dt(physics_dt, "physics_dt", error=ConfigError)
         ratio = dt / physics_dt

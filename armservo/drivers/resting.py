@@ -12,9 +12,8 @@ import time
 
 import numpy as np
 
-from armservo.errors import JointLimitError
 from armservo.robot import Robot
-from armservo.robot.inputs import check_dt, check_vector
+from armservo.robot.inputs import check_dt, check_start, check_vector
 
 __all__ = ["RestingDriver"]
 
@@ -41,9 +40,7 @@ class RestingDriver:
     """
 
     def __init__(self, robot: Robot, q: np.ndarray, dt: float, realtime: bool = False):
-        q = check_vector(q, robot.nq, "q")
-        if robot.limit_violation(q) > 0.0:
-            raise JointLimitError(f"configuration outside the joint limits: {q}")
+        q = check_start(robot, q, "q")
         self.robot, self.dt, self.realtime = robot, check_dt(dt), bool(realtime)
         self.q = np.array(q, dtype=float)
         self.commands: list[np.ndarray] = []

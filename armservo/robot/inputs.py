@@ -19,7 +19,8 @@ from armservo._jit import entry_point
 from armservo.errors import InvalidRobotInputError
 from armservo.geometry.linalg3 import within
 
-__all__ = ["MAX_MAGNITUDE", "bounded", "check_dt", "check_vector", "describe", "within"]
+__all__ = ["MAX_MAGNITUDE", "bounded", "check_dt", "check_vector", "check_start", "describe",
+           "within"]
 
 # largest |component| accepted: sums of a few squares stay finite
 MAX_MAGNITUDE = 1e100
@@ -124,3 +125,21 @@ def check_dt(dt: Any, what: str = "dt",
     if not (math.isfinite(x) and 0.0 < x <= MAX_MAGNITUDE):
         raise _bad(what, "a finite number > 0 (s)", dt, error)
     return x
+
+
+def check_start(robot, q0, name: str = "q0") -> np.ndarray:
+    """``q0`` as a plant's start: nq finite numbers within the position limits (a copy).
+
+    Raises
+    ------
+    InvalidRobotInputError
+        Not nq finite numbers.
+    JointLimitError
+        Outside the position limits.
+    """
+    from armservo.errors import JointLimitError
+
+    q0 = np.array(check_vector(q0, robot.nq, name), dtype=float)
+    if robot.limit_violation(q0) > 0.0:
+        raise JointLimitError(f"initial configuration outside the joint limits: {q0}")
+    return q0

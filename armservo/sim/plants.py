@@ -16,8 +16,8 @@ from typing import Protocol
 import numpy as np
 import pinocchio as pin
 
-from armservo.errors import JointLimitError
 from armservo.robot import Robot, VelocityResolver, integrate
+from armservo.robot.inputs import check_start
 from armservo.robot.qp_kernels import ramp_in
 
 __all__ = ["Body", "FreeBody", "ArmBody", "CameraMount", "Plant", "ServoPlant", "ramp_share",
@@ -113,11 +113,9 @@ class ArmBody:
     """
 
     def __init__(self, robot: Robot, frame_id: int, q0: np.ndarray, resolver: VelocityResolver):
-        if robot.limit_violation(q0) > 0.0:
-            raise JointLimitError(f"initial configuration outside the joint limits: {q0}")
         self.robot = robot
         self.frame_id = int(frame_id)
-        self.q = np.array(q0, dtype=float)
+        self.q = check_start(robot, q0)
         self.qd = np.zeros(robot.nv)
         self.resolver = resolver
 
