@@ -1,18 +1,11 @@
 """A camera that renders the whole scene in 3-D (MuJoCo offscreen), occlusions included.
 
 :func:`armservo.vision.render.render` warps a flat patch into the frame: exact for the
-plane, but nothing ever hides it. :class:`SceneCamera` builds one MuJoCo model of
-
-- the robot with its visual meshes (Pinocchio's visual model: one mesh geom per
-  geometry object, named like it, on the body of its link; a robot without a visual
-  model falls back to its collision geometry, :attr:`SceneCamera.visual_meshes`),
-- the printed patch: a quad textured with :attr:`Target.texture` (exact texture
-  coordinates at :attr:`Target.extent`) on a mocap body, backed by a plain thin board,
-- the obstacles of an optional :class:`~armservo.robot.obstacles.Scene`,
-- a floor with a random-grey texture, a grey skybox and lights (shadows optional),
-- a camera on a mocap body whose intrinsics are the :class:`PinholeCamera`'s,
-
-and renders grey frames of it at any ``(q, T_world_camera, T_world_patch)``.
+plane, but nothing ever hides it. :class:`SceneCamera` builds one MuJoCo model of the
+robot, the printed patch, the floor and lights (:mod:`armservo.vision.scene_model`), the
+obstacles of an optional :class:`~armservo.robot.obstacles.Scene` and a camera on a
+mocap body whose intrinsics are the :class:`PinholeCamera`'s; it renders grey frames
+at any ``(q, T_world_camera, T_world_patch)``.
 
 Intrinsics
 ----------
@@ -46,7 +39,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
 
 from armservo.errors import (  # noqa: E402
     CameraParameterError,
@@ -55,34 +47,25 @@ from armservo.errors import (  # noqa: E402
     InvalidRobotInputError,
 )
 from armservo.geometry.camera.pinhole import PinholeCamera  # noqa: E402
+from armservo.robot.mjcf import _wxyz  # noqa: E402
 from armservo.robot.model import Robot  # noqa: E402
 from armservo.robot.obstacles import Scene  # noqa: E402
 from armservo.vision.render import pose_matrix  # noqa: E402
+from armservo.vision.scene_model import (  # noqa: E402
+    BOARD_GEOM,
+    PATCH_BODY,
+    PATCH_GEOM,
+    add_background,
+    add_patch,
+    robot_spec,
+)
 from armservo.vision.target import Target  # noqa: E402
 
 __all__ = ["SceneCamera", "mujoco_pixels", "camera_quaternion"]
 
-_PATCH_BODY = "armservo_patch"
-_PATCH_GEOM = "armservo_patch_print"
-_BOARD_GEOM = "armservo_patch_board"
 _CAMERA_BODY = "armservo_view_body"
 _CAMERA = "armservo_view"
-_FLOOR = "floor"
-_BOARD_THICKNESS = 0.002  # m, the plain board behind the print
 _FLIP = np.diag([1.0, -1.0, -1.0])  # project camera frame <-> MuJoCo camera frame
-_MESHES: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}  # per process: parsed meshes
-
-
-def _import_mujoco():
-    import mujoco
-
-    return mujoco
-
-
-def _wxyz(R: np.ndarray) -> np.ndarray:
-    q = pin.Quaternion(np.asarray(R, dtype=float))
-    q.normalize()
-    return np.array([q.w, q.x, q.y, q.z])
 
 
 def camera_quaternion(R_world_camera: np.ndarray) -> np.ndarray:
@@ -122,89 +105,6 @@ def mujoco_pixels(renderer: Any, X_world: np.ndarray) -> np.ndarray:
     u = (xn - left) / width * renderer.width - 0.5
     v = (c.frustum_top - yn) / (c.frustum_top - c.frustum_bottom) * renderer.height - 0.5
     return np.column_stack([u, v])
-
-
-def _geometry_mesh(go) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (scaled) and triangles of a Pinocchio mesh geometry (cached by path)."""
-    g = go.geometry
-    key = (str(getattr(go, "meshPath", "")), tuple(np.asarray(go.meshScale, float)),
-           int(g.num_vertices), int(g.num_tris))
-    if key[0] and key in _MESHES:
-        return _MESHES[key]
-    V = np.asarray(g.vertices(), float).reshape(-1, 3)
-    F = np.array([[t[0], t[1], t[2]] for t in (g.tri_indices(i) for i in range(g.num_tris))],
-                 dtype=np.int32).reshape(-1, 3)
-    if key[0]:
-        _MESHES[key] = (V, F)
-    return V, F
-
-
-def _cluster(V: np.ndarray, F: np.ndarray, cell: float) -> tuple[np.ndarray, np.ndarray]:
-    """A coarser mesh by vertex clustering: the vertices in a cube of side ``cell`` merge
-    to their mean; collapsed and repeated triangles go."""
-    if cell <= 0.0 or len(F) == 0:
-        return V, F
-    _, inv, counts = np.unique(np.floor(V / cell).astype(np.int64), axis=0,
-                               return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
-    W = np.zeros((len(counts), 3))
-    np.add.at(W, inv, V)
-    W /= counts[:, None]
-    G = inv[F]
-    G = G[(G[:, 0] != G[:, 1]) & (G[:, 1] != G[:, 2]) & (G[:, 0] != G[:, 2])]
-    _, first = np.unique(np.sort(G, axis=1), axis=0, return_index=True)
-    G = G[np.sort(first)]
-    used, G = np.unique(G, return_inverse=True)  # drop the vertices no triangle uses
-    return W[used], G.reshape(-1, 3).astype(np.int32)
-
-
-def _add_visual_geoms(spec, robot: Robot, mujoco, cell: float = 0.0) -> list[str]:
-    """One visual geom per object of the robot's Pinocchio visual model; their names."""
-    from armservo.robot.mjcf import _link_of, primitive_geom
-
-    T = mujoco.mjtGeom
-    model, names = robot.model, []
-    for go in robot.visual_model.geometryObjects:
-        link, _ = _link_of(model, go.parentFrame)
-        body = spec.worldbody if link == "world" else spec.body(link)
-        if body is None:
-            raise ConfigError(f"{robot.config.name}: no MuJoCo body for the link {link!r} "
-                              f"(visual geometry {go.name!r})")
-        M = go.placement
-        if link != "world":  # geometry and link BODY frame: both in the joint frame
-            M = model.frames[model.getFrameId(link, pin.FrameType.BODY)].placement.inverse() * M
-        g = go.geometry
-        kw: dict[str, Any] | None = primitive_geom(g)
-        if kw is not None:
-            pass
-        elif hasattr(g, "tri_indices") and getattr(g, "num_tris", 0) > 0:
-            V, F = _cluster(*_geometry_mesh(go), cell)
-            mesh = spec.add_mesh(name=f"{go.name}_visual")
-            mesh.uservert = V.reshape(-1).tolist()
-            mesh.userface = F.reshape(-1).tolist()
-            mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-            kw = {"type": T.mjGEOM_MESH, "meshname": mesh.name}
-        else:
-            raise ConfigError(f"{robot.config.name}: visual geometry {go.name!r}: "
-                              f"unsupported shape {type(g).__name__}")
-        rgba = np.asarray(go.meshColor, float).reshape(-1)
-        rgba = rgba if rgba.size == 4 and np.all(np.isfinite(rgba)) else np.r_[0.8, 0.8, 0.8, 1]
-        body.add_geom(name=go.name, pos=M.translation, quat=_wxyz(M.rotation),
-                      rgba=rgba.tolist(), contype=0, conaffinity=0, group=0, mass=0.0, **kw)
-        names.append(go.name)
-    return names
-
-
-def _floor_texture(seed: int, n: int = 256) -> np.ndarray:
-    """A tileable random-grey texture, uint8 ``(n, n)`` (two octaves of smooth noise)."""
-    rng = np.random.default_rng(seed)
-    img = np.zeros((n, n), np.float32)
-    for cells, amp in ((8, 40.0), (32, 18.0), (128, 8.0)):
-        g = rng.normal(0.0, 1.0, (cells, cells)).astype(np.float32)
-        g = np.tile(g, (3, 3))  # periodic, so the floor tiles
-        up = cv2.resize(g, (3 * n, 3 * n), interpolation=cv2.INTER_CUBIC)
-        img += amp * up[n:2 * n, n:2 * n]
-    return np.clip(img + 120.0, 0, 255).astype(np.uint8)
 
 
 def _view(camera: PinholeCamera):
@@ -316,19 +216,19 @@ class SceneCamera:
                                              and math.isfinite(floor_height)):
             raise ConfigError(f"SceneCamera: floor_height must be a finite number or None, "
                               f"got {floor_height!r}")
-        mujoco = _import_mujoco()
+        import mujoco
+
         self._mj = mujoco
         self.robot, self.camera, self.target = robot, camera, target
         self.view_A, self.view_resolution, self._maps = _view(camera)
         self._renderer = None
-        spec, self.visual_meshes, robot_geoms = self._robot_spec(robot, mujoco,
-                                                                 float(mesh_cell))
+        spec, self.visual_meshes, robot_geoms = robot_spec(robot, mujoco, float(mesh_cell))
         from armservo.robot.mjcf import _add_obstacle
 
         self.obstacle_geoms = tuple(_add_obstacle(spec, o)
                                     for o in (scene.obstacles if scene else ()))
-        self._add_patch(spec, target, mujoco)
-        self._add_background(spec, int(background_seed), floor_height, bool(shadows), mujoco)
+        add_patch(spec, target, mujoco)
+        add_background(spec, int(background_seed), floor_height, bool(shadows), mujoco)
         self._add_camera(spec, mujoco, samples)
         try:
             self.model = spec.compile()
@@ -341,7 +241,7 @@ class SceneCamera:
         self.robot_geoms = tuple(robot_geoms)
         m = self.model
         self.cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, _CAMERA)
-        self._patch_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, _PATCH_BODY)
+        self._patch_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, PATCH_BODY)
         self._patch_mocap = int(m.body_mocapid[self._patch_body])
         cam_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, _CAMERA_BODY)
         self._cam_mocap = int(m.body_mocapid[cam_body])
@@ -351,7 +251,7 @@ class SceneCamera:
         for g in range(m.ngeom):
             name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom_{g}"
             if name in robot_set or (int(m.geom_bodyid[g]) != 0 and name not in
-                                     (_PATCH_GEOM, _BOARD_GEOM)):
+                                     (PATCH_GEOM, BOARD_GEOM)):
                 name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY,
                                          int(m.geom_bodyid[g])) or name
             self._owner.append(name)
@@ -374,91 +274,6 @@ class SceneCamera:
             return mujoco.Renderer(model, h, w)
         except Exception as exc:  # no OpenGL context
             raise ConfigError(f"SceneCamera: cannot render offscreen: {exc}") from None
-
-    # -- model building -----------------------------------------------------------
-    @staticmethod
-    def _robot_spec(robot: Robot, mujoco, cell: float):
-        """The robot's MjSpec (joints pruned), whether visual meshes are used, its geoms."""
-        from armservo.robot import mjcf
-
-        mjcf_file = getattr(robot.config, "mjcf", None)
-        if mjcf_file is not None:  # an MJCF of the robot: its own geoms, visual ones too
-            try:
-                spec = mujoco.MjSpec.from_file(str(mjcf_file))
-            except Exception as exc:
-                raise ConfigError(f"{robot.config.name}: MuJoCo cannot read {mjcf_file}: "
-                                  f"{exc}") from None
-            mjcf._name_unnamed_geoms(spec)
-            geoms = [g.name for b in spec.bodies if b.name != "world" for g in b.geoms]
-            visual = True
-        else:
-            spec = mjcf._urdf_spec(robot)  # visual and collision elements dropped
-            spec.compiler.discardvisual = False  # else it drops our contype-0 geoms
-            if len(robot.visual_model.geometryObjects):
-                geoms, visual = _add_visual_geoms(spec, robot, mujoco, cell), True
-            else:  # no visual model: the collision geometry stands in
-                geoms, visual = mjcf._add_collision_geoms(spec, robot), False
-        mjcf._prune_joints(spec, robot)
-        return spec, visual, geoms
-
-    @staticmethod
-    def _add_patch(spec, target: Target, mujoco) -> None:
-        """The print (a quad with the texture at ``target.extent``) and its board, on a
-        mocap body."""
-        tex = np.ascontiguousarray(np.repeat(target.texture[:, :, None], 3, axis=2))
-        H, W = target.texture.shape
-        t = spec.add_texture(name="armservo_patch_texture", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                             width=W, height=H, nchannel=3)
-        t.data = tex.tobytes()
-        t.colorspace = mujoco.mjtColorSpace.mjCOLORSPACE_LINEAR
-        mat = spec.add_material(name="armservo_patch_material", specular=0.0, shininess=0.0,
-                                reflectance=0.0, emission=0.35, rgba=[1, 1, 1, 1])
-        textures = list(mat.textures)
-        textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = t.name
-        mat.textures = textures
-        e = np.asarray(target.extent, float)  # TL, TR, BR, BL (front view), z = 0
-        mesh = spec.add_mesh(name="armservo_patch_mesh")
-        mesh.uservert = e.reshape(-1).tolist()
-        mesh.usertexcoord = [0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 0.0, 1.0]  # (col, row) / size
-        mesh.userface = [0, 3, 2, 0, 2, 1]  # counter-clockwise seen from +z
-        mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-        body = spec.worldbody.add_body(name=_PATCH_BODY, mocap=True)
-        body.add_geom(name=_PATCH_GEOM, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name,
-                      material=mat.name, contype=0, conaffinity=0, mass=0.0)
-        c = 0.5 * (e.min(axis=0) + e.max(axis=0))
-        half = 0.5 * (e.max(axis=0) - e.min(axis=0))
-        body.add_geom(name=_BOARD_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX,
-                      pos=[c[0], c[1], -_BOARD_THICKNESS / 2 - 5e-4],
-                      size=[half[0], half[1], _BOARD_THICKNESS / 2], rgba=[0.35, 0.35, 0.35, 1],
-                      contype=0, conaffinity=0, mass=0.0)
-
-    @staticmethod
-    def _add_background(spec, seed: int, floor_height, shadows: bool, mujoco) -> None:
-        """Floor (random grey), skybox, lights."""
-        if floor_height is not None:
-            img = _floor_texture(seed)
-            t = spec.add_texture(name="armservo_floor_texture",
-                                 type=mujoco.mjtTexture.mjTEXTURE_2D, width=img.shape[1],
-                                 height=img.shape[0], nchannel=3)
-            t.data = np.ascontiguousarray(np.repeat(img[:, :, None], 3, axis=2)).tobytes()
-            mat = spec.add_material(name="armservo_floor_material", texrepeat=[1.0, 1.0],
-                                    texuniform=True, specular=0.1, shininess=0.1,
-                                    reflectance=0.0)
-            textures = list(mat.textures)
-            textures[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = t.name
-            mat.textures = textures
-            spec.worldbody.add_geom(name=_FLOOR, type=mujoco.mjtGeom.mjGEOM_PLANE,
-                                    pos=[0.0, 0.0, float(floor_height)], size=[8.0, 8.0, 4.0],
-                                    material=mat.name, contype=0, conaffinity=0)
-        spec.add_texture(name="armservo_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
-                         builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=64, height=64,
-                         rgb1=[0.55, 0.55, 0.55], rgb2=[0.25, 0.25, 0.25])
-        spec.worldbody.add_light(name="armservo_key", pos=[0.6, -0.8, 2.5],
-                                 dir=[-0.25, 0.3, -1.0], diffuse=[0.6, 0.6, 0.6],
-                                 specular=[0.1, 0.1, 0.1], castshadow=shadows)
-        spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
-        spec.visual.headlight.diffuse = [0.35, 0.35, 0.35]
-        spec.visual.headlight.specular = [0.0, 0.0, 0.0]
 
     def _add_camera(self, spec, mujoco, samples: int) -> None:
         """The camera on a mocap body, its intrinsics the view's (see the module doc)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 from pathlib import Path
@@ -77,6 +78,26 @@ JS_READY = """() => {
 JS_NEXT_FRAMES = "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))"
 
 
+@contextlib.contextmanager
+def _opened(out: Path, errors: list[str]):
+    """A Chromium page showing the replay ``out`` (its robot and animation loaded); the
+    page's errors collect in ``errors``."""
+    from playwright import sync_api
+
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(
+            executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
+        )
+        try:
+            page = browser.new_page(viewport={"width": WIDTH, "height": HEIGHT})
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(out.as_uri(), wait_until="load", timeout=20_000)
+            page.wait_for_function(JS_READY, timeout=20_000)
+            yield page
+        finally:
+            browser.close()
+
+
 def _tool_pose(model: pin.Model, data: pin.Data, q: np.ndarray) -> pin.SE3:
     pin.framesForwardKinematics(model, data, q)
     return data.oMf[model.getFrameId("tool0")].copy()
@@ -131,63 +152,51 @@ def test_replay_has_animation_tracks(replay: tuple[Path, ServoScene]) -> None:
 
 def test_replay_renders_and_plays_in_chromium(replay: tuple[Path, ServoScene]) -> None:
     from matplotlib import image
-    from playwright import sync_api
 
     out, _ = replay
     errors: list[str] = []
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(
-            executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
-        )
-        try:
-            page = browser.new_page(viewport={"width": WIDTH, "height": HEIGHT})
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(out.as_uri(), wait_until="load", timeout=20_000)
-            page.wait_for_function(JS_READY, timeout=20_000)
+    with _opened(out, errors) as page:
+        # (a) the scene's nodes
+        robot = page.evaluate(JS_ROBOT)
+        assert len(robot) == 7
+        assert sum(r["meshes"] >= 1 for r in robot.values()) >= 6
+        points = page.evaluate("""() => {
+          const t = viewer.scene_tree.find(["meshcat", "armservo", "targets", "plate"]);
+          return Object.keys(t.children).filter(k => {
+            const o = t.children[k].children["<object>"];
+            return o !== undefined && o.object.isMesh;
+          });
+        }""")
+        assert {"point_1", "point_2", "point_3", "point_4", "patch"} <= set(points)
+        kinds = page.evaluate("""() => [
+          viewer.scene_tree.find(["meshcat","armservo","cameras","eye","frustum","<object>"])
+            .object.type,
+          viewer.scene_tree.find(["meshcat","armservo","paths","eye","<object>"]).object.type]
+        """)
+        assert kinds == ["LineSegments", "Line"]
 
-            # (a) the scene's nodes
-            robot = page.evaluate(JS_ROBOT)
-            assert len(robot) == 7
-            assert sum(r["meshes"] >= 1 for r in robot.values()) >= 6
-            points = page.evaluate("""() => {
-              const t = viewer.scene_tree.find(["meshcat", "armservo", "targets", "plate"]);
-              return Object.keys(t.children).filter(k => {
-                const o = t.children[k].children["<object>"];
-                return o !== undefined && o.object.isMesh;
-              });
-            }""")
-            assert {"point_1", "point_2", "point_3", "point_4", "patch"} <= set(points)
-            kinds = page.evaluate("""() => [
-              viewer.scene_tree.find(["meshcat","armservo","cameras","eye","frustum","<object>"])
-                .object.type,
-              viewer.scene_tree.find(["meshcat","armservo","paths","eye","<object>"]).object.type]
-            """)
-            assert kinds == ["LineSegments", "Line"]
+        # the animation moves the arm: first and last keyframes differ
+        duration = page.evaluate("() => viewer.animator.duration")
+        assert duration == pytest.approx(19 / 25, rel=1e-3)
+        page.evaluate("() => { viewer.animator.pause(); viewer.animator.seek(0); }")
+        start = page.evaluate(JS_ROBOT)
+        page.evaluate(f"() => viewer.animator.seek({duration})")
+        end = page.evaluate(JS_ROBOT)
+        moved = [
+            np.linalg.norm(np.subtract(end[n]["origin"], start[n]["origin"])) for n in start
+        ]
+        assert max(moved) > 0.05, moved
+        assert min(moved) < 1e-6  # the base link does not move
 
-            # the animation moves the arm: first and last keyframes differ
-            duration = page.evaluate("() => viewer.animator.duration")
-            assert duration == pytest.approx(19 / 25, rel=1e-3)
-            page.evaluate("() => { viewer.animator.pause(); viewer.animator.seek(0); }")
-            start = page.evaluate(JS_ROBOT)
-            page.evaluate(f"() => viewer.animator.seek({duration})")
-            end = page.evaluate(JS_ROBOT)
-            moved = [
-                np.linalg.norm(np.subtract(end[n]["origin"], start[n]["origin"])) for n in start
-            ]
-            assert max(moved) > 0.05, moved
-            assert min(moved) < 1e-6  # the base link does not move
-
-            # (b) a screenshot that shows the arm on a plain background
-            # render now (this also points the camera at its orbit target), let the page
-            # composite, then project the links with the camera that drew the picture
-            page.evaluate("() => viewer.render()")
-            page.evaluate(JS_NEXT_FRAMES)
-            end = page.evaluate(JS_ROBOT)
-            png = page.screenshot()
-            shot_dir = out.parent
-            (shot_dir / "screenshot.png").write_bytes(png)
-        finally:
-            browser.close()
+        # (b) a screenshot that shows the arm on a plain background
+        # render now (this also points the camera at its orbit target), let the page
+        # composite, then project the links with the camera that drew the picture
+        page.evaluate("() => viewer.render()")
+        page.evaluate(JS_NEXT_FRAMES)
+        end = page.evaluate(JS_ROBOT)
+        png = page.screenshot()
+        shot_dir = out.parent
+        (shot_dir / "screenshot.png").write_bytes(png)
     assert not errors, errors
 
     img = image.imread(io.BytesIO(png), format="png")[..., :3]
@@ -241,25 +250,14 @@ def test_replay_shows_the_camera_frame_of_the_animation_time(
     import base64
     import re
 
-    from playwright import sync_api
 
     out = replay[0].with_name("ur5_camera.html")
     html = out.read_text()
     data = re.search(r'src="data:video/mp4;base64,([A-Za-z0-9+/=]+)"', html).group(1)
     assert base64.b64decode(data) == out.with_name("camera.mp4").read_bytes()
     errors: list[str] = []
-    with sync_api.sync_playwright() as pw:
-        browser = pw.chromium.launch(
-            executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
-        )
-        try:
-            page = browser.new_page(viewport={"width": WIDTH, "height": HEIGHT})
-            page.on("pageerror", lambda e: errors.append(str(e)))
-            page.goto(out.as_uri(), wait_until="load", timeout=20_000)
-            page.wait_for_function(JS_READY, timeout=20_000)
-            shown = [page.evaluate(JS_VIDEO_AT, k / 25) for k in (3, 11, 17)]
-        finally:
-            browser.close()
+    with _opened(out, errors) as page:
+        shown = [page.evaluate(JS_VIDEO_AT, k / 25) for k in (3, 11, 17)]
     assert not errors, errors
     for k, got in zip((3, 11, 17), shown, strict=True):
         assert got["width"] == 320 and got["ready"] >= 2, got
