@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import json
 import os
 import signal
-import threading
+import subprocess
+import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -257,58 +259,72 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
 @pytest.fixture(scope="module")
 def silhouettes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
     """IoU against the collision model, per robot, root, body and view."""
-    from playwright import sync_api
-
     out = tmp_path_factory.mktemp("meshes")
     results: dict[str, dict] = {}
     for name in ("ur5", "panda", "ur10"):
         info = _export(name, out)
         for attempt in (1, 2):  # a browser that hangs is killed, then retried afresh
-            watchdog = threading.Timer(RENDER_TIMEOUT_S, _kill_browsers)
-            watchdog.start()
             try:
-                with sync_api.sync_playwright() as pw:
-                    browser = pw.chromium.launch(
-                        executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True
-                    )
-                    try:
-                        results[name] = _silhouettes_of(browser, info)
-                    finally:
-                        with contextlib.suppress(Exception):
-                            browser.close()
+                results[name] = _render_in_child(info, out / f"{name}-{attempt}")
                 break
-            except Exception:  # the page crashed, or its driver was killed
+            except (TimeoutError, RuntimeError):
                 if attempt == 2:
                     raise
-            finally:
-                watchdog.cancel()
     _print_worst(results)
     return results
 
 
-def _kill_browsers() -> None:
-    """SIGKILL the Playwright drivers (node) and the Chromium processes this process
-    started: a hung page, renderer or driver then raises, and the fixture retries once.
-    (A hung driver was seen spinning at full CPU while its renderer was idle.)"""
-    me = os.getpid()
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
+def _render_in_child(info: dict, stem: Path) -> dict:
+    """Run ``_silhouettes_of`` in a child process of its own session: Playwright's driver
+    and Chromium are its descendants, so a hang anywhere (page, renderer, driver or the
+    Python side of Playwright) ends with the whole group killed, never with a stuck test.
+    """
+    request, answer = stem.with_suffix(".in.json"), stem.with_suffix(".out.json")
+    jobs = [[b, v, eye, target] for (b, v), (eye, target) in info["jobs"].items()]
+    request.write_text(json.dumps({**info, "html": str(info["html"]), "jobs": jobs,
+                                   "scaled_box": info["scaled_box"] is not None}))
+    child = subprocess.Popen(
+        [sys.executable, __file__, str(request), str(answer)],
+        start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    try:
+        log, _ = child.communicate(timeout=RENDER_TIMEOUT_S)
+    except subprocess.TimeoutExpired as err:
+        os.killpg(child.pid, signal.SIGKILL)
+        child.communicate()
+        raise TimeoutError(f"{info['html'].name}: no renders in {RENDER_TIMEOUT_S} s") from err
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(child.pid, signal.SIGKILL)  # nothing of the child's outlives it
+    if child.returncode != 0:
+        tail = log[-3000:]
+        raise RuntimeError(f"{info['html'].name}: renderer exited {child.returncode}\n{tail}")
+    res = json.loads(answer.read_text())
+    iou = {root: {(b, v): x for b, v, x in rows} for root, rows in res["iou"].items()}
+    box = None
+    if res["box"] is not None:
+        box = (np.array(res["box"]), info["scaled_box"])
+    return {"iou": iou, "bodies": info["bodies"], "scaled_box": box}
+
+
+def _render_main(request: Path, answer: Path) -> None:
+    """The child's side: open Chromium, render, write the IoU table as JSON."""
+    from playwright import sync_api
+
+    info = json.loads(request.read_text())
+    info["html"] = Path(info["html"])
+    info["jobs"] = {(b, v): (eye, target) for b, v, eye, target in info["jobs"]}
+    with sync_api.sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS,
+                                     headless=True)
         try:
-            cmd = (d / "cmdline").read_bytes()
-            if b"chromium" not in cmd and b"playwright" not in cmd:
-                continue
-            pid = p = int(d.name)
-            for _ in range(12):  # renderer <- zygote <- browser <- node <- pytest
-                p = int((Path("/proc") / str(p) / "stat").read_text().rsplit(")", 1)[1]
-                        .split()[1])
-                if p == me:
-                    os.kill(pid, signal.SIGKILL)
-                    break
-                if p <= 1:
-                    break
-        except (OSError, ValueError):
-            continue
+            res = _silhouettes_of(browser, info)
+        finally:
+            with contextlib.suppress(Exception):
+                browser.close()
+    rows = {root: [[b, v, x] for (b, v), x in t.items()] for root, t in res["iou"].items()}
+    box = None if res["scaled_box"] is None else res["scaled_box"][0].tolist()
+    answer.write_text(json.dumps({"iou": rows, "box": box}))
 
 
 def _silhouettes_of(browser, info: dict) -> dict:
@@ -331,9 +347,9 @@ def _silhouettes_of(browser, info: dict) -> dict:
         for root in iou:
             iou[root][body, view] = _iou(masks[root], masks["collision"])
     box = None
-    if info["scaled_box"] is not None:
+    if info["scaled_box"]:
         path = ["meshcat", "scaled", "visuals", "scaled_forearm"]
-        box = (np.array(page.evaluate(JS_BOX, path)), info["scaled_box"])
+        box = (np.array(page.evaluate(JS_BOX, path)), None)
     page.close()
     assert not errors, errors
     return {"iou": iou, "bodies": info["bodies"], "scaled_box": box}
@@ -372,3 +388,7 @@ def test_mesh_scale_and_placement_are_applied(silhouettes: dict) -> None:
     """A converted mesh with an anisotropic meshScale lands where coal's vertices are."""
     rendered, expected = silhouettes["ur5"]["scaled_box"]
     assert np.allclose(rendered, expected, atol=1e-3), (rendered, expected)
+
+
+if __name__ == "__main__":  # the renderer child of _render_in_child
+    _render_main(Path(sys.argv[1]), Path(sys.argv[2]))

@@ -33,10 +33,13 @@ WIDTH, HEIGHT = 800, 600
 BACKGROUND = 0.93  # grey level of the scene's plain background
 
 # CI sets ARMSERVO_REQUIRE_BROWSER=1 and installs Chromium: there, a missing browser fails.
-pytestmark = pytest.mark.skipif(
-    not CHROMIUM.exists() and os.environ.get("ARMSERVO_REQUIRE_BROWSER") != "1",
-    reason="needs the system Chromium at /usr/bin/chromium (CI installs it)",
-)
+pytestmark = [
+    pytest.mark.skipif(
+        not CHROMIUM.exists() and os.environ.get("ARMSERVO_REQUIRE_BROWSER") != "1",
+        reason="needs the system Chromium at /usr/bin/chromium (CI installs it)",
+    ),
+    pytest.mark.timeout(300),  # a hung browser fails its test, not the whole run
+]
 
 # Names of the visual mesh groups, and the world-space centre of each mesh's bounding box
 # projected to pixels (the page's own three.js does the projection).
