@@ -102,12 +102,27 @@ if JIT_ENABLED:
     # '@' on non-contiguous slices: the kernels use mv/mm/dot of linalg3 where it counts
     warnings.simplefilter("ignore", NumbaPerformanceWarning)
 
+    from numba.core.types import unliteral as _unliteral
+
+    def _one_signature_per_type(dispatcher):
+        """Calls from other kernels compile for the arguments' plain types: a constant
+        ``True`` is a ``bool`` as from Python, not a ``Literal[bool](True)`` that numba
+        would compile (and cache) a second specialization of the kernel for."""
+        template = dispatcher.get_call_template
+
+        def get_call_template(args, kws):
+            return template(tuple(_unliteral(a) for a in args),
+                            {k: _unliteral(v) for k, v in kws.items()})
+
+        dispatcher.get_call_template = get_call_template
+        return dispatcher
+
     def kernel(fn=None, **options):
         """``numba.njit(cache=True, ...)`` as a decorator, with or without options."""
         opts = {"cache": True, "nogil": True, **options}
         if fn is None:
-            return lambda f: _njit(**opts)(f)
-        return _njit(**opts)(fn)
+            return lambda f: _one_signature_per_type(_njit(**opts)(f))
+        return _one_signature_per_type(_njit(**opts)(fn))
 
     def preload(fn, *args) -> None:
         """Compile ``fn`` for the types of ``args``, or load it from the disk cache,

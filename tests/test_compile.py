@@ -7,7 +7,7 @@ import sys
 import numba
 import numpy as np
 
-from armservo._jit import CompileWatch, cache_location
+from armservo._jit import JIT_ENABLED, CompileWatch, cache_location, kernel
 
 
 def test_the_watch_announces_once_and_times_only_real_compiles():
@@ -30,6 +30,31 @@ def test_the_watch_announces_once_and_times_only_real_compiles():
     with CompileWatch(said.append) as w2:
         f(np.zeros(3))  # a new signature of f
     assert w2.count == 1 and len(said) == 2
+
+
+def test_a_constant_argument_from_a_kernel_compiles_no_second_specialization():
+    """numba compiles a kernel called from another with a constant True for
+    Literal[bool](True), beside the bool that Python calls give; armservo's kernels
+    compile once for both (a cold start compiled 12 such twins)."""
+    if not JIT_ENABLED:
+        return
+
+    def inner_py(x, flag):
+        return x + 1.0 if flag else x
+
+    def outer_py(x):
+        return inner(x, True) + inner(x, False)
+
+    for make in (numba.njit, kernel(cache=False)):
+        inner = make(inner_py)
+        outer = make(outer_py)
+        assert inner(1.0, True) == 2.0  # from Python: (float64, bool)
+        assert outer(1.0) == 3.0
+        n = len(inner.signatures)
+        if make is numba.njit:
+            assert n >= 2, inner.signatures  # what plain numba does
+        else:
+            assert n == 1, inner.signatures
 
 
 def test_a_cached_run_compiles_nothing_and_says_nothing(tmp_path):

@@ -59,7 +59,8 @@ class PathFollowing:
 
 def follow_poses(robot: Robot, frame_id: int, q0: np.ndarray, poses: Sequence[pin.SE3],
                  dt: float, resolver: VelocityResolver | None = None,
-                 on_step: Callable[[int], None] | None = None) -> PathFollowing:
+                 on_step: Callable[[int], None] | None = None,
+                 until: tuple[int, float] | None = None) -> PathFollowing:
     """Move the arm so that ``frame_id`` follows ``poses`` (one per step of ``dt``).
 
     Parameters
@@ -77,6 +78,9 @@ def follow_poses(robot: Robot, frame_id: int, q0: np.ndarray, poses: Sequence[pi
         Built for ``frame_id`` and ``dt`` if not given.
     on_step : callable, optional
         Called with the step index (progress).
+    until : (int, float), optional
+        ``(i, tol)``: stop at the first step after ``i`` whose translation plus rotation
+        error is below ``tol`` (the rest of the path is not followed).
 
     Returns
     -------
@@ -96,6 +100,10 @@ def follow_poses(robot: Robot, frame_id: int, q0: np.ndarray, poses: Sequence[pi
         et[k], er[k] = pose_error(T, poses[k])
         if on_step is not None:
             on_step(k)
+        if until is not None and k > until[0] and et[k] + er[k] < until[1]:
+            n = k + 1  # converged: the path's rest is not needed
+            qs, et, er, act = qs[:n], et[:n], er[:n], act[:n]
+            break
         if k + 1 == n:
             break
         xi = pin.log6(T.actInv(poses[k + 1])).vector / dt  # onto the next pose
@@ -135,8 +143,7 @@ def reach_pose_run(robot: Robot, frame_id: int, q0: np.ndarray, T_goal: pin.SE3,
     path = [T0 * pin.exp6(pin.Motion(si * delta)) for si in s]
     res = VelocityResolver(robot, frame_id, dt)
     path += [T_goal] * polish
-    run = follow_poses(robot, frame_id, q0, path, dt, res)
-    done = np.flatnonzero(run.translation_error + run.rotation_error < tol)
-    k = int(done[done > n][0]) if np.any(done > n) else len(path) - 1
+    run = follow_poses(robot, frame_id, q0, path, dt, res, until=(n, tol))
+    k = len(run.q) - 1  # the first converged step after the path, else the last
     return (run.q[k].copy(), float(run.translation_error[k]), float(run.rotation_error[k]),
             run)

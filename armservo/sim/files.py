@@ -1,5 +1,6 @@
 """Files written so that a fault loses as little as possible: an atomic write (a
-temporary file, fsync, then a rename), and an ``OSError`` said in words."""
+temporary file, fsync, then a rename), and an ``OSError`` said in words. Inside
+:func:`scratch` the writes skip fsync (a folder removed after use: a sweep's run)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,9 @@ import os
 import shutil
 from pathlib import Path
 
-__all__ = ["atomic_write", "describe"]
+__all__ = ["atomic_write", "describe", "durable", "scratch"]
+
+_DURABLE = [True]  # fsync before rename (False inside scratch())
 
 
 def describe(err: OSError, path: Path | None = None) -> str:
@@ -26,6 +29,26 @@ def describe(err: OSError, path: Path | None = None) -> str:
     return err.strerror or str(err)
 
 
+@contextlib.contextmanager
+def scratch():
+    """Writes in this block are atomic but not fsynced: for a folder that is removed
+    when the block's work is done (a sweep's temporary run folder), where surviving a
+    power cut is of no use."""
+    old = _DURABLE[0]
+    _DURABLE[0] = False
+    try:
+        yield
+    finally:
+        _DURABLE[0] = old
+
+
+def durable(f) -> None:
+    """fsync the open file ``f`` (nothing inside :func:`scratch`)."""
+    f.flush()
+    if _DURABLE[0]:
+        os.fsync(f.fileno())
+
+
 def atomic_write(path: Path, data: bytes) -> None:
     """Write ``data`` to ``.<name>.tmp``, fsync it and rename it to ``path``; on an
     error no temporary file is left and ``path`` is untouched."""
@@ -33,8 +56,7 @@ def atomic_write(path: Path, data: bytes) -> None:
     try:
         with open(tmp, "wb") as f:
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            durable(f)
         os.replace(tmp, path)
     except OSError:
         with contextlib.suppress(OSError):

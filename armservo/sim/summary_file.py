@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from armservo.errors import OutputError
-from armservo.sim.files import atomic_write, describe
+from armservo.sim.files import atomic_write, describe, durable
 
 __all__ = ["write_summary", "finite_summary", "SUMMARY_RESERVE"]
 
@@ -74,8 +74,7 @@ def _in_place(path: Path, summary: dict, data: bytes) -> bool:
     try:
         with open(path, "r+b") as f:
             f.write(data + b" " * (size - len(data)))
-            f.flush()
-            os.fsync(f.fileno())
+            durable(f)
         return True
     except OSError:
         return False

@@ -67,7 +67,7 @@ def se3_integrate(M: np.ndarray, twist: np.ndarray, dt: float) -> None:
     M[:3, :3] = mm(M[:3, :3], R)
 
 
-@kernel
+@kernel(inline="always")
 def _camera_points(lay: np.ndarray, M_body: np.ndarray, M_cam: np.ndarray,
                    pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The camera pose and every point and direction of ``pts`` in the camera frame."""
@@ -87,7 +87,7 @@ def _camera_points(lay: np.ndarray, M_body: np.ndarray, M_cam: np.ndarray,
     return Mc, Xc
 
 
-@kernel
+@kernel(inline="always")
 def _log_sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray,
                Mc: np.ndarray, q: np.ndarray, q_lim: np.ndarray, status: int,
                pix: np.ndarray, p: np.ndarray) -> int:
@@ -106,7 +106,7 @@ def _log_sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.nd
     return st.OK
 
 
-@kernel
+@kernel(inline="always")
 def sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray,
           M_cam: np.ndarray, pts: np.ndarray, cam: np.ndarray, p: np.ndarray,
           q: np.ndarray, q_lim: np.ndarray) -> int:
@@ -137,7 +137,7 @@ def sense_5_17(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.nd
     return _log_sense(buf, k, t, lay, M_body, Mc, q, q_lim, status, pix, p)
 
 
-@kernel
+@kernel(inline="always")
 def mm4(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """``A B`` of two 4x4 poses."""
     C = np.zeros((4, 4))
@@ -147,7 +147,7 @@ def mm4(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return C
 
 
-@kernel
+@kernel(inline="always")
 def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.ndarray,
             q: np.ndarray, wd: np.ndarray, P: np.ndarray) -> bool:
     """The controller's outputs of tick ``k`` logged (``out``: twist, e, q~, z_hat, p_d of
@@ -167,7 +167,8 @@ def command(buf: np.ndarray, k: int, lay: np.ndarray, out: np.ndarray, J: np.nda
         row[lay[_X]:lay[_X] + nx] = out[j:j + nx]
     if J.shape[1] == 0:
         return True
-    return qp_setup(J, out[0:6], q, wd, P)
+    # any-layout views ([::1]): the signature VelocityResolver compiles, not a second one
+    return qp_setup(J, out[0:6:1], q[::1], wd, P)
 
 
 @kernel

@@ -42,12 +42,14 @@ def run_task(task: dict) -> dict:
         ``time.time()`` seconds) and ``cpu_s`` (the CPU time of its process meanwhile):
         throughput measurements, not stored in the rows.
     """
+    import contextlib
     import shutil
     import tempfile
     import traceback
 
     import armservo
     from armservo.errors import RunInterrupted
+    from armservo.sim.files import scratch
     from armservo.sweep.runs import parse_run_args, run_kwargs
 
     t0, start, cpu = time.perf_counter(), time.time(), time.process_time()
@@ -65,9 +67,12 @@ def run_task(task: dict) -> dict:
         from armservo.runner import run_scenario
 
         args = parse_run_args(list(task["argv"]))
-        summary = run_scenario(args.scenario, out=folder, headless=True, progress=False,
-                               replay=False, verbose=False, overwrite=True,
-                               plots=bool(task.get("keep")), **run_kwargs(args))
+        # a temporary folder is removed below: its writes need not survive a power cut
+        with contextlib.nullcontext() if tmp is None else scratch():
+            summary = run_scenario(args.scenario, out=folder, headless=True,
+                                   progress=False, replay=False, verbose=False,
+                                   overwrite=True, plots=bool(task.get("keep")),
+                                   **run_kwargs(args))
         out["status"] = str(summary.get("status"))
         out["interrupted"] = out["status"] in ("interrupted", "aborted")
         out["metrics"] = {k: _plain(summary.get(k)) for k in task["record"]}
