@@ -77,7 +77,7 @@ def _cmd_servo(args: argparse.Namespace) -> int:
     with words:
         summary = run_servo(camera=args.camera, desired_video=args.desired_video,
                             driver=args.driver, host=args.host, robot=args.robot, q=q,
-                            normal=normal,
+                            normal=normal, law=args.law,
                             out=args.out, overwrite=args.overwrite, dt=args.dt,
                             duration=args.duration, target_half_side=args.target_half_side,
                             watchdog_periods=args.watchdog_periods,
@@ -125,6 +125,9 @@ def _add_servo_parser(sub) -> None:
     s.add_argument("--normal", default=None, metavar="NX,NY,NZ",
                    help="the target plane's normal n* in the desired camera frame: needed "
                         "when the desired video does not move (one view)")
+    s.add_argument("--law", default="hu", choices=["hu", "ibvs", "pbvs", "2.5d"],
+                   help="Hu's Section 3.3 law, or a baseline (pbvs: the printed square "
+                        "as its known patch)")
     s.add_argument("--out", default=None, metavar="DIR",
                    help="output folder, new or empty (default runs/servo/YYYYMMDD-HHMMSS)")
     s.add_argument("--overwrite", action="store_true",

@@ -2,7 +2,9 @@
 
 :class:`Servo` is what a user's own loop calls, on a real arm or on any plant: each
 ``step(q, pixels, t)`` runs the law (the compiled Section 3.3 law, Hu's camera-in-hand
-tracking, the same as ``armservo run``) on the measured pixels, then the QP resolver
+tracking, the same as ``armservo run``, or one of the baselines IBVS, PBVS and 2.5-D
+visual servoing that ``armservo compare`` sets beside it) on the measured pixels, then
+the QP resolver
 (joint position, velocity, acceleration and jerk limits) at the measured ``q``, and
 returns a :class:`Command`. Every fault (features lost, a measurement rejected, a stale
 measurement, a resolver failure, :meth:`Servo.stop`) turns the servo into a controlled
@@ -25,13 +27,16 @@ import numpy as np
 from armservo.errors import ArmservoError, ConfigError, InvalidMeasurementError
 from armservo.robot.inputs import check_vector
 
-__all__ = ["Command", "Servo", "VIDEO_SUFFIXES", "WATCHDOG_PERIODS"]
+__all__ = ["Command", "LAWS", "Servo", "VIDEO_SUFFIXES", "WATCHDOG_PERIODS"]
 
 VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov", ".webm")
 """The files a desired video may be (else a folder of PNG frames)."""
 
 WATCHDOG_PERIODS = 5
 """Frame periods without a new measurement before the servo stops (the watchdog)."""
+
+LAWS = ("hu", "ibvs", "pbvs", "2.5d")
+"""The laws a :class:`Servo` runs: Hu's Section 3.3 law and the camera-in-hand baselines."""
 
 
 @dataclass(frozen=True)
@@ -75,8 +80,8 @@ class Command:
 
 
 class Servo:
-    """Hu's camera-in-hand tracking law (Section 3.3) and the QP resolver, for a user's
-    loop.
+    """Hu's camera-in-hand tracking law (Section 3.3), or a baseline, and the QP resolver,
+    for a user's loop.
 
     Parameters
     ----------
@@ -101,7 +106,12 @@ class Servo:
         Other ``(N, 2)`` views of the target (e.g. recorded while teaching), for that
         estimate.
     law : str
-        ``"hu"`` (Section 3.3, (3-19), (3-21), (3-22)).
+        ``"hu"`` (Section 3.3, (3-19), (3-21), (3-22)), or a baseline on the same signals
+        (:mod:`armservo.scenarios.baselines`): ``"ibvs"`` and ``"2.5d"`` with the fixed
+        depth prior ``z_star_hat0``, ``"pbvs"`` with the known ``target``.
+    target : array_like, optional
+        ``(N, 3)`` positions of the features on the target plane, m, in any frame (PBVS
+        needs the patch; its pose is measured against them).
     camera : array_like, optional
         The intrinsic matrix ``A`` (3x3); default the robot config's camera.
     resolution : (int, int), optional
@@ -119,10 +129,14 @@ class Servo:
         object with ``detect(frame) -> (N, 2)`` pixels.
     dt : float
         Control period, s (the resolver's step).
-    gains : TrackingGains, optional
-        Default those of ``armservo run arm-regulation``.
+    gains : TrackingGains or dict, optional
+        Hu's law: a :class:`~armservo.control.base.TrackingGains`, default those of
+        ``armservo run arm-regulation``. A baseline: a dict over its defaults
+        (:data:`~armservo.scenarios.baselines.GAINS`), e.g. ``{"lam": 1.5}``
+        (IBVS, PBVS), ``{"lam_v": 1.5, "lam_w": 1.5}`` (2.5-D), ``interaction``
+        (IBVS) or ``translation`` (PBVS).
     z_star_hat0 : float
-        Initial estimate of the feature's depth ``z*``, m.
+        Initial estimate of the feature's depth ``z*``, m (the baselines' fixed one).
     dynamics_limits : bool
         Bound every command by the robot's joint acceleration and jerk limits (default).
     frame_period : float, optional
@@ -139,7 +153,7 @@ class Servo:
     """
 
     def __init__(self, robot, desired, *, times=None, reference=None, normal=None,
-                 views=(), law: str = "hu",
+                 views=(), law: str = "hu", target=None,
                  camera=None, resolution=None, distortion=None, undistort: bool = True,
                  detector=None,
                  dt: float = 1e-3, gains=None, z_star_hat0: float = 0.3,
@@ -150,8 +164,9 @@ class Servo:
         from armservo.geometry.camera.lens import Lens
         from armservo.robot import Robot, VelocityResolver, load_robot
 
-        if law != "hu":
-            raise ConfigError(f"unknown law {law!r}; the Servo runs 'hu' (Section 3.3)")
+        if law not in LAWS:
+            raise ConfigError(f"unknown law {law!r}; the Servo runs {', '.join(LAWS)}")
+        self.law_name = law
         if isinstance(dt, bool) or not (isinstance(dt, numbers.Real) and math.isfinite(dt)
                                         and 0 < dt <= 0.1):
             raise ConfigError(f"dt must be in (0, 0.1] s, got {dt!r}")
@@ -195,11 +210,12 @@ class Servo:
             if n.shape != (3,) or not np.isfinite(n).all() or not np.linalg.norm(n) > 0:
                 raise ConfigError(f"normal must be 3 finite numbers, not all 0, got {normal!r}")
             self.normal = n / np.linalg.norm(n)
-        elif len(self.images) + len(self.views) < 2:
+        elif len(self.images) + len(self.views) < 2 and law != "pbvs":
             raise ConfigError("regulation to one desired image needs the target plane's "
                               "normal n* (normal=) or other views of the target (views=)")
-        self.gains = TrackingGains(2.0, 4.0, 2e-3) if gains is None else gains
+        self.gains = self._gains(law, gains, TrackingGains)
         self.z_star_hat0 = float(z_star_hat0)
+        self.target = self._target(target, law)
         self.resolver = VelocityResolver(self.robot, self.robot.camera_frame_id, self.dt,
                                          dynamics_limits=bool(dynamics_limits))
         self.law = None  # built from the first measurement (the normal n* needs it)
@@ -323,11 +339,52 @@ class Servo:
         """Pixels of the camera as the pinhole sees them (undistorted through the lens)."""
         return p if self.lens is None else self.lens.undistort(p, self.A)
 
+    @staticmethod
+    def _gains(law: str, gains, tracking_gains):
+        """The law's gains, checked: Hu's TrackingGains, a baseline's dict over its
+        defaults."""
+        if law == "hu":
+            if gains is None:
+                return tracking_gains(2.0, 4.0, 2e-3)
+            if not isinstance(gains, tracking_gains):
+                raise ConfigError(f"law 'hu' takes gains=TrackingGains(...), got {gains!r}")
+            return gains
+        from armservo.scenarios.baselines import GAINS
+
+        base = dict(GAINS["*"][law])
+        if gains is None:
+            return base
+        if not isinstance(gains, dict) or set(gains) - set(base):
+            raise ConfigError(f"law {law!r} takes gains= a dict of {sorted(base)}, got "
+                              f"{gains!r}")
+        return {**base, **gains}
+
+    def _target(self, target, law: str) -> np.ndarray | None:
+        """PBVS's patch in its plane's coordinates (:func:`target_frame`), checked."""
+        from armservo.geometry.planar_pose import target_frame
+
+        if law != "pbvs":
+            if target is not None:
+                raise ConfigError(f"target= is PBVS's known patch; law {law!r} does not "
+                                  "use it")
+            return None
+        if target is None:
+            raise ConfigError("law 'pbvs' needs target=: the (N, 3) feature positions on "
+                              "the target plane, m")
+        pts = np.array(target, dtype=float)
+        if pts.shape != (self.n_features, 3) or not np.isfinite(pts).all():
+            raise ConfigError(f"target must be ({self.n_features}, 3) finite positions, m; "
+                              f"got shape {pts.shape}")
+        return target_frame(pts)[2]  # GeometryError: not a plane, or degenerate
+
     def _build(self, p0: np.ndarray) -> None:
         from armservo.control.desired import DesiredImageTrajectory
         from armservo.control.quaternion_tracking import CameraInHandTracker
         from armservo.geometry.homography import EuclideanReconstructor
 
+        if self.law_name != "hu":
+            self.law = self._baseline(p0)
+            return
         if self.normal is None:
             self.law = CameraInHandTracker.from_images(
                 self.A, self.p_star, self.times, self.images, p0, self.gains,
@@ -337,6 +394,23 @@ class Servo:
                                          EuclideanReconstructor(self.A, self.p_star, self.normal))
         self.law = CameraInHandTracker(EuclideanReconstructor(self.A, self.p_star, self.normal),
                                        desired, self.gains, self.z_star_hat0)
+
+    def _baseline(self, p0: np.ndarray):
+        """IBVS, PBVS or 2.5-D VS on the same desired images (their gains in ``gains``)."""
+        from armservo.control.ibvs import IBVSController
+        from armservo.control.pbvs import PBVSController
+        from armservo.control.vs_2_5d import Servo25D
+
+        g, A, z = self.gains, self.A, self.z_star_hat0
+        if self.law_name == "pbvs":
+            return PBVSController(A, self.target, self.times, self.images, g["lam"],
+                                  g["translation"])
+        common = dict(views=self.views, normal=self.normal)
+        if self.law_name == "ibvs":
+            return IBVSController(A, self.p_star, self.times, self.images, p0, g["lam"], z,
+                                  g["interaction"], **common)
+        return Servo25D(A, self.p_star, self.times, self.images, p0, g["lam_v"], g["lam_w"], z,
+                        **common)
 
     def _servo(self, q: np.ndarray, pixels, t: float, new: bool) -> Command:
         if isinstance(pixels, np.ndarray) and pixels.dtype == np.uint8:  # a frame

@@ -39,10 +39,13 @@ _CODES = {"servoing": 0, "stopping": 1, "stopped": 2}
 
 
 def _check(driver: str, host: str | None, desired_video, out, overwrite: bool, dt: float,
-           duration: float | None, half_side: float) -> None:
+           duration: float | None, half_side: float, law: str = "hu") -> None:
     from armservo.input_files import check_desired_video
+    from armservo.servo import LAWS
     from armservo.sim.run_folder import RunFolder
 
+    if law not in LAWS:
+        raise ConfigError(f"--law must be one of {list(LAWS)}, got {law!r}")
     if driver not in DRIVERS:
         raise ConfigError(f"--driver must be one of {list(DRIVERS)}, got {driver!r}")
     if driver == "franky" and not host:
@@ -123,7 +126,7 @@ def _ratios(a: dict, robot, dt: float) -> dict:
 
 
 def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | None = None,
-              robot: str | None = None, q=None, normal=None, out=None,
+              robot: str | None = None, q=None, normal=None, law: str = "hu", out=None,
               overwrite: bool = False,
               dt: float = 1e-3, duration: float | None = None,
               target_half_side: float = TARGET_HALF_SIDE, watchdog_periods: int = 5,
@@ -149,6 +152,9 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
     normal : array_like, optional
         The target plane's normal ``n*`` in the desired camera frame (Section 3.3); needed
         when the desired video shows one view (it does not move).
+    law : str
+        ``"hu"`` (Section 3.3), or a baseline: ``"ibvs"``, ``"2.5d"``, ``"pbvs"`` (its
+        known patch: the printed target's square).
     out : path, optional
         The run folder (default ``runs/servo/<time>``).
     dt : float
@@ -183,7 +189,7 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
     from armservo.vision.sources import open_source
     from armservo.vision.target import Target
 
-    _check(driver, host, desired_video, out, overwrite, dt, duration, target_half_side)
+    _check(driver, host, desired_video, out, overwrite, dt, duration, target_half_side, law)
     started = time.strftime("%Y-%m-%dT%H:%M:%S")
     source = open_source(camera)
     try:
@@ -191,11 +197,13 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
         try:
             spec = rob.config.camera
             cam = PinholeCamera(spec.A, spec.resolution, lens=spec.lens)
-            detector = CornerDetector(Target.square_patch(target_half_side), cam)
+            patch = Target.square_patch(target_half_side)
+            detector = CornerDetector(patch, cam)
             period = 1.0 / source.fps if source.fps else dt
             servo = Servo(rob, Path(desired_video), normal=normal, detector=detector, dt=dt,
                           frame_period=period, watchdog_periods=watchdog_periods,
-                          dynamics_limits=dynamics_limits)
+                          dynamics_limits=dynamics_limits, law=law,
+                          target=patch.points if law == "pbvs" else None)
             folder = RunFolder(out, overwrite) if out is not None else \
                 RunFolder.fresh("runs", "servo")
         except BaseException:
@@ -204,7 +212,8 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
     except BaseException:
         source.close()
         raise
-    head = {"armservo_run": True, "scenario": "servo", "command": "servo", "driver": driver,
+    head = {"armservo_run": True, "scenario": "servo", "command": "servo", "law": law,
+            "driver": driver,
             "robot": rob.config.name, "camera": camera, "desired_video": str(desired_video),
             "status": "running", "started": started, "folder": str(folder.path.resolve())}
     folder.write_summary(head, provisional=True)

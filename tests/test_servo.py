@@ -89,6 +89,38 @@ def test_regulation_converges_within_the_limits(scene):
     assert servo.stops == []
 
 
+@pytest.mark.parametrize("law", ["ibvs", "2.5d", "pbvs"])
+def test_the_baselines_converge_within_the_limits(scene, law):
+    """IBVS, 2.5-D VS (fixed depth prior) and PBVS (the known patch) in the same loop."""
+    kw = {"target": scene.camera.points} if law == "pbvs" else {}
+    servo = scene.servo(law=law, **kw)
+    driver = KinematicDriver(scene.robot, scene.start, DT)
+    qd, cmd = _loop(scene, servo, driver, 10.0)  # lambda = 1.5: slower than Hu's law
+    _, q, _ = driver.read_state()
+    err = np.max(np.linalg.norm(scene.pixels(q) - scene.desired, axis=1))
+    assert err < 0.05, (law, err)
+    assert cmd.status == "servoing" and type(servo.law).__name__ == \
+        {"ibvs": "IBVSController", "2.5d": "Servo25D", "pbvs": "PBVSController"}[law]
+    _assert_within_limits(scene.robot, qd)
+    assert scene.robot.limit_violation(q) == 0.0
+
+
+def test_baseline_options_are_checked(scene):
+    with pytest.raises(ConfigError, match="needs target="):
+        scene.servo(law="pbvs")
+    with pytest.raises(ConfigError, match=r"target must be \(4, 3\)"):
+        scene.servo(law="pbvs", target=np.zeros((3, 3)))
+    with pytest.raises(ConfigError, match="does not use it"):
+        scene.servo(law="ibvs", target=scene.camera.points)
+    with pytest.raises(ConfigError, match="a dict of"):
+        scene.servo(law="ibvs", gains={"lam_v": 1.0})
+    with pytest.raises(ConfigError, match="TrackingGains"):
+        scene.servo(gains={"lam": 1.0})
+    with pytest.raises(ConfigError, match="unknown law"):
+        scene.servo(law="hu2")
+    assert scene.servo(law="2.5d", gains={"lam_w": 0.5}).gains == {"lam_v": 1.5, "lam_w": 0.5}
+
+
 def test_tracks_a_desired_image_sequence(scene):
     """A recorded desired sequence (the camera moving about home) is tracked."""
     times = np.arange(0.0, 8.0 + 1e-9, 0.02)

@@ -123,19 +123,33 @@ def test_the_command_line_dry_run_and_its_exit_status(videos, tmp_path, capsys):
     (["--dt", "0"], ConfigError, "--dt"),
     (["--target-half-side", "-1"], ConfigError, "target-half-side"),
     (["--duration", "nan"], ConfigError, "--duration"),
+    (["--law", "hu3"], ConfigError, "--law"),
 ])
 def test_bad_input_is_refused_before_anything_is_written(videos, tmp_path, args, error,
                                                          words):
     kw = {"camera": f"file:{videos['clip']}", "desired_video": videos["desired"],
           "out": tmp_path / "never", "verbose": False}
     names = {"--camera": "camera", "--driver": "driver", "--host": "host", "--dt": "dt",
-             "--target-half-side": "target_half_side", "--duration": "duration"}
+             "--target-half-side": "target_half_side", "--duration": "duration",
+             "--law": "law"}
     for flag, value in zip(args[::2], args[1::2], strict=True):
         kw[names[flag]] = float(value) if flag in ("--dt", "--target-half-side",
                                                    "--duration") else value
     with pytest.raises(error, match=words):
         run_servo(**kw)
     assert not (tmp_path / "never").exists()
+
+
+@pytest.mark.parametrize("law", ["ibvs", "pbvs"])
+def test_a_baseline_law_dry_run(videos, tmp_path, law):
+    """The baselines measure the same clip: the same first error, commands in limits."""
+    s = run_servo(camera=f"file:{videos['clip']}", desired_video=videos["desired"],
+                  out=tmp_path / law, law=law, duration=1.0, video=False, plots=False,
+                  verbose=False)
+    assert s["status"] == "finished" and s["law"] == law
+    a = np.load(tmp_path / law / "signals" / "commands.npz")
+    assert a["pixel_error_px"][0] == pytest.approx(videos["error"][0], abs=0.3)
+    assert s["commands_within_limits"] is True and s["max_joint_velocity_ratio"] > 0.001
 
 
 def test_a_desired_video_without_the_target_is_refused(videos, tmp_path):

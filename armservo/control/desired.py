@@ -226,11 +226,13 @@ class DesiredImageTrajectory:
 
 
 def desired_from_images(A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
-                        images: np.ndarray, p0: np.ndarray, views=(), feature: int = 0
+                        images: np.ndarray, p0: np.ndarray, views=(), feature: int = 0,
+                        normal: np.ndarray | None = None
                         ) -> tuple[EuclideanReconstructor, DesiredImageTrajectory]:
     """The reconstructor against ``p*`` and the fitted desired trajectory, from measurable
     signals only: the normal ``n*`` is the one shared by the first image ``p0``, the
-    desired images and the other taught ``views`` (``estimate_reference_normal``).
+    desired images and the other taught ``views`` (``estimate_reference_normal``), or
+    ``normal`` when the target plane's is known (a unit 3-vector in the reference frame).
 
     Raises
     ------
@@ -238,7 +240,8 @@ def desired_from_images(A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
         See :func:`~armservo.geometry.homography.estimate_reference_normal` and
         :class:`DesiredImageTrajectory`.
     """
-    normal = estimate_reference_normal(A, p_star, [p0, *sample_views(images), *views])
+    if normal is None:
+        normal = estimate_reference_normal(A, p_star, [p0, *sample_views(images), *views])
     rec = EuclideanReconstructor(A, p_star, normal)
     return rec, DesiredImageTrajectory(times, images, EuclideanReconstructor(A, p_star, normal),
                                        feature)

@@ -193,6 +193,9 @@ class IBVSController(KernelController):
         Other taught images (views for the normal estimate).
     feature : int
         The point ``i`` whose depth is estimated (and whose error is logged).
+    normal : numpy.ndarray, optional
+        The target plane's normal ``n*`` in the reference frame when it is known (else
+        estimated from ``p0``, the desired images and ``views``).
 
     Raises
     ------
@@ -207,12 +210,13 @@ class IBVSController(KernelController):
     where = "IBVS"
 
     def __init__(self, A, p_star, times, images, p0, lam: float, z_star_hat: float,
-                 interaction: str = "current", views=(), feature: int = 0):
+                 interaction: str = "current", views=(), feature: int = 0, normal=None):
         lam, z = self.check_gains(lam, z_star_hat)
         if interaction not in INTERACTION:
             raise ConfigError(f"unknown interaction {interaction!r}; known: "
                               f"{', '.join(INTERACTION)}")
-        self.rec, desired = desired_from_images(A, p_star, times, images, p0, views, feature)
+        self.rec, desired = desired_from_images(A, p_star, times, images, p0, views, feature,
+                                                normal)
         n = desired.n_points
         self.i, self.n_rows, self.lam, self.z_hat0 = desired.feature, n, lam, z
         self.interaction = interaction

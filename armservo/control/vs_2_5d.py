@@ -110,6 +110,9 @@ class Servo25D(KernelController):
         Other taught images (views for the normal estimate).
     feature : int
         The point ``i`` of the extended coordinates.
+    normal : numpy.ndarray, optional
+        The target plane's normal ``n*`` in the reference frame when it is known (else
+        estimated from ``p0``, the desired images and ``views``).
 
     Raises
     ------
@@ -122,9 +125,10 @@ class Servo25D(KernelController):
     where = "2.5-D VS"
 
     def __init__(self, A, p_star, times, images, p0, lam_v: float, lam_w: float,
-                 z_star_hat: float, views=(), feature: int = 0):
+                 z_star_hat: float, views=(), feature: int = 0, normal=None):
         *gains, z = self.check_gains(lam_v, lam_w, z_star_hat)
-        self.rec, desired = desired_from_images(A, p_star, times, images, p0, views, feature)
+        self.rec, desired = desired_from_images(A, p_star, times, images, p0, views, feature,
+                                                normal)
         n = desired.n_points
         self.i, self.n_rows, self.z_hat0 = desired.feature, n, z
         self.lam_v, self.lam_w = gains
