@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from armservo.runner import run_scenario
@@ -47,3 +49,25 @@ def built_once():
         return cache[key]
 
     return build
+
+
+_SCHEDULING = (os.sched_getscheduler(0), os.sched_getparam(0))  # the session's, at start
+
+
+def _scheduling_check(when: str) -> None:
+    now = (os.sched_getscheduler(0), os.sched_getparam(0))
+    if now != _SCHEDULING:
+        os.sched_setscheduler(0, *_SCHEDULING)
+        pytest.fail(f"the thread's scheduling is {now} {when}, not {_SCHEDULING}")
+
+
+@pytest.fixture(autouse=True)
+def _scheduling_unchanged():
+    """No test, and no fixture's teardown, may leave this process's thread at another
+    scheduling policy: libfranka raises it to SCHED_FIFO 99 where it may (as root), and
+    then every browser or worker started later inherits it and a busy one starves the
+    test process of its CPU (the CI hang in the mesh renders). Restored, and the test
+    fails (checked before each test too: a module fixture's teardown runs after)."""
+    _scheduling_check("before this test")
+    yield
+    _scheduling_check("after this test")

@@ -14,6 +14,8 @@ is a :class:`~armservo.drivers.base.DriverError`.
 
 from __future__ import annotations
 
+import functools
+import os
 import tempfile
 import time
 from collections.abc import Callable
@@ -121,6 +123,27 @@ def fr3_robot_from_urdf(urdf: str, acceleration_limits: np.ndarray | None = None
         dynamics_limits_source="Franka FR3 datasheet, capped by franky's per-joint maxima")
 
 
+def _keeps_scheduling(method):
+    """Run ``method`` and give the calling thread back its scheduling policy and priority.
+
+    libfranka raises the thread that drives a motion to ``SCHED_FIFO`` 99 wherever it is
+    allowed to (as root, or with ``RLIMIT_RTPRIO``), even with ``RealtimeConfig.Ignore``.
+    A Python thread left at that priority, and every process it starts afterwards, then
+    starves the others: a busy real-time child (a browser, a renderer) never yields the
+    CPU again. franky's own control thread keeps its priority."""
+
+    @functools.wraps(method)
+    def kept(*args, **kwargs):
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        try:
+            return method(*args, **kwargs)
+        finally:
+            if (os.sched_getscheduler(0), os.sched_getparam(0)) != (policy, param):
+                os.sched_setscheduler(0, policy, param)
+
+    return kept
+
+
 class FrankyDriver:
     """A Franka arm under franky's joint velocity control.
 
@@ -172,6 +195,7 @@ class FrankyDriver:
     raises it again: franky needs a new ``Robot``, so make a new driver.
     """
 
+    @_keeps_scheduling
     def __init__(self, host: str, robot: Robot | None = None, dt: float = 1e-3,
                  hold: float = 0.1, timeout: float = 2.0, realtime: bool = False,
                  record: bool = False, headroom: float = 0.5) -> None:
@@ -229,6 +253,7 @@ class FrankyDriver:
         self._dead = DriverError(f"lost the connection to the robot at {self.host}: {why}")
         return self._dead
 
+    @_keeps_scheduling
     def read_state(self) -> tuple[float, np.ndarray, np.ndarray]:
         """Robot time (s), measured q and dq (copies)."""
         s = self._state()
@@ -285,6 +310,7 @@ class FrankyDriver:
             if "preempted" not in str(exc):
                 raise self._raise_motion(exc) from exc
 
+    @_keeps_scheduling
     def command(self, qd: np.ndarray) -> None:
         """Send the velocity reference ``qd`` (7, rad/s) and wait until the robot clock
         advanced by ``dt``.
@@ -332,6 +358,7 @@ class FrankyDriver:
                                  " of wall time")
         self._t_next = None
 
+    @_keeps_scheduling
     def stop(self, max_time: float = 2.0) -> None:
         """A controlled stop: franky's acceleration- and jerk-limited ramp to zero
         velocity; returns when it has finished or ``max_time`` s of robot time passed.
@@ -347,6 +374,7 @@ class FrankyDriver:
         self._move(f.JointVelocityWaypointMotion([f.JointVelocityWaypoint(np.zeros(7))]))
         self._join(self.t + max_time)
 
+    @_keeps_scheduling
     def move_to(self, q: np.ndarray, speed: float = 0.3, settle: float = 1.0,
                 settle_speed: float = 0.01) -> None:
         """Move to the configuration ``q`` with franky's joint position motion (a setup
