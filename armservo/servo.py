@@ -26,6 +26,7 @@ import numpy as np
 
 from armservo.errors import ArmservoError, ConfigError, InvalidMeasurementError
 from armservo.robot.inputs import check_vector
+from armservo.servo_laws import LAWS, build_law, law_gains, pbvs_target
 
 __all__ = ["Command", "LAWS", "Servo", "VIDEO_SUFFIXES", "WATCHDOG_PERIODS"]
 
@@ -35,8 +36,6 @@ VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov", ".webm")
 WATCHDOG_PERIODS = 5
 """Frame periods without a new measurement before the servo stops (the watchdog)."""
 
-LAWS = ("hu", "ibvs", "pbvs", "2.5d")
-"""The laws a :class:`Servo` runs: Hu's Section 3.3 law and the camera-in-hand baselines."""
 
 
 @dataclass(frozen=True)
@@ -159,13 +158,11 @@ class Servo:
                  dt: float = 1e-3, gains=None, z_star_hat0: float = 0.3,
                  dynamics_limits: bool = True, frame_period: float | None = None,
                  watchdog_periods: int = WATCHDOG_PERIODS):
-        from armservo.control.base import TrackingGains
         from armservo.geometry.camera import PinholeCamera
         from armservo.geometry.camera.lens import Lens
         from armservo.robot import Robot, VelocityResolver, load_robot
 
-        if law not in LAWS:
-            raise ConfigError(f"unknown law {law!r}; the Servo runs {', '.join(LAWS)}")
+        self.gains = law_gains(law, gains)  # ConfigError: an unknown law, bad gains
         self.law_name = law
         if isinstance(dt, bool) or not (isinstance(dt, numbers.Real) and math.isfinite(dt)
                                         and 0 < dt <= 0.1):
@@ -213,9 +210,8 @@ class Servo:
         elif len(self.images) + len(self.views) < 2 and law != "pbvs":
             raise ConfigError("regulation to one desired image needs the target plane's "
                               "normal n* (normal=) or other views of the target (views=)")
-        self.gains = self._gains(law, gains, TrackingGains)
         self.z_star_hat0 = float(z_star_hat0)
-        self.target = self._target(target, law)
+        self.target = pbvs_target(law, target, self.n_features)
         self.resolver = VelocityResolver(self.robot, self.robot.camera_frame_id, self.dt,
                                          dynamics_limits=bool(dynamics_limits))
         self.law = None  # built from the first measurement (the normal n* needs it)
@@ -339,79 +335,6 @@ class Servo:
         """Pixels of the camera as the pinhole sees them (undistorted through the lens)."""
         return p if self.lens is None else self.lens.undistort(p, self.A)
 
-    @staticmethod
-    def _gains(law: str, gains, tracking_gains):
-        """The law's gains, checked: Hu's TrackingGains, a baseline's dict over its
-        defaults."""
-        if law == "hu":
-            if gains is None:
-                return tracking_gains(2.0, 4.0, 2e-3)
-            if not isinstance(gains, tracking_gains):
-                raise ConfigError(f"law 'hu' takes gains=TrackingGains(...), got {gains!r}")
-            return gains
-        from armservo.scenarios.baselines import GAINS
-
-        base = dict(GAINS["*"][law])
-        if gains is None:
-            return base
-        if not isinstance(gains, dict) or set(gains) - set(base):
-            raise ConfigError(f"law {law!r} takes gains= a dict of {sorted(base)}, got "
-                              f"{gains!r}")
-        return {**base, **gains}
-
-    def _target(self, target, law: str) -> np.ndarray | None:
-        """PBVS's patch in its plane's coordinates (:func:`target_frame`), checked."""
-        from armservo.geometry.planar_pose import target_frame
-
-        if law != "pbvs":
-            if target is not None:
-                raise ConfigError(f"target= is PBVS's known patch; law {law!r} does not "
-                                  "use it")
-            return None
-        if target is None:
-            raise ConfigError("law 'pbvs' needs target=: the (N, 3) feature positions on "
-                              "the target plane, m")
-        pts = np.array(target, dtype=float)
-        if pts.shape != (self.n_features, 3) or not np.isfinite(pts).all():
-            raise ConfigError(f"target must be ({self.n_features}, 3) finite positions, m; "
-                              f"got shape {pts.shape}")
-        return target_frame(pts)[2]  # GeometryError: not a plane, or degenerate
-
-    def _build(self, p0: np.ndarray) -> None:
-        from armservo.control.desired import DesiredImageTrajectory
-        from armservo.control.quaternion_tracking import CameraInHandTracker
-        from armservo.geometry.homography import EuclideanReconstructor
-
-        if self.law_name != "hu":
-            self.law = self._baseline(p0)
-            return
-        if self.normal is None:
-            self.law = CameraInHandTracker.from_images(
-                self.A, self.p_star, self.times, self.images, p0, self.gains,
-                self.z_star_hat0, self.views)
-            return
-        desired = DesiredImageTrajectory(self.times, self.images,
-                                         EuclideanReconstructor(self.A, self.p_star, self.normal))
-        self.law = CameraInHandTracker(EuclideanReconstructor(self.A, self.p_star, self.normal),
-                                       desired, self.gains, self.z_star_hat0)
-
-    def _baseline(self, p0: np.ndarray):
-        """IBVS, PBVS or 2.5-D VS on the same desired images (their gains in ``gains``)."""
-        from armservo.control.ibvs import IBVSController
-        from armservo.control.pbvs import PBVSController
-        from armservo.control.vs_2_5d import Servo25D
-
-        g, A, z = self.gains, self.A, self.z_star_hat0
-        if self.law_name == "pbvs":
-            return PBVSController(A, self.target, self.times, self.images, g["lam"],
-                                  g["translation"])
-        common = dict(views=self.views, normal=self.normal)
-        if self.law_name == "ibvs":
-            return IBVSController(A, self.p_star, self.times, self.images, p0, g["lam"], z,
-                                  g["interaction"], **common)
-        return Servo25D(A, self.p_star, self.times, self.images, p0, g["lam_v"], g["lam_w"], z,
-                        **common)
-
     def _servo(self, q: np.ndarray, pixels, t: float, new: bool) -> Command:
         if isinstance(pixels, np.ndarray) and pixels.dtype == np.uint8:  # a frame
             if self.detector is None:
@@ -428,8 +351,10 @@ class Servo:
                 f"{p.shape}" + ("" if p.shape != (self.n_features, 2) else " with NaN/inf"))
         self.camera.check_in_image(p)  # FeaturesOutOfViewError: lost
         p = self._pinhole(p)
-        if self.law is None:
-            self._build(p)
+        if self.law is None:  # built from the first measurement (a view for n*)
+            self.law = build_law(self.law_name, self.A, self.p_star, self.times, self.images,
+                                 p, views=self.views, normal=self.normal, gains=self.gains,
+                                 z_star_hat0=self.z_star_hat0, target=self.target)
         step = self.dt if self._t_prev is None or t <= self._t_prev else t - self._t_prev
         # rejected: raises, the law's state unchanged; its estimates advance by the
         # ramp-in's share of the step, as its twist does

@@ -180,12 +180,12 @@ class CameraInHandTracker(DepthEstimate, KernelController):
     @classmethod
     def from_images(cls, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
                     images: np.ndarray, p0: np.ndarray, gains: TrackingGains,
-                    z_star_hat0: float, views=()) -> CameraInHandTracker:
+                    z_star_hat0: float, views=(), normal=None) -> CameraInHandTracker:
         """The tracker from measurable signals only: the normal ``n*`` is the one shared by
         the first image ``p0``, the desired images and the other taught ``views``
-        (:func:`estimate_reference_normal`).
+        (:func:`estimate_reference_normal`), or ``normal`` when the plane's is known.
         """
-        rec, desired = desired_from_images(A, p_star, times, images, p0, views)
+        rec, desired = desired_from_images(A, p_star, times, images, p0, views, 0, normal)
         return cls(rec, desired, gains, z_star_hat0)
 
     def reset(self) -> None:

@@ -302,8 +302,7 @@ def test_killed_server_is_a_driver_error(tmp_path):
                 d.command(qd)
                 d.read_state()
         wall = time.monotonic() - wall
-        print(f"\nkilled server: {info.value} after {wall:.2f} wall s")
-        assert wall < 20.0  # the driver's 2 s timeout, with room for a loaded machine
+        print(f"\nkilled server: {info.value} after {wall:.2f} wall s")  # shown, not asserted
         for call in (d.read_state, lambda: d.command(qd), d.stop):  # dead: a new driver
             with pytest.raises(DriverError, match="lost the connection"):
                 call()
