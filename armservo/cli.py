@@ -12,6 +12,7 @@ from armservo.calibrate_command import add_calibrate_parser
 from armservo.errors import ArmservoError, ConfigError
 from armservo.options import RUN
 from armservo.run_parser import UsageParser, add_run_options, run_options
+from armservo.servo_laws import FRAME_LAWS
 
 __all__ = ["main", "build_parser"]
 
@@ -125,7 +126,7 @@ def _add_servo_parser(sub) -> None:
     s.add_argument("--normal", default=None, metavar="NX,NY,NZ",
                    help="the target plane's normal n* in the desired camera frame: needed "
                         "when the desired video does not move (one view)")
-    s.add_argument("--law", default="hu", choices=["hu", "ibvs", "pbvs", "2.5d"],
+    s.add_argument("--law", default="hu", choices=FRAME_LAWS,
                    help="Hu's Section 3.3 law, or a baseline (pbvs: the printed square "
                         "as its known patch)")
     s.add_argument("--out", default=None, metavar="DIR",

@@ -2,8 +2,9 @@
 
 :class:`Servo` is what a user's own loop calls, on a real arm or on any plant: each
 ``step(q, pixels, t)`` runs the law (the compiled Section 3.3 law, Hu's camera-in-hand
-tracking, the same as ``armservo run``, or one of the baselines IBVS, PBVS and 2.5-D
-visual servoing that ``armservo compare`` sets beside it) on the measured pixels, then
+tracking, the same as ``armservo run``; his Chapter 6 and 7 regulation with a wrong or
+no calibration; or one of the baselines IBVS, PBVS and 2.5-D visual servoing that
+``armservo compare`` sets beside it) on the measured pixels, then
 the QP resolver
 (joint position, velocity, acceleration and jerk limits) at the measured ``q``, and
 returns a :class:`Command`. Every fault (features lost, a measurement rejected, a stale
@@ -20,18 +21,15 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from armservo.errors import ArmservoError, ConfigError, InvalidMeasurementError
 from armservo.robot.inputs import check_vector
+from armservo.servo_desired import VIDEO_SUFFIXES, check_regulation, read_desired, vanishing_count
 from armservo.servo_laws import LAWS, build_law, law_gains, pbvs_target
 
 __all__ = ["Command", "LAWS", "Servo", "VIDEO_SUFFIXES", "WATCHDOG_PERIODS"]
-
-VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov", ".webm")
-"""The files a desired video may be (else a folder of PNG frames)."""
 
 WATCHDOG_PERIODS = 5
 """Frame periods without a new measurement before the servo stops (the watchdog)."""
@@ -79,8 +77,8 @@ class Command:
 
 
 class Servo:
-    """Hu's camera-in-hand tracking law (Section 3.3), or a baseline, and the QP resolver,
-    for a user's loop.
+    """Hu's camera-in-hand tracking law (Section 3.3), his Chapter 6 or 7 regulation, or
+    a baseline, and the QP resolver, for a user's loop.
 
     Parameters
     ----------
@@ -105,9 +103,18 @@ class Servo:
         Other ``(N, 2)`` views of the target (e.g. recorded while teaching), for that
         estimate.
     law : str
-        ``"hu"`` (Section 3.3, (3-19), (3-21), (3-22)), or a baseline on the same signals
+        ``"hu"`` (Section 3.3, (3-19), (3-21), (3-22)); ``"calibration-error"``
+        (Chapter 6, (6-33), (6-36): ``camera`` is the best-guess ``A_hat``) or
+        ``"uncalibrated"`` (Chapter 7, (7-25), (7-35), (7-36): ``camera`` is only the
+        nominal ``A`` its bounds and initial estimates come from), both regulating to
+        one desired image with ``vanishing_points``; or a baseline on the same signals
         (:mod:`armservo.scenarios.baselines`): ``"ibvs"`` and ``"2.5d"`` with the fixed
         depth prior ``z_star_hat0``, ``"pbvs"`` with the known ``target``.
+    vanishing_points : int
+        M, the last rows of the desired image and of every measurement that are
+        vanishing points (Chapters 6 and 7 need M >= 4; the other laws none). They are
+        pinhole pixels (found on undistorted lines), may lie outside the image and are
+        not undistorted.
     target : array_like, optional
         ``(N, 3)`` positions of the features on the target plane, m, in any frame (PBVS
         needs the patch; its pose is measured against them).
@@ -128,14 +135,18 @@ class Servo:
         object with ``detect(frame) -> (N, 2)`` pixels.
     dt : float
         Control period, s (the resolver's step).
-    gains : TrackingGains or dict, optional
+    gains : TrackingGains, CalibrationErrorGains or dict, optional
         Hu's law: a :class:`~armservo.control.base.TrackingGains`, default those of
-        ``armservo run arm-regulation``. A baseline: a dict over its defaults
+        ``armservo run arm-regulation``. Chapter 6: a
+        :class:`~armservo.control.calibration_error.CalibrationErrorGains`, Chapter 7 a
+        dict over :data:`~armservo.servo_laws.ARM_CH7_GAINS` (defaults: those of
+        ``arm-calibration-error`` and ``arm-uncalibrated``). A baseline: a dict over its defaults
         (:data:`~armservo.scenarios.baselines.GAINS`), e.g. ``{"lam": 1.5}``
         (IBVS, PBVS), ``{"lam_v": 1.5, "lam_w": 1.5}`` (2.5-D), ``interaction``
         (IBVS) or ``translation`` (PBVS).
     z_star_hat0 : float
-        Initial estimate of the feature's depth ``z*``, m (the baselines' fixed one).
+        Initial estimate of the feature's depth ``z*``, m (the baselines' fixed one;
+        Chapter 7's ``phi_hat(0)`` is the parameters (7-34) of ``camera`` and it).
     dynamics_limits : bool
         Bound every command by the robot's joint acceleration and jerk limits (default).
     frame_period : float, optional
@@ -152,7 +163,7 @@ class Servo:
     """
 
     def __init__(self, robot, desired, *, times=None, reference=None, normal=None,
-                 views=(), law: str = "hu", target=None,
+                 views=(), law: str = "hu", target=None, vanishing_points: int = 0,
                  camera=None, resolution=None, distortion=None, undistort: bool = True,
                  detector=None,
                  dt: float = 1e-3, gains=None, z_star_hat0: float = 0.3,
@@ -192,22 +203,26 @@ class Servo:
         if detector is not None and not callable(getattr(detector, "detect", None)):
             raise ConfigError(f"detector must have detect(frame), got {detector!r}")
         self.detector = detector
-        times, images = _desired(desired, times, detector)
+        M = vanishing_count(law, vanishing_points)
+        times, images = read_desired(desired, times, detector, M)
+        self.n_vanishing = M
+        if M:
+            check_regulation(law, len(images), reference, normal, views)
         self.times, self.images = times, np.array([self._pinhole(p) for p in images])
         p_star = self.images[-1] if reference is None else \
-            self._pinhole(_desired(reference, None)[1][0])
+            self._pinhole(read_desired(reference, None)[1][0])
         if p_star.shape != self.images.shape[1:]:
             raise InvalidMeasurementError(f"reference must be {self.images.shape[1:]} pixels,"
                                           f" got {p_star.shape}")
         self.p_star = p_star
-        self.views = [_desired(v, None)[1][0] for v in views]
+        self.views = [read_desired(v, None)[1][0] for v in views]
         self.normal = None
         if normal is not None:
             n = np.array(normal, dtype=float).reshape(-1)
             if n.shape != (3,) or not np.isfinite(n).all() or not np.linalg.norm(n) > 0:
                 raise ConfigError(f"normal must be 3 finite numbers, not all 0, got {normal!r}")
             self.normal = n / np.linalg.norm(n)
-        elif len(self.images) + len(self.views) < 2 and law != "pbvs":
+        elif len(self.images) + len(self.views) < 2 and law != "pbvs" and not M:
             raise ConfigError("regulation to one desired image needs the target plane's "
                               "normal n* (normal=) or other views of the target (views=)")
         self.z_star_hat0 = float(z_star_hat0)
@@ -223,7 +238,12 @@ class Servo:
 
     @property
     def n_features(self) -> int:
-        """Feature points in each image."""
+        """Feature points in each image (the vanishing points follow them)."""
+        return self.images.shape[1] - self.n_vanishing
+
+    @property
+    def n_rows(self) -> int:
+        """Rows of a measurement: the features, then the vanishing points."""
         return self.images.shape[1]
 
     @property
@@ -240,8 +260,9 @@ class Servo:
         q : numpy.ndarray
             Measured configuration, length nq.
         pixels : array_like or None
-            ``(N, 2)`` measured pixels of the features, in the desired image's order, or
-            a ``uint8`` frame (measured by the ``detector``).
+            ``(N + M, 2)`` measured pixels of the features, in the desired image's order,
+            then of the M ``vanishing_points``, or a ``uint8`` frame (measured by the
+            ``detector``; M = 0).
         t : float
             Robot time, s (from the driver: never wall time).
 
@@ -332,8 +353,12 @@ class Servo:
         return t
 
     def _pinhole(self, p: np.ndarray) -> np.ndarray:
-        """Pixels of the camera as the pinhole sees them (undistorted through the lens)."""
-        return p if self.lens is None else self.lens.undistort(p, self.A)
+        """Pixels of the camera as the pinhole sees them: the features undistorted through
+        the lens (the vanishing points are already the pinhole's)."""
+        if self.lens is None:
+            return p
+        n = p.shape[0] - self.n_vanishing
+        return np.concatenate((self.lens.undistort(p[:n], self.A), p[n:]))
 
     def _servo(self, q: np.ndarray, pixels, t: float, new: bool) -> Command:
         if isinstance(pixels, np.ndarray) and pixels.dtype == np.uint8:  # a frame
@@ -343,18 +368,19 @@ class Servo:
         try:
             p = np.array(pixels, dtype=float)
         except (TypeError, ValueError):
-            raise InvalidMeasurementError(f"pixels must be ({self.n_features}, 2) numbers")\
+            raise InvalidMeasurementError(f"pixels must be ({self.n_rows}, 2) numbers")\
                 from None
-        if p.shape != (self.n_features, 2) or not np.isfinite(p).all():
+        if p.shape != (self.n_rows, 2) or not np.isfinite(p).all():
             raise InvalidMeasurementError(
-                f"pixels must be ({self.n_features}, 2) finite numbers, got shape "
-                f"{p.shape}" + ("" if p.shape != (self.n_features, 2) else " with NaN/inf"))
-        self.camera.check_in_image(p)  # FeaturesOutOfViewError: lost
+                f"pixels must be ({self.n_rows}, 2) finite numbers, got shape "
+                f"{p.shape}" + ("" if p.shape != (self.n_rows, 2) else " with NaN/inf"))
+        self.camera.check_in_image(p[:self.n_features])  # FeaturesOutOfViewError: lost
         p = self._pinhole(p)
         if self.law is None:  # built from the first measurement (a view for n*)
             self.law = build_law(self.law_name, self.A, self.p_star, self.times, self.images,
                                  p, views=self.views, normal=self.normal, gains=self.gains,
-                                 z_star_hat0=self.z_star_hat0, target=self.target)
+                                 z_star_hat0=self.z_star_hat0, target=self.target,
+                                 n_features=self.n_features, resolution=self.camera.resolution)
         step = self.dt if self._t_prev is None or t <= self._t_prev else t - self._t_prev
         # rejected: raises, the law's state unchanged; its estimates advance by the
         # ramp-in's share of the step, as its twist does
@@ -364,7 +390,8 @@ class Servo:
         if new:
             self._p, self._t_meas = p, t
         self._t_prev = t
-        err = float(np.max(np.linalg.norm(p - out.p_d[:self.n_features], axis=1)))
+        n = self.n_features
+        err = float(np.max(np.linalg.norm(p[:n] - out.p_d[:n], axis=1)))
         return Command(res.qd.copy(), "servoing", np.array(out.twist), np.array(out.e),
                        np.array(out.q_tilde), err, t, np.array(out.p_d[:self.n_features]))
 
@@ -381,57 +408,3 @@ class Servo:
                 self.stops[-1]["at_rest_t"] = t
             return Command(qd, f"stopped: {self._stop_reason}", t=t)
         return Command(qd, f"stopping: {self._stop_reason}", t=t)
-
-
-def _desired(desired, times, detector=None) -> tuple[np.ndarray, np.ndarray]:
-    """``(times, images)`` of a desired image or sequence (see :class:`Servo`)."""
-    if isinstance(desired, str | Path):
-        path = Path(desired)
-        if not path.exists():
-            raise ConfigError(f"desired: no such file or folder {str(desired)!r}")
-        if path.suffix != ".npz":
-            if not (path.is_dir() or path.suffix.lower() in VIDEO_SUFFIXES):
-                raise ConfigError(f"desired {path}: not pixels, an .npz, a video file "
-                                  f"({', '.join(VIDEO_SUFFIXES)}) or a folder of PNG frames")
-            return _desired_video(path, detector)
-        try:
-            with np.load(path) as f:
-                if "images" not in f:
-                    raise ConfigError(f"{path}: no 'images' array")
-                desired, times = f["images"], f["times"] if "times" in f else times
-        except (OSError, ValueError) as err:  # not a readable .npz of numbers
-            raise ConfigError(f"desired {path}: not a readable .npz of numbers: {err}") \
-                from None
-    try:
-        images = np.array(desired, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidMeasurementError("desired must be numbers: (N, 2) or (K, N, 2) pixels")\
-            from None
-    if images.ndim == 2:
-        images = images[None]
-    if images.ndim != 3 or images.shape[2] != 2 or images.shape[1] < 4 \
-            or not np.isfinite(images).all():
-        raise InvalidMeasurementError(
-            f"desired must be (N, 2) or (K, N, 2) finite pixels of N >= 4 features, got "
-            f"shape {images.shape}")
-    if times is None:
-        if len(images) != 1:
-            raise InvalidMeasurementError("a desired sequence needs its times")
-        t = np.zeros(1)
-    else:
-        t = np.array(times, dtype=float).reshape(-1)
-        if t.shape != (len(images),) or not np.isfinite(t).all() or np.any(np.diff(t) <= 0):
-            raise InvalidMeasurementError(
-                f"times must be {len(images)} increasing finite numbers, got {times!r}")
-    return t, images
-
-
-def _desired_video(path: Path, detector) -> tuple[np.ndarray, np.ndarray]:
-    """The desired images measured in a video's frames (at its rate, from t = 0)."""
-    from armservo.input_files import check_desired_video
-    from armservo.scenarios.desired_video import measure_video
-
-    if detector is None:
-        raise ConfigError(f"desired video {path}: the Servo needs a detector= to measure it")
-    check_desired_video(path)
-    return measure_video(path, detector, undistort=False)  # the Servo undistorts

@@ -41,11 +41,12 @@ _CODES = {"servoing": 0, "stopping": 1, "stopped": 2}
 def _check(driver: str, host: str | None, desired_video, out, overwrite: bool, dt: float,
            duration: float | None, half_side: float, law: str = "hu") -> None:
     from armservo.input_files import check_desired_video
-    from armservo.servo import LAWS
+    from armservo.servo_laws import FRAME_LAWS
     from armservo.sim.run_folder import RunFolder
 
-    if law not in LAWS:
-        raise ConfigError(f"--law must be one of {list(LAWS)}, got {law!r}")
+    if law not in FRAME_LAWS:
+        raise ConfigError(f"--law must be one of {list(FRAME_LAWS)} (the detector finds no "
+                          f"vanishing points for Chapters 6 and 7), got {law!r}")
     if driver not in DRIVERS:
         raise ConfigError(f"--driver must be one of {list(DRIVERS)}, got {driver!r}")
     if driver == "franky" and not host:

@@ -121,6 +121,73 @@ def test_baseline_options_are_checked(scene):
     assert scene.servo(law="2.5d", gains={"lam_w": 0.5}).gains == {"lam_v": 1.5, "lam_w": 0.5}
 
 
+# vanishing directions in the home camera frame; the first one's point is off the image
+DIRECTIONS = np.array([[1.5, 0.3, 1.0], [0.3, -0.3, 1.0], [-0.3, 0.3, 1.0], [-0.3, -0.3, 1.0]])
+
+
+@pytest.fixture(scope="module")
+def vanishing_camera(scene):
+    return SyntheticCamera.facing(scene.robot, scene.home, depth=0.5, directions=DIRECTIONS)
+
+
+@pytest.mark.parametrize("law", ["calibration-error", "uncalibrated"])
+def test_chapters_6_and_7_regulate_with_a_wrong_camera(scene, vanishing_camera, law):
+    """Chapter 6 knows a wrong A_hat, Chapter 7 only bounds around that wrong nominal A
+    (the true one is within them): both converge from the features and four vanishing
+    points, one of them outside the image, within every limit."""
+    from armservo.scenarios.registry import wrong_intrinsics
+
+    cam = vanishing_camera
+    desired = cam.pixels(scene.home)
+    w, h = scene.robot.config.camera.resolution
+    assert desired.shape == (8, 2) and not 0 <= desired[4, 0] <= w
+    servo = armservo.Servo(scene.robot, desired, law=law, vanishing_points=4,
+                           camera=wrong_intrinsics(scene.robot.config.camera.A))
+    assert servo.n_features == 4 and servo.n_rows == 8
+    driver = KinematicDriver(scene.robot, scene.start, DT)
+    qd, cmd = _loop(scene, servo, driver, {"calibration-error": 8.0, "uncalibrated": 12.0}[law],
+                    lambda k, q: cam.pixels(q))
+    _, q, _ = driver.read_state()
+    err = np.max(np.linalg.norm(cam.pixels(q)[:4] - desired[:4], axis=1))
+    assert err < {"calibration-error": 1e-3, "uncalibrated": 0.01}[law], (law, err)
+    assert cmd.status == "servoing" and cmd.pixel_error_px < 0.01 and cmd.p_d.shape == (4, 2)
+    assert type(servo.law).__name__ == {"calibration-error": "CalibrationErrorController",
+                                        "uncalibrated": "UncalibratedServo"}[law]
+    _assert_within_limits(scene.robot, qd)
+    assert scene.robot.limit_violation(q) == 0.0 and servo.stops == []
+
+
+def test_vanishing_point_options_are_checked(scene, vanishing_camera):
+    desired = vanishing_camera.pixels(scene.home)
+    robot = scene.robot
+    with pytest.raises(ConfigError, match="needs vanishing_points >= 4"):
+        armservo.Servo(robot, desired, law="uncalibrated")
+    with pytest.raises(ConfigError, match="uses no vanishing points"):
+        armservo.Servo(robot, desired, law="hu", vanishing_points=4, normal=[0, 0, 1])
+    with pytest.raises(ConfigError, match="an integer >= 0"):
+        armservo.Servo(robot, desired, law="uncalibrated", vanishing_points=4.0)
+    with pytest.raises(ConfigError, match="regulates to one desired image"):
+        armservo.Servo(robot, np.stack([desired, desired]), times=[0.0, 1.0],
+                       law="calibration-error", vanishing_points=4)
+    for kw in ({"normal": [0, 0, 1]}, {"reference": desired}, {"views": [desired]}):
+        with pytest.raises(ConfigError, match="does not use it"):
+            armservo.Servo(robot, desired, law="calibration-error", vanishing_points=4, **kw)
+    with pytest.raises(InvalidMeasurementError, match=r"\(N \+ 4, 2\)"):
+        armservo.Servo(robot, desired[:7], law="calibration-error", vanishing_points=4)
+    with pytest.raises(ConfigError, match="CalibrationErrorGains"):
+        armservo.Servo(robot, desired, law="calibration-error", vanishing_points=4,
+                       gains={"K_w": 1.0})
+    with pytest.raises(ConfigError, match="a dict of"):
+        armservo.Servo(robot, desired, law="uncalibrated", vanishing_points=4,
+                       gains={"lam": 1.0})
+    servo = armservo.Servo(robot, desired, law="uncalibrated", vanishing_points=4,
+                           gains={"focal_margin": 0.3})
+    assert servo.gains["focal_margin"] == 0.3 and servo.gains["K_w"] == (2.2, 1.5, 1600.0)
+    # a measurement without its vanishing points stops the servo (at rest), the law unbuilt
+    cmd = servo.step(scene.start, desired[:4], 0.0)
+    assert cmd.status.startswith("stopped: InvalidMeasurementError: pixels must be (8, 2)")
+    assert servo.law is None
+
 def test_tracks_a_desired_image_sequence(scene):
     """A recorded desired sequence (the camera moving about home) is tracked."""
     times = np.arange(0.0, 8.0 + 1e-9, 0.02)

@@ -124,6 +124,7 @@ def test_the_command_line_dry_run_and_its_exit_status(videos, tmp_path, capsys):
     (["--target-half-side", "-1"], ConfigError, "target-half-side"),
     (["--duration", "nan"], ConfigError, "--duration"),
     (["--law", "hu3"], ConfigError, "--law"),
+    (["--law", "uncalibrated"], ConfigError, "finds no vanishing points"),
 ])
 def test_bad_input_is_refused_before_anything_is_written(videos, tmp_path, args, error,
                                                          words):

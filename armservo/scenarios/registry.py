@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from armservo import servo_laws as _servo_laws
 from armservo.control.base import TrackingGains
 from armservo.control.calibration_error import CalibrationErrorGains
 from armservo.control.uncalibrated_gains import CalibrationBounds
@@ -157,7 +158,7 @@ def with_law(name: str, law) -> Scenario:
 # --- Chapter 6 ------------------------------------------------------------------------------
 S6 = P.SECTION_6_7
 CH6_GAINS = CalibrationErrorGains(S6.gains["K_w"], S6.gains["K_v"])
-ARM_CH6_GAINS = CalibrationErrorGains(4.0, 1.5)
+ARM_CH6_GAINS = CalibrationErrorGains(**_servo_laws.ARM_CH6_GAINS)
 _register("ch6-calibration-error", "free-flying", 10.0, lambda o: P.rig_6_7(),
           laws.calibration_error(CH6_GAINS, S6.other["A_hat"]), """
     Section 6.7: regulation with a best-guess A_hat (true A in the camera), the rotation
@@ -185,8 +186,9 @@ _register("arm-uncalibrated", "arm", 12.0,
           lambda o: camera_in_hand_rig(o, directions_home=_DIRECTIONS * [0.4, 0.4, 1.0],
                                        regulation=True),
           # (7-26) with the bounds needs k_w3 > ~1100-1400 on the shipped arms
-          laws.uncalibrated((2.2, 1.5, 1600.0), (0.001, 0.001, 0.5), (1e-3, 1e-3, 1e-3), 1e5,
-                            0.25, check_gains=True), """
+          laws.uncalibrated(*(_servo_laws.ARM_CH7_GAINS[k] for k in
+                              ("K_w", "K_v", "Gamma_scale", "Gamma_base", "focal_margin")),
+                            check_gains=True), """
     Chapter 7 regulation on a robot arm: the wrist camera projects with the robot
     config's A, the controller is given none (only bounds on its elements) and uses four
     vanishing points; gains satisfy (7-26).""")
