@@ -9,8 +9,8 @@ The public Python API is the names of ``__all__`` (the README's "Python API"):
 - :func:`compare_controllers` on one scenario, :func:`run_sweep` a sweep spec;
 - :func:`load_robot`, :func:`load_robot_config`, :func:`build_controller`;
 - :class:`Servo` (pixels in, a joint velocity :class:`Command` out, in a user's own
-  loop on a driver of :mod:`armservo.drivers`), :class:`SyntheticCamera` (a stand-in
-  for the user's camera);
+  loop on a driver of :mod:`armservo.drivers`; :class:`FixedCamera` sets up Section
+  3.4's camera to hand), :class:`SyntheticCamera` (a stand-in for the user's camera);
 - :func:`scenario_names`, :func:`load_signals` (a run folder's signals),
   :class:`ArmservoError` (the base of every typed error).
 
@@ -38,6 +38,7 @@ _API = {  # public name -> the module that holds it (and its name there)
     "load_signals": ("armservo.sim.record", "load_signals"),
     "Servo": ("armservo.servo", "Servo"),
     "Command": ("armservo.servo", "Command"),
+    "FixedCamera": ("armservo.servo_laws", "FixedCamera"),
     "SyntheticCamera": ("armservo.sim.synthetic_camera", "SyntheticCamera"),
     "ArmservoError": ("armservo.errors", "ArmservoError"),
 }

@@ -27,7 +27,7 @@ import numpy as np
 from armservo.errors import ArmservoError, ConfigError, InvalidMeasurementError
 from armservo.robot.inputs import check_vector
 from armservo.servo_desired import VIDEO_SUFFIXES, check_regulation, read_desired, vanishing_count
-from armservo.servo_laws import LAWS, build_law, law_gains, pbvs_target
+from armservo.servo_laws import LAWS, build_law, hand_frame, law_camera, law_gains, pbvs_target
 
 __all__ = ["Command", "LAWS", "Servo", "VIDEO_SUFFIXES", "WATCHDOG_PERIODS"]
 
@@ -77,14 +77,15 @@ class Command:
 
 
 class Servo:
-    """Hu's camera-in-hand tracking law (Section 3.3), his Chapter 6 or 7 regulation, or
-    a baseline, and the QP resolver, for a user's loop.
+    """Hu's camera-in-hand tracking law (Section 3.3, or Chapter 5 through a catadioptric
+    camera), his Chapter 6 or 7 regulation, or a baseline, and the QP resolver, for a
+    user's loop.
 
     Parameters
     ----------
     robot : str, pathlib.Path or Robot
         A shipped robot name, a robot TOML file, or a loaded :class:`~armservo.robot.Robot`;
-        its camera frame is the controlled frame.
+        its camera frame is the controlled frame (Section 3.4: the patch's, ``hand``).
     desired : array_like or str or pathlib.Path
         The desired image: ``(N, 2)`` pixels of the N features (regulation), or
         ``(K, N, 2)`` with ``times`` (a recorded desired image sequence, tracked), a
@@ -103,13 +104,21 @@ class Servo:
         Other ``(N, 2)`` views of the target (e.g. recorded while teaching), for that
         estimate.
     law : str
-        ``"hu"`` (Section 3.3, (3-19), (3-21), (3-22)); ``"calibration-error"``
+        ``"hu"`` (Section 3.3, (3-19), (3-21), (3-22)); ``"camera-to-hand"`` (Section
+        3.4, a fixed camera, with ``hand``); ``"catadioptric"`` (Chapter 5,
+        (5-35), (5-37), (5-38): the same tracking through a central catadioptric
+        camera); ``"calibration-error"``
         (Chapter 6, (6-33), (6-36): ``camera`` is the best-guess ``A_hat``) or
         ``"uncalibrated"`` (Chapter 7, (7-25), (7-35), (7-36): ``camera`` is only the
         nominal ``A`` its bounds and initial estimates come from), both regulating to
         one desired image with ``vanishing_points``; or a baseline on the same signals
         (:mod:`armservo.scenarios.baselines`): ``"ibvs"`` and ``"2.5d"`` with the fixed
         depth prior ``z_star_hat0``, ``"pbvs"`` with the known ``target``.
+    hand : FixedCamera, optional
+        ``law="camera-to-hand"`` (Section 3.4, (3-37)-(3-40)): the camera is fixed and
+        watches a patch on the hand; a :class:`~armservo.servo_laws.FixedCamera` names the
+        patch's robot frame (the one controlled), the a-priori orientation ``R*`` of the
+        reference patch frame relative to the camera, and the estimate ``s_hat0``.
     vanishing_points : int
         M, the last rows of the desired image and of every measurement that are
         vanishing points (Chapters 6 and 7 need M >= 4; the other laws none). They are
@@ -118,8 +127,11 @@ class Servo:
     target : array_like, optional
         ``(N, 3)`` positions of the features on the target plane, m, in any frame (PBVS
         needs the patch; its pose is measured against them).
-    camera : array_like, optional
-        The intrinsic matrix ``A`` (3x3); default the robot config's camera.
+    camera : array_like or camera, optional
+        The intrinsic matrix ``A`` (3x3), or a camera: a
+        :class:`~armservo.geometry.camera.PinholeCamera` or, for ``law="catadioptric"``,
+        a :class:`~armservo.geometry.catadioptric.CatadioptricCamera`. Default the robot
+        config's camera (pinhole or catadioptric).
     resolution : (int, int), optional
         Image width and height, px; default the robot config's. A feature outside the
         image is lost (a controlled stop).
@@ -163,14 +175,12 @@ class Servo:
     """
 
     def __init__(self, robot, desired, *, times=None, reference=None, normal=None,
-                 views=(), law: str = "hu", target=None, vanishing_points: int = 0,
+                 views=(), law: str = "hu", target=None, vanishing_points: int = 0, hand=None,
                  camera=None, resolution=None, distortion=None, undistort: bool = True,
                  detector=None,
                  dt: float = 1e-3, gains=None, z_star_hat0: float = 0.3,
                  dynamics_limits: bool = True, frame_period: float | None = None,
                  watchdog_periods: int = WATCHDOG_PERIODS):
-        from armservo.geometry.camera import PinholeCamera
-        from armservo.geometry.camera.lens import Lens
         from armservo.robot import Robot, VelocityResolver, load_robot
 
         self.gains = law_gains(law, gains)  # ConfigError: an unknown law, bad gains
@@ -189,17 +199,10 @@ class Servo:
         self.robot = robot if isinstance(robot, Robot) else load_robot(robot)
         self.robot.require_full_twist()
         self.dt, self.frame_period, self.watchdog_periods = float(dt), float(fp), watchdog_periods
-        A = self.robot.config.camera.A if camera is None else camera
-        self.A = np.array(A, dtype=float)
-        if self.A.shape != (3, 3) or not np.isfinite(self.A).all():
-            raise ConfigError(f"camera must be a 3x3 intrinsic matrix, got {camera!r}")
-        res = self.robot.config.camera.resolution if resolution is None else resolution
-        if distortion is None and camera is None:
-            lens = self.robot.config.camera.lens
-        else:
-            lens = None if distortion is None else Lens(distortion)
-        self.camera = PinholeCamera(self.A, res, lens=lens)  # CameraParameterError if bad
-        self.lens = self.camera.lens if undistort else None
+        # ConfigError, CameraParameterError if bad
+        self.camera = law_camera(law, self.robot.config.camera, camera, resolution, distortion)
+        self.A = self.camera.A
+        self.lens = getattr(self.camera, "lens", None) if undistort else None
         if detector is not None and not callable(getattr(detector, "detect", None)):
             raise ConfigError(f"detector must have detect(frame), got {detector!r}")
         self.detector = detector
@@ -227,7 +230,9 @@ class Servo:
                               "normal n* (normal=) or other views of the target (views=)")
         self.z_star_hat0 = float(z_star_hat0)
         self.target = pbvs_target(law, target, self.n_features)
-        self.resolver = VelocityResolver(self.robot, self.robot.camera_frame_id, self.dt,
+        self.hand = hand
+        frame = hand_frame(law, hand, self.robot)  # ConfigError, UnknownFrameError
+        self.resolver = VelocityResolver(self.robot, frame, self.dt,
                                          dynamics_limits=bool(dynamics_limits))
         self.law = None  # built from the first measurement (the normal n* needs it)
         self._p = None  # the last measurement
@@ -380,7 +385,8 @@ class Servo:
             self.law = build_law(self.law_name, self.A, self.p_star, self.times, self.images,
                                  p, views=self.views, normal=self.normal, gains=self.gains,
                                  z_star_hat0=self.z_star_hat0, target=self.target,
-                                 n_features=self.n_features, resolution=self.camera.resolution)
+                                 n_features=self.n_features, resolution=self.camera.resolution,
+                                 camera=self.camera, hand=self.hand)
         step = self.dt if self._t_prev is None or t <= self._t_prev else t - self._t_prev
         # rejected: raises, the law's state unchanged; its estimates advance by the
         # ramp-in's share of the step, as its twist does

@@ -6,15 +6,20 @@ gains and PBVS's known patch checked."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from armservo.errors import ConfigError
 
-__all__ = ["LAWS", "VANISHING_LAWS", "FRAME_LAWS", "ARM_CH6_GAINS", "ARM_CH7_GAINS", "build_law",
-           "law_gains", "pbvs_target"]
+__all__ = ["LAWS", "VANISHING_LAWS", "FRAME_LAWS", "FixedCamera", "ARM_CH6_GAINS",
+           "ARM_CH7_GAINS", "build_law", "hand_frame", "law_camera", "law_gains", "pbvs_target"]
 
-LAWS = ("hu", "calibration-error", "uncalibrated", "ibvs", "pbvs", "2.5d")
-"""The laws a :class:`~armservo.servo.Servo` runs: Hu's Section 3.3 law, his Chapter 6
+LAWS = ("hu", "camera-to-hand", "catadioptric", "calibration-error", "uncalibrated", "ibvs",
+        "pbvs", "2.5d")
+"""The laws a :class:`~armservo.servo.Servo` runs: Hu's Section 3.3 law, his Section 3.4
+law for a fixed camera watching a patch on the hand (``camera-to-hand``), his Chapter 5
+law for a central catadioptric camera (``catadioptric``), his Chapter 6
 (``calibration-error``) and Chapter 7 (``uncalibrated``) laws, and the camera-in-hand
 baselines."""
 
@@ -22,9 +27,10 @@ VANISHING_LAWS = ("calibration-error", "uncalibrated")
 """The laws that regulate to one desired image of N features and M >= 4 vanishing
 points (their rotation comes from the vanishing points' homography, (6-9), (7-7))."""
 
-FRAME_LAWS = tuple(law for law in LAWS if law not in VANISHING_LAWS)
-"""The laws ``armservo servo`` runs on a camera's frames (its detector finds the target's
-corners, not vanishing points)."""
+FRAME_LAWS = tuple(law for law in LAWS
+                   if law not in (*VANISHING_LAWS, "catadioptric", "camera-to-hand"))
+"""The laws ``armservo servo`` runs on the frames of a pinhole camera on the wrist (its
+detector finds the target's corners, not vanishing points)."""
 
 ARM_CH6_GAINS = {"K_w": 4.0, "K_v": 1.5}
 """Chapter 6's ``K_w``, ``K_v`` of (6-33), (6-36) on the shipped arms
@@ -38,9 +44,54 @@ ARM_CH7_GAINS = {"K_w": (2.2, 1.5, 1600.0), "K_v": (0.001, 0.001, 0.5),
 focal lengths within ``1 -+ focal_margin`` of the nominal ``A``."""
 
 
+@dataclass(frozen=True)
+class FixedCamera:
+    """Section 3.4's set-up: a fixed camera I watches a planar patch on the hand.
+
+    Attributes
+    ----------
+    frame : str
+        The robot frame the patch is fixed in (the patch frame F, controlled: the law's
+        twist is its body twist).
+    R_star : array_like, shape (3, 3)
+        The orientation of the reference patch frame F* relative to the camera, known a
+        priori (Section 3.4.1), e.g. from the hand-eye calibration.
+    s_hat0 : array_like, shape (3,)
+        Initial estimate of the controlled feature's position in F, m (3-40).
+    Gamma : float or array_like, shape (3,)
+        Adaptation gain of that estimate (3-40); default ``arm-eye-to-hand``'s.
+    """
+
+    frame: str
+    R_star: object
+    s_hat0: object = (0.0, 0.0, 0.0)
+    Gamma: object = 4e-4
+
+
+def hand_frame(law: str, hand, robot) -> int:
+    """The frame the law controls: the camera's, or Section 3.4's patch frame.
+
+    Raises
+    ------
+    ConfigError
+        ``camera-to-hand`` without ``hand=`` a :class:`FixedCamera`, or ``hand=`` for
+        another law.
+    UnknownFrameError
+        Its frame not in the robot's model.
+    """
+    if law != "camera-to-hand":
+        if hand is not None:
+            raise ConfigError(f"hand= is Section 3.4's fixed camera; law {law!r} does not "
+                              f"use it")
+        return robot.camera_frame_id
+    if not isinstance(hand, FixedCamera):
+        raise ConfigError(f"law 'camera-to-hand' needs hand=FixedCamera(frame, R_star): the "
+                          f"patch frame and its reference orientation; got {hand!r}")
+    return robot.frame_id(hand.frame)
+
 def law_gains(law: str, gains):
-    """The law's gains, checked: Hu's ``TrackingGains`` (default those of
-    ``arm-regulation``), Chapter 6's ``CalibrationErrorGains`` (default
+    """The law's gains, checked: Hu's ``TrackingGains`` of Sections 3.3, 3.4 and Chapter 5
+    (default those of ``arm-regulation``), Chapter 6's ``CalibrationErrorGains`` (default
     :data:`ARM_CH6_GAINS`), a dict over the defaults of Chapter 7
     (:data:`ARM_CH7_GAINS`) or of a baseline (:data:`~armservo.scenarios.baselines.GAINS`).
 
@@ -53,11 +104,11 @@ def law_gains(law: str, gains):
 
     if law not in LAWS:
         raise ConfigError(f"unknown law {law!r}; the Servo runs {', '.join(LAWS)}")
-    if law == "hu":
+    if law in ("hu", "camera-to-hand", "catadioptric"):
         if gains is None:
             return TrackingGains(2.0, 4.0, 2e-3)
         if not isinstance(gains, TrackingGains):
-            raise ConfigError(f"law 'hu' takes gains=TrackingGains(...), got {gains!r}")
+            raise ConfigError(f"law {law!r} takes gains=TrackingGains(...), got {gains!r}")
         return gains
     if law == "calibration-error":
         from armservo.control.calibration_error import CalibrationErrorGains
@@ -80,6 +131,55 @@ def law_gains(law: str, gains):
         raise ConfigError(f"law {law!r} takes gains= a dict of {sorted(base)}, got {gains!r}")
     return {**base, **gains}
 
+
+def law_camera(law: str, spec, camera=None, resolution=None, distortion=None):
+    """The camera the law's pixels come from: ``camera`` itself if it is one (a
+    :class:`~armservo.geometry.camera.PinholeCamera` or a
+    :class:`~armservo.geometry.catadioptric.CatadioptricCamera`), a pinhole of the 3x3
+    intrinsic matrix ``camera`` with ``resolution`` and the lens ``distortion``, or the
+    robot config's camera ``spec`` (its lens, or its catadioptric mirror). Chapter 5's law
+    needs a catadioptric camera, the others a pinhole.
+
+    Raises
+    ------
+    ConfigError
+        A ``camera`` that is neither, ``resolution`` or ``distortion`` beside a camera that
+        has its own, or the wrong model for the law.
+    CameraParameterError
+        Bad intrinsics, resolution or lens.
+    """
+    from armservo.geometry.camera import PinholeCamera
+    from armservo.geometry.camera.lens import Lens
+    from armservo.geometry.camera.sensor import ImageSensor
+    from armservo.geometry.catadioptric import CatadioptricCamera
+
+    if isinstance(camera, ImageSensor):
+        if resolution is not None or distortion is not None:
+            raise ConfigError("resolution= and distortion= go with camera= an intrinsic "
+                              "matrix; the camera given has its own")
+        sensor = camera
+    elif camera is None and spec.model == "catadioptric":
+        if distortion is not None:
+            raise ConfigError("distortion= is a pinhole's lens; the config's camera is "
+                              "catadioptric")
+        sensor = CatadioptricCamera(spec.A, spec.xi, spec.resolution if resolution is None
+                                    else resolution)
+    else:
+        try:
+            A = np.array(spec.A if camera is None else camera, dtype=float)
+        except (TypeError, ValueError):
+            A = np.zeros(0)
+        if A.shape != (3, 3) or not np.isfinite(A).all():
+            raise ConfigError(f"camera must be a 3x3 intrinsic matrix or a camera, got "
+                              f"{camera!r}")
+        lens = spec.lens if distortion is None and camera is None else \
+            (None if distortion is None else Lens(distortion))
+        sensor = PinholeCamera(A, spec.resolution if resolution is None else resolution,
+                               lens=lens)
+    if (law == "catadioptric") != isinstance(sensor, CatadioptricCamera):
+        need = "a CatadioptricCamera" if law == "catadioptric" else "a pinhole camera"
+        raise ConfigError(f"law {law!r} needs {need}, got {sensor!r}")
+    return sensor
 
 def pbvs_target(law: str, target, n_features: int) -> np.ndarray | None:
     """PBVS's patch in its plane's coordinates
@@ -112,7 +212,8 @@ def pbvs_target(law: str, target, n_features: int) -> np.ndarray | None:
 def build_law(law: str, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
               images: np.ndarray, p0: np.ndarray, *, views=(), normal=None, gains=None,
               z_star_hat0: float = 0.3, target: np.ndarray | None = None,
-              n_features: int | None = None, resolution=None):
+              n_features: int | None = None, resolution=None, camera=None,
+              hand: FixedCamera | None = None):
     """The controller of ``law`` on the desired images, from the first measurement
     ``p0`` (``normal``: the target plane's known ``n*``, else estimated from ``p0``, the
     images and ``views``; ``gains`` and ``target`` as :func:`law_gains` and
@@ -120,7 +221,9 @@ def build_law(law: str, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
     ``images[0]``: its first ``n_features`` rows are the features, the rest vanishing
     points; Chapter 7 takes only bounds on ``A`` (around it, in an image of
     ``resolution``) and starts its estimates at the parameters (7-34) of ``A`` and
-    ``z_star_hat0``.
+    ``z_star_hat0``. Chapter 5 images through ``camera``, a
+    :class:`~armservo.geometry.catadioptric.CatadioptricCamera`; Section 3.4 is set up
+    by ``hand``.
 
     Raises
     ------
@@ -141,6 +244,17 @@ def build_law(law: str, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
     if law == "hu":
         return CameraInHandTracker.from_images(A, p_star, times, images, p0, gains,
                                                z_star_hat0, views, normal)
+    if law == "camera-to-hand":
+        from armservo.control.camera_to_hand import CameraToHandTracker
+
+        return CameraToHandTracker.from_images(A, p_star, times, images, p0, hand.R_star,
+                                               gains, hand.Gamma, z_star_hat0, hand.s_hat0,
+                                               views, normal)
+    if law == "catadioptric":
+        from armservo.control.catadioptric import build_catadioptric_tracker
+
+        return build_catadioptric_tracker(camera, p_star, times, images, p0, gains,
+                                          z_star_hat0, views=views, normal=normal)
     common = dict(views=views, normal=normal)
     if law == "ibvs":
         return IBVSController(A, p_star, times, images, p0, gains["lam"], z_star_hat0,

@@ -11,7 +11,12 @@ import pytest
 
 import armservo
 from armservo.drivers import KinematicDriver, MujocoDriver
-from armservo.errors import ConfigError, InvalidMeasurementError, InvalidRobotInputError
+from armservo.errors import (
+    ConfigError,
+    InvalidMeasurementError,
+    InvalidRobotInputError,
+    UnknownFrameError,
+)
 from armservo.robot import load_robot
 from armservo.sim.synthetic_camera import SyntheticCamera
 
@@ -68,6 +73,22 @@ def _assert_within_limits(robot, qd):
     assert np.all(np.abs(jerk) <= robot.j_max * (1 + 1e-9))
 
 
+def _converges(scene, servo, cam, seconds: float, tol: float, law: str, n: int = 4):
+    """``servo`` in the user's loop on ``cam``'s pixels from the start: the first ``n``
+    features reach the desired ones within ``tol`` px, every command within the limits,
+    the law ``law`` (class name), no stop."""
+    desired = cam.pixels(scene.home)
+    driver = KinematicDriver(scene.robot, scene.start, DT)
+    qd, cmd = _loop(scene, servo, driver, seconds, lambda k, q: cam.pixels(q))
+    _, q, _ = driver.read_state()
+    err = np.max(np.linalg.norm(cam.pixels(q)[:n] - desired[:n], axis=1))
+    assert err < tol, (law, err)
+    assert cmd.status == "servoing" and cmd.pixel_error_px < max(tol, 0.01)
+    assert type(servo.law).__name__ == law and cmd.p_d.shape == (n, 2)
+    _assert_within_limits(scene.robot, qd)
+    assert scene.robot.limit_violation(q) == 0.0 and servo.stops == []
+
+
 def test_servo_is_public():
     assert armservo.Servo.__module__ == "armservo.servo"
     assert "Servo" in armservo.__all__ and "Command" in armservo.__all__
@@ -121,6 +142,62 @@ def test_baseline_options_are_checked(scene):
     assert scene.servo(law="2.5d", gains={"lam_w": 0.5}).gains == {"lam_v": 1.5, "lam_w": 0.5}
 
 
+def test_section_3_4_a_fixed_camera_watches_the_hand(scene):
+    """Camera to hand: a fixed camera films a patch on the end effector; the law's twist
+    is the patch frame's, which the resolver controls (R* from the set-up, as known a
+    priori)."""
+    from armservo.servo_laws import FixedCamera
+
+    frame = scene.robot.model.frames[scene.robot.ee_frame_id].name
+    cam = SyntheticCamera.watching(scene.robot, scene.home, frame, depth=0.5)
+    desired = cam.pixels(scene.home)
+    assert np.max(np.linalg.norm(cam.pixels(scene.start) - desired, axis=1)) > 20
+    hand = FixedCamera(frame, cam.rotation_to(scene.home))
+    servo = armservo.Servo(scene.robot, desired, law="camera-to-hand", hand=hand,
+                           normal=[0.0, 0.0, 1.0])
+    assert servo.resolver.frame_id == scene.robot.ee_frame_id
+    _converges(scene, servo, cam, 8.0, 0.01, "CameraToHandTracker")
+    with pytest.raises(ConfigError, match="needs hand=FixedCamera"):
+        scene.servo(law="camera-to-hand")
+    with pytest.raises(ConfigError, match="does not use it"):
+        scene.servo(hand=hand)
+    with pytest.raises(UnknownFrameError, match="no_such_frame"):
+        scene.servo(law="camera-to-hand", hand=FixedCamera("no_such_frame", np.eye(3)))
+
+
+def test_chapter_5_tracks_through_a_catadioptric_camera(scene):
+    """Chapter 5's law in the same loop: the wrist camera is a central catadioptric one
+    (xi = 0.8), the pixels its projection (5-17)."""
+    from armservo.geometry.catadioptric import CatadioptricCamera
+
+    spec = scene.robot.config.camera
+    cata = CatadioptricCamera(spec.A, 0.8, spec.resolution)
+    cam = SyntheticCamera.facing(scene.robot, scene.home, depth=0.5, sensor=cata)
+    desired = cam.pixels(scene.home)
+    pinhole = scene.pixels(scene.home)
+    assert np.max(np.abs(desired - pinhole)) > 20  # not the pinhole's image
+    servo = armservo.Servo(scene.robot, desired, law="catadioptric", camera=cata,
+                           normal=[0.0, 0.0, 1.0])
+    _converges(scene, servo, cam, 8.0, 0.01, "CatadioptricTracker")
+
+
+def test_the_camera_model_must_fit_the_law(scene):
+    from armservo.geometry.camera import PinholeCamera
+    from armservo.geometry.catadioptric import CatadioptricCamera
+
+    spec = scene.robot.config.camera
+    cata = CatadioptricCamera(spec.A, 0.8, spec.resolution)
+    with pytest.raises(ConfigError, match="needs a pinhole camera"):
+        scene.servo(camera=cata)
+    with pytest.raises(ConfigError, match="needs a CatadioptricCamera"):
+        scene.servo(law="catadioptric")
+    with pytest.raises(ConfigError, match="has its own"):
+        scene.servo(law="catadioptric", camera=cata, resolution=(640, 480))
+    with pytest.raises(ConfigError, match="3x3 intrinsic matrix or a camera"):
+        scene.servo(camera="webcam")
+    servo = scene.servo(camera=PinholeCamera(spec.A, spec.resolution))
+    assert servo.lens is None and np.array_equal(servo.A, spec.A)
+
 # vanishing directions in the home camera frame; the first one's point is off the image
 DIRECTIONS = np.array([[1.5, 0.3, 1.0], [0.3, -0.3, 1.0], [-0.3, 0.3, 1.0], [-0.3, -0.3, 1.0]])
 
@@ -144,17 +221,9 @@ def test_chapters_6_and_7_regulate_with_a_wrong_camera(scene, vanishing_camera, 
     servo = armservo.Servo(scene.robot, desired, law=law, vanishing_points=4,
                            camera=wrong_intrinsics(scene.robot.config.camera.A))
     assert servo.n_features == 4 and servo.n_rows == 8
-    driver = KinematicDriver(scene.robot, scene.start, DT)
-    qd, cmd = _loop(scene, servo, driver, {"calibration-error": 8.0, "uncalibrated": 12.0}[law],
-                    lambda k, q: cam.pixels(q))
-    _, q, _ = driver.read_state()
-    err = np.max(np.linalg.norm(cam.pixels(q)[:4] - desired[:4], axis=1))
-    assert err < {"calibration-error": 1e-3, "uncalibrated": 0.01}[law], (law, err)
-    assert cmd.status == "servoing" and cmd.pixel_error_px < 0.01 and cmd.p_d.shape == (4, 2)
-    assert type(servo.law).__name__ == {"calibration-error": "CalibrationErrorController",
-                                        "uncalibrated": "UncalibratedServo"}[law]
-    _assert_within_limits(scene.robot, qd)
-    assert scene.robot.limit_violation(q) == 0.0 and servo.stops == []
+    seconds, tol, name = {"calibration-error": (8.0, 1e-3, "CalibrationErrorController"),
+                          "uncalibrated": (12.0, 0.01, "UncalibratedServo")}[law]
+    _converges(scene, servo, cam, seconds, tol, name)
 
 
 def test_vanishing_point_options_are_checked(scene, vanishing_camera):

@@ -225,10 +225,12 @@ class CameraToHandTracker(DepthEstimate, KernelController):
     def from_images(cls, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
                     images: np.ndarray, p0: np.ndarray, R_star: np.ndarray,
                     gains: TrackingGains, Gamma, z_star_hat0: float,
-                    s_hat0) -> CameraToHandTracker:
-        """The controller from measurable signals and the a-priori ``R*`` (the normal is
-        the one shared by ``p0`` and the desired images)."""
-        normal = estimate_reference_normal(A, p_star, [p0, *sample_views(images)])
+                    s_hat0, views=(), normal=None) -> CameraToHandTracker:
+        """The controller from measurable signals and the a-priori ``R*``: the normal is
+        ``normal`` when the plane's is known, else the one shared by ``p0``, the other
+        ``views`` and the desired images."""
+        if normal is None:
+            normal = estimate_reference_normal(A, p_star, [p0, *views, *sample_views(images)])
         desired = DesiredImageTrajectory(times, images, EuclideanReconstructor(A, p_star, normal),
                                          0, rotation_map=desired_rotation_map(R_star))
         return cls(EuclideanReconstructor(A, p_star, normal), desired, R_star, gains, Gamma,

@@ -384,15 +384,19 @@ def select_feature(camera: CatadioptricCamera, views: list[np.ndarray]) -> int:
 def build_catadioptric_tracker(camera: CatadioptricCamera, p_star: np.ndarray,
                                times: np.ndarray, images: np.ndarray, p_initial: np.ndarray,
                                gains: TrackingGains, z_star_hat0: float,
-                               feature: int | None = None) -> CatadioptricTracker:
+                               feature: int | None = None, views=(),
+                               normal: np.ndarray | None = None) -> CatadioptricTracker:
     """The Section 5.5 tracker from measurable signals only.
 
-    The normal ``n*`` is the one shared by the first current image and the desired
-    images (:func:`estimate_sphere_normal`); the feature of (5-24) is chosen by
+    The normal ``n*`` is ``normal`` when the plane's is known, else the one shared by the
+    first current image, the other ``views`` and the desired images
+    (:func:`estimate_sphere_normal`); the feature of (5-24) is chosen by
     :func:`select_feature` over ``p*``, ``p(0)`` and the desired images if not given.
     """
     images = as_array(images, "desired images", ndim=3)
-    normal = estimate_sphere_normal(camera, p_star, [p_initial, *sample_views(images)])
+    if normal is None:
+        normal = estimate_sphere_normal(camera, p_star,
+                                        [p_initial, *views, *sample_views(images)])
     if feature is None:
         feature = select_feature(camera, [p_star, p_initial, *images])
     desired = CatadioptricDesiredTrajectory(times, images,
