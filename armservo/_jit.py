@@ -92,6 +92,7 @@ _prune()
 if JIT_ENABLED:
     import warnings
 
+    import numpy as np
     from numba.core import config as _numba_config
 
     _numba_config.CACHE_DIR = CACHE_DIR  # before any kernel is defined
@@ -124,21 +125,46 @@ if JIT_ENABLED:
             return lambda f: _one_signature_per_type(_njit(**opts)(f))
         return _one_signature_per_type(_njit(**opts)(fn))
 
+    _INT64 = (-(2 ** 63), 2 ** 63)
+    _LOADED: dict = {}  # (kernel, argument keys) -> its entry point, once loaded
+
+    def _type_key(a):
+        """What numba's ``typeof`` of ``a`` depends on, cheaply: an ndarray's dtype,
+        dimensions, layout, writeability and alignment, a Python scalar's type; None for
+        anything else (numba's own ``typeof`` decides)."""
+        if type(a) is np.ndarray:
+            f = a.flags
+            return (a.dtype, a.ndim, "C" if f.c_contiguous else "F" if f.f_contiguous
+                    else "A", f.writeable, f.aligned)
+        if type(a) in (float, bool) or (type(a) is int and _INT64[0] <= a < _INT64[1]):
+            return type(a)
+        return None
+
+    def _loaded(fn, args):
+        """``fn``'s entry point for the types of ``args``, compiled or loaded from the
+        disk cache once; later calls with arguments of the same types skip numba's
+        ``typeof`` (about 8 us an array) and its dispatcher."""
+        key = (fn, *(_type_key(a) for a in args))
+        ep = _LOADED.get(key) if None not in key else None
+        if ep is None:
+            types = tuple(fn.typeof_pyval(a) for a in args)
+            fn.compile(types)  # from the disk cache when it can
+            ep = fn.overloads[types].entry_point
+            if None not in key:
+                _LOADED[key] = ep
+        return ep
+
     def preload(fn, *args) -> None:
         """Compile ``fn`` for the types of ``args``, or load it from the disk cache,
         without calling it (nothing is done when it is already loaded)."""
-        fn.compile(tuple(fn.typeof_pyval(a) for a in args))
+        _loaded(fn, args)
 
     def entry_point(fn, *args):
         """``fn`` compiled for the types of ``args``, called without numba's type dispatch
         (about 25 ns an argument). Nothing is checked on a call: use it only where every
         call passes arguments of those exact types, dimensions and layouts (C-contiguous
         float64 buffers owned by the caller)."""
-        from numba import typeof
-
-        types = tuple(typeof(a) for a in args)
-        fn.compile(types)  # from the disk cache when it can
-        return fn.overloads[types].entry_point
+        return _loaded(fn, args)
 
 else:  # pragma: no cover - exercised with ARMSERVO_NO_JIT=1
 

@@ -1,16 +1,19 @@
 """The laws a :class:`~armservo.servo.Servo` runs, built from its desired images: Hu's
-Section 3.3 tracking law, his Chapter 6 and Chapter 7 regulation laws (a wrong or no
+tracking laws (Section 3.3 camera in hand, Section 3.4 camera to hand, Chapter 5 through
+a catadioptric camera), his Chapter 6 and Chapter 7 regulation laws (a wrong or no
 calibration, with vanishing points), and the camera-in-hand baselines on the same signals
 (IBVS, PBVS and 2.5-D visual servoing, :mod:`armservo.scenarios.baselines`), with their
-gains and PBVS's known patch checked."""
+gains, cameras and set-ups checked."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from armservo.errors import ConfigError
+
+if TYPE_CHECKING:  # light to import: the command line's parser reads FRAME_LAWS
+    import numpy as np
 
 __all__ = ["LAWS", "VANISHING_LAWS", "FRAME_LAWS", "FixedCamera", "ARM_CH6_GAINS",
            "ARM_CH7_GAINS", "build_law", "hand_frame", "law_camera", "law_gains", "pbvs_target"]
@@ -148,6 +151,8 @@ def law_camera(law: str, spec, camera=None, resolution=None, distortion=None):
     CameraParameterError
         Bad intrinsics, resolution or lens.
     """
+    import numpy as np
+
     from armservo.geometry.camera import PinholeCamera
     from armservo.geometry.camera.lens import Lens
     from armservo.geometry.camera.sensor import ImageSensor
@@ -193,6 +198,8 @@ def pbvs_target(law: str, target, n_features: int) -> np.ndarray | None:
     GeometryError
         Points not on a plane, or degenerate.
     """
+    import numpy as np
+
     from armservo.geometry.planar_pose import target_frame
 
     if law != "pbvs":
@@ -267,6 +274,8 @@ def _vanishing_law(law: str, A: np.ndarray, desired: np.ndarray, n: int, gains,
                    z_star_hat0: float, resolution):
     """Chapter 6's controller (``A`` the best guess ``A_hat``) or Chapter 7's (``A`` only
     the nominal camera of the bounds and of ``phi_hat(0)``)."""
+    import numpy as np
+
     from armservo.control.calibration_error import CalibrationErrorController
     from armservo.control.uncalibrated import (
         CalibrationBounds,

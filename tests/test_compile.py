@@ -70,3 +70,37 @@ def test_a_cached_run_compiles_nothing_and_says_nothing(tmp_path):
                             text=True, timeout=600)
     s2 = json.loads((tmp_path / "b" / "summary.json").read_text())
     assert s2["compile_s"] == 0.0 and "compiling" not in second.stderr
+
+
+def test_entry_points_are_those_of_numba_typeof_for_every_layout():
+    """The cached entry point of a kernel (no typeof on a second call) is the overload
+    numba's own typeof picks: C, F and any-layout arrays, read-only ones, other dtypes and
+    scalars each get theirs; an argument it cannot key (a tuple) takes numba's path."""
+    if not JIT_ENABLED:
+        return
+    from armservo._jit import entry_point, preload
+
+    @kernel(cache=False)
+    def total(a, b):
+        return len(a) + b
+
+    def frozen():
+        a = np.arange(12.0).reshape(3, 4)
+        a.flags.writeable = False
+        return a
+
+    cases = [lambda: np.arange(12.0).reshape(3, 4),
+             lambda: np.asfortranarray(np.arange(12.0).reshape(3, 4)),
+             lambda: np.arange(12.0).reshape(3, 4)[:, ::2], frozen,
+             lambda: np.arange(12.0, dtype=np.float32).reshape(3, 4),
+             lambda: np.arange(12).reshape(3, 4)]
+    for make in cases:
+        for b in (1.5, 2, True):
+            a = make()
+            ep = entry_point(total, a, b)
+            assert ep is entry_point(total, make(), b)  # another array of the same type
+            assert ep is total.overloads[(numba.typeof(a), numba.typeof(b))].entry_point
+            assert ep(a, b) == len(a) + b
+    assert len(total.overloads) == len(cases) * 3
+    preload(total, (1.0, 2.0), 1.0)  # a tuple: numba's typeof
+    assert len(total.overloads) == len(cases) * 3 + 1

@@ -323,13 +323,25 @@ def load_robot_config(name_or_path: str | Path) -> RobotConfig:
             )
     path = path.resolve()
     try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc}") from exc
+    cfg = _PARSED.get((path, raw))
+    if cfg is not None and all(f is None or f.is_file() for f in (cfg.urdf, cfg.mjcf)):
+        return cfg  # the same text, its files still there: the same (immutable) config
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: invalid TOML: {' '.join(str(exc).split())}") from None
     except UnicodeDecodeError as exc:  # a binary file
         raise ConfigError(f"{path}: not a TOML text file (not UTF-8: byte {exc.start} is"
                           f" {exc.object[exc.start:exc.start + 1]!r})") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc}") from exc
-    return _parse(data, path)
+    cfg = _parse(data, path)
+    if len(_PARSED) >= _PARSED_MAX:
+        _PARSED.clear()
+    _PARSED[(path, raw)] = cfg
+    return cfg
+
+
+_PARSED: dict[tuple[Path, bytes], RobotConfig] = {}  # (file, its text) -> its config
+_PARSED_MAX = 64

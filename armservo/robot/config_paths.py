@@ -67,8 +67,20 @@ def shipped_robot_configs() -> dict[str, Path]:
     dict of str to pathlib.Path
         A name found in several folders maps to the first in :func:`robot_config_dirs`.
     """
+    dirs = robot_config_dirs()
+    try:  # the folders' names and entries: the same, the same configs
+        key = tuple((str(d), d.stat().st_mtime_ns, tuple(sorted(os.listdir(d))))
+                    for d in dirs)
+    except OSError:
+        key = None
+    if key is not None and key == _LISTED[0]:
+        return dict(_LISTED[1])
     found: dict[str, Path] = {}
-    for d in robot_config_dirs():
+    for d in dirs:
         for p in sorted(d.glob("*.toml")):
             found.setdefault(p.stem, p.resolve())
+    _LISTED[:] = [key, dict(found)]
     return found
+
+
+_LISTED: list = [None, {}]  # the folders' (path, mtime, entries) and the configs found

@@ -26,7 +26,8 @@ __all__ = ["PathFollowing", "follow_poses", "reach_pose", "reach_pose_run", "pos
 def pose_error(T: pin.SE3, T_d: pin.SE3) -> tuple[float, float]:
     """``(|translation|, |rotation angle|)`` of ``T^-1 T_d``, m and rad."""
     xi = pin.log6(T.actInv(T_d)).vector
-    return float(np.linalg.norm(xi[:3])), float(np.linalg.norm(xi[3:]))
+    v, w = xi[:3], xi[3:]
+    return math.sqrt(v.dot(v)), math.sqrt(w.dot(w))  # numpy's norm, without its overhead
 
 
 @dataclass

@@ -1,6 +1,7 @@
 """Files written so that a fault loses as little as possible: an atomic write (a
 temporary file, fsync, then a rename), and an ``OSError`` said in words. Inside
-:func:`scratch` the writes skip fsync (a folder removed after use: a sweep's run)."""
+:func:`scratch` the writes skip fsync (a folder removed after use: a sweep's run), and
+the signal chunks stay in memory (:class:`~armservo.sim.signals.ChunkWriter`)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import os
 import shutil
 from pathlib import Path
 
-__all__ = ["atomic_write", "describe", "durable", "scratch"]
+__all__ = ["atomic_write", "describe", "durable", "in_scratch", "scratch"]
 
 _DURABLE = [True]  # fsync before rename (False inside scratch())
 
@@ -40,6 +41,11 @@ def scratch():
         yield
     finally:
         _DURABLE[0] = old
+
+
+def in_scratch() -> bool:
+    """Whether the writes are for a folder removed after use (inside :func:`scratch`)."""
+    return not _DURABLE[0]
 
 
 def durable(f) -> None:

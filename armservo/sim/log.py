@@ -62,6 +62,7 @@ class SignalLog:
         self.buffer = np.full((self.capacity, width), np.nan)
         self.extra: dict[str, np.ndarray] = {}
         self.n = 0
+        self._poses: dict[str, np.ndarray] | None = None  # read-back logs: poses converted
 
     @property
     def columns_meta(self) -> dict[str, tuple[int, tuple[int, ...]]]:
@@ -92,6 +93,7 @@ class SignalLog:
         log.columns = {k: int(c) for k, (c, _) in columns.items()}
         log.width = rows.shape[1]
         log.buffer, log.extra, log.n = rows, {}, len(rows)
+        log._poses = {}  # stored rows do not change: each pose signal converted once
         return log
 
     def offsets(self, names: list[str]) -> np.ndarray:
@@ -117,7 +119,14 @@ class SignalLog:
             return self.extra[name]
         c, shape = self.columns[name], self.shapes[name]
         block = self.buffer[: self.n, c:c + math.prod(shape)].reshape(self.n, *shape)
-        return pose_rows_to_xyzquat(block) if name in POSES else block
+        if name not in POSES:
+            return block
+        if self._poses is None:
+            return pose_rows_to_xyzquat(block)
+        if name not in self._poses:
+            self._poses[name] = pose_rows_to_xyzquat(block)
+            self._poses[name].flags.writeable = False  # shared by every reader
+        return self._poses[name]
 
     def __contains__(self, name: str) -> bool:
         return name in self.columns or name in self.extra

@@ -10,7 +10,7 @@ import numpy as np
 
 from armservo.sim.log import SignalLog
 from armservo.sim.loop import RunResult, log_shapes
-from armservo.sim.signals import ChunkWriter, iter_chunks
+from armservo.sim.signals import ChunkWriter
 from armservo.sim.stats import RunStats
 
 __all__ = ["post_process", "joint_limit_margins", "PLOT_POINTS"]
@@ -45,12 +45,18 @@ class _Sampled:
 
 
 def _sigma_min(arm, q: np.ndarray) -> np.ndarray:
-    """The smallest singular value of the controlled frame's body Jacobian at each q."""
+    """The smallest singular value of the controlled frame's body Jacobian at each q
+    (:func:`~armservo.robot.sigma_log.smallest_singular_values`)."""
     import pinocchio as pin
 
+    from armservo.robot.sigma_log import smallest_singular_values
+
     robot, data, fid = arm
-    J = np.array([pin.computeFrameJacobian(robot.model, data, qk, fid, pin.LOCAL) for qk in q])
-    return np.linalg.svd(J, compute_uv=False)[:, -1] if len(q) else np.zeros(0)
+    model, frame_jacobian, LOCAL = robot.model, pin.computeFrameJacobian, pin.LOCAL
+    J = np.empty((len(q), 6, robot.nv))
+    for k, qk in enumerate(q):
+        J[k] = frame_jacobian(model, data, qk, fid, LOCAL)
+    return smallest_singular_values(J)
 
 
 def joint_limit_margins(robot, q: np.ndarray) -> np.ndarray:
@@ -117,7 +123,7 @@ def post_process(built, result: RunResult, writer: ChunkWriter, stats: RunStats,
     truth_writer, base, prev = None, 0, {}
     chunks = list(range(writer.chunks))
     signum, truth_ticks = None, 0
-    for i, rows in zip(chunks, iter_chunks(writer.folder), strict=False):
+    for i, rows in zip(chunks, writer.written(), strict=False):
         log = SignalLog.of_rows(rows, meta, base)
         if signum is None and should_stop is not None:
             signum = should_stop()

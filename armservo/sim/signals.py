@@ -1,7 +1,9 @@
 """A run's signals: the log, in chunks of at most one second of simulated time.
 
 Each chunk is a ``.npy`` file of rows (ticks) by columns, written to a temporary name and
-renamed, so a killed process loses at most the chunk being written. ``columns.json``
+renamed, so a killed process loses at most the chunk being written. In a folder removed
+after use (:func:`~armservo.sim.files.scratch`: a sweep's run) the chunks stay in memory,
+up to :data:`MEMORY_LIMIT` bytes, and are written only beyond it. ``columns.json``
 names the column blocks. Signals computed after the run (ground truth) are a second
 series of chunks (``truth_*.npy``) with their own columns. :func:`load_signals` reads it
 all.
@@ -18,9 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from armservo.errors import OutputError
-from armservo.sim.files import atomic_write, describe
+from armservo.sim.files import atomic_write, describe, in_scratch
 
-__all__ = ["ChunkWriter", "load_signals", "iter_chunks", "kept_ticks"]
+__all__ = ["ChunkWriter", "MEMORY_LIMIT", "load_signals", "iter_chunks", "kept_ticks"]
+
+MEMORY_LIMIT = 1 << 28
+"""Bytes of chunks a writer keeps in memory inside :func:`~armservo.sim.files.scratch`."""
 
 
 def kept_ticks(rows: int) -> str:
@@ -55,6 +60,8 @@ class ChunkWriter:
         self.folder, self.prefix, self.width = Path(folder), prefix, int(width)
         self.rows = 0  # rows written so far
         self.chunks = 0
+        self._memory: list[np.ndarray] | None = [] if in_scratch() else None
+        self._bytes = 0
         meta = {"width": self.width,
                 "columns": {k: [int(c), list(s)] for k, (c, s) in columns.items()}}
         try:
@@ -72,16 +79,36 @@ class ChunkWriter:
         OutputError
             The chunk cannot be written; the earlier chunks are kept.
         """
-        path = self.folder / f"{self.prefix}_{self.chunks:06d}.npy"
+        rows = np.array(rows, dtype=np.float64, order="C")  # the log reuses its buffer
+        if self._memory is not None and self._bytes + rows.nbytes > MEMORY_LIMIT:
+            kept, self._memory = self._memory, None
+            for k, chunk in enumerate(kept):  # beyond the limit: to disk after all
+                self._save(k, chunk, sum(len(c) for c in kept[:k]))
+        if self._memory is not None:
+            self._memory.append(rows)
+            self._bytes += rows.nbytes
+        else:
+            self._save(self.chunks, rows, self.rows)
+        self.rows += len(rows)
+        self.chunks += 1
+
+    def _save(self, k: int, rows: np.ndarray, before: int) -> None:
+        """Chunk ``k`` to its file (``before``: the rows written ahead of it)."""
+        path = self.folder / f"{self.prefix}_{k:06d}.npy"
         buf = io.BytesIO()
-        np.save(buf, np.ascontiguousarray(rows, dtype=np.float64))
+        np.save(buf, rows)
         try:
             atomic_write(path, buf.getbuffer())
         except OSError as err:
             raise OutputError(f"cannot write {path.name}: {describe(err, self.folder)} "
-                              f"(signals kept: {kept_ticks(self.rows)})") from err
-        self.rows += len(rows)
-        self.chunks += 1
+                              f"(signals kept: {kept_ticks(before)})") from err
+
+    def written(self) -> Iterator[np.ndarray]:
+        """The chunks written so far, in order (from memory, else their files)."""
+        if self._memory is not None:
+            yield from self._memory
+        else:
+            yield from iter_chunks(self.folder, self.prefix)
 
 
 def _meta(folder: Path, prefix: str) -> dict | None:

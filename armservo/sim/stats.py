@@ -139,10 +139,9 @@ class RunStats:
         n_ramp = min(max(self.ramp_ticks - base, 0), len(twist))
         if n_ramp == 0:
             return twist
-        from armservo.robot.command_limits import ramp_at
-
         r = np.ones(len(twist))
-        r[:n_ramp] = [ramp_at(float(base + k), float(self.ramp_ticks)) for k in range(n_ramp)]
+        s = np.minimum((np.arange(base, base + n_ramp) + 1.0) / float(self.ramp_ticks), 1.0)
+        r[:n_ramp] = s * s * (3.0 - 2.0 * s)  # ramp_at, vectorized
         return twist * r[:, None]
 
     def _dynamics(self, qd: np.ndarray, last: bool) -> None:

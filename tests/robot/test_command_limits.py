@@ -30,6 +30,18 @@ def test_ramp_is_the_smoothstep():
     assert ramp_in(P) == ramp_at(9.0, 20.0) == pytest.approx(0.5 ** 2 * 2)
 
 
+def test_the_summary_ramps_the_twists_as_the_resolver_did():
+    """RunStats's vectorized ramp (the twists the resolver was asked) is ramp_at's, bit
+    for bit, across a chunk boundary."""
+    from armservo.sim.stats import RunStats
+
+    stats = RunStats(4, 1e-3, ramp_ticks=237)
+    twist = np.ones((200, 6))
+    for base in (0, 150, 236, 237, 400):
+        want = np.array([ramp_at(float(base + k), 237.0) for k in range(200)])
+        assert np.array_equal(stats._ramped(twist, base), twist * want[:, None])
+
+
 def _plain_bounds(lo, hi, room_lo, room_hi, a_max, j_max, v, acc, dt):
     """(dynamics_bounds)'s docstring, transcribed."""
     a_b = a_max / 2

@@ -111,6 +111,14 @@ def test_robots_dir_env_var(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> 
     assert shipped["my_ur10"] == (tmp_path / "my_ur10.toml").resolve()
     assert "ur5" in shipped  # the source checkout's robots/ is still searched
     assert load_robot_config("my_ur10").erd_name == "ur10"
+    # the listing is kept while the folders hold the same files, and no longer
+    shipped["mutated"] = tmp_path
+    assert "mutated" not in shipped_robot_configs()
+    write_config(tmp_path, "second.toml")
+    assert "second" in shipped_robot_configs()
+    (tmp_path / "my_ur10.toml").rename(tmp_path / "renamed.toml")
+    now = shipped_robot_configs()
+    assert "my_ur10" not in now and now["renamed"] == (tmp_path / "renamed.toml").resolve()
 
 
 def test_ur5_model(ur5: Robot) -> None:
@@ -410,3 +418,33 @@ def test_wrong_type_or_unknown_key(tmp_path: Path, old: str, new: str, match: st
     p.write_text(text.replace(old, new, 1))
     with pytest.raises(ConfigError, match=match):
         load_robot_config(p)
+
+
+def test_a_config_is_parsed_once_per_text_and_its_files_are_checked_again(
+        tmp_path: Path) -> None:
+    """A worker loads the same config run after run: the same text gives the same
+    (immutable) config without parsing again; another text parses; a referenced URDF
+    gone since is the same error as a fresh parse gives."""
+    urdf_src = (example_robot_data_share()
+                / "example-robot-data/robots/ur_description/urdf/ur3_robot.urdf")
+    urdf = tmp_path / "ur3.urdf"
+    urdf.write_bytes(urdf_src.read_bytes())
+    text = write_config(tmp_path).read_text().replace(
+        'source = "example-robot-data"\nname = "ur10"', 'source = "urdf"\nurdf = "ur3.urdf"')
+    p = tmp_path / "ur3.toml"
+    p.write_text(text)
+    first = load_robot_config(p)
+    assert load_robot_config(p) is first and load_robot_config(str(p)) is first
+    p.write_text(text.replace('name = "myrobot"', 'name = "other"'))
+    other = load_robot_config(p)
+    assert other is not first and other.name == "other" and first.name == "myrobot"
+    with pytest.raises(AttributeError):
+        first.name = "changed"  # frozen: sharing it cannot leak a change
+    assert not first.home.flags.writeable and not first.camera.A.flags.writeable
+    urdf.unlink()
+    with pytest.raises(ConfigError, match="file not found"):
+        load_robot_config(p)
+    p.write_text("name = [")  # bad TOML is an error every time, never cached
+    for _ in range(2):
+        with pytest.raises(ConfigError, match="invalid TOML"):
+            load_robot_config(p)

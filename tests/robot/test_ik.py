@@ -50,3 +50,16 @@ def test_reach_stops_where_the_full_path_converges(name: str, offset: tuple,
         assert et + er < 1e-10 and k_ref < 250
     else:  # far out of reach: the whole polish, and the error says so
         assert k_ref == 400 and et > 1e-3
+
+
+def test_pose_error_is_the_norms_of_the_log():
+    """``(|v|, |w|)`` of ``log6(T^-1 T_d)``: numpy's norms, bit for bit."""
+    from armservo.robot.ik import pose_error
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        T, T_d = pin.SE3.Random(), pin.SE3.Random()
+        T_d.translation *= 10.0 ** rng.uniform(-9, 1)
+        xi = pin.log6(T.actInv(T_d)).vector
+        assert pose_error(T, T_d) == (float(np.linalg.norm(xi[:3])),
+                                      float(np.linalg.norm(xi[3:])))
