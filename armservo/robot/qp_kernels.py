@@ -44,6 +44,7 @@ from armservo.robot.singularity import (
     WD_OUT,
     above_threshold,
     cholesky_pd,
+    llt_solve,
     singularity_damping,
 )
 
@@ -267,16 +268,7 @@ def cholesky_solve(G: np.ndarray, b: np.ndarray) -> bool:
     m = G.shape[0]
     if not cholesky_pd(G, m):
         return False
-    for i in range(m):  # L z = b
-        s = b[i]
-        for k in range(i):
-            s -= G[i, k] * b[k]
-        b[i] = s / G[i, i]
-    for i in range(m - 1, -1, -1):  # L^T y = z
-        s = b[i]
-        for k in range(i + 1, m):
-            s -= G[k, i] * b[k]
-        b[i] = s / G[i, i]
+    llt_solve(G, b, m)
     return True
 
 

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from armservo._jit import kernel
-from armservo.robot.singularity import gram_above
+from armservo.robot.singularity import gram_above, llt_solve
 
 __all__ = ["smallest_singular_values", "sigma_min_from"]
 
@@ -53,21 +53,6 @@ def _rayleigh(J: np.ndarray, v: np.ndarray) -> float:
     return mu
 
 
-@kernel(inline="always")
-def _solve_llt(L: np.ndarray, b: np.ndarray, x: np.ndarray, m: int) -> None:
-    """``x = (L L^T)^-1 b`` for the lower-triangular ``L[:m, :m]``."""
-    for i in range(m):  # L y = b
-        s = b[i]
-        for j in range(i):
-            s -= L[i, j] * x[j]
-        x[i] = s / L[i, i]
-    for i in range(m - 1, -1, -1):  # L^T x = y
-        s = x[i]
-        for j in range(i + 1, m):
-            s -= L[j, i] * x[j]
-        x[i] = s / L[i, i]
-
-
 @kernel
 def sigma_min_from(J: np.ndarray, k: int, v: np.ndarray, out: np.ndarray) -> int:
     """``out[i] = sigma_min(J[i])`` for ``i = k, k + 1, ...`` by verified inverse iteration
@@ -87,7 +72,8 @@ def sigma_min_from(J: np.ndarray, k: int, v: np.ndarray, out: np.ndarray) -> int
         if not lam >= _NEAR_SINGULAR * trace or not gram_above(Ji, (1.0 - _SHIFT) * lam, L):
             return i
         for _ in range(3):
-            _solve_llt(L, v, w, m)
+            w[:] = v
+            llt_solve(L, w, m)  # (G - s I)^-1 v
             nw = 0.0
             for j in range(m):
                 nw += w[j] * w[j]

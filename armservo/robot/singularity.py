@@ -54,7 +54,8 @@ import numpy as np
 from armservo._jit import kernel
 
 __all__ = ["SINGULARITY_DAMPING", "SINGULARITY_THRESHOLD", "WD_OUT", "WD_SIZE",
-           "above_threshold", "cholesky_pd", "gram_above", "singular_part", "singularity_damping"]
+           "above_threshold", "cholesky_pd", "gram_above", "llt_solve", "singular_part",
+           "singularity_damping"]
 
 # the defaults (see the module docstring and VelocityResolver)
 SINGULARITY_THRESHOLD = 0.02
@@ -98,6 +99,22 @@ def cholesky_pd(G: np.ndarray, m: int) -> bool:
         if not _cholesky_step(G, j, m):
             return False
     return True
+
+
+@kernel(inline="always")
+def llt_solve(L: np.ndarray, b: np.ndarray, m: int) -> None:
+    """``b <- (L L^T)^-1 b`` in place, for the lower triangle of ``L[:m, :m]`` (the
+    factor :func:`cholesky_pd` leaves)."""
+    for i in range(m):  # L z = b
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * b[k]
+        b[i] = s / L[i, i]
+    for i in range(m - 1, -1, -1):  # L^T y = z
+        s = b[i]
+        for k in range(i + 1, m):
+            s -= L[k, i] * b[k]
+        b[i] = s / L[i, i]
 
 
 @kernel(inline="always")
