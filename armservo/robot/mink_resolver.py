@@ -8,6 +8,12 @@ updates a ``mink.Configuration`` and solves, with daqp::
     limits: ConfigurationLimit, VelocityLimit (robot.v_max)
             (+ CollisionAvoidanceLimit with a scene)
 
+With the dynamics limits an answer outside the tick's bounds (acceleration and jerk
+around the previous command) is treated as the resolver treats its closed form: the
+straight line toward it from the previous command
+(:func:`~armservo.robot.command_limits.rate_limited`) if only those bounds refuse it,
+else mink solves again with the tick's bounds as a limit (the resolver's QP).
+
 Conventions (mink 1.3, checked against Pinocchio): mink's SE3 tangent is (v, w), linear
 first, like ``pinocchio.Motion``; ``Configuration.get_frame_jacobian`` is the body
 Jacobian of the site (its origin's velocity and the angular velocity in the site's
@@ -68,9 +74,11 @@ import numpy as np
 import pinocchio as pin
 
 from armservo.errors import ConfigError, ResolverError
+from armservo.robot.command_limits import DYN_ROWS, rate_limited
 from armservo.robot.mjcf import build_mujoco
 from armservo.robot.model import Robot
 from armservo.robot.obstacles import CollisionSettings, Scene
+from armservo.robot.qp_kernels import ACTIVE_TOLERANCE
 from armservo.robot.redundancy import SecondaryObjective
 from armservo.robot.resolver import VelocityResolver
 
@@ -103,6 +111,31 @@ class _CollisionLimit(mink.CollisionAvoidanceLimit):
                                 dt: float) -> mink.Constraint:
         self.last = super().compute_qp_inequalities(configuration, dt)
         return self.last
+
+
+class _BoundsLimit(mink.Limit):
+    """The resolver's own bounds ``lb <= qd <= ub`` of the tick (with the dynamics limits:
+    the acceleration and jerk bounds around the previous command), as mink's
+    ``G dq <= h`` on ``dq = qd dt`` in MuJoCo's velocity order. The rows are scaled to
+    ``qd`` (``G = +-I / dt``): daqp's feasibility tolerance is then in rad/s, not in rad
+    per tick."""
+
+    def __init__(self, joint_map, mj_nv: int, dt: float) -> None:
+        n = len(joint_map._vs)
+        self.G = np.zeros((2 * n, mj_nv))
+        self.G[np.arange(n), joint_map._vs] = 1.0 / dt
+        self.G[n + np.arange(n), joint_map._vs] = -1.0 / dt
+        self.h = np.zeros(2 * n)
+        self._vd = joint_map._vd
+
+    def set_bounds(self, lb: np.ndarray, ub: np.ndarray) -> None:
+        n = len(self._vd)
+        self.h[:n] = ub[self._vd]
+        self.h[n:] = -lb[self._vd]
+
+    def compute_qp_inequalities(self, configuration: mink.Configuration,
+                                dt: float) -> mink.Constraint:
+        return mink.Constraint(G=self.G, h=self.h)
 
 
 class MinkResolver(VelocityResolver):
@@ -174,6 +207,9 @@ class MinkResolver(VelocityResolver):
             mink.ConfigurationLimit(model, gain=self.position_limit_gain),
             mink.VelocityLimit(model, vel),
         ]
+        # with the dynamics limits the tick's bounds are tighter than the model's
+        self.bounds_limit = _BoundsLimit(self.joint_map, int(model.nv), self.dt) \
+            if self.dynamics_limits else None
         self.collision_limit: _CollisionLimit | None = None
         self.collision_pairs = 0
         self.excluded_self_pairs: list[tuple[str, str]] = []
@@ -189,7 +225,7 @@ class MinkResolver(VelocityResolver):
         self._step = np.zeros(7)
         self._stats = {"ticks": 0, "solve_s": 0.0, "collision_near_ticks": 0,
                        "collision_active_ticks": 0, "min_distance": math.inf,
-                       "singularity_damped_ticks": 0}
+                       "singularity_damped_ticks": 0, "bounded_ticks": 0}
 
     def _collision_limit(self, s: CollisionSettings) -> _CollisionLimit:
         """mink's pairs (robot x obstacles, robot x robot), less the self pairs closer
@@ -259,18 +295,35 @@ class MinkResolver(VelocityResolver):
         T = conf.get_transform_frame_to_world(self.mujoco.site, "site")
         self.frame_task.set_target(T @ _se3_exp(twist, dt, self._step))
         lam2 = self._singularity_lambda2()
-        try:
-            v = mink.solve_ik(conf, self.tasks, dt, "daqp", damping=self.damping + lam2,
-                              limits=self.limits)
-        except mink.NoSolutionFound as exc:
-            raise ResolverError(f"mink found no solution: {exc}") from exc
         st = self._stats
+        v = self._solve(conf, lam2, self.limits)
+        qd = self.joint_map.v(v)
+        if self.bounds_limit is not None and not (np.all(lb <= qd) and np.all(qd <= ub)):
+            # as the resolver: the straight line toward the unconstrained answer (no
+            # model limit or collision row active) if only the acceleration and jerk
+            # bounds refuse it, else the QP within the tick's bounds
+            D = self.P.shape[0] - DYN_ROWS
+            tol = ACTIVE_TOLERANCE
+            free = self.collision_limit is None and bool(
+                np.all(self.P[D + 5] + tol < qd) and np.all(qd < self.P[D + 6] - tol))
+            if not (free and rate_limited(qd, self.P)):
+                self.bounds_limit.set_bounds(lb, ub)
+                v = self._solve(conf, lam2, [*self.limits, self.bounds_limit])
+                qd = self.joint_map.v(v)
+                st["bounded_ticks"] += 1
         st["ticks"] += 1
         st["singularity_damped_ticks"] += lam2 > 0.0
         if self.collision_limit is not None:
             self._record_collisions(v * dt)
         st["solve_s"] += time.perf_counter() - t0
-        return self.joint_map.v(v)
+        return qd
+
+    def _solve(self, conf, lam2: float, limits: list) -> np.ndarray:
+        try:
+            return mink.solve_ik(conf, self.tasks, self.dt, "daqp",
+                                 damping=self.damping + lam2, limits=limits)
+        except mink.NoSolutionFound as exc:
+            raise ResolverError(f"mink found no solution: {exc}") from exc
 
     def _record_collisions(self, dq: np.ndarray) -> None:
         lim, st = self.collision_limit, self._stats
@@ -306,8 +359,9 @@ class MinkResolver(VelocityResolver):
             solve_ik); ``collision_pairs``; ``collision_near_ticks`` (some pair within
             ``d_influence``); ``collision_active_ticks`` (a collision row binding);
             ``min_distance`` (m, the closest constrained pair seen; None if none came
-            within ``d_influence``); ``singularity_damped_ticks``; ``posture_cost``
-            (None without a secondary objective).
+            within ``d_influence``); ``singularity_damped_ticks``; ``bounded_ticks`` (solved
+            again within the tick's bounds, the dynamics limits'); ``posture_cost`` (None
+            without a secondary objective).
         """
         st = self._stats
         n = st["ticks"]
@@ -320,5 +374,6 @@ class MinkResolver(VelocityResolver):
             "collision_active_ticks": st["collision_active_ticks"],
             "min_distance": st["min_distance"] if math.isfinite(st["min_distance"]) else None,
             "singularity_damped_ticks": st["singularity_damped_ticks"],
+            "bounded_ticks": st["bounded_ticks"],
             "posture_cost": POSTURE_COST if self.posture_task is not None else None,
         }

@@ -233,6 +233,47 @@ def test_same_qd_as_velocity_resolver(robots, name):
 
 
 @pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_the_dynamics_limits_bound_mink_as_the_resolver(robots, name):
+    """With the dynamics limits mink's answer goes through the resolver's rule: from rest
+    with a large twist the acceleration (then jerk) bounds refuse the unbounded answer,
+    which becomes the straight line toward it, the resolver's qd over a 40-tick ramp of
+    commits; with a position bound binding as well, mink solves again within the tick's
+    bounds (the resolver's QP), within them before any clipping. Where bounds bind, mink's
+    metric ``Jlog`` (``I`` to ``|twist| dt / 2``, 4e-4 here) weighs the residual
+    differently: 1e-4 rad/s (measured 4.3e-5)."""
+    robot = robots[name]
+    fid = robot.camera_frame_id
+    ref = VelocityResolver(robot, fid, DT, dynamics_limits=True, ramp_in=0.0)
+    res = MinkResolver(robot, fid, DT, dynamics_limits=True, ramp_in=0.0)
+    assert res.bounds_limit is not None and MinkResolver(robot, fid, DT).bounds_limit is None
+    raw = []
+    real = res.solve_qp
+    res.solve_qp = lambda *a: raw.append(real(*a)) or raw[-1]  # mink's own answer
+    twist = np.array([0.3, -0.2, 0.25, 0.8, -0.6, 0.7])
+    q = robot.q_home.copy()
+    for _ in range(40):
+        a, b = ref.solve(q, twist), res.solve(q, twist)
+        assert a.n_active > 0  # the dynamics bounds bind
+        assert np.abs(a.qd - b.qd).max() <= 1e-4
+        assert np.all(raw[-1] >= res.lb - 1e-9) and np.all(raw[-1] <= res.ub + 1e-9)
+        ref.commit(a.qd)
+        res.commit(b.qd)
+    # a joint against its upper position limit: the straight line is refused too
+    q = robot.q_home.copy()
+    q[0] = robot.q_max[0] - 1e-6
+    J = pin.computeFrameJacobian(robot.model, robot.data, q, fid, pin.LOCAL)
+    push = 0.5 * J[:, 0] / np.linalg.norm(J[:, 0])  # asks joint 0 to go up
+    before = res.report()["bounded_ticks"]
+    for _ in range(5):
+        a, b = ref.solve(q, push), res.solve(q, push)
+        assert np.all(raw[-1] >= res.lb - 1e-7) and np.all(raw[-1] <= res.ub + 1e-7)
+        assert np.abs(a.qd - b.qd).max() <= 1e-4
+        ref.commit(a.qd)
+        res.commit(b.qd)
+    assert res.report()["bounded_ticks"] > before
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
 def test_singularity_damping_passed_on(robots, name):
     """Below sigma_min = 0.02 the resolver's extra damping goes to mink as well: the
     same qd to 1e-3 relative (without it they differ by up to 60 times)."""
