@@ -48,12 +48,14 @@ def check_regulation(law: str, n_images: int, reference, normal, views) -> None:
     if n_images != 1:
         raise ConfigError(f"law {law!r} regulates to one desired image, got a sequence of "
                           f"{n_images}")
+    tracking = "Hu's tracking laws (hu, camera-to-hand, catadioptric)"
     for name, value in (("reference", reference), ("normal", normal)):
         if value is not None:
-            raise ConfigError(f"{name}= is for Hu's Section 3.3 law; law {law!r} does not "
-                              f"use it")
+            raise ConfigError(f"{name}= is for {tracking}; law {law!r} regulates to its one "
+                              f"desired image and does not use it")
     if len(views):
-        raise ConfigError(f"views= is for Hu's Section 3.3 law; law {law!r} does not use it")
+        raise ConfigError(f"views= is for {tracking}; law {law!r} regulates to its one "
+                          f"desired image and does not use it")
 
 
 def read_desired(desired, times, detector=None, vanishing: int = 0

@@ -54,11 +54,14 @@ class FixedCamera:
     Attributes
     ----------
     frame : str
-        The robot frame the patch is fixed in (the patch frame F, controlled: the law's
-        twist is its body twist).
+        The name of the robot frame the patch is fixed in (the patch frame F,
+        controlled: the law's twist is its body twist), e.g. ``"tool0"``.
     R_star : array_like, shape (3, 3)
-        The orientation of the reference patch frame F* relative to the camera, known a
-        priori (Section 3.4.1), e.g. from the hand-eye calibration.
+        The orientation of the reference patch frame F* relative to the camera,
+        ``R_cam^T R_patch`` at the reference image, known a priori (Section 3.4.1): from
+        the camera's extrinsic calibration and the arm's kinematics at the pose where the
+        reference image was taken (:meth:`SyntheticCamera.rotation_to` for a synthetic
+        one).
     s_hat0 : array_like, shape (3,)
         Initial estimate of the controlled feature's position in F, m (3-40).
     Gamma : float or array_like, shape (3,)
@@ -69,6 +72,29 @@ class FixedCamera:
     R_star: object
     s_hat0: object = (0.0, 0.0, 0.0)
     Gamma: object = 4e-4
+
+    def __post_init__(self) -> None:
+        """Checked up front: a typed error here, not at the servo's first step.
+
+        Raises
+        ------
+        ConfigError
+            ``frame`` not a string, ``R_star`` not a rotation matrix, ``s_hat0`` not 3
+            finite numbers.
+        GainConditionError
+            ``Gamma`` not positive.
+        """
+        from armservo.control.base import positive_gains
+        from armservo.control.camera_to_hand import check_rotation
+        from armservo.geometry.camera import as_vector
+
+        if not isinstance(self.frame, str) or not self.frame:
+            raise ConfigError(f"FixedCamera.frame must be a robot frame's name, got "
+                              f"{self.frame!r}")
+        object.__setattr__(self, "R_star", check_rotation(self.R_star, "R*"))
+        object.__setattr__(self, "s_hat0", as_vector(self.s_hat0, 3, "s_hat0",
+                                                     error=ConfigError).copy())
+        positive_gains(self.Gamma, 3, "Gamma")
 
 
 def hand_frame(law: str, hand, robot) -> int:

@@ -163,6 +163,12 @@ def test_section_3_4_a_fixed_camera_watches_the_hand(scene):
         scene.servo(hand=hand)
     with pytest.raises(UnknownFrameError, match="no_such_frame"):
         scene.servo(law="camera-to-hand", hand=FixedCamera("no_such_frame", np.eye(3)))
+    with pytest.raises(ConfigError, match="R\\* is not a rotation matrix"):  # up front
+        FixedCamera(frame, 2.0 * np.eye(3))
+    with pytest.raises(ConfigError, match="a robot frame's name"):
+        FixedCamera(3, np.eye(3))
+    with pytest.raises(ConfigError, match="s_hat0"):
+        FixedCamera(frame, np.eye(3), s_hat0=(0.0, np.nan, 0.0))
 
 
 def test_chapter_5_tracks_through_a_catadioptric_camera(scene):

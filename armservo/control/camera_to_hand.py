@@ -48,11 +48,18 @@ from armservo.geometry.homography import (
 from armservo.geometry.linalg3 import cross, inverse3, mm, mv, within
 from armservo.geometry.rotations import quaternion_2_20
 
-__all__ = ["CameraToHandTracker", "desired_rotation_map", "linear_velocity_3_38",
+__all__ = ["CameraToHandTracker", "check_rotation", "desired_rotation_map", "linear_velocity_3_38",
            "patch_point_update_3_40", "step_3_4"]
 
 
-def _rotation(R: np.ndarray, name: str) -> np.ndarray:
+def check_rotation(R: np.ndarray, name: str) -> np.ndarray:
+    """``R`` as a 3x3 rotation matrix (orthonormal to 1e-9, determinant +1).
+
+    Raises
+    ------
+    ConfigError
+        Otherwise.
+    """
     R = as_matrix3(R, f"{name} (a 3x3 rotation matrix)", error=ConfigError)
     if np.abs(R.T @ R - np.eye(3)).max() > 1e-9 or np.linalg.det(R) < 0.0:
         raise ConfigError(f"{name} is not a rotation matrix:\n{R}")
@@ -67,7 +74,7 @@ def desired_rotation_map(R_star: np.ndarray):
     ConfigError
         ``R_star`` not a rotation matrix.
     """
-    R_star = _rotation(R_star, "R*")
+    R_star = check_rotation(R_star, "R*")
 
     def f(R_bar: np.ndarray) -> np.ndarray:
         return R_star.T @ R_bar.T @ R_star
@@ -192,7 +199,7 @@ class CameraToHandTracker(DepthEstimate, KernelController):
         check_reference_points(reconstructor.p_ref.shape[0], desired.n_points)
         self.rec = reconstructor
         self.desired = desired
-        self.R_star = _rotation(R_star, "R*")
+        self.R_star = check_rotation(R_star, "R*")
         self.gains = gains
         self.A = reconstructor.A
         self.i = desired.feature
