@@ -79,13 +79,13 @@ class ChunkWriter:
         OutputError
             The chunk cannot be written; the earlier chunks are kept.
         """
-        rows = np.array(rows, dtype=np.float64, order="C")  # the log reuses its buffer
+        rows = np.ascontiguousarray(rows, dtype=np.float64)
         if self._memory is not None and self._bytes + rows.nbytes > MEMORY_LIMIT:
             kept, self._memory = self._memory, None
             for k, chunk in enumerate(kept):  # beyond the limit: to disk after all
                 self._save(k, chunk, sum(len(c) for c in kept[:k]))
         if self._memory is not None:
-            self._memory.append(rows)
+            self._memory.append(rows.copy())  # the log reuses its buffer
             self._bytes += rows.nbytes
         else:
             self._save(self.chunks, rows, self.rows)
