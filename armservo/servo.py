@@ -2,8 +2,9 @@
 
 :class:`Servo` is what a user's own loop calls, on a real arm or on any plant: each
 ``step(q, pixels, t)`` runs the law (the compiled Section 3.3 law, Hu's camera-in-hand
-tracking, the same as ``armservo run``; his Chapter 6 and 7 regulation with a wrong or
-no calibration; or one of the baselines IBVS, PBVS and 2.5-D visual servoing that
+tracking, the same as ``armservo run``; his Section 3.4 tracking with a fixed camera
+and Chapter 5 tracking through a catadioptric camera; his Chapter 6 and 7 regulation
+with a wrong or no calibration; or one of the baselines IBVS, PBVS and 2.5-D visual servoing that
 ``armservo compare`` sets beside it) on the measured pixels, then
 the QP resolver
 (joint position, velocity, acceleration and jerk limits) at the measured ``q``, and
@@ -77,9 +78,9 @@ class Command:
 
 
 class Servo:
-    """Hu's camera-in-hand tracking law (Section 3.3, or Chapter 5 through a catadioptric
-    camera), his Chapter 6 or 7 regulation, or a baseline, and the QP resolver, for a
-    user's loop.
+    """Hu's tracking law (Section 3.3 camera in hand, Section 3.4 camera to hand, or
+    Chapter 5 through a catadioptric camera), his Chapter 6 or 7 regulation, or a
+    baseline, and the QP resolver, for a user's loop.
 
     Parameters
     ----------
