@@ -10,7 +10,8 @@ The public Python API is the names of ``__all__`` (the README's "Python API"):
 - :func:`load_robot`, :func:`load_robot_config`, :func:`build_controller`;
 - :class:`Servo` (pixels in, a joint velocity :class:`Command` out, in a user's own
   loop on a driver of :mod:`armservo.drivers`; :class:`FixedCamera` sets up Section
-  3.4's camera to hand), :class:`SyntheticCamera` (a stand-in for the user's camera);
+  3.4's camera to hand, :class:`DaisyChain` Chapter 4's moving camera),
+  :class:`SyntheticCamera` (a stand-in for the user's camera);
 - :func:`scenario_names`, :func:`load_signals` (a run folder's signals),
   :class:`ArmservoError` (the base of every typed error).
 
@@ -25,6 +26,8 @@ __version__ = "0.1.0"
 # MuJoCo picks its OpenGL backend when first imported: EGL renders offscreen without a
 # display (the 3-D camera); MUJOCO_GL set by the user wins
 _os.environ.setdefault("MUJOCO_GL", "egl")
+# FFmpeg's own log lines (a stream that refuses a connection): armservo's errors say it
+_os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
 
 _API = {  # public name -> the module that holds it (and its name there)
     "run": ("armservo.api", "run"),
@@ -39,6 +42,7 @@ _API = {  # public name -> the module that holds it (and its name there)
     "Servo": ("armservo.servo", "Servo"),
     "Command": ("armservo.servo", "Command"),
     "FixedCamera": ("armservo.servo_laws", "FixedCamera"),
+    "DaisyChain": ("armservo.servo_laws", "DaisyChain"),
     "SyntheticCamera": ("armservo.sim.synthetic_camera", "SyntheticCamera"),
     "ArmservoError": ("armservo.errors", "ArmservoError"),
 }

@@ -247,8 +247,8 @@ class CompileWatch:
         self._depth += 1
         if self._depth == 1:
             if self.count == 0 and self.announce is not None:
-                self.announce("compiling armservo's kernels (first run; cached for the next"
-                              f" ones in {cache_location()}) ...")
+                self.announce("compiling armservo's kernels not in the cache yet (kept for "
+                              f"later runs in {cache_location()}) ...")
             self._t0 = time.perf_counter()
 
     def _end(self) -> None:

@@ -78,25 +78,28 @@ class Command:
 
 
 class Servo:
-    """Hu's tracking law (Section 3.3 camera in hand, Section 3.4 camera to hand, or
-    Chapter 5 through a catadioptric camera), his Chapter 6 or 7 regulation, or a
-    baseline, and the QP resolver, for a user's loop.
+    """Hu's tracking law (Section 3.3 camera in hand, Section 3.4 camera to hand, Chapter
+    4's daisy chain with a moving camera, or Chapter 5 through a catadioptric camera),
+    his Chapter 6 or 7 regulation, or a baseline, and the QP resolver, for a user's loop.
 
     Parameters
     ----------
     robot : str, pathlib.Path or Robot
         A shipped robot name, a robot TOML file, or a loaded :class:`~armservo.robot.Robot`;
-        its camera frame is the controlled frame (Section 3.4: the patch's, ``hand``).
+        its camera frame is the controlled frame (Section 3.4: the patch's, ``hand``;
+        Chapter 4: the patch's, ``chain``).
     desired : array_like or str or pathlib.Path
         The desired image: ``(N, 2)`` pixels of the N features (regulation), or
         ``(K, N, 2)`` with ``times`` (a recorded desired image sequence, tracked), a
         ``.npz`` file with ``images`` (and ``times``), or a video file or folder of PNG
         frames (its frames at the file's rate from t = 0, measured by ``detector``).
+        Chapter 4: the images of pi recorded by the reference camera I_R.
     times : array_like, optional
         ``(K,)`` increasing sample times of a desired sequence, s (robot time).
     reference : array_like, optional
         ``(N, 2)`` pixels of the reference image ``p*`` the law's homographies are taken
-        against (any view of the target); default the last desired image.
+        against (any view of the target); default the last desired image. Chapter 4
+        (required): ``p_r*``, the stationary patch pi* seen by I_R.
     normal : array_like, optional
         The target plane's unit normal ``n*`` in the reference camera frame (Section 3.3
         takes it as known). Default: estimated from the first measurement, the desired
@@ -106,7 +109,8 @@ class Servo:
         estimate.
     law : str
         ``"hu"`` (Section 3.3, (3-19), (3-21), (3-22)); ``"camera-to-hand"`` (Section
-        3.4, a fixed camera, with ``hand``); ``"catadioptric"`` (Chapter 5,
+        3.4, a fixed camera, with ``hand``); ``"daisy-chain"`` (Chapter 4, a moving
+        camera, with ``chain``); ``"catadioptric"`` (Chapter 5,
         (5-35), (5-37), (5-38): the same tracking through a central catadioptric
         camera); ``"calibration-error"``
         (Chapter 6, (6-33), (6-36): ``camera`` is the best-guess ``A_hat``) or
@@ -115,6 +119,12 @@ class Servo:
         one desired image with ``vanishing_points``; or a baseline on the same signals
         (:mod:`armservo.scenarios.baselines`): ``"ibvs"`` and ``"2.5d"`` with the fixed
         depth prior ``z_star_hat0``, ``"pbvs"`` with the known ``target``.
+    chain : DaisyChain, optional
+        ``law="daisy-chain"`` (Chapter 4, (4-52), (4-54), (4-55)): the servo's camera I
+        moves on its own path and films pi on the hand, then pi*; a
+        :class:`~armservo.servo_laws.DaisyChain` names pi's robot frame (the one
+        controlled), the reference camera I_R, the a-priori ``R_r*`` and the patches'
+        shape. ``step`` takes ``2N`` rows: pi, then pi*.
     hand : FixedCamera, optional
         ``law="camera-to-hand"`` (Section 3.4, (3-37)-(3-40)): the camera is fixed and
         watches a patch on the hand; a :class:`~armservo.servo_laws.FixedCamera` names the
@@ -157,9 +167,11 @@ class Servo:
         (:data:`~armservo.scenarios.baselines.GAINS`), e.g. ``{"lam": 1.5}``
         (IBVS, PBVS), ``{"lam_v": 1.5, "lam_w": 1.5}`` (2.5-D), ``interaction``
         (IBVS) or ``translation`` (PBVS).
-    z_star_hat0 : float
+    z_star_hat0 : float, optional
         Initial estimate of the feature's depth ``z*``, m (the baselines' fixed one;
-        Chapter 7's ``phi_hat(0)`` is the parameters (7-34) of ``camera`` and it).
+        Chapter 7's ``phi_hat(0)`` is the parameters (7-34) of ``camera`` and it);
+        default 0.3. Chapter 4's is that of pi* in I_R, by default from ``p_r*`` and the
+        patches' shape.
     dynamics_limits : bool
         Bound every command by the robot's joint acceleration and jerk limits (default).
     frame_period : float, optional
@@ -177,9 +189,9 @@ class Servo:
 
     def __init__(self, robot, desired, *, times=None, reference=None, normal=None,
                  views=(), law: str = "hu", target=None, vanishing_points: int = 0, hand=None,
-                 camera=None, resolution=None, distortion=None, undistort: bool = True,
-                 detector=None,
-                 dt: float = 1e-3, gains=None, z_star_hat0: float = 0.3,
+                 chain=None, camera=None, resolution=None, distortion=None,
+                 undistort: bool = True, detector=None,
+                 dt: float = 1e-3, gains=None, z_star_hat0: float | None = None,
                  dynamics_limits: bool = True, frame_period: float | None = None,
                  watchdog_periods: int = WATCHDOG_PERIODS):
         from armservo.robot import Robot, VelocityResolver, load_robot
@@ -203,7 +215,10 @@ class Servo:
         # ConfigError, CameraParameterError if bad
         self.camera = law_camera(law, self.robot.config.camera, camera, resolution, distortion)
         self.A = self.camera.A
+        self.undistort = bool(undistort)
         self.lens = getattr(self.camera, "lens", None) if undistort else None
+        self.chain = chain
+        self._views_per_row = 2 if law == "daisy-chain" else 1  # Chapter 4: pi, then pi*
         if detector is not None and not callable(getattr(detector, "detect", None)):
             raise ConfigError(f"detector must have detect(frame), got {detector!r}")
         self.detector = detector
@@ -212,9 +227,11 @@ class Servo:
         self.n_vanishing = M
         if M:
             check_regulation(law, len(images), reference, normal, views)
-        self.times, self.images = times, np.array([self._pinhole(p) for p in images])
+        if law == "daisy-chain":
+            _check_chain(chain, reference, normal, views)
+        self.times, self.images = times, np.array([self._desired_pinhole(p) for p in images])
         p_star = self.images[-1] if reference is None else \
-            self._pinhole(read_desired(reference, None)[1][0])
+            self._desired_pinhole(read_desired(reference, None)[1][0])
         if p_star.shape != self.images.shape[1:]:
             raise InvalidMeasurementError(f"reference must be {self.images.shape[1:]} pixels,"
                                           f" got {p_star.shape}")
@@ -226,13 +243,15 @@ class Servo:
             if n.shape != (3,) or not np.isfinite(n).all() or not np.linalg.norm(n) > 0:
                 raise ConfigError(f"normal must be 3 finite numbers, not all 0, got {normal!r}")
             self.normal = n / np.linalg.norm(n)
-        elif len(self.images) + len(self.views) < 2 and law != "pbvs" and not M:
+        elif len(self.images) + len(self.views) < 2 and law not in ("pbvs", "daisy-chain") \
+                and not M:
             raise ConfigError("regulation to one desired image needs the target plane's "
                               "normal n* (normal=) or other views of the target (views=)")
-        self.z_star_hat0 = float(z_star_hat0)
+        self.z_star_hat0 = 0.3 if z_star_hat0 is None and law != "daisy-chain" else \
+            None if z_star_hat0 is None else float(z_star_hat0)
         self.target = pbvs_target(law, target, self.n_features)
         self.hand = hand
-        frame = hand_frame(law, hand, self.robot)  # ConfigError, UnknownFrameError
+        frame = hand_frame(law, hand, self.robot, chain)  # ConfigError, UnknownFrameError
         self.resolver = VelocityResolver(self.robot, frame, self.dt,
                                          dynamics_limits=bool(dynamics_limits))
         self.law = None  # built from the first measurement (the normal n* needs it)
@@ -249,8 +268,9 @@ class Servo:
 
     @property
     def n_rows(self) -> int:
-        """Rows of a measurement: the features, then the vanishing points."""
-        return self.images.shape[1]
+        """Rows of a measurement: the features (Chapter 4: pi's, then pi*'s), then the
+        vanishing points."""
+        return self._views_per_row * self.n_features + self.n_vanishing
 
     @property
     def stopping(self) -> bool:
@@ -267,8 +287,8 @@ class Servo:
             Measured configuration, length nq.
         pixels : array_like or None
             ``(N + M, 2)`` measured pixels of the features, in the desired image's order,
-            then of the M ``vanishing_points``, or a ``uint8`` frame (measured by the
-            ``detector``; M = 0).
+            then of the M ``vanishing_points`` (Chapter 4: ``(2N, 2)``, pi then pi*), or
+            a ``uint8`` frame (measured by the ``detector``; M = 0).
         t : float
             Robot time, s (from the driver: never wall time).
 
@@ -366,6 +386,14 @@ class Servo:
         n = p.shape[0] - self.n_vanishing
         return np.concatenate((self.lens.undistort(p[:n], self.A), p[n:]))
 
+    def _desired_pinhole(self, p: np.ndarray) -> np.ndarray:
+        """A desired (or reference) image as the pinhole sees it: Chapter 4's come from
+        I_R, through its own lens."""
+        if self.chain is None:
+            return self._pinhole(p)
+        lens = self.chain.lens if self.undistort else None
+        return p if lens is None else lens.undistort(p, self.chain.A2)
+
     def _servo(self, q: np.ndarray, pixels, t: float, new: bool) -> Command:
         if isinstance(pixels, np.ndarray) and pixels.dtype == np.uint8:  # a frame
             if self.detector is None:
@@ -380,14 +408,14 @@ class Servo:
             raise InvalidMeasurementError(
                 f"pixels must be ({self.n_rows}, 2) finite numbers, got shape "
                 f"{p.shape}" + ("" if p.shape != (self.n_rows, 2) else " with NaN/inf"))
-        self.camera.check_in_image(p[:self.n_features])  # FeaturesOutOfViewError: lost
+        self.camera.check_in_image(p[:self.n_rows - self.n_vanishing])  # lost: out of view
         p = self._pinhole(p)
         if self.law is None:  # built from the first measurement (a view for n*)
             self.law = build_law(self.law_name, self.A, self.p_star, self.times, self.images,
                                  p, views=self.views, normal=self.normal, gains=self.gains,
                                  z_star_hat0=self.z_star_hat0, target=self.target,
                                  n_features=self.n_features, resolution=self.camera.resolution,
-                                 camera=self.camera, hand=self.hand)
+                                 camera=self.camera, hand=self.hand, chain=self.chain)
         step = self.dt if self._t_prev is None or t <= self._t_prev else t - self._t_prev
         # rejected: raises, the law's state unchanged; its estimates advance by the
         # ramp-in's share of the step, as its twist does
@@ -415,3 +443,19 @@ class Servo:
                 self.stops[-1]["at_rest_t"] = t
             return Command(qd, f"stopped: {self._stop_reason}", t=t)
         return Command(qd, f"stopping: {self._stop_reason}", t=t)
+
+
+def _check_chain(chain, reference, normal, views) -> None:
+    """Chapter 4 takes ``p_r*`` as its reference, and pi*'s normal from ``R_r*``.
+
+    Raises
+    ------
+    ConfigError
+        No ``reference``, or a ``normal`` or ``views`` it does not use.
+    """
+    if reference is None:
+        raise ConfigError("law 'daisy-chain' needs reference= p_r*: the stationary patch "
+                          "pi* seen by the reference camera I_R")
+    if normal is not None or len(views):
+        raise ConfigError("law 'daisy-chain' takes pi*'s normal from DaisyChain.R_r_star "
+                          "(n_r* = R_r* e3); it does not use normal= or views=")

@@ -48,7 +48,7 @@ def check_regulation(law: str, n_images: int, reference, normal, views) -> None:
     if n_images != 1:
         raise ConfigError(f"law {law!r} regulates to one desired image, got a sequence of "
                           f"{n_images}")
-    tracking = "Hu's tracking laws (hu, camera-to-hand, catadioptric)"
+    tracking = "Hu's tracking laws (hu, camera-to-hand, daisy-chain, catadioptric)"
     for name, value in (("reference", reference), ("normal", normal)):
         if value is not None:
             raise ConfigError(f"{name}= is for {tracking}; law {law!r} regulates to its one "

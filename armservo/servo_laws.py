@@ -1,9 +1,9 @@
 """The laws a :class:`~armservo.servo.Servo` runs, built from its desired images: Hu's
-tracking laws (Section 3.3 camera in hand, Section 3.4 camera to hand, Chapter 5 through
-a catadioptric camera), his Chapter 6 and Chapter 7 regulation laws (a wrong or no
-calibration, with vanishing points), and the camera-in-hand baselines on the same signals
-(IBVS, PBVS and 2.5-D visual servoing, :mod:`armservo.scenarios.baselines`), with their
-gains, cameras and set-ups checked."""
+tracking laws (Section 3.3 camera in hand, Section 3.4 camera to hand, Chapter 4's daisy
+chain with a moving camera, Chapter 5 through a catadioptric camera), his Chapter 6 and
+Chapter 7 regulation laws (a wrong or no calibration, with vanishing points), and the
+camera-in-hand baselines on the same signals (IBVS, PBVS and 2.5-D visual servoing,
+:mod:`armservo.scenarios.baselines`), with their gains, cameras and set-ups checked."""
 
 from __future__ import annotations
 
@@ -15,13 +15,16 @@ from armservo.errors import ConfigError
 if TYPE_CHECKING:  # light to import: the command line's parser reads FRAME_LAWS
     import numpy as np
 
-__all__ = ["LAWS", "VANISHING_LAWS", "FRAME_LAWS", "FixedCamera", "ARM_CH6_GAINS",
-           "ARM_CH7_GAINS", "build_law", "hand_frame", "law_camera", "law_gains", "pbvs_target"]
+__all__ = ["LAWS", "VANISHING_LAWS", "FRAME_LAWS", "FixedCamera", "DaisyChain",
+           "ARM_CH4_GAINS", "ARM_CH6_GAINS", "ARM_CH7_GAINS", "build_law", "hand_frame",
+           "law_camera", "law_gains", "pbvs_target"]
 
-LAWS = ("hu", "camera-to-hand", "catadioptric", "calibration-error", "uncalibrated", "ibvs",
-        "pbvs", "2.5d")
+LAWS = ("hu", "camera-to-hand", "daisy-chain", "catadioptric", "calibration-error",
+        "uncalibrated", "ibvs", "pbvs", "2.5d")
 """The laws a :class:`~armservo.servo.Servo` runs: Hu's Section 3.3 law, his Section 3.4
-law for a fixed camera watching a patch on the hand (``camera-to-hand``), his Chapter 5
+law for a fixed camera watching a patch on the hand (``camera-to-hand``), his Chapter 4
+law for a moving camera that films the patch on the hand and a stationary one
+(``daisy-chain``), his Chapter 5
 law for a central catadioptric camera (``catadioptric``), his Chapter 6
 (``calibration-error``) and Chapter 7 (``uncalibrated``) laws, and the camera-in-hand
 baselines."""
@@ -31,9 +34,14 @@ VANISHING_LAWS = ("calibration-error", "uncalibrated")
 points (their rotation comes from the vanishing points' homography, (6-9), (7-7))."""
 
 FRAME_LAWS = tuple(law for law in LAWS
-                   if law not in (*VANISHING_LAWS, "catadioptric", "camera-to-hand"))
+                   if law not in (*VANISHING_LAWS, "catadioptric", "camera-to-hand",
+                                  "daisy-chain"))
 """The laws ``armservo servo`` runs on the frames of a pinhole camera on the wrist (its
 detector finds the target's corners, not vanishing points)."""
+
+ARM_CH4_GAINS = (2.0, 3.0, 2.0)
+"""Chapter 4's ``K_w`` (4-52), ``K_v`` (4-54) and ``gamma`` (4-55) on the shipped arms
+(``arm-daisy-chain``)."""
 
 ARM_CH6_GAINS = {"K_w": 4.0, "K_v": 1.5}
 """Chapter 6's ``K_w``, ``K_v`` of (6-33), (6-36) on the shipped arms
@@ -97,26 +105,104 @@ class FixedCamera:
         positive_gains(self.Gamma, 3, "Gamma")
 
 
-def hand_frame(law: str, hand, robot) -> int:
-    """The frame the law controls: the camera's, or Section 3.4's patch frame.
+@dataclass(frozen=True)
+class DaisyChain:
+    """Chapter 4's set-up: the servo's camera I moves on its own (unknown) path and films
+    the patch pi on the hand and a stationary patch pi* of the same shape; a fixed
+    reference camera I_R recorded the desired images of pi and sees pi*.
+
+    Attributes
+    ----------
+    frame : str
+        The name of the robot frame pi is fixed in (F, controlled: the law's twist is its
+        body twist).
+    reference_camera : array_like, shape (3, 3), or PinholeCamera
+        I_R's intrinsic matrix ``A2`` (4-32), or I_R itself: its lens, if any, is undone
+        on the desired images and ``p_r*``.
+    R_r_star : array_like, shape (3, 3)
+        The orientation of pi*'s frame F* relative to I_R, known a priori (Section 4.3);
+        pi* lies in the x-y plane of F*, so its normal in I_R is ``R_r* e3``.
+    s : array_like, shape (N, 3)
+        The feature points of pi in F, m (pi* has the same); (4-54) takes ``s_0``, and
+        ``z_star_hat0`` defaults to the depths of pi* in I_R this shape and ``p_r*`` give.
+    """
+
+    frame: str
+    reference_camera: object
+    R_r_star: object
+    s: object
+
+    def __post_init__(self) -> None:
+        """Checked up front.
+
+        Raises
+        ------
+        ConfigError
+            ``frame`` not a string, ``R_r_star`` not a rotation matrix, ``s`` not (N, 3)
+            finite numbers with N >= 4.
+        CameraParameterError
+            ``reference_camera`` not an intrinsic matrix or a pinhole camera.
+        """
+        import numpy as np
+
+        from armservo.control.camera_to_hand import check_rotation
+        from armservo.geometry.camera import PinholeCamera, validate_intrinsics
+
+        if not isinstance(self.frame, str) or not self.frame:
+            raise ConfigError(f"DaisyChain.frame must be a robot frame's name, got "
+                              f"{self.frame!r}")
+        if not isinstance(self.reference_camera, PinholeCamera):
+            object.__setattr__(self, "reference_camera",
+                               validate_intrinsics(self.reference_camera))
+        object.__setattr__(self, "R_r_star", check_rotation(self.R_r_star, "R_r*"))
+        try:
+            s = np.array(self.s, dtype=float)
+        except (TypeError, ValueError):
+            s = np.zeros(0)
+        if s.ndim != 2 or s.shape[1] != 3 or len(s) < 4 or not np.isfinite(s).all():
+            raise ConfigError(f"DaisyChain.s must be (N, 3) finite feature points in F with "
+                              f"N >= 4, got {self.s!r}")
+        object.__setattr__(self, "s", s)
+
+    @property
+    def A2(self) -> np.ndarray:
+        """I_R's intrinsic matrix."""
+        cam = self.reference_camera
+        return cam if not hasattr(cam, "A") else cam.A
+
+    @property
+    def lens(self):
+        """I_R's lens, or None."""
+        return getattr(self.reference_camera, "lens", None)
+
+
+def hand_frame(law: str, hand, robot, chain=None) -> int:
+    """The frame the law controls: the camera's, Section 3.4's patch frame (``hand``) or
+    Chapter 4's (``chain``).
 
     Raises
     ------
     ConfigError
-        ``camera-to-hand`` without ``hand=`` a :class:`FixedCamera`, or ``hand=`` for
-        another law.
+        ``camera-to-hand`` without ``hand=`` a :class:`FixedCamera`, ``daisy-chain``
+        without ``chain=`` a :class:`DaisyChain`, or either for another law.
     UnknownFrameError
         Its frame not in the robot's model.
     """
-    if law != "camera-to-hand":
-        if hand is not None:
-            raise ConfigError(f"hand= is Section 3.4's fixed camera; law {law!r} does not "
-                              f"use it")
+    setups = {"camera-to-hand": ("hand", hand, FixedCamera, "Section 3.4",
+                                 "FixedCamera(frame, R_star): the patch frame and its "
+                                 "reference orientation"),
+              "daisy-chain": ("chain", chain, DaisyChain, "Chapter 4",
+                              "DaisyChain(frame, reference_camera, R_r_star, s): the patch "
+                              "frame, I_R and the patches' shape")}
+    for owner, (name, value, _, where, _) in setups.items():
+        if law != owner and value is not None:
+            raise ConfigError(f"{name}= is {where}'s set-up; law {law!r} does not use it")
+    if law not in setups:
         return robot.camera_frame_id
-    if not isinstance(hand, FixedCamera):
-        raise ConfigError(f"law 'camera-to-hand' needs hand=FixedCamera(frame, R_star): the "
-                          f"patch frame and its reference orientation; got {hand!r}")
-    return robot.frame_id(hand.frame)
+    name, value, kind, _, what = setups[law]
+    if not isinstance(value, kind):
+        raise ConfigError(f"law {law!r} needs {name}={what}; got {value!r}")
+    return robot.frame_id(value.frame)
 
 def law_gains(law: str, gains):
     """The law's gains, checked: Hu's ``TrackingGains`` of Sections 3.3, 3.4 and Chapter 5
@@ -133,9 +219,10 @@ def law_gains(law: str, gains):
 
     if law not in LAWS:
         raise ConfigError(f"unknown law {law!r}; the Servo runs {', '.join(LAWS)}")
-    if law in ("hu", "camera-to-hand", "catadioptric"):
+    if law in ("hu", "camera-to-hand", "daisy-chain", "catadioptric"):
         if gains is None:
-            return TrackingGains(2.0, 4.0, 2e-3)
+            return TrackingGains(*ARM_CH4_GAINS) if law == "daisy-chain" else \
+                TrackingGains(2.0, 4.0, 2e-3)
         if not isinstance(gains, TrackingGains):
             raise ConfigError(f"law {law!r} takes gains=TrackingGains(...), got {gains!r}")
         return gains
@@ -246,7 +333,7 @@ def build_law(law: str, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
               images: np.ndarray, p0: np.ndarray, *, views=(), normal=None, gains=None,
               z_star_hat0: float = 0.3, target: np.ndarray | None = None,
               n_features: int | None = None, resolution=None, camera=None,
-              hand: FixedCamera | None = None):
+              hand: FixedCamera | None = None, chain: DaisyChain | None = None):
     """The controller of ``law`` on the desired images, from the first measurement
     ``p0`` (``normal``: the target plane's known ``n*``, else estimated from ``p0``, the
     images and ``views``; ``gains`` and ``target`` as :func:`law_gains` and
@@ -256,7 +343,8 @@ def build_law(law: str, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
     ``resolution``) and starts its estimates at the parameters (7-34) of ``A`` and
     ``z_star_hat0``. Chapter 5 images through ``camera``, a
     :class:`~armservo.geometry.catadioptric.CatadioptricCamera`; Section 3.4 is set up
-    by ``hand``.
+    by ``hand``, Chapter 4 by ``chain`` (``A`` is camera I's, ``p_star`` is ``p_r*``, pi*
+    in I_R, the images are I_R's; ``z_star_hat0`` None: from ``p_r*`` and the shape).
 
     Raises
     ------
@@ -283,6 +371,11 @@ def build_law(law: str, A: np.ndarray, p_star: np.ndarray, times: np.ndarray,
         return CameraToHandTracker.from_images(A, p_star, times, images, p0, hand.R_star,
                                                gains, hand.Gamma, z_star_hat0, hand.s_hat0,
                                                views, normal)
+    if law == "daisy-chain":
+        from armservo.control.daisy_chain import DaisyChainTracker
+
+        return DaisyChainTracker.from_images(A, chain.A2, p_star, chain.R_r_star, times,
+                                             images, chain.s, gains, z_star_hat0)
     if law == "catadioptric":
         from armservo.control.catadioptric import build_catadioptric_tracker
 

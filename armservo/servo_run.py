@@ -45,8 +45,9 @@ def _check(driver: str, host: str | None, desired_video, out, overwrite: bool, d
     from armservo.sim.run_folder import RunFolder
 
     if law not in FRAME_LAWS:
-        raise ConfigError(f"--law must be one of {list(FRAME_LAWS)} (the detector finds no "
-                          f"vanishing points for Chapters 6 and 7), got {law!r}")
+        raise ConfigError(f"--law must be one of {list(FRAME_LAWS)} (the printed target's "
+                          f"detector on a wrist camera: no vanishing points, mirror, fixed "
+                          f"or moving camera), got {law!r}")
     if driver not in DRIVERS:
         raise ConfigError(f"--driver must be one of {list(DRIVERS)}, got {driver!r}")
     if driver == "franky" and not host:

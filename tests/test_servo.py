@@ -171,6 +171,113 @@ def test_section_3_4_a_fixed_camera_watches_the_hand(scene):
         FixedCamera(frame, np.eye(3), s_hat0=(0.0, np.nan, 0.0))
 
 
+class DaisyScene:
+    """``arm-daisy-chain``'s set-up: the arm carries pi, a drone camera I on its own
+    path films it and the stationary pi*, and the fixed I_R recorded the desired images
+    of pi. ``pixels(t, q)`` is the ground truth that makes the measurements (its own
+    kinematics data), ``true_error`` checks the result against the taught poses."""
+
+    def __init__(self, name: str):
+        import pinocchio as pin
+
+        from armservo.scenarios.registry import REGISTRY
+        from armservo.scenarios.scenario import ScenarioOptions
+
+        built = REGISTRY["arm-daisy-chain"].build(ScenarioOptions(robot=name, duration=8.0))
+        self.teach, self.rig = built.teaching, built.teaching.rig
+        self.robot, self.fid = self.rig.arm.robot, self.rig.arm.frame_id
+        self.start = built.plant.body.q.copy()
+        self.data = self.robot.model.createData()
+        self._pin = pin
+        T_ref = self.rig.teaching_view.mount.pose(0.0, self.rig.reference)
+        self.chain = armservo.DaisyChain(  # R_r*: F* relative to I_R, known a priori
+            self.robot.model.frames[self.fid].name, self.rig.teaching_view.camera.A,
+            (T_ref.inverse() * self.rig.reference).rotation, self.rig.body_points)
+
+    def servo(self, **kw) -> armservo.Servo:
+        kw.setdefault("reference", self.teach.p_star)
+        kw.setdefault("chain", self.chain)
+        return armservo.Servo(self.robot, self.teach.images, times=self.teach.times,
+                              law="daisy-chain", camera=self.rig.view.camera,
+                              z_star_hat0=1.0, **kw)
+
+    def _in_I(self, t: float, X: np.ndarray) -> np.ndarray:
+        from armservo.sim.truth import project_pinhole
+
+        T = self.rig.view.mount.pose(t, None)  # the drone's
+        return project_pinhole(self.rig.view.camera.A, (X - T.translation) @ T.rotation)
+
+    def patch(self, q: np.ndarray) -> np.ndarray:
+        self._pin.framesForwardKinematics(self.robot.model, self.data, q)
+        T = self.data.oMf[self.fid]
+        return self.rig.body_points @ T.rotation.T + T.translation
+
+    def pixels(self, t: float, q: np.ndarray) -> np.ndarray:
+        """pi, then pi*, in camera I at ``t``."""
+        return self._in_I(t, np.vstack((self.patch(q), self.rig.world_points)))
+
+    def true_error(self, t: float, q: np.ndarray, dt: float) -> float:
+        """Largest pixel distance in I between pi and pi at its taught pose F_d(t)."""
+        from armservo.sim.truth import Poses
+
+        poses = self.teach.desired_poses
+        F_d = Poses(poses[min(round(t / dt), len(poses) - 1)][None])
+        X_d = self.rig.body_points @ F_d.R[0].T + F_d.x[0]
+        return float(np.max(np.linalg.norm(self._in_I(t, self.patch(q))
+                                           - self._in_I(t, X_d), axis=1)))
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_chapter_4_a_moving_camera_films_the_hand_and_a_stationary_patch(name):
+    """Chapter 4's daisy chain in the user's loop: the measurements are pi then pi* in
+    the drone camera; the desired images are I_R's. Measured on both arms: 36 px at the
+    start, 2.2 px at 4 s, 0.0046 px at 8 s (true error in I against the taught pose)."""
+    from armservo.errors import CameraParameterError
+
+    ds = DaisyScene(name)
+    servo = ds.servo()
+    assert servo.n_rows == 8 and servo.resolver.frame_id == ds.fid
+    assert servo.gains.K_v.tolist() == [3.0, 3.0, 3.0]  # arm-daisy-chain's
+    driver = KinematicDriver(ds.robot, ds.start, DT)
+    assert ds.true_error(0.0, ds.start, DT) > 20
+    sent, cmd = [], None
+    for _ in range(8000):
+        t, q, _ = driver.read_state()
+        cmd = servo.step(q, ds.pixels(t, q), t)
+        driver.command(cmd.qd)
+        sent.append(cmd.qd)
+    t, q, _ = driver.read_state()
+    assert type(servo.law).__name__ == "DaisyChainTracker"
+    assert cmd.status == "servoing" and cmd.pixel_error_px < 0.01 and cmd.p_d.shape == (4, 2)
+    assert ds.true_error(t, q, DT) < 0.01, ds.true_error(t, q, DT)
+    _assert_within_limits(ds.robot, np.array(sent))
+    assert ds.robot.limit_violation(q) == 0.0 and servo.stops == []
+    # pi alone (4 rows, not 8) is a controlled stop, the law's state unchanged
+    state = servo.law.state.copy()
+    cmd = servo.step(q, ds.pixels(t, q)[:4], t + DT)
+    assert cmd.status.startswith("stopping: InvalidMeasurementError")
+    assert np.array_equal(servo.law.state, state)
+    # the set-up is checked up front
+    frame = ds.chain.frame
+    with pytest.raises(ConfigError, match="needs chain=DaisyChain"):
+        ds.servo(chain=None)
+    with pytest.raises(ConfigError, match="needs reference= p_r\\*"):
+        ds.servo(reference=None)
+    with pytest.raises(ConfigError, match="does not use normal= or views="):
+        ds.servo(normal=[0.0, 0.0, 1.0])
+    with pytest.raises(ConfigError, match="chain= is Chapter 4's set-up"):
+        armservo.Servo(ds.robot, ds.teach.images[0], normal=[0.0, 0.0, 1.0], chain=ds.chain)
+    with pytest.raises(UnknownFrameError, match="no_such_frame"):
+        ds.servo(chain=armservo.DaisyChain("no_such_frame", ds.chain.A2, ds.chain.R_r_star,
+                                           ds.chain.s))
+    with pytest.raises(ConfigError, match="R_r\\* is not a rotation matrix"):
+        armservo.DaisyChain(frame, ds.chain.A2, 2.0 * np.eye(3), ds.chain.s)
+    with pytest.raises(ConfigError, match="N >= 4"):
+        armservo.DaisyChain(frame, ds.chain.A2, np.eye(3), ds.chain.s[:3])
+    with pytest.raises(CameraParameterError):
+        armservo.DaisyChain(frame, np.ones((3, 3)), np.eye(3), ds.chain.s)
+
+
 def test_chapter_5_tracks_through_a_catadioptric_camera(scene):
     """Chapter 5's law in the same loop: the wrist camera is a central catadioptric one
     (xi = 0.8), the pixels its projection (5-17)."""

@@ -129,7 +129,7 @@ _register("ch4-daisy-chain", "free-flying", 25.0, lambda o: P.rig_4_7(),
     gains).""")
 _register("arm-daisy-chain", "arm", 8.0,
           lambda o: daisy_chain_rig(o, P.SECTION_4_7.other["s"]),
-          laws.daisy_chain(TrackingGains(2.0, 3.0, 2.0), 1.0), """
+          laws.daisy_chain(TrackingGains(*_servo_laws.ARM_CH4_GAINS), 1.0), """
     Chapter 4 on a robot arm: the arm carries the controlled patch, a drone camera on a
     scripted path films it and a patch on the table; a fixed camera recorded the desired
     video beforehand; the QP resolves the patch frame's body twist.""")

@@ -259,8 +259,9 @@ def report(built, folder: RunFolder, summary: dict, files: dict,
     ratio = summary.get("twist_shortfall_ratio") or 0.0
     if summary.get("twist_shortfall_ticks") and ratio > SHORTFALL_NOTE_RATIO:
         print(f"the resolver gave up part of the twist on {summary['twist_shortfall_ticks']}"
-              f" ticks (twist_shortfall_ratio {ratio:.3g} > {SHORTFALL_NOTE_RATIO:g}; joint "
-              "bounds or obstacles)")
+              f" ticks (twist_shortfall_ratio {ratio:.3g} > {SHORTFALL_NOTE_RATIO:g}): a "
+              "joint's position, velocity, acceleration or jerk bound, or an obstacle "
+              "(active_bounds in the signals)")
     print(f"results: {folder.path.resolve()}")
     if "replay" in files:
         print(f"replay:  {(folder / 'replay.html').resolve()}")

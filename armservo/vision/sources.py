@@ -93,7 +93,10 @@ class FileSource:
         from armservo.vision.video import read_video
 
         self.path = Path(path)
-        self._frames = read_video(self.path)  # VideoIOError now if it cannot be opened
+        try:
+            self._frames = read_video(self.path)  # VideoIOError now if it cannot be opened
+        except VideoIOError as err:
+            raise VideoIOError(f"camera file:{self.path}: {err}") from None
         if fps is None:
             fps = _file_fps(self.path)
         if not (isinstance(fps, int | float) and math.isfinite(fps) and fps > 0):
