@@ -40,7 +40,7 @@ _API = {  # public name -> the module that holds it (and its name there)
     "load_robot_config": ("armservo.robot", "load_robot_config"),
     "load_signals": ("armservo.sim.record", "load_signals"),
     "Servo": ("armservo.servo", "Servo"),
-    "Command": ("armservo.servo", "Command"),
+    "Command": ("armservo.servo_command", "Command"),
     "FixedCamera": ("armservo.servo_laws", "FixedCamera"),
     "DaisyChain": ("armservo.servo_laws", "DaisyChain"),
     "SyntheticCamera": ("armservo.sim.synthetic_camera", "SyntheticCamera"),

@@ -21,60 +21,32 @@ from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from armservo.errors import ArmservoError, ConfigError, InvalidMeasurementError
+from armservo.errors import (
+    ArmservoError,
+    ConfigError,
+    DecompositionError,
+    InvalidMeasurementError,
+)
 from armservo.robot.inputs import check_vector
+from armservo.servo_command import Command
 from armservo.servo_desired import VIDEO_SUFFIXES, check_regulation, read_desired, vanishing_count
-from armservo.servo_laws import LAWS, build_law, hand_frame, law_camera, law_gains, pbvs_target
+from armservo.servo_laws import (
+    LAWS,
+    build_law,
+    check_chain,
+    hand_frame,
+    law_camera,
+    law_gains,
+    pbvs_target,
+)
 
 __all__ = ["Command", "LAWS", "Servo", "VIDEO_SUFFIXES", "WATCHDOG_PERIODS"]
 
 WATCHDOG_PERIODS = 5
 """Frame periods without a new measurement before the servo stops (the watchdog)."""
-
-
-
-@dataclass(frozen=True)
-class Command:
-    """One tick's command.
-
-    Attributes
-    ----------
-    qd : numpy.ndarray
-        Joint velocity to send, length nv (finite; within every limit).
-    status : str
-        ``"servoing"``, ``"stopping: <reason>"`` (a controlled stop under way) or
-        ``"stopped: <reason>"`` (at rest: ``qd`` is zero).
-    twist : numpy.ndarray
-        The law's body twist of the camera frame ``(v, w)`` (zeros while stopping).
-    e : numpy.ndarray
-        The law's translation error (3).
-    q_tilde : numpy.ndarray
-        The law's rotation error quaternion ``(q0, qv)`` (4).
-    pixel_error_px : float
-        Largest distance of a measured feature to its desired pixel (NaN unknown).
-    t : float
-        The robot time of the tick, s.
-    p_d : numpy.ndarray or None
-        The desired pixels of the tick ``(N, 2)``, the pinhole's (None while stopping).
-    """
-
-    qd: np.ndarray
-    status: str
-    twist: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    e: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    q_tilde: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
-    pixel_error_px: float = math.nan
-    t: float = math.nan
-    p_d: np.ndarray | None = None
-
-    @property
-    def stopped(self) -> bool:
-        """The arm is commanded at rest after a stop."""
-        return self.status.startswith("stopped")
 
 
 class Servo:
@@ -228,7 +200,7 @@ class Servo:
         if M:
             check_regulation(law, len(images), reference, normal, views)
         if law == "daisy-chain":
-            _check_chain(chain, reference, normal, views)
+            check_chain(chain, reference, normal, views)
         self.times, self.images = times, np.array([self._desired_pinhole(p) for p in images])
         p_star = self.images[-1] if reference is None else \
             self._desired_pinhole(read_desired(reference, None)[1][0])
@@ -394,6 +366,20 @@ class Servo:
         lens = self.chain.lens if self.undistort else None
         return p if lens is None else lens.undistort(p, self.chain.A2)
 
+    def _build_law(self, p: np.ndarray):
+        """The law, from the first measurement ``p`` (one more view of the target)."""
+        try:
+            return build_law(self.law_name, self.A, self.p_star, self.times, self.images,
+                             p, views=self.views, normal=self.normal, gains=self.gains,
+                             z_star_hat0=self.z_star_hat0, target=self.target,
+                             n_features=self.n_features, resolution=self.camera.resolution,
+                             camera=self.camera, hand=self.hand, chain=self.chain)
+        except DecompositionError as err:
+            if self.normal is not None or "normal prior" not in str(err):
+                raise
+            raise DecompositionError(f"{err}: the Servo's normal= n* (armservo servo "
+                                     f"--normal NX,NY,NZ) or views=") from None
+
     def _servo(self, q: np.ndarray, pixels, t: float, new: bool) -> Command:
         if isinstance(pixels, np.ndarray) and pixels.dtype == np.uint8:  # a frame
             if self.detector is None:
@@ -411,11 +397,7 @@ class Servo:
         self.camera.check_in_image(p[:self.n_rows - self.n_vanishing])  # lost: out of view
         p = self._pinhole(p)
         if self.law is None:  # built from the first measurement (a view for n*)
-            self.law = build_law(self.law_name, self.A, self.p_star, self.times, self.images,
-                                 p, views=self.views, normal=self.normal, gains=self.gains,
-                                 z_star_hat0=self.z_star_hat0, target=self.target,
-                                 n_features=self.n_features, resolution=self.camera.resolution,
-                                 camera=self.camera, hand=self.hand, chain=self.chain)
+            self.law = self._build_law(p)
         step = self.dt if self._t_prev is None or t <= self._t_prev else t - self._t_prev
         # rejected: raises, the law's state unchanged; its estimates advance by the
         # ramp-in's share of the step, as its twist does
@@ -443,19 +425,3 @@ class Servo:
                 self.stops[-1]["at_rest_t"] = t
             return Command(qd, f"stopped: {self._stop_reason}", t=t)
         return Command(qd, f"stopping: {self._stop_reason}", t=t)
-
-
-def _check_chain(chain, reference, normal, views) -> None:
-    """Chapter 4 takes ``p_r*`` as its reference, and pi*'s normal from ``R_r*``.
-
-    Raises
-    ------
-    ConfigError
-        No ``reference``, or a ``normal`` or ``views`` it does not use.
-    """
-    if reference is None:
-        raise ConfigError("law 'daisy-chain' needs reference= p_r*: the stationary patch "
-                          "pi* seen by the reference camera I_R")
-    if normal is not None or len(views):
-        raise ConfigError("law 'daisy-chain' takes pi*'s normal from DaisyChain.R_r_star "
-                          "(n_r* = R_r* e3); it does not use normal= or views=")

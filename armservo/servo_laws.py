@@ -17,7 +17,7 @@ if TYPE_CHECKING:  # light to import: the command line's parser reads FRAME_LAWS
 
 __all__ = ["LAWS", "VANISHING_LAWS", "FRAME_LAWS", "FixedCamera", "DaisyChain",
            "ARM_CH4_GAINS", "ARM_CH6_GAINS", "ARM_CH7_GAINS", "build_law", "hand_frame",
-           "law_camera", "law_gains", "pbvs_target"]
+           "check_chain", "law_camera", "law_gains", "pbvs_target"]
 
 LAWS = ("hu", "camera-to-hand", "daisy-chain", "catadioptric", "calibration-error",
         "uncalibrated", "ibvs", "pbvs", "2.5d")
@@ -411,3 +411,19 @@ def _vanishing_law(law: str, A: np.ndarray, desired: np.ndarray, n: int, gains,
     return UncalibratedServo(desired, n, bounds, np.asarray(gains["K_w"], float),
                              TranslationGains(np.asarray(gains["K_v"], float), Gamma),
                              true_parameters(A, z_star_hat0))
+
+
+def check_chain(chain, reference, normal, views) -> None:
+    """Chapter 4 takes ``p_r*`` as its reference, and pi*'s normal from ``R_r*``.
+
+    Raises
+    ------
+    ConfigError
+        No ``reference``, or a ``normal`` or ``views`` it does not use.
+    """
+    if reference is None:
+        raise ConfigError("law 'daisy-chain' needs reference= p_r*: the stationary patch "
+                          "pi* seen by the reference camera I_R")
+    if normal is not None or len(views):
+        raise ConfigError("law 'daisy-chain' takes pi*'s normal from DaisyChain.R_r_star "
+                          "(n_r* = R_r* e3); it does not use normal= or views=")

@@ -419,6 +419,17 @@ def test_a_bad_measurement_is_a_controlled_stop(scene, fault):
     assert not driver.read_state()[2].any()
 
 
+def test_a_still_desired_sequence_without_a_normal_says_how_to_give_it(scene):
+    """Two identical desired images and a first view at the same pose leave n*
+    ambiguous: a controlled stop whose reason names the option."""
+    still = np.stack([scene.desired, scene.desired])
+    servo = armservo.Servo(scene.robot, still, times=[0.0, 1.0])
+    cmd = servo.step(scene.home, scene.desired, 0.0)
+    assert cmd.status.startswith("stopped: DecompositionError"), cmd.status  # at rest
+    assert "normal= n* (armservo servo --normal NX,NY,NZ) or views=" in cmd.status
+    assert servo.law is None
+
+
 def test_watchdog_stops_a_stale_camera(scene):
     """Frames at 30 /s, then none: the stop begins 5 frame periods after the last one."""
     fp = 1.0 / 30.0
