@@ -26,10 +26,11 @@ Modules:
 
 - :mod:`~armservo.geometry.daisy_chain.homographies`: (4-35)-(4-38) and their
   decomposition on a known normal;
+- :mod:`~armservo.geometry.daisy_chain.kernels`: the compiled chain
+  (:func:`daisy_chain_4_38`, :func:`daisy_chain_4_39`, :func:`desired_depth_ratios_4_37`)
+  that the reconstructor and the compiled tick of Chapter 4 share;
 - :mod:`~armservo.geometry.daisy_chain.reconstruction`: (4-39), (4-40) and
-  :class:`DaisyChainReconstructor`; the compiled chain (:func:`daisy_chain_4_38`,
-  :func:`daisy_chain_4_39`, :func:`desired_depth_ratios_4_37`) that the reconstructor and
-  the compiled tick of Chapter 4 share;
+  :class:`DaisyChainReconstructor`;
 - :mod:`~armservo.geometry.daisy_chain.quaternion_441`: the quaternion convention of (4-41).
 """
 
@@ -40,6 +41,14 @@ from armservo.geometry.daisy_chain.homographies import (
     reference_normal,
     scaled_homography,
 )
+from armservo.geometry.daisy_chain.kernels import (
+    daisy_chain_4_38,
+    daisy_chain_4_39,
+    desired_depth_ratios_4_37,
+    m_prime_4_39,
+    raise_chain,
+    raise_desired,
+)
 from armservo.geometry.daisy_chain.quaternion_441 import (
     quaternion_4_41,
     quaternion_441_from_rotation,
@@ -48,14 +57,8 @@ from armservo.geometry.daisy_chain.quaternion_441 import (
 from armservo.geometry.daisy_chain.reconstruction import (
     DaisyChainReconstruction,
     DaisyChainReconstructor,
-    daisy_chain_4_38,
-    daisy_chain_4_39,
-    desired_depth_ratios_4_37,
     desired_reconstructor,
     desired_rotation_map_441,
-    m_prime_4_39,
-    raise_chain,
-    raise_desired,
     reconstruct_m_prime,
 )
 
