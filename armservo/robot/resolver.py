@@ -36,13 +36,8 @@ import numpy as np
 import pinocchio as pin
 
 from armservo._jit import entry_point
-from armservo.errors import (
-    ConfigError,
-    InfeasibleQPError,
-    InvalidResolverInputError,
-    ResolverError,
-)
-from armservo.robot.inputs import check_vector
+from armservo.errors import InvalidResolverInputError, ResolverError
+from armservo.robot.command_state import RAMP_IN_S, CommandState
 from armservo.robot.model import Robot
 from armservo.robot.qp_kernels import (
     ACTIVE_TOLERANCE,
@@ -52,18 +47,16 @@ from armservo.robot.qp_kernels import (
     LEAN_SOLVED,
     OK,
     check_tick,
-    commit_command,
     normal_equations,
     qp_bounds,
     qp_lean,
     qp_post,
     qp_setup,
     qp_unconstrained,
-    ramp_in,
-    stop_command,
     unconstrained_scratch,
 )
 from armservo.robot.qp_solvers import OSQP_DEFAULTS, QPSolvers, available_solvers, daqp_error
+from armservo.robot.resolver_checks import TickChecks, check_parameters
 from armservo.robot.resolver_result import ResolverResult
 from armservo.robot.singularity import SINGULARITY_DAMPING, SINGULARITY_THRESHOLD
 
@@ -71,18 +64,13 @@ __all__ = ["ACTIVE_TOLERANCE", "OSQP_DEFAULTS", "SINGULARITY_DAMPING", "SINGULAR
            "InvalidResolverInputError", "ResolverResult", "VelocityResolver",
            "available_solvers", "normal_equations", "qp_post", "qp_setup"]
 
-# the limits the bounds use are this much inside the stated ones (rounding never
-# reads as a limit exceeded)
-DYN_MARGIN = 1e-6
-# the ramp-in of the desired twist after a start (with the dynamics limits), s
-RAMP_IN_S = 1.0
 _ND, _F8, _S6 = np.ndarray, np.dtype(np.float64), (6,)
 _ZERO6 = np.zeros(6)
 _joint_jacobians, _frame_jacobian, _compute_frame_jacobian, _LOCAL = (
     pin.computeJointJacobians, pin.getFrameJacobian, pin.computeFrameJacobian, pin.LOCAL)
 
 
-class VelocityResolver(QPSolvers):
+class VelocityResolver(QPSolvers, CommandState, TickChecks):
     """Resolve a desired body twist of a frame into joint velocities with a QP.
 
     Parameters
@@ -174,35 +162,9 @@ class VelocityResolver(QPSolvers):
         dynamics_limits: bool = False,
         ramp_in: float = RAMP_IN_S,
     ) -> None:
-        if not 0 <= int(frame_id) < robot.model.nframes:
-            raise ConfigError(f"frame id {frame_id} out of range [0, {robot.model.nframes})")
-        if not (np.isfinite(dt) and dt > 0):
-            raise ConfigError(f"dt must be a positive time step, got {dt!r}")
-        if not (np.isfinite(damping) and damping > 0):
-            raise ConfigError(f"damping must be positive, got {damping!r}")
-        if not (np.isfinite(position_limit_gain) and 0 < position_limit_gain <= 1):
-            raise ConfigError(f"position_limit_gain must be in (0, 1], got {position_limit_gain!r}")
-        w = np.ones(6) if weights is None else np.array(weights, dtype=float).reshape(-1)
-        if w.shape != (6,) or not np.isfinite(w).all() or (w < 0).any():
-            raise ConfigError(f"weights must be 6 non-negative numbers, got {weights!r}")
-        if solver not in available_solvers():
-            raise ConfigError(f"unknown QP solver {solver!r}; available: {available_solvers()}")
-        for name, x in (("singularity_threshold", singularity_threshold),
-                        ("singularity_damping", singularity_damping)):
-            if (isinstance(x, bool) or not isinstance(x, int | float | np.floating | np.integer)
-                    or not (math.isfinite(x) and x >= 0)):
-                raise ConfigError(f"{name} must be a finite number >= 0, got {x!r}")
-        if not isinstance(singularity_speed_bound, bool | np.bool_):
-            raise ConfigError(
-                f"singularity_speed_bound must be True or False, got {singularity_speed_bound!r}")
-        if not isinstance(closed_form, bool | np.bool_):
-            raise ConfigError(f"closed_form must be True or False, got {closed_form!r}")
-        if not isinstance(dynamics_limits, bool | np.bool_):
-            raise ConfigError(f"dynamics_limits must be True or False, got {dynamics_limits!r}")
-        if isinstance(ramp_in, bool) or not isinstance(ramp_in, int | float) \
-                or not (math.isfinite(ramp_in) and ramp_in >= 0):
-            raise ConfigError(f"ramp_in must be a finite number of seconds >= 0, got "
-                              f"{ramp_in!r}")
+        w = check_parameters(robot, frame_id, dt, solver, weights, damping, position_limit_gain,
+                             singularity_threshold, singularity_damping,
+                             singularity_speed_bound, closed_form, dynamics_limits, ramp_in)
 
         self.robot = robot
         self.frame_id = int(frame_id)
@@ -236,14 +198,8 @@ class VelocityResolver(QPSolvers):
         self.lim[1, bv] = k * robot.q_max[bq]
         self.P[nv + 6] = -1.0
         self.P[nv + 6, bv] = bq
-        self.dynamics_limits = bool(dynamics_limits)
         self._dyn = self.P[nv + 13 + m:]  # a_max, j_max (inf: off), qd_prev, acc_prev
-        self._dyn[0] = robot.a_max * (1.0 - DYN_MARGIN) if dynamics_limits else np.inf
-        self._dyn[1] = robot.j_max * (1.0 - DYN_MARGIN) if dynamics_limits else np.inf
-        self.ramp_in = float(ramp_in) if dynamics_limits else 0.0
-        self.ramp_ticks = round(self.ramp_in / self.dt) if nv >= 2 else 0
-        if nv >= 2:  # the ramp-in's ticks (ramp_in, the kernel)
-            self._dyn[4, 1] = self.ramp_ticks
+        self._setup_dynamics(robot, dynamics_limits, ramp_in)
         v_bar = float(np.min(robot.v_max)) if nv else math.inf
         speed = 0.25 / v_bar ** 2 if singularity_speed_bound and 0 < v_bar < math.inf else 0.0
         self.wd = np.concatenate((w, [self.damping, k, self.dt, ACTIVE_TOLERANCE], np.zeros(6),
@@ -277,67 +233,6 @@ class VelocityResolver(QPSolvers):
         self._lean_hot = (robot.model, self._own_data, self.frame_id, self._lean, self.wd,
                           self.P, self.C, self._R)
         self._setup_solver(solver)
-
-    # --- the dynamics limits: the previous command ------------------------------------------
-    @property
-    def previous_command(self) -> np.ndarray:
-        """The last committed joint velocity (:meth:`commit`), length nv (a copy)."""
-        return self._dyn[2].copy()
-
-    @property
-    def previous_acceleration(self) -> np.ndarray:
-        """The acceleration of the last committed command, ``(qd - qd_prev) / dt``."""
-        return self._dyn[3].copy()
-
-    def commit(self, qd: np.ndarray) -> None:
-        """``qd`` was sent: the next tick's acceleration and jerk are counted from it.
-
-        :meth:`solve` does not commit (a solve is a question, a command is sent): the
-        caller commits what it applied. Without ``dynamics_limits`` it is only recorded.
-
-        Raises
-        ------
-        InvalidResolverInputError
-            ``qd`` not nv finite numbers (nothing changes).
-        """
-        qd = check_vector(qd, self.nv, "qd", InvalidResolverInputError)
-        commit_command(self.P, np.ascontiguousarray(qd, dtype=float), self.dt)
-
-    def ramp_scale(self) -> float:
-        """The share of the desired twist the next :meth:`solve` realizes: the ramp-in's
-        smoothstep after a (re)start (:func:`~armservo.robot.command_limits.ramp_in`), 1 after
-        it and without ``dynamics_limits``. A law's estimates advance by the same share of
-        ``dt`` (the loop passes ``dt * ramp_scale()``)."""
-        return float(ramp_in(self.P))
-
-    def reset_motion(self, qd: np.ndarray | None = None) -> None:
-        """The arm is at ``qd`` (default at rest) with no acceleration: a new start."""
-        v = np.zeros(self.nv) if qd is None else check_vector(
-            qd, self.nv, "qd", InvalidResolverInputError)
-        self._dyn[2], self._dyn[3] = v, 0.0
-        if self.nv >= 2:
-            self._dyn[4, 0] = 0.0  # the ramp-in starts again
-
-    def stop_step(self, q: np.ndarray) -> np.ndarray:
-        """One tick of a controlled stop at ``q``: every joint decelerates toward zero
-        speed as fast as its acceleration and jerk limits allow (at once without
-        ``dynamics_limits``), within the position bounds; committed. Call it every tick
-        until it returns zeros.
-
-        Returns
-        -------
-        numpy.ndarray
-            The tick's joint velocity command, length nv.
-
-        Raises
-        ------
-        InvalidResolverInputError
-            ``q`` not nq finite numbers (nothing changes).
-        """
-        q = self._as_q(q)
-        qd = np.zeros(self.nv)
-        stop_command(np.ascontiguousarray(q, dtype=float), self.wd, self.P, qd)
-        return qd
 
     def solve_qp(self, q: np.ndarray, twist: np.ndarray, lb: np.ndarray,
                  ub: np.ndarray) -> np.ndarray:
@@ -373,27 +268,6 @@ class VelocityResolver(QPSolvers):
         return self._solve_qp(lb, ub)
 
     # --- bounds ------------------------------------------------------------------------
-    @staticmethod
-    def _check_finite(q: np.ndarray, twist: np.ndarray) -> None:
-        if not np.isfinite(q).all():
-            raise ResolverError(f"q is not finite: {q}")
-        if not np.isfinite(twist).all():
-            raise ResolverError(f"twist is not finite: {twist}")
-
-    def _raise_infeasible(self, q: np.ndarray) -> None:
-        if not np.isfinite(q).all():
-            raise ResolverError(f"q is not finite: {q}")
-        # the bounds of qp_bounds, on a copy (check_tick refuses before writing them)
-        nv, P = self.nv, self.P.copy()
-        qp_bounds(np.asarray(q, dtype=float), self.wd, P)
-        bad = np.flatnonzero(~(P[nv + 2] - P[nv + 1] >= 0.0))
-        names = [self.robot.v_names[i] for i in bad]
-        raise InfeasibleQPError(
-            f"velocity bounds are infeasible (lb > ub) for joints {names}: q is outside its"
-            f" position limits by {self.robot.limit_violation(q):.3g}, more than one step"
-            " can recover"
-        )
-
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Compute the velocity bounds at ``q``.
 
@@ -423,24 +297,6 @@ class VelocityResolver(QPSolvers):
         return self.lb.copy(), self.ub.copy()
 
     # --- main ----------------------------------------------------------------------------
-    def _coerce(self, q: np.ndarray, twist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return self._as_q(q), check_vector(twist, 6, "twist", InvalidResolverInputError)
-
-    def _as_q(self, q: np.ndarray) -> np.ndarray:
-        return check_vector(q, self._qshape[0], "q", InvalidResolverInputError)
-
-    def _reject(self, q: np.ndarray, twist: np.ndarray) -> None:
-        """Raise the error of a tick :func:`check_tick` refused."""
-        self._as_q(q)  # not finite
-        check_vector(twist, 6, "twist", InvalidResolverInputError)
-        self._raise_infeasible(q)
-
-    def _check_out(self, out: object) -> None:
-        if type(out) is not ResolverResult or out.nv != self.nv:
-            raise InvalidResolverInputError(
-                f"out must be a ResolverResult of {self.nv} joints (ResolverResult.empty("
-                f"{self.nv})), got {type(out).__name__}")
-
     def _daqp_inline(self, q: np.ndarray, twist: np.ndarray) -> np.ndarray:
         x, _, flag, _ = self._daqp(*self._daqp_args)
         if flag < 1:
