@@ -234,7 +234,7 @@ class SceneCamera:
             self.model = spec.compile()
         except Exception as exc:  # mujoco raises ValueError with its own message
             raise ConfigError(f"SceneCamera: MuJoCo cannot compile the scene: {exc}") from None
-        from armservo.robot.mjcf import JointMap
+        from armservo.robot.joint_map import JointMap
 
         self.joint_map = JointMap(robot, self.model)
         self.data = mujoco.MjData(self.model)
