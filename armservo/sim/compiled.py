@@ -199,7 +199,7 @@ class CompiledTick:
         if self.path is not None:
             self.path(0.0)  # the camera's path: whatever it evaluates
         if self.held is not None and self.held.rendered:
-            from armservo.vision.render import load_kernel
+            from armservo.vision.render_homography import load_kernel
 
             load_kernel()
         if self.arm:

@@ -148,7 +148,7 @@ def load_kernels(plant, camera, controller, sensor=None, dt: float = 1e-3) -> No
                      SignalLog(1, log_shapes(plant, controller, sensor)), sensor).load()
         return
     if getattr(sensor, "target", None) is not None:  # rendered frames
-        from armservo.vision.render import load_kernel
+        from armservo.vision.render_homography import load_kernel
 
         load_kernel()
     T_wc, X, D = plant.sense(0.0)  # as log_shapes: the state of tick 0

@@ -28,7 +28,8 @@ from armservo.vision import (
     render,
     write_video,
 )
-from armservo.vision.render import _composite_pinhole, _composite_rays, _layers
+from armservo.vision.render import _composite_rays, _layers
+from armservo.vision.render_homography import _composite_pinhole
 
 HALF_SIDE = 0.35 * 0.45 * math.tan(math.radians(27.0))  # the arm scenarios' patch, ~0.08 m
 SUBPIX = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 100, 1e-5)
