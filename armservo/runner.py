@@ -11,7 +11,6 @@ arm, the post-processing stops, and the summary says ``"interrupted"`` and what 
 
 from __future__ import annotations
 
-import contextlib
 import sys
 import time
 from pathlib import Path
@@ -27,11 +26,19 @@ from armservo.errors import (
     UnknownScenarioError,
 )
 from armservo.interrupts import Interrupts
+from armservo.run_finalize import (
+    _aborter,
+    _check_folder,
+    _finalizing,
+    _folder,
+    _head,
+    _infeasible,
+)
 from armservo.run_limits import check_run_options
 from armservo.scenarios import REGISTRY, ScenarioOptions
 from armservo.sim.log import SignalLog
 from armservo.sim.loop import load_kernels, log_shapes
-from armservo.sim.run import loop_and_post, report, signame
+from armservo.sim.run import loop_and_post, report
 from armservo.sim.run_folder import RunFolder
 from armservo.sim.sensor import SensorOptions
 from armservo.sim.signals import ChunkWriter
@@ -61,30 +68,8 @@ def freeze_gains(gains: dict | None) -> tuple:
                         for k, v in gains.items()))
 
 
-def _folder(out, name: str, overwrite: bool) -> RunFolder:
-    if isinstance(out, RunFolder):
-        return out
-    return RunFolder(out, overwrite) if out is not None else RunFolder.fresh("runs", name)
-
-
-def _check_folder(out, name: str, overwrite: bool) -> None:
-    """Everything the folder needs, before anything is built, created or removed."""
-    if isinstance(out, RunFolder):
-        return
-    RunFolder.check(Path("runs") / name / ".new" if out is None else out, overwrite)
-
-
 def _say(verbose: bool):
     return (lambda msg: print(msg, file=sys.stderr, flush=True)) if verbose else None
-
-
-def _aborter(ctx: dict):
-    """``on_abort``: the last word before a second signal ends the process."""
-    def abort(signum: int) -> None:
-        print(f"armservo: aborted ({signame(signum)})", file=sys.stderr, flush=True)
-        if "folder" in ctx:
-            _aborted(ctx["folder"], ctx["head"], signum)
-    return abort
 
 
 def _checked(name: str, robot, duration, dt, solver, quaternion_sign, motion_scale,
@@ -333,44 +318,6 @@ def _stop_server(server) -> None:
         stop_process(server[0])
 
 
-def _aborted(folder: RunFolder, head: dict, signum: int) -> None:
-    folder.write_summary({**head, "status": "aborted", "signal": signame(signum),
-                          "note": "a second signal ended the process at once; the signals "
-                                  "written so far are in signals/"})
-
-
-@contextlib.contextmanager
-def _finalizing(folder: RunFolder, head: dict):
-    """Whatever ends the block, the summary is final: an exception that escapes before a
-    final summary was written is recorded as ``error: <Type>: <message>`` (or
-    ``interrupted``), then raised."""
-    try:
-        yield
-    except BaseException as err:
-        if not folder.finalized:
-            if isinstance(err, RunInterrupted | KeyboardInterrupt):
-                signum = getattr(err, "signum", 2)
-                status = {"status": "interrupted", "signal": signame(signum)}
-            else:
-                status = {"status": f"error: {type(err).__name__}: {err}"}
-            with contextlib.suppress(Exception):
-                folder.write_summary({**head, **status})
-        raise
-
-
-def _infeasible(folder: RunFolder, head: dict, motion_scale: float, err: FeasibilityError,
-                verbose: bool) -> dict:
-    """The folder of a scenario that cannot run on this robot and camera."""
-    summary = {**head, "status": f"infeasible: FeasibilityError: {err}", "phase": err.phase,
-               "time_s": err.time, "quantity": err.quantity, "remedy": err.remedy,
-               "motion_scale": motion_scale, "files": {"summary": "summary.json"}}
-    summary = folder.write_summary(summary)
-    if verbose:
-        print(f"{head['scenario']}: {summary['status']}")
-        print(f"results: {folder.path.resolve()}")
-    return summary
-
-
 def run_built(built, out: str | Path | RunFolder | None = None, headless: bool = True,
               progress: bool = True, replay: bool = True, verbose: bool = False,
               compiling: CompileWatch | None = None, overwrite: bool = False,
@@ -408,15 +355,6 @@ def run_built(built, out: str | Path | RunFolder | None = None, headless: bool =
     with _finalizing(folder, head):
         return _run(built, folder, head, headless, progress, replay, verbose, compiling,
                     speed, interrupts, server, wait, plots)
-
-
-def _head(built, folder: RunFolder) -> dict:
-    head = {"scenario": built.name, "robot": built.robot_name,
-            "controller": built.extra_summary.get("controller", "hu"), "status": "running",
-            "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
-            "folder": str(folder.path.resolve())}
-    folder.write_summary(head, provisional=True)
-    return head
 
 
 def _run(built, folder: RunFolder, head: dict, headless: bool, progress: bool,
