@@ -233,12 +233,13 @@ def test_every_arm_scenario_is_listed() -> None:
     assert sorted(ARM_SCENARIOS) == sorted(n for n, s in REGISTRY.items() if s.kind == "arm")
 
 
-@pytest.mark.parametrize("name", ARM_SCENARIOS)
+# arm-occluded is arm-eye-to-hand's task filmed in 3-D: the resolver sees the same twists
+@pytest.mark.parametrize("name", [n for n in ARM_SCENARIOS if n != "arm-occluded"])
 def test_every_arm_scenario_runs_on_the_mink_backend(run_once, name: str) -> None:
     """Two seconds of each on the UR5 through mink: it runs, says so, holds the limits,
-    and its pixel error is the pinocchio backend's to within a small fraction (the
-    kinematic setting: under the dynamics limits mink's QP is clipped into their bounds,
-    the pinocchio backend moves straight toward the twist)."""
+    and its pixel error is the pinocchio backend's to within a small fraction (without
+    the dynamics limits; with them, ``tests/robot/test_mink_backend.py`` holds mink's
+    command to the resolver's)."""
     s = run_once(name, robot="ur5", resolver="mink", duration=2.0,
                  dynamics_limits=False).summary
     p = run_once(name, robot="ur5", duration=2.0, dynamics_limits=False).summary

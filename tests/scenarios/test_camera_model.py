@@ -32,6 +32,23 @@ def test_tracking_converges_with_the_3d_camera(robot, tmp_path):
     assert (tmp_path / robot / "camera.mp4").is_file()
 
 
+def test_the_3d_camera_on_the_dynamic_plant_with_klt_latency_and_noise(tmp_path):
+    """The rendered camera with every sensor option, on the MuJoCo plant: KLT at 30 fps,
+    20 ms latency, 0.3 px noise. Measured (UR5, 8 s): 64 px to 1.14 px (0.71 px at
+    7.9 s), measurement 0.43 px RMS, measurement age 0.020-0.053 s."""
+    sensor = {**SENSOR, "features": "klt", "latency": 0.02, "pixel_noise": 0.3}
+    run = armservo.run("arm-regulation", duration=8.0, out=tmp_path / "r", sensor=sensor,
+                       plant="mujoco", replay=False, plots=False, progress=False)
+    s, sig = run.summary, run.signals
+    assert s["camera_model"] == "mujoco" and s["plant"] == "mujoco" and s["frames"] == 241
+    assert s["status"] in ("finished", "converged"), s["status"]
+    assert s["final_pixel_error_px"] <= 1.5 and 0.3 <= s["measurement_rms_px"] <= 0.6
+    age = sig["measurement_age"][100:]  # latency, plus the frame held up to a period
+    assert age.min() >= 0.02 - 1e-9 and age.max() <= 0.02 + 1 / 30 + s["dt_s"] + 1e-9
+    assert np.abs(sig["qd_measured"] - sig["qd"]).max() > 1e-3  # a dynamic plant lags
+    assert s["max_joint_acceleration_ratio"] <= 1.0 and s["max_joint_jerk_ratio"] <= 1.0
+
+
 def test_arm_occluded_stops_where_its_geometry_says(tmp_path):
     """The run stops with FeatureLostError naming the forearm, at the first frame whose
     rays from the camera to a feature's X-corner samples (the detector's) hit the arm,
