@@ -67,7 +67,8 @@ class RunOption:
     flag : str
         The command-line flag.
     type : str
-        ``"float"``, ``"int"``, ``"str"``, ``"bool"`` (a ``--no-NAME`` switch) or
+        ``"float"``, ``"int"``, ``"str"``, ``"bool"`` (a switch that turns the default
+        over: ``--no-NAME`` for a default True, ``--NAME`` for False) or
         ``"gains"`` (repeated ``NAME=VALUE``).
     default : object
         As ``run_scenario`` and a sweep spec take it.
@@ -161,6 +162,9 @@ RUN_OPTIONS: tuple[RunOption, ...] = (
        "how rendered frames are drawn: plane (the printed patch warped into the image) or "
        "mujoco (the scene in 3-D: the arm, obstacles and floor can hide the target)",
        choices=("plane", "mujoco"), sensor=True),
+    _O("shadows", "--shadows", "bool", False,
+       "the 3-D camera's light casts shadows (--camera-model mujoco; 4-5 times slower to "
+       "render)", sensor=True),
     _O("undistort", "--no-undistort", "bool", True,
        "hand the law the distorted pixels of the camera's lens (the robot config's "
        "distortion) instead of undistorting them", sensor=True),

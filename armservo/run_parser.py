@@ -78,7 +78,7 @@ def run_options(args: argparse.Namespace) -> dict:
     for o in options_for(RUN, COMPARE):
         v = getattr(args, o.dest)
         if o.type == "bool":
-            v = not v  # --no-NAME
+            v = (not o.default) if v else o.default  # the switch turns the default over
         elif o.type == "gains":
             v = parse_gains(v)
         (sensor if o.sensor else out)[o.name] = v

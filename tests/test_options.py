@@ -42,7 +42,7 @@ def test_the_parsers_and_the_sweep_take_their_options_from_the_table():
     assert OPTION["features"].choices == FEATURE_MODES
     args = build_parser().parse_args(["run", "ch3-tracking"])
     for o in options_for(RUN):
-        want = (not o.default) if o.type == "bool" else o.default
+        want = False if o.type == "bool" else o.default  # a switch is off by default
         assert getattr(args, o.dest) == want, o.name
 
 

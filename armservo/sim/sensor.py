@@ -59,6 +59,8 @@ class SensorOptions:
         a pinhole); False hands the law the distorted pixels. No effect without a lens.
     camera_model : str
         One of :data:`CAMERA_MODELS`: how rendered frames are drawn.
+    shadows : bool
+        The 3-D camera's light casts shadows (``camera_model = "mujoco"`` only).
     """
 
     features: str = "exact"
@@ -69,6 +71,7 @@ class SensorOptions:
     seed: int = 0
     undistort: bool = True
     camera_model: str = "plane"
+    shadows: bool = False
 
     def __post_init__(self) -> None:
         if self.features not in FEATURE_MODES:
@@ -80,6 +83,11 @@ class SensorOptions:
         if self.camera_model != "plane" and self.features == "exact":
             raise ConfigError(f"--camera-model {self.camera_model} renders camera frames: "
                               "use it with --features detect or klt")
+        if not isinstance(self.shadows, bool):
+            raise ConfigError(f"shadows must be a boolean, got {self.shadows!r}")
+        if self.shadows and self.camera_model != "mujoco":
+            raise ConfigError("--shadows are cast in the 3-D scene: use it with "
+                              "--camera-model mujoco")
         if self.fps is not None and not (math.isfinite(self.fps) and self.fps > 0):
             raise ConfigError(f"fps must be a finite number > 0, got {self.fps!r}")
         for name in ("latency", "pixel_noise", "image_noise"):
@@ -173,7 +181,7 @@ class Sensor:
 
                 robot, scene, floor = world
                 self.scene_camera = SceneCamera(robot, camera, self.target, scene=scene,
-                                                floor_height=floor)
+                                                floor_height=floor, shadows=options.shadows)
             self.detector = CornerDetector(self.target, camera)
             if options.features == "klt":
                 self.tracker = KLTTracker(self.detector)
@@ -365,6 +373,7 @@ class Sensor:
             "first_occlusion_t_s": self.first_occlusion_t,
             "occluders": dict(self.occluders)}
         return {"features": o.features, "camera_model": o.camera_model, **occl,
+                **({"shadows": o.shadows} if self.scene_camera is not None else {}),
                 "fps": o.fps, "latency_s": o.latency,
                 "lens": None if self.lens is None else list(self.lens.coefficients),
                 "undistort": bool(o.undistort and self.lens is not None),

@@ -150,8 +150,8 @@ def run_argv(scenario: str, options: dict) -> list[str]:
     argv = [scenario]
     for k, opt in OPTIONS.items():
         v = options[k]
-        if opt.type == "bool":  # --no-NAME
-            if not v:
+        if opt.type == "bool":  # a switch: --no-NAME, or --NAME
+            if v != opt.default:
                 argv.append(opt.flag)
             continue
         if v is None or (v == opt.default and k != "seed"):

@@ -246,3 +246,32 @@ def test_close(ur5, camera, target):
     sc.close()  # idempotent
     with pytest.raises(RuntimeError):
         sc.render(ur5.q_home, Tc, Tp)
+
+
+def test_shadows_from_the_options_to_the_light(ur5, camera, target):
+    """``--shadows`` reaches the 3-D camera's light, and darkens the floor beside the
+    arm (the arm stands between the light and the floor); without the 3-D camera it is
+    refused."""
+    from armservo.cli import build_parser
+    from armservo.errors import ConfigError
+    from armservo.run_parser import run_options
+    from armservo.sim.sensor import Sensor, SensorOptions
+
+    argv = ["run", "arm-regulation", "--features", "detect", "--camera-model", "mujoco",
+            "--shadows"]
+    opts = run_options(build_parser().parse_args(argv))["sensor"]
+    assert opts.shadows is True and SensorOptions("detect").shadows is False
+    with pytest.raises(ConfigError, match="--camera-model mujoco"):
+        SensorOptions("detect", shadows=True)
+    frames = []
+    for o in (SensorOptions("detect", camera_model="mujoco"), opts):
+        s = Sensor(camera, o, 1e-3, patch=(target.points, lambda t, T: T),
+                   world=(ur5, None, 0.0))
+        assert bool(s.scene_camera.model.light_castshadow.any()) is o.shadows
+        Tc = lookat(np.array([1.2, 0.9, 1.1]), np.array([0.0, 0.0, 0.4]))
+        Tp = pin.SE3(np.eye(3), np.array([5.0, 5.0, 0.0]))  # the patch out of view
+        frames.append(s.scene_camera.render(ur5.q_home, Tc, Tp).astype(float))
+        s.scene_camera.close()
+    darker = frames[0] - frames[1]  # grey levels
+    assert np.count_nonzero(darker > 10) > 1000  # measured 3766 px, up to 126 darker
+    assert darker.min() > -20  # nothing lit more
