@@ -151,6 +151,9 @@ class Servo:
     watchdog_periods : int
         Frame periods without a new measurement (``pixels=None``) before a controlled stop.
 
+    Making a Servo compiles its law's kernels, or loads them from the disk cache (the
+    first time, tens of seconds), so that no step on the robot's clock waits for one.
+
     Raises
     ------
     ConfigError
@@ -226,6 +229,7 @@ class Servo:
         frame = hand_frame(law, hand, self.robot, chain)  # ConfigError, UnknownFrameError
         self.resolver = VelocityResolver(self.robot, frame, self.dt,
                                          dynamics_limits=bool(dynamics_limits))
+        self._load_kernels()  # no compile on the robot's clock, at the first step
         self.law = None  # built from the first measurement (the normal n* needs it)
         self._p = None  # the last measurement
         self._t_meas = -math.inf  # the robot time of the last new measurement
@@ -365,6 +369,29 @@ class Servo:
             return self._pinhole(p)
         lens = self.chain.lens if self.undistort else None
         return p if lens is None else lens.undistort(p, self.chain.A2)
+
+    def _load_kernels(self) -> None:
+        """Compile, or load from the disk cache, the kernels of the law and of the stop
+        before the first step: a first compile takes seconds, which a robot's clock does
+        not wait for. The law built for it (with a stand-in normal) is dropped."""
+        from armservo._jit import preload
+        from armservo.robot.qp_kernels import ramp_in, stop_command
+
+        res = self.resolver
+        preload(ramp_in, res.P)
+        preload(stop_command, np.zeros(self.robot.nq), res.wd, res.P, np.zeros(self.robot.nv))
+        p = np.ascontiguousarray(np.resize(self.images[0], (self.n_rows, 2)), dtype=float)
+        try:
+            law = build_law(self.law_name, self.A, self.p_star, self.times, self.images, p,
+                            views=self.views, gains=self.gains, z_star_hat0=self.z_star_hat0,
+                            normal=np.array([0.0, 0.0, 1.0]) if self.normal is None
+                            else self.normal, target=self.target,
+                            n_features=self.n_features, resolution=self.camera.resolution,
+                            camera=self.camera, hand=self.hand, chain=self.chain)
+        except ArmservoError:  # the first step says why
+            return
+        if hasattr(law, "kernel") and hasattr(law, "kernel_args"):
+            preload(law.kernel, p, 0.0, self.dt, *law.kernel_args)
 
     def _build_law(self, p: np.ndarray):
         """The law, from the first measurement ``p`` (one more view of the target)."""

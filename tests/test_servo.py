@@ -551,3 +551,28 @@ def test_numpy_times_and_unreadable_files(scene, tmp_path):
             armservo.Servo(scene.robot, path, normal=[0, 0, 1])
     cmd = servo.step(q, [["a", "b"]] * 4, 1.001)  # not numbers: a controlled stop
     assert cmd.status.startswith("stopping: InvalidMeasurementError")
+
+
+def test_the_law_is_compiled_before_the_first_step():
+    """A first compile takes seconds, which a robot's clock does not wait for (a cold
+    cache once made ``armservo servo`` on franky-sim miss its file's frames): the Servo
+    loads its law's kernel and the stop's when made. In a fresh process, so nothing else
+    loaded them."""
+    import subprocess
+    import sys
+
+    code = """
+import numpy as np, armservo
+from armservo.control.quaternion_tracking import step_3_3
+from armservo.robot.qp_kernels import stop_command
+from armservo.sim.synthetic_camera import SyntheticCamera
+robot = armservo.load_robot("ur5")
+cam = SyntheticCamera.facing(robot, robot.q_home, depth=0.5)
+assert not step_3_3.signatures
+servo = armservo.Servo(robot, cam.pixels(robot.q_home), normal=[0.0, 0.0, 1.0])
+print(len(step_3_3.signatures), len(stop_command.signatures), servo.law is None)
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["1", "1", "True"], r.stdout
