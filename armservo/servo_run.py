@@ -46,8 +46,9 @@ def _check(driver: str, host: str | None, desired_video, out, overwrite: bool, d
 
     if law not in FRAME_LAWS:
         raise ConfigError(f"--law must be one of {list(FRAME_LAWS)} (the printed target's "
-                          f"detector on a wrist camera: no vanishing points, mirror, fixed "
-                          f"or moving camera), got {law!r}")
+                          f"detector finds no vanishing points, and the camera is a "
+                          f"pinhole on the wrist: no mirror, fixed or moving camera), got "
+                          f"{law!r}")
     if driver not in DRIVERS:
         raise ConfigError(f"--driver must be one of {list(DRIVERS)}, got {driver!r}")
     if driver == "franky" and not host:
