@@ -32,7 +32,13 @@ from armservo.errors import (
 )
 from armservo.robot.inputs import check_vector
 from armservo.servo_command import Command
-from armservo.servo_desired import VIDEO_SUFFIXES, check_regulation, read_desired, vanishing_count
+from armservo.servo_desired import (
+    VIDEO_SUFFIXES,
+    check_general_position,
+    check_regulation,
+    read_desired,
+    vanishing_count,
+)
 from armservo.servo_laws import (
     LAWS,
     build_law,
@@ -203,15 +209,23 @@ class Servo:
         if M:
             check_regulation(law, len(images), reference, normal, views)
         if law == "daisy-chain":
-            check_chain(chain, reference, normal, views)
+            check_chain(chain, reference, normal, views, images.shape[1])
         self.times, self.images = times, np.array([self._desired_pinhole(p) for p in images])
         p_star = self.images[-1] if reference is None else \
-            self._desired_pinhole(read_desired(reference, None)[1][0])
+            self._desired_pinhole(read_desired(reference, None, name="reference")[1][0])
         if p_star.shape != self.images.shape[1:]:
             raise InvalidMeasurementError(f"reference must be {self.images.shape[1:]} pixels,"
                                           f" got {p_star.shape}")
         self.p_star = p_star
-        self.views = [read_desired(v, None)[1][0] for v in views]
+        self.views = [read_desired(v, None, name=f"views[{i}]")[1][0]
+                      for i, v in enumerate(views)]
+        if law != "catadioptric":  # a pinhole's images: no 3 features collinear
+            n = self.images.shape[1] - M
+            check_general_position(self.images, n)
+            if reference is not None:
+                check_general_position(p_star[None], n, "reference")
+            for i, v in enumerate(self.views):
+                check_general_position(v[None], n, f"views[{i}]")
         self.normal = None
         if normal is not None:
             n = np.array(normal, dtype=float).reshape(-1)

@@ -9,10 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from armservo.errors import ConfigError, InvalidMeasurementError
+from armservo.errors import ConfigError, DegenerateFeaturesError, InvalidMeasurementError
 from armservo.servo_laws import VANISHING_LAWS
 
-__all__ = ["VIDEO_SUFFIXES", "check_regulation", "read_desired", "vanishing_count"]
+__all__ = ["VIDEO_SUFFIXES", "check_general_position", "check_regulation", "read_desired",
+           "vanishing_count"]
 
 VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov", ".webm")
 """The files a desired video may be (else a folder of PNG frames)."""
@@ -58,17 +59,18 @@ def check_regulation(law: str, n_images: int, reference, normal, views) -> None:
                           f"desired image and does not use it")
 
 
-def read_desired(desired, times, detector=None, vanishing: int = 0
+def read_desired(desired, times, detector=None, vanishing: int = 0, name: str = "desired"
              ) -> tuple[np.ndarray, np.ndarray]:
     """``(times, images)`` of a desired image or sequence (see :class:`Servo`);
-    ``vanishing`` of each image's rows are vanishing points."""
+    ``vanishing`` of each image's rows are vanishing points; ``name``: the argument's, in
+    the errors."""
     if isinstance(desired, str | Path):
         path = Path(desired)
         if not path.exists():
-            raise ConfigError(f"desired: no such file or folder {str(desired)!r}")
+            raise ConfigError(f"{name}: no such file or folder {str(desired)!r}")
         if path.suffix != ".npz":
             if not (path.is_dir() or path.suffix.lower() in VIDEO_SUFFIXES):
-                raise ConfigError(f"desired {path}: not pixels, an .npz, a video file "
+                raise ConfigError(f"{name} {path}: not pixels, an .npz, a video file "
                                   f"({', '.join(VIDEO_SUFFIXES)}) or a folder of PNG frames")
             return _desired_video(path, detector)
         try:
@@ -77,21 +79,23 @@ def read_desired(desired, times, detector=None, vanishing: int = 0
                     raise ConfigError(f"{path}: no 'images' array")
                 desired, times = f["images"], f["times"] if "times" in f else times
         except (OSError, ValueError) as err:  # not a readable .npz of numbers
-            raise ConfigError(f"desired {path}: not a readable .npz of numbers: {err}") \
+            raise ConfigError(f"{name} {path}: not a readable .npz of numbers: {err}") \
                 from None
     try:
         images = np.array(desired, dtype=float)
     except (TypeError, ValueError):
-        raise InvalidMeasurementError("desired must be numbers: (N, 2) or (K, N, 2) pixels")\
+        raise InvalidMeasurementError(f"{name} must be numbers: (N, 2) or (K, N, 2) pixels")\
             from None
     if images.ndim == 2:
         images = images[None]
     if images.ndim != 3 or images.shape[2] != 2 or images.shape[1] - vanishing < 4 \
             or not np.isfinite(images).all():
         rows = "N" if not vanishing else f"N + {vanishing}"
+        bad = "" if images.ndim != 3 or np.isfinite(images).all() else \
+            f" with NaN/inf in image {int(np.flatnonzero(~np.isfinite(images).all((1, 2)))[0])}"
         raise InvalidMeasurementError(
-            f"desired must be ({rows}, 2) or (K, {rows}, 2) finite pixels of N >= 4 "
-            f"features, got shape {images.shape}")
+            f"{name} must be ({rows}, 2) or (K, {rows}, 2) finite pixels of N >= 4 "
+            f"features, got shape {images.shape}{bad}")
     if times is None:
         if len(images) != 1:
             raise InvalidMeasurementError("a desired sequence needs its times")
@@ -102,6 +106,27 @@ def read_desired(desired, times, detector=None, vanishing: int = 0
             raise InvalidMeasurementError(
                 f"times must be {len(images)} increasing finite numbers, got {times!r}")
     return t, images
+
+
+def check_general_position(images: np.ndarray, n: int, name: str = "desired") -> None:
+    """Each image's ``n`` features in general position: 4 of them with no 3 collinear,
+    none coincident (a law's homography, or its interaction matrix, needs that).
+
+    Raises
+    ------
+    DegenerateFeaturesError
+        Coincident or collinear features in an image (named, with its index).
+    """
+    from armservo import status as st
+    from armservo.geometry.homography.estimation import check_features, features_status
+
+    for k, p in enumerate(images):
+        if features_status(np.ascontiguousarray(p[:n]))[0] == st.OK:
+            continue
+        try:  # the message: which points
+            check_features(p[:n], name if len(images) == 1 else f"{name}[{k}]")
+        except DegenerateFeaturesError as err:
+            raise DegenerateFeaturesError(f"{err}: the law cannot servo to it") from None
 
 
 def _desired_video(path: Path, detector) -> tuple[np.ndarray, np.ndarray]:

@@ -139,7 +139,8 @@ class DaisyChain:
         ------
         ConfigError
             ``frame`` not a string, ``R_r_star`` not a rotation matrix, ``s`` not (N, 3)
-            finite numbers with N >= 4.
+            finite numbers with N >= 4, not coplanar, or with coincident or 3 collinear
+            points.
         CameraParameterError
             ``reference_camera`` not an intrinsic matrix or a pinhole camera.
         """
@@ -162,6 +163,7 @@ class DaisyChain:
         if s.ndim != 2 or s.shape[1] != 3 or len(s) < 4 or not np.isfinite(s).all():
             raise ConfigError(f"DaisyChain.s must be (N, 3) finite feature points in F with "
                               f"N >= 4, got {self.s!r}")
+        _check_patch(s)
         object.__setattr__(self, "s", s)
 
     @property
@@ -174,6 +176,35 @@ class DaisyChain:
     def lens(self):
         """I_R's lens, or None."""
         return getattr(self.reference_camera, "lens", None)
+
+
+PLANE_TOL = 1e-6
+"""pi's points are coplanar when their spread off the best plane is at most ``PLANE_TOL``
+times their spread in it (singular values of the centred points)."""
+
+
+def _check_patch(s: np.ndarray) -> None:
+    """pi is a planar patch: its points coplanar, none coincident, no 3 collinear (its
+    homographies are Chapter 4's measurements).
+
+    Raises
+    ------
+    ConfigError
+    """
+    import numpy as np
+
+    from armservo.errors import DegenerateFeaturesError
+    from armservo.geometry.homography.estimation import check_features
+
+    c = s - s.mean(axis=0)
+    _, sv, Vt = np.linalg.svd(c)
+    if not sv[1] > 0 or sv[2] > PLANE_TOL * sv[0]:
+        raise ConfigError(f"DaisyChain.s: pi's points must span a plane (Chapter 4's patches "
+                          f"are planar); singular values of the centred points {sv}")
+    try:  # the points in the plane's own coordinates
+        check_features(c @ Vt[:2].T, "DaisyChain.s")
+    except DegenerateFeaturesError as err:
+        raise ConfigError(str(err)) from None
 
 
 def hand_frame(law: str, hand, robot, chain=None) -> int:
@@ -413,13 +444,15 @@ def _vanishing_law(law: str, A: np.ndarray, desired: np.ndarray, n: int, gains,
                              true_parameters(A, z_star_hat0))
 
 
-def check_chain(chain, reference, normal, views) -> None:
-    """Chapter 4 takes ``p_r*`` as its reference, and pi*'s normal from ``R_r*``.
+def check_chain(chain, reference, normal, views, n: int) -> None:
+    """Chapter 4 takes ``p_r*`` as its reference, and pi*'s normal from ``R_r*``; ``n``:
+    the desired images' features, one per point of ``chain.s``.
 
     Raises
     ------
     ConfigError
-        No ``reference``, or a ``normal`` or ``views`` it does not use.
+        No ``reference``, a ``normal`` or ``views`` it does not use, or ``chain.s`` not of
+        ``n`` points.
     """
     if reference is None:
         raise ConfigError("law 'daisy-chain' needs reference= p_r*: the stationary patch "
@@ -427,3 +460,6 @@ def check_chain(chain, reference, normal, views) -> None:
     if normal is not None or len(views):
         raise ConfigError("law 'daisy-chain' takes pi*'s normal from DaisyChain.R_r_star "
                           "(n_r* = R_r* e3); it does not use normal= or views=")
+    if isinstance(chain, DaisyChain) and len(chain.s) != n:  # else hand_frame's error
+        raise ConfigError(f"DaisyChain.s has {len(chain.s)} points, the desired images {n} "
+                          f"features: one point of pi per feature")

@@ -232,7 +232,7 @@ def test_chapter_4_a_moving_camera_films_the_hand_and_a_stationary_patch(name):
     """Chapter 4's daisy chain in the user's loop: the measurements are pi then pi* in
     the drone camera; the desired images are I_R's. Measured on both arms: 36 px at the
     start, 2.2 px at 4 s, 0.0046 px at 8 s (true error in I against the taught pose)."""
-    from armservo.errors import CameraParameterError
+    from armservo.errors import CameraParameterError, DegenerateFeaturesError
 
     ds = DaisyScene(name)
     servo = ds.servo()
@@ -276,6 +276,22 @@ def test_chapter_4_a_moving_camera_films_the_hand_and_a_stationary_patch(name):
         armservo.DaisyChain(frame, ds.chain.A2, np.eye(3), ds.chain.s[:3])
     with pytest.raises(CameraParameterError):
         armservo.DaisyChain(frame, np.ones((3, 3)), np.eye(3), ds.chain.s)
+    s = ds.chain.s
+    bent = s.copy()
+    bent[3, 2] += 0.01  # pi is planar
+    with pytest.raises(ConfigError, match="must span a plane"):
+        armservo.DaisyChain(frame, ds.chain.A2, np.eye(3), bent)
+    line = s.copy()
+    line[2] = 0.5 * (s[0] + s[1])
+    with pytest.raises(ConfigError, match="no 4 points in general position"):
+        armservo.DaisyChain(frame, ds.chain.A2, np.eye(3), line)
+    five = np.vstack((s, 0.5 * (s[0] + s[2]) + 0.1 * (s[1] - s[0])))  # in the plane
+    with pytest.raises(ConfigError, match="has 5 points, the desired images 4"):
+        ds.servo(chain=armservo.DaisyChain(frame, ds.chain.A2, ds.chain.R_r_star, five))
+    p_r = ds.teach.p_star.copy()
+    p_r[1] = p_r[0]
+    with pytest.raises(DegenerateFeaturesError, match="^reference: points 1 and 2"):
+        ds.servo(reference=p_r)
 
 
 def test_chapter_5_tracks_through_a_catadioptric_camera(scene):
@@ -514,6 +530,34 @@ def test_config_errors(scene):
         armservo.Servo(scene.robot, __file__, normal=[0, 0, 1])  # a .py file
     with pytest.raises(ConfigError, match="detector"):
         armservo.Servo(scene.robot, Path(__file__).parent, normal=[0, 0, 1])  # frames
+
+
+@pytest.mark.parametrize("law", ["hu", "ibvs", "pbvs", "2.5d"])
+def test_degenerate_desired_images_are_refused_up_front(scene, law):
+    """Coincident or collinear desired features, in any image of a sequence, in the
+    reference or in a view: refused when the servo is made, the argument named."""
+    from armservo.errors import DegenerateFeaturesError
+
+    one = scene.desired.copy()
+    one[1] = one[0]
+    with pytest.raises(DegenerateFeaturesError, match=r"^desired: points 1 and 2 coincide"):
+        armservo.Servo(scene.robot, one, law=law, normal=[0, 0, 1])
+    seq = np.stack([scene.desired] * 5)
+    seq[3, 2] = seq[3, 0] + 0.25 * (seq[3, 1] - seq[3, 0])  # on the line of 1 and 2
+    with pytest.raises(DegenerateFeaturesError, match=r"^desired\[3\]: no 4 points"):
+        armservo.Servo(scene.robot, seq, times=np.arange(5) * 0.1, law=law, normal=[0, 0, 1])
+    if law == "hu":
+        with pytest.raises(DegenerateFeaturesError, match="^reference: points 1 and 2"):
+            armservo.Servo(scene.robot, seq[:3], times=[0.0, 0.1, 0.2], reference=one)
+        with pytest.raises(DegenerateFeaturesError, match=r"^views\[1\]: points 1 and 2"):
+            armservo.Servo(scene.robot, scene.desired, views=[scene.desired, one])
+        nan = scene.desired.copy()
+        nan[2, 0] = np.nan
+        with pytest.raises(InvalidMeasurementError, match="^reference .*NaN/inf in image 0"):
+            armservo.Servo(scene.robot, seq[:3], times=[0.0, 0.1, 0.2], reference=nan)
+    kw = {"target": scene.camera.points} if law == "pbvs" else {}
+    assert len(armservo.Servo(scene.robot, seq[:3], times=[0.0, 0.1, 0.2], law=law,
+                              normal=[0, 0, 1], **kw).images) == 3  # the good ones pass
 
 
 def test_converges_on_the_mujoco_plant(scene):
