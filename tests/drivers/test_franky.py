@@ -17,7 +17,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator
@@ -181,8 +180,8 @@ class Run:
 def _loop(driver: FrankyDriver, task: Task, servo: Servo, horizon: float,
           sigint_after: float | None = None) -> Run:
     """``read_state -> pixels -> servo.step -> command`` for ``horizon`` robot s (or until
-    the servo stopped); a SIGINT ``sigint_after`` robot s in (sent from another thread)
-    turns into ``servo.stop`` and the stop's commands until ``Command.stopped``."""
+    the servo stopped); a SIGINT ``sigint_after`` robot s in turns into ``servo.stop``
+    and the stop's commands until ``Command.stopped``."""
     ts, qs, dqs, cmds = [], [], [], []
 
     def keep(t: float, q: np.ndarray, dq: np.ndarray) -> None:
@@ -199,7 +198,9 @@ def _loop(driver: FrankyDriver, task: Task, servo: Servo, horizon: float,
             keep(t, q, dq)
             if sigint_after is not None and not fired and t - t0 >= sigint_after:
                 fired = True
-                threading.Thread(target=os.kill, args=(os.getpid(), signal.SIGINT)).start()
+                # from this thread: a helper thread can be held off the CPU for seconds
+                # while franky's control thread runs at SCHED_FIFO (as root, 2 cores)
+                os.kill(os.getpid(), signal.SIGINT)
             cmd = servo.step(q, task.pixels(q), t)
             cmds.append(cmd)
             driver.command(cmd.qd)
