@@ -192,14 +192,15 @@ def _loop(driver: FrankyDriver, task: Task, servo: Servo, horizon: float,
     interrupted_at = None
     t0 = driver.read_state()[0]
     fired = False
+    # Python's own SIGINT handler (KeyboardInterrupt): a process started in the
+    # background by a non-interactive shell inherits SIGINT ignored, and keeps it so
+    old_handler = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         while True:
             t, q, dq = driver.read_state()
             keep(t, q, dq)
             if sigint_after is not None and not fired and t - t0 >= sigint_after:
                 fired = True
-                # from this thread: a helper thread can be held off the CPU for seconds
-                # while franky's control thread runs at SCHED_FIFO (as root, 2 cores)
                 os.kill(os.getpid(), signal.SIGINT)
             cmd = servo.step(q, task.pixels(q), t)
             cmds.append(cmd)
@@ -218,6 +219,8 @@ def _loop(driver: FrankyDriver, task: Task, servo: Servo, horizon: float,
                 break
             t, q, dq = driver.read_state()
             cmd = servo.step(q, None, t)
+    finally:
+        signal.signal(signal.SIGINT, old_handler)
     driver.stop()
     keep(*driver.read_state())
     return Run(np.array(ts), np.array(qs), np.array(dqs), cmds, interrupted_at)
