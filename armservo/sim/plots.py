@@ -18,13 +18,24 @@ __all__ = ["write_plots", "E_UNITS"]
 _MAX_POINTS = 2000  # samples drawn per curve: a run of 10 s at 1 kHz is decimated by 5
 
 
+# margins, inches: room for the y label and tick labels, the title, the x label (fixed,
+# not a layout engine's: constrained layout cost 40 % of each plot)
+_LEFT, _RIGHT, _TOP, _BOTTOM, _GAP = 1.0, 0.2, 0.35, 0.5, 0.15
+
+
 def _figure(*args, **kwargs):
+    """A figure and its axes, with the fixed margins above."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg  # matplotlib: only to plot
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=kwargs.pop("figsize"), layout=kwargs.pop("layout", None))
+    w, h = figsize = kwargs.pop("figsize")
+    fig = Figure(figsize=figsize)
     FigureCanvasAgg(fig)
     axes = fig.subplots(*args, **kwargs)
+    rows = args[0] if args else 1
+    fig.subplots_adjust(left=_LEFT / w, right=1 - _RIGHT / w, top=1 - _TOP / h,
+                        bottom=_BOTTOM / h,
+                        hspace=_GAP * rows / max(h - _TOP - _BOTTOM - _GAP * (rows - 1), 0.1))
     return fig, axes
 
 
@@ -48,7 +59,7 @@ def _stack(path: Path, t: np.ndarray, y: np.ndarray, labels: list[str], title: s
            unit: str | tuple[str, ...]) -> Path:
     n = y.shape[1]
     units = unit if isinstance(unit, tuple) else (unit,) * n
-    fig, axes = _figure(n, 1, figsize=(7, 1.6 * n + 0.8), sharex=True, layout="constrained")
+    fig, axes = _figure(n, 1, figsize=(7, 1.6 * n + 0.8), sharex=True)
     axes = np.atleast_1d(axes)
     for k, ax in enumerate(axes):
         ax.plot(t, y[:, k], lw=1.2)
@@ -61,7 +72,7 @@ def _stack(path: Path, t: np.ndarray, y: np.ndarray, labels: list[str], title: s
 
 def _lyapunov(path: Path, t: np.ndarray, V: np.ndarray) -> Path:
     """V(t) on a log scale (its tail spans decades), title and labels inside the figure."""
-    fig, ax = _figure(figsize=(7, 3), layout="constrained")
+    fig, ax = _figure(figsize=(7, 3))
     pos = V > 0
     ax.semilogy(t[pos], V[pos], lw=1.2)
     ax.set_xlabel("time [s]")
@@ -84,7 +95,6 @@ def _pixels(path: Path, t: np.ndarray, p: np.ndarray, pd: np.ndarray | None,
     axes[0].set_title(title)
     axes[0].legend(fontsize=7, ncol=4)
     axes[1].set_xlabel("time [s]")
-    fig.subplots_adjust(left=0.12, right=0.97, top=0.93, bottom=0.1, hspace=0.1)
     return _save(fig, path)
 
 
@@ -166,7 +176,7 @@ def write_plots(out: Path, log, groups: dict[str, tuple[int, int]] | None = None
 
 
 def _depth(path: Path, t: np.ndarray, z_hat: np.ndarray, z_star: float | None) -> Path:
-    fig, ax = _figure(figsize=(7, 3), layout="constrained")
+    fig, ax = _figure(figsize=(7, 3))
     ax.plot(t, z_hat, lw=1.2, label="z*-hat (estimate)")
     if z_star is not None:
         ax.axhline(z_star, color="k", ls="--", lw=1.0, label=f"z* = {z_star:.4g} m (true)")
@@ -179,7 +189,7 @@ def _depth(path: Path, t: np.ndarray, z_hat: np.ndarray, z_star: float | None) -
 
 
 def _pixel_error(path: Path, t: np.ndarray, err: np.ndarray) -> Path:
-    fig, ax = _figure(figsize=(7, 3), layout="constrained")
+    fig, ax = _figure(figsize=(7, 3))
     n = err.shape[1]
     every = max(1, len(t) // 12)
     for k in range(n):  # a line style and a staggered marker per point: none hides another
