@@ -41,8 +41,8 @@ _API = {  # public name -> the module that holds it (and its name there)
     "load_signals": ("armservo.sim.record", "load_signals"),
     "Servo": ("armservo.servo", "Servo"),
     "Command": ("armservo.servo_command", "Command"),
-    "FixedCamera": ("armservo.servo_laws", "FixedCamera"),
-    "DaisyChain": ("armservo.servo_laws", "DaisyChain"),
+    "FixedCamera": ("armservo.servo_setups", "FixedCamera"),
+    "DaisyChain": ("armservo.servo_setups", "DaisyChain"),
     "SyntheticCamera": ("armservo.sim.synthetic_camera", "SyntheticCamera"),
     "ArmservoError": ("armservo.errors", "ArmservoError"),
 }

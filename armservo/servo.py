@@ -36,18 +36,12 @@ from armservo.servo_desired import (
     VIDEO_SUFFIXES,
     check_general_position,
     check_regulation,
+    measured_pixels,
     read_desired,
     vanishing_count,
 )
-from armservo.servo_laws import (
-    LAWS,
-    build_law,
-    check_chain,
-    hand_frame,
-    law_camera,
-    law_gains,
-    pbvs_target,
-)
+from armservo.servo_laws import LAWS, build_law, law_camera, law_gains, pbvs_target
+from armservo.servo_setups import check_chain, hand_frame
 
 __all__ = ["Command", "LAWS", "Servo", "VIDEO_SUFFIXES", "WATCHDOG_PERIODS"]
 
@@ -100,12 +94,12 @@ class Servo:
     chain : DaisyChain, optional
         ``law="daisy-chain"`` (Chapter 4, (4-52), (4-54), (4-55)): the servo's camera I
         moves on its own path and films pi on the hand, then pi*; a
-        :class:`~armservo.servo_laws.DaisyChain` names pi's robot frame (the one
+        :class:`~armservo.servo_setups.DaisyChain` names pi's robot frame (the one
         controlled), the reference camera I_R, the a-priori ``R_r*`` and the patches'
         shape. ``step`` takes ``2N`` rows: pi, then pi*.
     hand : FixedCamera, optional
         ``law="camera-to-hand"`` (Section 3.4, (3-37)-(3-40)): the camera is fixed and
-        watches a patch on the hand; a :class:`~armservo.servo_laws.FixedCamera` names the
+        watches a patch on the hand; a :class:`~armservo.servo_setups.FixedCamera` names the
         patch's robot frame (the one controlled), the a-priori orientation ``R*`` of the
         reference patch frame relative to the camera, and the estimate ``s_hat0``.
     vanishing_points : int
@@ -422,19 +416,7 @@ class Servo:
                                      f"--normal NX,NY,NZ) or views=") from None
 
     def _servo(self, q: np.ndarray, pixels, t: float, new: bool) -> Command:
-        if isinstance(pixels, np.ndarray) and pixels.dtype == np.uint8:  # a frame
-            if self.detector is None:
-                raise ConfigError("step was given a frame: the Servo needs a detector=")
-            pixels = self.detector.detect(pixels)  # FeatureLostError if not all seen
-        try:
-            p = np.array(pixels, dtype=float)
-        except (TypeError, ValueError):
-            raise InvalidMeasurementError(f"pixels must be ({self.n_rows}, 2) numbers")\
-                from None
-        if p.shape != (self.n_rows, 2) or not np.isfinite(p).all():
-            raise InvalidMeasurementError(
-                f"pixels must be ({self.n_rows}, 2) finite numbers, got shape "
-                f"{p.shape}" + ("" if p.shape != (self.n_rows, 2) else " with NaN/inf"))
+        p = measured_pixels(pixels, self.n_rows, self.detector)
         self.camera.check_in_image(p[:self.n_rows - self.n_vanishing])  # lost: out of view
         p = self._pinhole(p)
         if self.law is None:  # built from the first measurement (a view for n*)

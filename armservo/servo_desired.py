@@ -12,8 +12,8 @@ import numpy as np
 from armservo.errors import ConfigError, DegenerateFeaturesError, InvalidMeasurementError
 from armservo.servo_laws import VANISHING_LAWS
 
-__all__ = ["VIDEO_SUFFIXES", "check_general_position", "check_regulation", "read_desired",
-           "vanishing_count"]
+__all__ = ["VIDEO_SUFFIXES", "check_general_position", "check_regulation",
+           "measured_pixels", "read_desired", "vanishing_count"]
 
 VIDEO_SUFFIXES = (".avi", ".mp4", ".mkv", ".mov", ".webm")
 """The files a desired video may be (else a folder of PNG frames)."""
@@ -127,6 +127,34 @@ def check_general_position(images: np.ndarray, n: int, name: str = "desired") ->
             check_features(p[:n], name if len(images) == 1 else f"{name}[{k}]")
         except DegenerateFeaturesError as err:
             raise DegenerateFeaturesError(f"{err}: the law cannot servo to it") from None
+
+
+def measured_pixels(pixels, n_rows: int, detector=None) -> np.ndarray:
+    """A step's measurement as ``(n_rows, 2)`` floats: pixels, or a ``uint8`` frame the
+    ``detector`` measures.
+
+    Raises
+    ------
+    ConfigError
+        A frame, and no detector.
+    InvalidMeasurementError
+        Not numbers, the wrong shape, NaN or inf.
+    FeatureLostError
+        The detector did not see every feature.
+    """
+    if isinstance(pixels, np.ndarray) and pixels.dtype == np.uint8:  # a frame
+        if detector is None:
+            raise ConfigError("step was given a frame: the Servo needs a detector=")
+        pixels = detector.detect(pixels)  # FeatureLostError if not all seen
+    try:
+        p = np.array(pixels, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidMeasurementError(f"pixels must be ({n_rows}, 2) numbers") from None
+    if p.shape != (n_rows, 2) or not np.isfinite(p).all():
+        raise InvalidMeasurementError(
+            f"pixels must be ({n_rows}, 2) finite numbers, got shape "
+            f"{p.shape}" + ("" if p.shape != (n_rows, 2) else " with NaN/inf"))
+    return p
 
 
 def _desired_video(path: Path, detector) -> tuple[np.ndarray, np.ndarray]:

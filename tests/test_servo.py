@@ -146,7 +146,7 @@ def test_section_3_4_a_fixed_camera_watches_the_hand(scene):
     """Camera to hand: a fixed camera films a patch on the end effector; the law's twist
     is the patch frame's, which the resolver controls (R* from the set-up, as known a
     priori)."""
-    from armservo.servo_laws import FixedCamera
+    from armservo.servo_setups import FixedCamera
 
     frame = scene.robot.model.frames[scene.robot.ee_frame_id].name
     cam = SyntheticCamera.watching(scene.robot, scene.home, frame, depth=0.5)
