@@ -252,6 +252,53 @@ def test_plots_are_whole_readable_and_distinct(tmp_path, monkeypatch):
     assert labels == ["e1 [px]", "e2 [px]", "e3 [1]"]
 
 
+def _texts_outside(fig) -> list[str]:
+    """The drawn texts of ``fig`` (titles, axis labels, tick labels in the limits, offset
+    texts, legends) that reach past its edges."""
+    fig.canvas.draw()
+    box, out = fig.bbox, []
+    for ax in fig.axes:
+        texts = [ax.title, ax.xaxis.label, ax.yaxis.label, ax.xaxis.get_offset_text(),
+                 ax.yaxis.get_offset_text()]
+        for axis, (lo, hi) in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+            lo, hi = min(lo, hi), max(lo, hi)
+            texts += [tick.label1 for tick in axis.get_major_ticks()
+                      if lo <= tick.get_loc() <= hi]
+        if ax.get_legend() is not None:
+            texts += ax.get_legend().get_texts()
+        for text in texts:
+            if text.get_visible() and text.get_text():
+                e = text.get_window_extent()
+                if not (box.x0 <= e.x0 and e.x1 <= box.x1 and box.y0 <= e.y0
+                        and e.y1 <= box.y1):
+                    out.append(text.get_text())
+    return out
+
+
+def test_no_plot_label_leaves_the_figure(tmp_path, monkeypatch):
+    """Fixed margins (no layout engine): the widest tick labels the signals give (negative
+    small decimals, thousands of pixels, a depth estimate) still fit in every figure."""
+    import armservo.sim.plots as plots
+
+    figs = {}
+    real = plots._save
+
+    def keep(fig, path):
+        figs[path.name] = fig
+        return real(fig, path)
+
+    monkeypatch.setattr(plots, "_save", keep)
+    log = _fake_log()
+    log["e"] = log["e"] * [-0.0125, 12345.6, -1e-5]
+    log["twist"] = log["twist"] * [-0.01234, 0.5, -123.4, 1e-4, -0.0125, 9.87]
+    log["z_hat"] = np.linspace(0.31234, 0.38765, len(log["t"]))
+    log["p"] = log["p"] * 20.0  # pixels in the thousands
+    files = plots.write_plots(tmp_path, log, z_star=0.35)
+    assert len(files) == len(figs) == 8  # with the depth estimate
+    bad = {name: t for name, fig in figs.items() if (t := _texts_outside(fig))}
+    assert bad == {}
+
+
 def test_a_plot_is_written_whole_or_not_at_all(tmp_path, monkeypatch):
     from matplotlib.figure import Figure
 
