@@ -58,6 +58,7 @@ from typing import Any
 
 import numpy as np
 
+from armservo._jit import preload
 from armservo.errors import InfeasibleQPError, ResolverError
 from armservo.robot.collision import CollisionModel
 from armservo.robot.model import Robot
@@ -138,6 +139,13 @@ class ConstrainedResolver(VelocityResolver):
         self._no_rows = (np.zeros((0, nv)), np.zeros(0))
         self._Nt = np.zeros((max(nv - TASK_RANK, 1), nv))
         self._qd1 = np.zeros(nv)
+        if self.hierarchical:  # compiled now, not at a first tick on a robot's clock
+            A, b = self._no_rows
+            if nv == TASK_RANK + 1:
+                preload(stage2_line, self._J, self._qd1, self._qd1, self._qd1, self._qd1, A,
+                        b, self._Nt, self._qd1, self._qd1)
+            else:
+                preload(null_basis, self._J, np.zeros((nv - TASK_RANK, nv)))
         self.last_min_distance = math.inf
         self.last_rows = 0
         self.last_relaxed_pair: tuple[str, str] | None = None
