@@ -42,6 +42,7 @@ from armservo.servo_desired import (
 )
 from armservo.servo_laws import LAWS, build_law, law_camera, law_gains, pbvs_target
 from armservo.servo_setups import check_chain, hand_frame
+from armservo.sim.servo_tick import servo_tick
 
 __all__ = ["Command", "LAWS", "Servo", "VIDEO_SUFFIXES", "WATCHDOG_PERIODS"]
 
@@ -146,6 +147,13 @@ class Servo:
         patches' shape.
     dynamics_limits : bool
         Bound every command by the robot's joint acceleration and jerk limits (default).
+    resolver : str, optional
+        The resolver's backend, ``"pinocchio"`` or ``"mink"``; default the robot config's
+        (as ``armservo run --resolver``).
+    secondary : str, optional
+        The null-space objective on arms with more than 6 joints, ``"posture"``,
+        ``"margin"`` or ``"none"``; default the robot config's (as ``armservo run
+        --secondary``: the same resolver, so the same commands).
     frame_period : float, optional
         The camera's frame period, s; default ``dt`` (a measurement every tick).
     watchdog_periods : int
@@ -167,9 +175,11 @@ class Servo:
                  chain=None, camera=None, resolution=None, distortion=None,
                  undistort: bool = True, detector=None,
                  dt: float = 1e-3, gains=None, z_star_hat0: float | None = None,
-                 dynamics_limits: bool = True, frame_period: float | None = None,
+                 dynamics_limits: bool = True, resolver: str | None = None,
+                 secondary: str | None = None, frame_period: float | None = None,
                  watchdog_periods: int = WATCHDOG_PERIODS):
-        from armservo.robot import Robot, VelocityResolver, load_robot
+        from armservo.robot import Robot, load_robot
+        from armservo.robot.backends import make_resolver
 
         self.gains = law_gains(law, gains)  # ConfigError: an unknown law, bad gains
         self.law_name = law
@@ -235,8 +245,10 @@ class Servo:
         self.target = pbvs_target(law, target, self.n_features)
         self.hand = hand
         frame = hand_frame(law, hand, self.robot, chain)  # ConfigError, UnknownFrameError
-        self.resolver = VelocityResolver(self.robot, frame, self.dt,
-                                         dynamics_limits=bool(dynamics_limits))
+        # armservo run's resolver: the config's backend and null-space objective
+        self.resolver = make_resolver(self.robot, frame, self.dt, backend=resolver,
+                                      secondary=secondary,
+                                      dynamics_limits=bool(dynamics_limits))
         self._load_kernels()  # no compile on the robot's clock, at the first step
         self.law = None  # built from the first measurement (the normal n* needs it)
         self._p = None  # the last measurement
@@ -422,11 +434,8 @@ class Servo:
         if self.law is None:  # built from the first measurement (a view for n*)
             self.law = self._build_law(p)
         step = self.dt if self._t_prev is None or t <= self._t_prev else t - self._t_prev
-        # rejected: raises, the law's state unchanged; its estimates advance by the
-        # ramp-in's share of the step, as its twist does
-        out = self.law.update(p, t, step * self.resolver.ramp_scale())
-        res = self.resolver.solve(q, out.twist)
-        self.resolver.commit(res.qd)  # sent: the limits count from it
+        # rejected: raises, the law's state unchanged
+        out, res = servo_tick(self.law, self.resolver, q, p, t, step)
         if new:
             self._p, self._t_meas = p, t
         self._t_prev = t

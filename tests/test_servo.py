@@ -519,6 +519,10 @@ def test_config_errors(scene):
         armservo.Servo(scene.robot, scene.desired)  # regulation: n* or views needed
     with pytest.raises(ConfigError, match="watchdog"):
         scene.servo(watchdog_periods=0)
+    with pytest.raises(ConfigError, match="unknown resolver backend 'ikfast'"):
+        scene.servo(resolver="ikfast")
+    with pytest.raises(ConfigError, match="unknown secondary objective 'elbow-up'"):
+        scene.servo(secondary="elbow-up")
     with pytest.raises(InvalidMeasurementError):
         armservo.Servo(scene.robot, scene.desired[:3], normal=[0, 0, 1])  # 3 points
     with pytest.raises(InvalidMeasurementError):
@@ -600,23 +604,27 @@ def test_numpy_times_and_unreadable_files(scene, tmp_path):
 def test_the_law_is_compiled_before_the_first_step():
     """A first compile takes seconds, which a robot's clock does not wait for (a cold
     cache once made ``armservo servo`` on franky-sim miss its file's frames): the Servo
-    loads its law's kernel and the stop's when made. In a fresh process, so nothing else
-    loaded them."""
+    loads its law's kernel, the stop's and its resolver's posture stage (7 joints) when
+    made. In a fresh process, so nothing else loaded them."""
     import subprocess
     import sys
 
     code = """
 import numpy as np, armservo
 from armservo.control.quaternion_tracking import step_3_3
+from armservo.robot.null_space import stage2_line
 from armservo.robot.qp_kernels import stop_command
 from armservo.sim.synthetic_camera import SyntheticCamera
-robot = armservo.load_robot("ur5")
-cam = SyntheticCamera.facing(robot, robot.q_home, depth=0.5)
-assert not step_3_3.signatures
-servo = armservo.Servo(robot, cam.pixels(robot.q_home), normal=[0.0, 0.0, 1.0])
-print(len(step_3_3.signatures), len(stop_command.signatures), servo.law is None)
+for name in ("ur5", "panda"):  # the Panda's: its posture stage's too
+    robot = armservo.load_robot(name)
+    cam = SyntheticCamera.facing(robot, robot.q_home, depth=0.5)
+    assert not step_3_3.signatures or name != "ur5"
+    assert not stage2_line.signatures
+    servo = armservo.Servo(robot, cam.pixels(robot.q_home), normal=[0.0, 0.0, 1.0])
+print(len(step_3_3.signatures), len(stop_command.signatures), len(stage2_line.signatures),
+      servo.law is None)
 """
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=600)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split() == ["1", "1", "True"], r.stdout
+    assert r.stdout.split() == ["1", "1", "1", "True"], r.stdout

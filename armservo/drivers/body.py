@@ -11,7 +11,7 @@ import numpy as np
 from armservo.drivers.base import Driver
 from armservo.errors import ArmservoError, ConfigError
 from armservo.robot import VelocityResolver
-from armservo.sim.plants import STOP_LIMIT_S, ArmBody, stop_ratios
+from armservo.sim.plants import STOP_LIMIT_S, ArmBody, command_signals, stop_ratios
 
 __all__ = ["DriverBody"]
 
@@ -58,19 +58,29 @@ class DriverBody(ArmBody):
         Raises
         ------
         ConfigError
+            ``dt`` is not the driver's control period (nothing changes).
+        """
+        self._check_period(dt)
+        return super().apply(twist, dt)
+
+    def realise(self, res, dt: float) -> dict[str, np.ndarray | float]:
+        """Command the resolved joint velocity ``res.qd`` to the driver for one control
+        period; return the command signals of the step.
+
+        Raises
+        ------
+        ConfigError
             ``dt`` is not the driver's control period.
         """
+        self._check_period(dt)
+        self.driver.command(res.qd)
+        self.qd[:] = res.qd
+        return command_signals(res)
+
+    def _check_period(self, dt: float) -> None:
         if not math.isclose(dt, self.driver.dt, rel_tol=1e-9, abs_tol=0.0):
             raise ConfigError(f"the step dt = {dt!r} s is not the driver's control period "
                               f"{self.driver.dt!r} s")
-        res = self.resolver.solve(self.q, twist, forward=False)
-        self.resolver.commit(res.qd)
-        self.driver.command(res.qd)
-        self.qd[:] = res.qd
-        active = float(np.count_nonzero(res.active_lower | res.active_upper))
-        return {"qd": res.qd, "achieved_twist": res.achieved_twist, "active_bounds": active,
-                "singularity_damping": res.singularity_damping,
-                "below_singular_threshold": float(res.below_threshold)}
 
     def stop(self) -> dict:
         """A controlled stop commanded to the driver (the resolver's

@@ -40,6 +40,7 @@ from armservo.sim import tick as K
 from armservo.sim.compiled import CompiledTick
 from armservo.sim.log import SignalLog
 from armservo.sim.plants import ramp_share
+from armservo.sim.servo_tick import servo_tick
 
 __all__ = ["RunResult", "CompiledTick", "run_closed_loop", "load_kernels", "measure",
            "se3_to_vec", "log_shapes"]
@@ -92,14 +93,21 @@ def _python_tick(plant, camera, controller, log: SignalLog, k: int, t: float, dt
     seen = {}
     if sensor is not None:  # frames, detection, frame rate, latency, noise
         p, seen = sensor(t, T_wc, plant.body_pose(), p)
-    out = controller.update(p, t, dt * ramp_share(plant))  # pixels only
+    state = plant.state()  # of this tick, before the step
+    body = getattr(plant, "body", None)
+    resolver = None if last else getattr(body, "resolver", None)
+    if resolver is not None:  # an arm: the Servo's tick (pixels only), then the plant's step
+        out, res = servo_tick(controller, resolver, plant.q, p, t, dt, forward=False)
+        command = body.realise(res, dt)
+    else:
+        out = controller.update(p, t, dt * ramp_share(plant))  # pixels only
+        command = plant.idle() if last else plant.apply(out.twist, dt)
     if sensor is not None:
         sensor.desired = out.p_d
     row = {"t": t, "p": p, "p_d": out.p_d, "e": out.e, "q_tilde": out.q_tilde,
            "twist": out.twist, "z_hat": out.z_hat, "camera_pose": T_wc.homogeneous[:3],
-           "body_pose": plant.body_pose().homogeneous[:3], **out.extra, **plant.state(),
-           **seen}
-    row.update(plant.idle() if last else plant.apply(out.twist, dt))
+           "body_pose": plant.body_pose().homogeneous[:3], **out.extra, **state, **seen}
+    row.update(command)
     log.append(**row)
 
 

@@ -21,6 +21,7 @@ from armservo.robot.inputs import check_start
 from armservo.robot.qp_kernels import ramp_in
 
 __all__ = ["Body", "FreeBody", "ArmBody", "CameraMount", "Plant", "ServoPlant", "ramp_share",
+           "command_signals",
            "stop_ratios",
            "STOP_LIMIT_S"]
 
@@ -136,16 +137,19 @@ class ArmBody:
         return {"q": self.q.copy(), "joint_limit_violation": self.robot.limit_violation(self.q)}
 
     def apply(self, twist: np.ndarray, dt: float) -> dict[str, np.ndarray | float]:
-        """Resolve ``twist`` on the kinematics of this tick, integrate one step; return the
-        command of the step."""
+        """Resolve ``twist`` on the kinematics of this tick (committed), then
+        :meth:`realise` it; return the command of the step."""
         res = self.resolver.solve(self.q, twist, forward=False)
-        self.qd[:] = res.qd
         self.resolver.commit(res.qd)  # the acceleration and jerk limits count from it
+        return self.realise(res, dt)
+
+    def realise(self, res, dt: float) -> dict[str, np.ndarray | float]:
+        """Integrate the resolved command ``res.qd`` (a
+        :class:`~armservo.robot.ResolverResult`, committed) over one step; return the
+        command signals of the step."""
+        self.qd[:] = res.qd
         integrate(self.robot, self.q, res.qd, dt, out=self.q)
-        active = float(np.count_nonzero(res.active_lower | res.active_upper))
-        return {"qd": res.qd, "achieved_twist": res.achieved_twist, "active_bounds": active,
-                "singularity_damping": res.singularity_damping,
-                "below_singular_threshold": float(res.below_threshold)}
+        return command_signals(res)
 
     def stop(self) -> dict:
         """A controlled stop: with the resolver's dynamics limits, ticks of
@@ -194,6 +198,15 @@ class ArmBody:
         return {"q": (self.robot.nq,), "qd": (self.robot.nv,), "achieved_twist": (6,),
                 "joint_limit_violation": (), "active_bounds": (), "singularity_damping": (),
                 "below_singular_threshold": ()}
+
+
+def command_signals(res) -> dict[str, np.ndarray | float]:
+    """The logged signals of a resolved command (a
+    :class:`~armservo.robot.ResolverResult`)."""
+    active = float(np.count_nonzero(res.active_lower | res.active_upper))
+    return {"qd": res.qd, "achieved_twist": res.achieved_twist, "active_bounds": active,
+            "singularity_damping": res.singularity_damping,
+            "below_singular_threshold": float(res.below_threshold)}
 
 
 def ramp_share(plant) -> float:
