@@ -10,7 +10,7 @@ import sys
 
 from armservo.calibrate_command import add_calibrate_parser
 from armservo.errors import ArmservoError, ConfigError
-from armservo.options import RUN
+from armservo.options import RUN, RUN_OPTIONS
 from armservo.run_parser import UsageParser, add_run_options, run_options
 from armservo.servo_laws import FRAME_LAWS
 
@@ -83,6 +83,7 @@ def _cmd_servo(args: argparse.Namespace) -> int:
                             duration=args.duration, target_half_side=args.target_half_side,
                             watchdog_periods=args.watchdog_periods,
                             dynamics_limits=not args.no_dynamics_limits,
+                            resolver=args.resolver, secondary=args.secondary,
                             video=not args.no_video, plots=not args.no_plots,
                             realtime=not args.no_realtime)
     if args.json:
@@ -143,6 +144,9 @@ def _add_servo_parser(sub) -> None:
                    help="frame periods without a new frame before a controlled stop")
     s.add_argument("--no-dynamics-limits", action="store_true",
                    help="do not bound the commands' joint acceleration and jerk")
+    for o in RUN_OPTIONS:  # the resolver as armservo run's
+        if o.name in ("resolver", "secondary"):
+            s.add_argument(o.flag, default=None, choices=o.choices, help=o.help)
     s.add_argument("--no-realtime", action="store_true",
                    help="franky: do not require a real-time kernel (a simulator)")
     s.add_argument("--no-video", action="store_true", help="skip camera.mp4")

@@ -133,7 +133,8 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
               overwrite: bool = False,
               dt: float = 1e-3, duration: float | None = None,
               target_half_side: float = TARGET_HALF_SIDE, watchdog_periods: int = 5,
-              dynamics_limits: bool = True, video: bool = True, plots: bool = True,
+              dynamics_limits: bool = True, resolver: str | None = None,
+              secondary: str | None = None, video: bool = True, plots: bool = True,
               realtime: bool = True, verbose: bool = True) -> dict:
     """Run the servo on ``driver`` with frames from ``camera`` and write the run folder.
 
@@ -168,6 +169,9 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
         Half side of the printed target's square of feature points, m.
     watchdog_periods : int
         Frame periods without a new frame before the stop.
+    resolver, secondary : str, optional
+        The resolver's backend and null-space objective (default the robot config's, as
+        ``armservo run``).
     realtime : bool
         franky: require a real-time kernel (libfranka's default); False for a simulator.
 
@@ -205,7 +209,8 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
             period = 1.0 / source.fps if source.fps else dt
             servo = Servo(rob, Path(desired_video), normal=normal, detector=detector, dt=dt,
                           frame_period=period, watchdog_periods=watchdog_periods,
-                          dynamics_limits=dynamics_limits, law=law,
+                          dynamics_limits=dynamics_limits, law=law, resolver=resolver,
+                          secondary=secondary,
                           target=patch.points if law == "pbvs" else None)
             folder = RunFolder(out, overwrite) if out is not None else \
                 RunFolder.fresh("runs", "servo")
@@ -216,7 +221,8 @@ def run_servo(*, camera: str, desired_video, driver: str = "none", host: str | N
         source.close()
         raise
     head = {"armservo_run": True, "scenario": "servo", "command": "servo", "law": law,
-            "driver": driver,
+            "driver": driver, "resolver": servo.resolver.backend,
+            "secondary_objective": getattr(servo.resolver.secondary, "kind", "none"),
             "robot": rob.config.name, "camera": camera, "desired_video": str(desired_video),
             "status": "running", "started": started, "folder": str(folder.path.resolve())}
     folder.write_summary(head, provisional=True)

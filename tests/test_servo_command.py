@@ -115,6 +115,22 @@ def test_the_command_line_dry_run_and_its_exit_status(videos, tmp_path, capsys):
     assert (out / "summary.json").read_bytes() == before
 
 
+def test_the_resolver_is_armservo_runs(videos, tmp_path, capsys):
+    """--resolver and --secondary as armservo run's; the summary says which ran."""
+    code = main(["servo", "--camera", f"file:{videos['clip']}", "--desired-video",
+                 str(videos["desired"]), "--out", str(tmp_path / "mink"), "--json",
+                 "--no-video", "--no-plots", "--duration", "0.5", "--resolver", "mink",
+                 "--secondary", "none"])
+    s = json.loads(capsys.readouterr().out)
+    assert code == 0 and s["status"] == "finished"
+    assert s["resolver"] == "mink" and s["secondary_objective"] == "none"
+    assert s["commands_within_limits"] is True
+    with pytest.raises(SystemExit) as exit_info:  # argparse: not a choice
+        main(["servo", "--camera", "file:x.mp4", "--desired-video", "d.mp4",
+              "--secondary", "elbow-up"])
+    assert exit_info.value.code == 2 and "--secondary" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("args, error, words", [
     (["--camera", "webcam"], ConfigError, "expected one of"),
     (["--camera", "file:/nonexistent/clip.avi"], VideoIOError, "no such file"),
@@ -125,6 +141,8 @@ def test_the_command_line_dry_run_and_its_exit_status(videos, tmp_path, capsys):
     (["--duration", "nan"], ConfigError, "--duration"),
     (["--law", "hu3"], ConfigError, "--law"),
     (["--law", "uncalibrated"], ConfigError, "finds no vanishing points"),
+    (["--resolver", "ikfast"], ConfigError, "unknown resolver backend 'ikfast'"),
+    (["--secondary", "elbow-up"], ConfigError, "unknown secondary objective 'elbow-up'"),
 ])
 def test_bad_input_is_refused_before_anything_is_written(videos, tmp_path, args, error,
                                                          words):
@@ -132,7 +150,7 @@ def test_bad_input_is_refused_before_anything_is_written(videos, tmp_path, args,
           "out": tmp_path / "never", "verbose": False}
     names = {"--camera": "camera", "--driver": "driver", "--host": "host", "--dt": "dt",
              "--target-half-side": "target_half_side", "--duration": "duration",
-             "--law": "law"}
+             "--law": "law", "--resolver": "resolver", "--secondary": "secondary"}
     for flag, value in zip(args[::2], args[1::2], strict=True):
         kw[names[flag]] = float(value) if flag in ("--dt", "--target-half-side",
                                                    "--duration") else value
