@@ -190,7 +190,7 @@ def run_scenario(name: str, robot: str | None = None, duration: float | None = N
     headless : bool
         Open nothing and wait for no viewer.
     progress : bool
-        Show progress bars (teaching, run).
+        Show progress bars (teaching, run) on a terminal (none in a log file or a pipe).
     replay : bool
         Export the replay HTML (needs a short-lived loopback Meshcat server).
     dt : float

@@ -446,3 +446,37 @@ def test_a_signal_a_library_swallowed_is_still_acted_on_before_the_folder(tmp_pa
             run_scenario("ch3-regulation", duration=0.2, out=out, replay=False,
                          progress=False, plots=False)
     assert err.value.signum == signal.SIGTERM and not out.exists()
+
+
+def test_progress_bars_are_drawn_on_a_terminal_only(tmp_path):
+    """A log file or a pipe gets no bar's carriage returns; a terminal gets the bars."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import termios
+
+    args = ["ch3-regulation", "--headless", "--no-replay", "--no-plots", "--duration", "0.3"]
+    piped = subprocess.run([*CLI, *args, "--out", str(tmp_path / "piped")],
+                           capture_output=True, text=True, timeout=300)
+    assert piped.returncode == 0, piped.stderr
+    assert "\r" not in piped.stderr and "tick/s" not in piped.stderr
+    primary, secondary = pty.openpty()
+    fcntl.ioctl(secondary, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+    try:
+        tty = subprocess.run([*CLI, *args, "--out", str(tmp_path / "tty")],
+                             stdout=subprocess.DEVNULL, stderr=secondary, timeout=300)
+        os.close(secondary)
+        seen = b""
+        while True:
+            try:
+                chunk = os.read(primary, 65536)
+            except OSError:  # the terminal's other end is closed
+                break
+            if not chunk:
+                break
+            seen += chunk
+    finally:
+        os.close(primary)
+    assert tty.returncode == 0
+    assert b"tick/s" in seen and b"0/300" in seen  # the loop's bar

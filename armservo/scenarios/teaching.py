@@ -226,7 +226,7 @@ def teach(rig: Rig, duration: float, dt: float, progress: bool = False) -> Teach
         images = np.array([_image_checked(rig, rig.teacher, pose(k), k * dt, "teaching",
                                           "a desired image", margin)
                            for k in tqdm(idx, desc="teaching", unit="image", leave=False,
-                                         disable=not progress or len(idx) < 300,
+                                         disable=True if not progress or len(idx) < 300 else None,
                                          mininterval=0.5)])
     except FeasibilityError as err:
         if rig.arm is None:

@@ -197,7 +197,7 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
     on_tick : callable, optional
         ``on_tick(t, plant)`` every ``on_tick_every`` seconds (viewer updates).
     progress : bool
-        Show a progress bar.
+        Show a progress bar (on a terminal only: none in a log file or a pipe).
     label : str
         Progress-bar label.
     on_tick_every : float
@@ -234,8 +234,8 @@ def run_closed_loop(plant, camera, controller, duration: float, dt: float,
     every = max(1, int(round(on_tick_every / dt)))
     block = every if (on_tick is not None or speed) else 256
     status, error = "finished", None
-    bar = tqdm(total=n_steps, desc=label, disable=not progress, unit="tick", mininterval=0.5,
-               leave=False)
+    bar = tqdm(total=n_steps, desc=label, disable=None if progress else True, unit="tick",
+               mininterval=0.5, leave=False)  # None: on a terminal only
     k, wall0 = 0, perf_counter()
     try:
         while k <= n_steps:

@@ -316,7 +316,8 @@ def execute(spec, runs: list, out: Path, executor, store, done_before: int = 0,
         fut.add_done_callback(lambda f, rid=rid, g=gen[0]: results.put((rid, g, f)))
 
     bar = tqdm(total=done_before + len(runs), initial=done_before, unit="run", desc=spec.name,
-               disable=not progress, file=sys.stderr, dynamic_ncols=True, smoothing=0.1)
+               disable=None if progress else True, file=sys.stderr, dynamic_ncols=True,
+               smoothing=0.1)  # None: on a terminal only
     stop = _Stop()
     done = 0
     broken: list[str] = []
