@@ -218,7 +218,8 @@ def _fake_log(n: int = 400) -> dict:
             "V": 1e4 * np.exp(-6 * t)}
 
 
-def test_plots_are_whole_readable_and_distinct(tmp_path, monkeypatch):
+def _kept_figures(monkeypatch) -> dict:
+    """The figures the plots save, by file name (saved as well)."""
     import armservo.sim.plots as plots
 
     figs = {}
@@ -229,6 +230,13 @@ def test_plots_are_whole_readable_and_distinct(tmp_path, monkeypatch):
         return real(fig, path)
 
     monkeypatch.setattr(plots, "_save", keep)
+    return figs
+
+
+def test_plots_are_whole_readable_and_distinct(tmp_path, monkeypatch):
+    import armservo.sim.plots as plots
+
+    figs = _kept_figures(monkeypatch)
     files = plots.write_plots(tmp_path, _fake_log())
     assert {f.name for f in files} >= {"lyapunov.png", "pixel_error.png",
                                         "translation_error.png"}
@@ -280,14 +288,7 @@ def test_no_plot_label_leaves_the_figure(tmp_path, monkeypatch):
     small decimals, thousands of pixels, a depth estimate) still fit in every figure."""
     import armservo.sim.plots as plots
 
-    figs = {}
-    real = plots._save
-
-    def keep(fig, path):
-        figs[path.name] = fig
-        return real(fig, path)
-
-    monkeypatch.setattr(plots, "_save", keep)
+    figs = _kept_figures(monkeypatch)
     log = _fake_log()
     log["e"] = log["e"] * [-0.0125, 12345.6, -1e-5]
     log["twist"] = log["twist"] * [-0.01234, 0.5, -123.4, 1e-4, -0.0125, 9.87]
