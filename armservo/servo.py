@@ -49,6 +49,10 @@ __all__ = ["Command", "LAWS", "Servo", "VIDEO_SUFFIXES", "WATCHDOG_PERIODS"]
 WATCHDOG_PERIODS = 5
 """Frame periods without a new measurement before the servo stops (the watchdog)."""
 
+MAX_HOLD_PERIODS = 10
+"""Control periods of robot time since the last command that the acceleration and jerk
+limits count over at most (beyond: a stall, the command changes no faster)."""
+
 
 class Servo:
     """Hu's tracking law (Section 3.3 camera in hand, Section 3.4 camera to hand, Chapter
@@ -433,7 +437,7 @@ class Servo:
         p = self._pinhole(p)
         if self.law is None:  # built from the first measurement (a view for n*)
             self.law = self._build_law(p)
-        step = self.dt if self._t_prev is None or t <= self._t_prev else t - self._t_prev
+        step = self._hold(t)
         # rejected: raises, the law's state unchanged
         out, res = servo_tick(self.law, self.resolver, q, p, t, step)
         if new:
@@ -449,7 +453,17 @@ class Servo:
         self.stops.append({"reason": reason, "t": t, "at_rest_t": None})
         return self._stop_tick(q, t)
 
+    def _hold(self, t: float) -> float:
+        """The robot time since the last command (``dt`` at the first): the law's step.
+        The resolver's limits count over it too, up to ``MAX_HOLD_PERIODS`` periods (a
+        late tick: the robot held the last command longer; a stall: no faster than
+        that)."""
+        h = self.dt if self._t_prev is None or t <= self._t_prev else t - self._t_prev
+        self.resolver.hold = min(h, MAX_HOLD_PERIODS * self.dt)
+        return h
+
     def _stop_tick(self, q: np.ndarray, t: float) -> Command:
+        self._hold(t)
         qd = self.resolver.stop_step(q)
         self._t_prev = t
         if not qd.any():

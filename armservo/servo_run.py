@@ -114,15 +114,19 @@ class _Log:
 
 
 def _ratios(a: dict, robot, dt: float) -> dict:
-    """The commands' largest |qd| / v_max, |qdd| / a_max and |qddd| / j_max, from rest."""
+    """The commands' largest |qd| / v_max, |qdd| / a_max and |qddd| / j_max, from rest,
+    differenced over the robot time between them (``dt`` where it did not advance)."""
     import numpy as np
 
     if len(a["qd"]) == 0:
         return {"max_joint_velocity_ratio": 0.0, "max_joint_acceleration_ratio": 0.0,
                 "max_joint_jerk_ratio": 0.0}
     qd = np.vstack([np.zeros((2, robot.nv)), a["qd"]])  # at rest before the first
-    acc = np.diff(qd, axis=0) / dt
-    jerk = np.diff(acc, axis=0) / dt
+    t = np.concatenate(([a["t"][0] - 2 * dt, a["t"][0] - dt], a["t"]))
+    h = np.diff(t)
+    h = np.where(h > 0.0, h, dt)[:, None]
+    acc = np.diff(qd, axis=0) / h
+    jerk = np.diff(acc, axis=0) / h[1:]
     return {"max_joint_velocity_ratio": float(np.max(np.abs(qd) / robot.v_max)),
             "max_joint_acceleration_ratio": float(np.max(np.abs(acc) / robot.a_max)),
             "max_joint_jerk_ratio": float(np.max(np.abs(jerk) / robot.j_max))}

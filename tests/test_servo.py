@@ -471,6 +471,34 @@ def test_watchdog_stops_a_stale_camera(scene):
     _assert_within_limits(scene.robot, qd)
 
 
+def test_the_limits_hold_in_robot_time_when_ticks_are_missed(scene):
+    """A loop that misses ticks (the robot holds a command for 1 to 3 periods): the sent
+    commands, differenced over the robot time between them, stay within the acceleration
+    and jerk limits, through the servo and its stop (which runs at the acceleration
+    limit). Counted per period instead, a late tick would read as a jerk step."""
+    servo = scene.servo()
+    driver = KinematicDriver(scene.robot, scene.start, DT)
+    held = np.random.default_rng(7).choice([1, 1, 1, 2, 3], size=4000)
+    sent, cmd = [(-DT, np.zeros(scene.robot.nv))], None
+    for m in held:
+        t, q, _ = driver.read_state()
+        cmd = servo.step(q, scene.pixels(q), t) if t < 1.2 else \
+            servo.stop(q, t, "test stop") if not servo.stopping else servo.step(q, None, t)
+        sent.append((t, cmd.qd))
+        for _ in range(m):  # the robot holds it until the next one comes
+            driver.command(cmd.qd)
+        if cmd.stopped:
+            break
+    assert cmd.stopped, cmd.status
+    t = np.array([s[0] for s in sent])
+    v = np.array([s[1] for s in sent])
+    a = np.diff(v, axis=0) / np.diff(t)[:, None]
+    j = np.diff(np.vstack([np.zeros(scene.robot.nv), a]), axis=0) / np.diff(t)[:, None]
+    assert np.max(np.abs(a) / scene.robot.a_max) > 0.9  # the stop: at the limit
+    assert np.all(np.abs(a) <= scene.robot.a_max * (1 + 1e-9))
+    assert np.all(np.abs(j) <= scene.robot.j_max * (1 + 1e-9))
+
+
 def test_stop_on_request(scene):
     servo = scene.servo()
     driver = KinematicDriver(scene.robot, scene.start, DT)

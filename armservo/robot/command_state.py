@@ -9,6 +9,9 @@ keeps its state in the last ``DYN_ROWS`` rows of the resolver's packed workspace
 
 from __future__ import annotations
 
+import math
+import numbers
+
 import numpy as np
 
 from armservo.errors import InvalidResolverInputError
@@ -64,7 +67,23 @@ class CommandState:
             ``qd`` not nv finite numbers (nothing changes).
         """
         qd = check_vector(qd, self.nv, "qd", InvalidResolverInputError)
-        commit_command(self.P, np.ascontiguousarray(qd, dtype=float), self.dt)
+        commit_command(self.P, np.ascontiguousarray(qd, dtype=float), self.hold)
+
+    @property
+    def hold(self) -> float:
+        """The robot time the next command is held for, s: the acceleration and jerk
+        limits count over it (the bounds of :meth:`solve` and :meth:`stop_step`, the
+        acceleration :meth:`commit` records). ``dt`` unless a loop on a robot's clock sets
+        the time since its previous command (a late tick: the robot held that one
+        longer)."""
+        return float(self.wd[8])
+
+    @hold.setter
+    def hold(self, h: float) -> None:
+        if isinstance(h, bool) or not (isinstance(h, numbers.Real) and math.isfinite(h)
+                                       and h > 0.0):
+            raise InvalidResolverInputError(f"hold must be a time > 0 s, got {h!r}")
+        self.wd[8] = float(h)
 
     def ramp_scale(self) -> float:
         """The share of the desired twist the next :meth:`solve` realizes: the ramp-in's
