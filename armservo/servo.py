@@ -49,10 +49,6 @@ __all__ = ["Command", "LAWS", "Servo", "VIDEO_SUFFIXES", "WATCHDOG_PERIODS"]
 WATCHDOG_PERIODS = 5
 """Frame periods without a new measurement before the servo stops (the watchdog)."""
 
-MAX_HOLD_PERIODS = 10
-"""Control periods of robot time since the last command that the acceleration and jerk
-limits count over at most (beyond: a stall, the command changes no faster)."""
-
 
 class Servo:
     """Hu's tracking law (Section 3.3 camera in hand, Section 3.4 camera to hand, Chapter
@@ -454,12 +450,11 @@ class Servo:
         return self._stop_tick(q, t)
 
     def _hold(self, t: float) -> float:
-        """The robot time since the last command (``dt`` at the first): the law's step.
-        The resolver's limits count over it too, up to ``MAX_HOLD_PERIODS`` periods (a
-        late tick: the robot held the last command longer; a stall: no faster than
-        that)."""
+        """The robot time since the last command (``dt`` at the first): the law's step,
+        and the time the resolver's acceleration and jerk limits count over (a late tick:
+        the robot held the last command longer)."""
         h = self.dt if self._t_prev is None or t <= self._t_prev else t - self._t_prev
-        self.resolver.hold = min(h, MAX_HOLD_PERIODS * self.dt)
+        self.resolver.hold = h
         return h
 
     def _stop_tick(self, q: np.ndarray, t: float) -> Command:

@@ -472,13 +472,13 @@ def test_watchdog_stops_a_stale_camera(scene):
 
 
 def test_the_limits_hold_in_robot_time_when_ticks_are_missed(scene):
-    """A loop that misses ticks (the robot holds a command for 1 to 3 periods): the sent
+    """A loop that misses ticks (the robot holds a command for 1 to 12 periods): the sent
     commands, differenced over the robot time between them, stay within the acceleration
     and jerk limits, through the servo and its stop (which runs at the acceleration
     limit). Counted per period instead, a late tick would read as a jerk step."""
     servo = scene.servo()
     driver = KinematicDriver(scene.robot, scene.start, DT)
-    held = np.random.default_rng(7).choice([1, 1, 1, 2, 3], size=4000)
+    held = np.random.default_rng(7).choice([1, 1, 1, 1, 2, 3, 12], size=4000)  # 12: a stall
     sent, cmd = [(-DT, np.zeros(scene.robot.nv))], None
     for m in held:
         t, q, _ = driver.read_state()

@@ -231,7 +231,7 @@ def _sent_limits(driver: FrankyDriver) -> tuple[float, float]:
     their limits (FR3 datasheet, capped by franky's maxima)."""
     t = np.array([s[0] for s in driver.sent])
     v = np.array([s[1] for s in driver.sent])
-    assert len(t) > 100 and np.all(np.diff(t) > 0)
+    assert len(t) > 100 and np.all(np.diff(t) > 0), (len(t), np.diff(t).min())
     a = np.diff(v, axis=0) / np.diff(t)[:, None]
     j = np.diff(a, axis=0) / np.diff(t)[1:, None]
     assert np.all(driver.acceleration_limit <= FR3_ACCELERATION_LIMIT)
@@ -261,9 +261,10 @@ def test_regulation_converges_within_the_limits(driver, task):
           f" {acc:.3f}, |j|/j_max {jerk:.3f}")
     assert start_px > 50.0  # a real start offset
     assert run.t[-1] - run.t[0] >= HORIZON  # robot time advanced (not wall time)
-    assert all(c.status == "servoing" for c in run.commands)
-    assert final < CONVERGE_PX
-    assert acc <= LIMIT_TOL and jerk <= LIMIT_TOL
+    other = sorted({c.status for c in run.commands} - {"servoing"})
+    assert not other, other
+    assert final < CONVERGE_PX, final
+    assert acc <= LIMIT_TOL and jerk <= LIMIT_TOL, (acc, jerk)
     assert all(_within_position_limits(driver.robot, q) for q in run.q)
 
 
@@ -382,7 +383,8 @@ def test_the_servo_command_on_franky(tmp_path):
         assert s["frames_delivered"] >= 15
         assert s["frames_read"] - 1 <= s["frames_delivered"] + s["frames_dropped"] \
             <= s["frames_read"]
-        assert s["commands_within_limits"] and s["max_joint_velocity_ratio"] > 1e-4
+        assert s["commands_within_limits"] and s["max_joint_velocity_ratio"] > 1e-4, \
+            {k: v for k, v in s.items() if k.endswith("_ratio")}
         a = np.load(out / "signals" / "commands.npz")
         assert a["status"][-1] == 2 and np.abs(a["qd"][-1]).max() == 0.0
         d = FrankyDriver(SERVO_HOST)  # a new connection: the arm is at rest

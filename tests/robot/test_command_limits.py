@@ -120,3 +120,29 @@ def test_rate_limited_leaves_the_static_bounds_to_the_solver():
     assert not rate_limited(y, P) and np.array_equal(y, x)
     P = _P(v - 0.005, v + 0.005, v, np.full(3, -3.0), np.full(3, 3.0), a_max=math.inf)
     assert not rate_limited(y, P)  # no dynamics limits: nothing to do here
+
+
+def test_the_hold_scales_the_limits_and_is_checked(panda):
+    """A command held longer may change more: from rest the jerk limit bounds the next
+    command by ``j_max h^2`` (h the hold), and the acceleration :meth:`commit` records is
+    over h; a bad hold is refused and changes nothing."""
+    from armservo.errors import InvalidResolverInputError
+    from armservo.robot import VelocityResolver
+
+    q = panda.q_home.copy()
+    twist = np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0])
+    bounds = []
+    for hold in (1e-3, 2e-3):
+        res = VelocityResolver(panda, panda.camera_frame_id, 1e-3, dynamics_limits=True)
+        assert res.hold == 1e-3  # dt by default
+        res.hold = hold
+        res.solve(q, twist)
+        bounds.append(res.ub.copy())
+        np.testing.assert_allclose(res.ub, panda.j_max * hold ** 2, rtol=1e-5)
+        res.commit(res.ub)
+        np.testing.assert_allclose(res.previous_acceleration, res.ub / hold, rtol=1e-12)
+    np.testing.assert_allclose(bounds[1], 4.0 * bounds[0], rtol=1e-12)
+    for bad in (0.0, -1e-3, math.nan, math.inf, True, "1e-3"):
+        with pytest.raises(InvalidResolverInputError, match="hold"):
+            res.hold = bad
+    assert res.hold == 2e-3
