@@ -20,7 +20,6 @@ The loop runs on the robot's clock: ``t`` is the robot's time, read from the dri
 from __future__ import annotations
 
 import math
-import numbers
 
 import numpy as np
 
@@ -41,6 +40,7 @@ from armservo.servo_desired import (
     vanishing_count,
 )
 from armservo.servo_laws import LAWS, build_law, law_camera, law_gains, pbvs_target
+from armservo.servo_options import check_timing, robot_time, unit_normal
 from armservo.servo_setups import check_chain, hand_frame
 from armservo.sim.servo_tick import servo_tick
 
@@ -183,20 +183,10 @@ class Servo:
 
         self.gains = law_gains(law, gains)  # ConfigError: an unknown law, bad gains
         self.law_name = law
-        if isinstance(dt, bool) or not (isinstance(dt, numbers.Real) and math.isfinite(dt)
-                                        and 0 < dt <= 0.1):
-            raise ConfigError(f"dt must be in (0, 0.1] s, got {dt!r}")
-        fp = dt if frame_period is None else frame_period
-        if isinstance(fp, bool) or not (isinstance(fp, numbers.Real) and math.isfinite(fp)
-                                        and fp > 0):
-            raise ConfigError(f"frame_period must be a number > 0 s, got {frame_period!r}")
-        if isinstance(watchdog_periods, bool) or not isinstance(watchdog_periods, int) \
-                or watchdog_periods < 1:
-            raise ConfigError(f"watchdog_periods must be an integer >= 1, got "
-                              f"{watchdog_periods!r}")
+        timing = check_timing(dt, frame_period, watchdog_periods)  # ConfigError if bad
         self.robot = robot if isinstance(robot, Robot) else load_robot(robot)
         self.robot.require_full_twist()
-        self.dt, self.frame_period, self.watchdog_periods = float(dt), float(fp), watchdog_periods
+        self.dt, self.frame_period, self.watchdog_periods = timing
         # ConfigError, CameraParameterError if bad
         self.camera = law_camera(law, self.robot.config.camera, camera, resolution, distortion)
         self.A = self.camera.A
@@ -232,10 +222,7 @@ class Servo:
                 check_general_position(v[None], n, f"views[{i}]")
         self.normal = None
         if normal is not None:
-            n = np.array(normal, dtype=float).reshape(-1)
-            if n.shape != (3,) or not np.isfinite(n).all() or not np.linalg.norm(n) > 0:
-                raise ConfigError(f"normal must be 3 finite numbers, not all 0, got {normal!r}")
-            self.normal = n / np.linalg.norm(n)
+            self.normal = unit_normal(normal)
         elif len(self.images) + len(self.views) < 2 and law not in ("pbvs", "daisy-chain") \
                 and not M:
             raise ConfigError("regulation to one desired image needs the target plane's "
@@ -299,7 +286,7 @@ class Servo:
             ``q`` not nq finite numbers, or ``t`` not finite or going back (nothing
             changes: the servo's state is as before).
         """
-        q, t = check_vector(q, self.robot.nq, "q"), self._check_t(t)
+        q, t = check_vector(q, self.robot.nq, "q"), robot_time(t, self._t_prev)
         if self.stopping:
             return self._stop_tick(q, t)
         if pixels is not None:
@@ -326,7 +313,7 @@ class Servo:
         InvalidRobotInputError
             As :meth:`step` (nothing changes).
         """
-        q, t = check_vector(q, self.robot.nq, "q"), self._check_t(t)
+        q, t = check_vector(q, self.robot.nq, "q"), robot_time(t, self._t_prev)
         if self.stopping:
             return self._stop_tick(q, t)
         return self._begin_stop(q, t, reason)
@@ -363,17 +350,6 @@ class Servo:
         return cmd
 
     # --- internals -------------------------------------------------------------------------
-    def _check_t(self, t) -> float:
-        """``t`` as a robot time: finite, never going back."""
-        from armservo.errors import InvalidRobotInputError
-
-        if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t):
-            raise InvalidRobotInputError(f"t must be a finite robot time, s, got {t!r}")
-        t = float(t)
-        if self._t_prev is not None and t < self._t_prev:
-            raise InvalidRobotInputError(f"t went back: {t} s after {self._t_prev} s")
-        return t
-
     def _pinhole(self, p: np.ndarray) -> np.ndarray:
         """Pixels of the camera as the pinhole sees them: the features undistorted through
         the lens (the vanishing points are already the pinhole's)."""
