@@ -23,7 +23,11 @@ the machine hits every measurement alike), on the UR5 and the Panda:
   it runs compiled, else the Python tick), each with its median, p99, the lean floor
   and the ratio;
 - ``allocations_per_tick``: numba's heap allocations per tick of every compiled path
-  (a subprocess with ``NUMBA_NRT_STATS=1``).
+  (a subprocess with ``NUMBA_NRT_STATS=1``), split into ``boundary_allocations_per_tick``
+  (one wrapper for each array that Python passes to the tick's compiled entry points)
+  and ``kernel_allocations_per_tick`` (the rest: the kernels' own arrays and, on a path
+  whose law is not fused into the tick, the wrappers of the arrays passed to its sense,
+  law and command kernels one by one).
 
 Medians and 99th percentiles in microseconds, and the ratios of the targets. Also the
 wall time of 10 s of ``ch3-tracking`` at 1 kHz (the closed loop, without replay and
@@ -413,12 +417,25 @@ def bench(robot: str, samples: int, rounds: int, with_libs: bool,
     return out
 
 
+def _counting(fn, count: list):
+    """``fn`` counting the arrays passed to it (each is one wrapper allocation)."""
+    if fn is None:
+        return None
+
+    def call(*args):
+        count[0] += sum(type(a) is np.ndarray for a in args)
+        return fn(*args)
+
+    return call
+
+
 def allocations(robot: str, ticks: int = 1000) -> dict:
-    """numba heap allocations per tick of every compiled path (``NUMBA_NRT_STATS=1``
+    """numba heap allocations per tick of every compiled path, and those of them that are
+    the wrappers of the arrays passed to the tick's entry points (``NUMBA_NRT_STATS=1``
     must be set before numba is imported: run in a subprocess by :func:`main`)."""
     from numba.core.runtime import rtsys
 
-    out = {}
+    total, boundary = {}, {}
     for label, scenario, options in PATHS:
         try:
             b = TickBench(scenario, robot, ticks + 500, **options)
@@ -427,10 +444,13 @@ def allocations(robot: str, ticks: int = 1000) -> dict:
         if not b.compiled:
             continue
         b.block(200, [])
+        count = [0]
+        b.fast._ep = tuple(_counting(f, count) for f in b.fast._entry_points())
         a0 = rtsys.get_allocation_stats().alloc
         b.block(ticks, [])
-        out[label] = (rtsys.get_allocation_stats().alloc - a0) / ticks
-    return out
+        total[label] = (rtsys.get_allocation_stats().alloc - a0) / ticks
+        boundary[label] = count[0] / ticks
+    return {"total": total, "boundary": boundary}
 
 
 def _allocations_subprocess(robot: str) -> dict:
@@ -547,6 +567,10 @@ def readme_table(result: dict) -> str:
         first = next(iter(a.values()), {})
         lines += ["", "numba heap allocations per tick (each array crossing into a kernel is "
                   "one): " + ", ".join(f"{k} {v:.0f}" for k, v in first.items()) + "."]
+        kern = next(iter(result.get("kernel_allocations_per_tick", {}).values()), {})
+        if kern:
+            lines += ["", "Of those, the kernels' own (not the wrappers of the arrays passed "
+                      "in): " + ", ".join(f"{k} {v:.0f}" for k, v in kern.items()) + "."]
     if "render_over_warp" in result:
         lines += ["", f"A rendered 640x480 frame: {result['render_over_warp']:.2f} x a bare "
                   f"`cv2.warpPerspective` of the same size (target <= 4)."]
@@ -609,8 +633,13 @@ def main(argv: list[str] | None = None) -> int:
         first = result["robots"][args.robots[0]]
         result.update({k: first[k] for k in first if k not in ("robot", "samples")})
         if not args.no_paths:
-            result["allocations_per_tick"] = {r: _allocations_subprocess(r)
-                                              for r in args.robots}
+            counts = {r: _allocations_subprocess(r) for r in args.robots}
+            result["allocations_per_tick"] = {r: c["total"] for r, c in counts.items()}
+            result["boundary_allocations_per_tick"] = {r: c["boundary"]
+                                                       for r, c in counts.items()}
+            result["kernel_allocations_per_tick"] = {
+                r: {k: v - c["boundary"][k] for k, v in c["total"].items()}
+                for r, c in counts.items()}
         if not args.no_wall:
             loop, build = wall_10s_ch3()
             load = os.getloadavg()[0]

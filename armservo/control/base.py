@@ -25,6 +25,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import vec4_of
 from armservo.errors import ConfigError, GainConditionError, InvalidMeasurementError
 from armservo.geometry.checks import COORDINATE_LIMIT, as_array, as_pixels, as_scalar
 from armservo.geometry.linalg3 import dot, mv, within
@@ -332,7 +333,7 @@ def minimal_error_quaternion(q: np.ndarray, q_d: np.ndarray) -> np.ndarray:
 def angular_velocity_3_19(K_w: np.ndarray, q_tilde: np.ndarray, w_d: np.ndarray) -> np.ndarray:
     """``w = -K_w q~_v + R~ w_d`` with ``R~ = R(q~)`` by (2-15): (3-19), and the same form
     in (3-37), (4-52) and (5-35)."""
-    return -K_w * q_tilde[1:] + mv(rotation_2_15(q_tilde), w_d)
+    return -(K_w * vec4_of(q_tilde)[1:]) + mv(rotation_2_15(q_tilde), w_d)
 
 
 @kernel

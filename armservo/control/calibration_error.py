@@ -27,7 +27,7 @@ from armservo.errors import DecompositionError, GainConditionError, InvalidMeasu
 from armservo.geometry.camera import normalize_2_6, validate_intrinsics
 from armservo.geometry.checks import MATRIX_LIMIT, as_index
 from armservo.geometry.homography import check_features
-from armservo.geometry.linalg3 import all_finite, dot, within
+from armservo.geometry.linalg3 import abs_max, all_finite, dot, within
 from armservo.geometry.projective import ReferenceHomography, homography_to_reference
 from armservo.geometry.vanishing.quaternion import (
     QuaternionEstimator,
@@ -127,7 +127,7 @@ def step_6(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_star: np.ndarr
     status, R_hat = vanishing_rotation_6_13(H_v)  # (6-9)-(6-13)
     if status != st.OK:
         return _failed(out, status, _ROTATION, 0.0)
-    big = np.abs(R_hat).max()
+    big = abs_max(R_hat)
     if not big <= MATRIX_LIMIT:
         return _failed(out, st.NONFINITE, _R_HAT, big)
     status, q_hat, u = estimate_6_23(R_hat, sign, state)  # (6-22), (6-23)

@@ -187,7 +187,8 @@ def step_5(p: np.ndarray, t: float, dt: float, geo: np.ndarray, s_ref: np.ndarra
     for k in range(n):  # the angle of each ray off the optical axis
         out[j + 4 + k] = math.degrees(math.acos(min(max(s[k, 2], -1.0), 1.0)))
     state[0], state[1] = z_next, 1.0
-    if state[2] == 0.0 and not np.isnan(n_rec).any():  # accepted: learn the normal
+    # accepted: learn the normal (a unit vector, NaN when unobservable)
+    if state[2] == 0.0 and not math.isnan(n_rec[0] + n_rec[1] + n_rec[2]):
         state[2], state[3:6] = 1.0, n_rec
     geo[3] = R
     return st.OK

@@ -38,6 +38,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import vec3
 from armservo.control.base import (
     DepthEstimate,
     KernelController,
@@ -141,7 +142,9 @@ def desired_pixels_4_31(A1: np.ndarray, m_rd: np.ndarray, alpha_rd: np.ndarray,
     X_star = m_star / rows_dot(m_star, n_star).reshape((N, 1))  # m_bar_j*/d* in I
     z_r_star = rows_dot(X_star, R_r[2]) + x_hr[2]  # z_rj*/d* (4-22)
     X_rd = m_rd * (z_r_star / alpha_rd).reshape((N, 1))  # m_bar_rdj/d* in I_R
-    X_I = rows_mv(R_r.T, X_rd - x_hr)  # R_r^T (X - x_hr) (4-12)
+    for j in range(N):
+        X_rd[j] = X_rd[j] - x_hr
+    X_I = rows_mv(R_r.T, X_rd)  # R_r^T (X - x_hr) (4-12)
     pix = rows_mv(A1, X_I / X_I[:, 2:3])  # (4-31)
     return np.ascontiguousarray(pix[:, :2])
 
@@ -197,9 +200,9 @@ def step_4(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_r_star: np.nda
     qt = minimal_error_quaternion(quaternion_4_41(R_prime), q_d)  # (4-41), (4-44)
     w_c = angular_velocity_3_19(K_w, qt, w_cd)  # (4-52), R~ = R'^T R_rd (4-43)
     ln_ratio = math.log(z_ratio[i] * alpha_r[i] / alpha[i])  # ln(z_i'/z_ri*) (Section 4.5)
-    m_rd_i = mv(A2_inv, np.array((p_ed[0], p_ed[1], 1.0)))  # (4-32)
-    m_ed_dot = mv(A2_inv, np.array((p_ed_dot[0], p_ed_dot[1], 0.0)))  # rate of (4-47)
-    m_ed_dot[2] = p_ed_dot[2]
+    m_rd_i = mv(A2_inv, vec3(p_ed[0], p_ed[1], 1.0))  # (4-32)
+    m_ed_dot = mv(A2_inv, vec3(p_ed_dot[0], p_ed_dot[1], 0.0))  # rate of (4-47)
+    m_ed_dot = vec3(m_ed_dot[0], m_ed_dot[1], p_ed_dot[2])
     e = translation_error_4_46(m_prime[i], ln_ratio, m_rd_i, p_ed[2])[0]  # (4-46), (4-47)
     z_hat = state[0]
     v_c = linear_velocity_4_54(math.exp(ln_ratio), R_prime, m_prime[i], e, m_ed_dot, K_v,

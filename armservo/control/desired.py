@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from armservo._jit import kernel
+from armservo._values import vec3, vec4_of
 from armservo.control.spline import SmoothSignal, sample_cubic
 from armservo.errors import ConfigError, InvalidMeasurementError
 from armservo.geometry.camera import as_array, as_index, as_scalar
@@ -133,6 +134,7 @@ def desired_rotation_3_14(q: np.ndarray, q_rate: np.ndarray) -> tuple[np.ndarray
     The fit is normalized, its rate projected on the tangent space of the unit sphere,
     then (3-14): ``w_cd = 2 (q0d qvd_dot - qvd q0d_dot) - 2 qvd^x qvd_dot``.
     """
+    q, q_rate = vec4_of(q), vec4_of(q_rate)
     n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     q_d = q / n
     q_dot = (q_rate - q_d * (q_d[0] * q_rate[0] + q_d[1] * q_rate[1] + q_d[2] * q_rate[2]
@@ -148,8 +150,8 @@ def desired_3_7(times: np.ndarray, coef: np.ndarray, h: float, t: float, n: int,
     y, yd = sample_cubic(times, coef, h, t)
     p_d = np.empty((n, 2))
     p_d[:, 0], p_d[:, 1] = y[:n], y[n:2 * n]
-    p_ed = np.array((y[i], y[n + i], y[2 * n]))
-    p_ed_dot = np.array((yd[i], yd[n + i], yd[2 * n]))
+    p_ed = vec3(y[i], y[n + i], y[2 * n])
+    p_ed_dot = vec3(yd[i], yd[n + i], yd[2 * n])
     q_d, w_cd = desired_rotation_3_14(y[2 * n + 1:], yd[2 * n + 1:])
     return p_d, p_ed, p_ed_dot, q_d, w_cd
 

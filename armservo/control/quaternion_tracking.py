@@ -17,6 +17,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import mat3, vec3
 from armservo.control.base import (
     DepthEstimate,
     KernelController,
@@ -51,8 +52,8 @@ __all__ = ["TrackingGains", "ServoOutput", "CameraInHandTracker", "interaction_3
 def interaction_3_18(A: np.ndarray, m: np.ndarray) -> np.ndarray:
     """``L_v = (A - [0 0 u0; 0 0 v0; 0 0 0]) [1 0 -x; 0 1 -y; 0 0 1]`` for ``m = (x, y, 1)``,
     (3-18)."""
-    A_e = np.array(((A[0, 0], A[0, 1], 0.0), (0.0, A[1, 1], 0.0), (0.0, 0.0, 1.0)))
-    M = np.array(((1.0, 0.0, -m[0]), (0.0, 1.0, -m[1]), (0.0, 0.0, 1.0)))
+    A_e = mat3(vec3(A[0, 0], A[0, 1], 0.0), vec3(0.0, A[1, 1], 0.0), vec3(0.0, 0.0, 1.0))
+    M = mat3(vec3(1.0, 0.0, -m[0]), vec3(0.0, 1.0, -m[1]), vec3(0.0, 0.0, 1.0))
     return mm(A_e, M)
 
 
@@ -70,7 +71,7 @@ def interaction_Lv(A: np.ndarray, m: np.ndarray) -> np.ndarray:
 @kernel
 def translation_error_3_6(p_i: np.ndarray, alpha_i: float, p_ed: np.ndarray) -> np.ndarray:
     """``e = p_e - p_ed`` with ``p_e = [u_i, v_i, -ln alpha_i]``, (3-6), (3-7)."""
-    return np.array((p_i[0], p_i[1], -math.log(alpha_i))) - p_ed
+    return vec3(p_i[0], p_i[1], -math.log(alpha_i)) - p_ed
 
 
 @kernel

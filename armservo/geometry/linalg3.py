@@ -1,6 +1,7 @@
 """3-vectors and 3x3 matrices, and small dense products: the kernels every module shares.
 
-Numba's ``@`` calls BLAS, whose call costs more than the arithmetic at these sizes.
+Numba's ``@`` calls BLAS, whose call costs more than the arithmetic at these sizes. The
+fixed-size results are values (:mod:`armservo._values`): no heap allocation in a kernel.
 
 One tolerance decides singularity everywhere: :data:`SINGULAR_TOL`.
 """
@@ -12,10 +13,11 @@ import math
 import numpy as np
 
 from armservo._jit import kernel
+from armservo._values import mat3, vec3, vec3_of
 
 __all__ = ["SINGULAR_TOL", "dot", "mv", "mm", "outer", "rows_mv", "rows_dot", "cross", "skew",
            "det3", "adjugate", "relative_volume", "is_singular", "inverse3", "unit",
-           "all_finite", "within", "matvec"]
+           "all_finite", "abs_max", "sum_squares", "within", "matvec"]
 
 SINGULAR_TOL = 1e-12
 """A 3x3 matrix ``M`` counts as singular when ``|det M| <= SINGULAR_TOL |m1| |m2| |m3|``
@@ -32,29 +34,22 @@ def dot(a: np.ndarray, b: np.ndarray) -> float:
 @kernel
 def mv(M: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``M x`` for a 3x3 ``M`` and a 3-vector ``x``."""
-    return np.array((M[0, 0] * x[0] + M[0, 1] * x[1] + M[0, 2] * x[2],
-                     M[1, 0] * x[0] + M[1, 1] * x[1] + M[1, 2] * x[2],
-                     M[2, 0] * x[0] + M[2, 1] * x[1] + M[2, 2] * x[2]))
+    return vec3(M[0, 0] * x[0] + M[0, 1] * x[1] + M[0, 2] * x[2],
+                M[1, 0] * x[0] + M[1, 1] * x[1] + M[1, 2] * x[2],
+                M[2, 0] * x[0] + M[2, 1] * x[1] + M[2, 2] * x[2])
 
 
 @kernel
 def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``A B`` of two 3x3 matrices."""
-    C = np.empty((3, 3))
-    for r in range(3):
-        for c in range(3):
-            C[r, c] = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
-    return C
+    """``A B`` of two 3x3 matrices (row ``r`` is ``B^T a_r``)."""
+    return mat3(mv(B.T, A[0]), mv(B.T, A[1]), mv(B.T, A[2]))
 
 
 @kernel
 def outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a b^T`` of two 3-vectors (numba's ``np.outer`` is slow on 3 elements)."""
-    C = np.empty((3, 3))
-    for r in range(3):
-        for c in range(3):
-            C[r, c] = a[r] * b[c]
-    return C
+    b = vec3_of(b)
+    return mat3(a[0] * b, a[1] * b, a[2] * b)
 
 
 @kernel
@@ -79,14 +74,14 @@ def rows_dot(X: np.ndarray, v: np.ndarray) -> np.ndarray:
 @kernel
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a x b`` of two 3-vectors."""
-    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]))
+    return vec3(a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                a[0] * b[1] - a[1] * b[0])
 
 
 @kernel
 def skew(k: np.ndarray) -> np.ndarray:
     """``[k]x`` of (2-10): ``skew(a) @ b == cross(a, b)``."""
-    return np.array(((0.0, -k[2], k[1]), (k[2], 0.0, -k[0]), (-k[1], k[0], 0.0)))
+    return mat3(vec3(0.0, -k[2], k[1]), vec3(k[2], 0.0, -k[0]), vec3(-k[1], k[0], 0.0))
 
 
 @kernel
@@ -101,17 +96,15 @@ def det3(M: np.ndarray) -> float:
 def adjugate(M: np.ndarray) -> np.ndarray:
     """``adj(M)`` with ``adj(M) M = det(M) I``: its rows are the cross products of the
     columns of ``M``."""
-    out = np.empty((3, 3))
-    out[0] = cross(M[:, 1], M[:, 2])
-    out[1] = cross(M[:, 2], M[:, 0])
-    out[2] = cross(M[:, 0], M[:, 1])
-    return out
+    C = M.T  # the columns of M as rows
+    return mat3(cross(C[1], C[2]), cross(C[2], C[0]), cross(C[0], C[1]))
 
 
 @kernel
 def relative_volume(M: np.ndarray) -> float:
     """``|det M| / (|m1| |m2| |m3|)`` in [0, 1] (0 for a zero column, NaN for NaN)."""
-    s = math.sqrt(dot(M[:, 0], M[:, 0]) * dot(M[:, 1], M[:, 1]) * dot(M[:, 2], M[:, 2]))
+    C = M.T
+    s = math.sqrt(dot(C[0], C[0]) * dot(C[1], C[1]) * dot(C[2], C[2]))
     if s == 0.0:
         return 0.0
     return abs(det3(M)) / s
@@ -131,17 +124,42 @@ def inverse3(M: np.ndarray) -> np.ndarray:
 
 @kernel
 def unit(v: np.ndarray) -> np.ndarray:
-    """``v / |v|``."""
-    return v / math.sqrt(dot(v, v))
+    """``v / |v|`` of a 3-vector."""
+    return vec3_of(v) / math.sqrt(dot(v, v))
 
 
 @kernel
 def all_finite(x: np.ndarray) -> bool:
-    """Whether every element of an array is finite (no NaN, no inf)."""
-    for v in x.ravel():
-        if not math.isfinite(v):
+    """Whether every element of an array or a value is finite (no NaN, no inf)."""
+    flat = x.ravel()
+    for i in range(flat.size):
+        if not math.isfinite(flat[i]):
             return False
     return True
+
+
+@kernel
+def abs_max(x: np.ndarray) -> float:
+    """``max |x_k|`` over the elements of an array or a value (NaN propagates)."""
+    flat = x.ravel()
+    big = 0.0
+    for i in range(flat.size):
+        a = abs(flat[i])
+        if a > big or a != a:
+            big = a
+            if a != a:
+                return a
+    return big
+
+
+@kernel
+def sum_squares(x: np.ndarray) -> float:
+    """``sum x_k^2`` over the elements of an array or a value."""
+    flat = x.ravel()
+    total = 0.0
+    for i in range(flat.size):
+        total += flat[i] * flat[i]
+    return total
 
 
 @kernel

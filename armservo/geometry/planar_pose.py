@@ -9,16 +9,19 @@ answer for four coplanar points, without OpenCV in the tick).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import eye3, mat3, mat3_of, vec3
 from armservo.errors import ConfigError
 from armservo.geometry.camera.sensor import normalize_2_6
 from armservo.geometry.checks import as_matrix3, as_pixels, as_points
 from armservo.geometry.homography.decomposition import so3_projection
 from armservo.geometry.homography.estimation import check_features
-from armservo.geometry.linalg3 import all_finite, cross
+from armservo.geometry.linalg3 import all_finite, cross, dot
 from armservo.geometry.projective import point_homography
 
 __all__ = ["target_frame", "planar_pose_kernel", "planar_pose"]
@@ -70,16 +73,15 @@ def planar_pose_kernel(model: np.ndarray, m: np.ndarray) -> tuple[int, np.ndarra
     ``m_j ~ [r1 r2 t] (X_j, Y_j, 1)``."""
     status, H = point_homography(model, m, True)
     if status != st.OK:
-        return status, np.eye(3), np.zeros(3)
-    s = 2.0 / (np.linalg.norm(H[:, 0]) + np.linalg.norm(H[:, 1]))
+        return status, eye3(), vec3(0.0, 0.0, 0.0)
+    h = H.T  # the columns of H
+    s = 2.0 / (math.sqrt(dot(h[0], h[0])) + math.sqrt(dot(h[1], h[1])))
     if H[2, 2] < 0.0:  # the origin, inside the patch, in front: t_z > 0
         s = -s
-    r1, r2, t = s * H[:, 0], s * H[:, 1], s * H[:, 2]
-    M = np.empty((3, 3))
-    M[:, 0], M[:, 1], M[:, 2] = r1, r2, cross(r1, r2)
-    R = so3_projection(M)
+    r1, r2, t = s * h[0], s * h[1], s * h[2]
+    R = mat3_of(so3_projection(mat3(r1, r2, cross(r1, r2)).T))
     if not (all_finite(R) and all_finite(t)) or t[2] <= 0.0:
-        return st.BEHIND, np.eye(3), np.zeros(3)
+        return st.BEHIND, eye3(), vec3(0.0, 0.0, 0.0)
     return st.OK, R, t
 
 

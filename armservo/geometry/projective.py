@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from armservo._jit import kernel
+from armservo._values import eye3, mat3, mat3_of, vec3
 from armservo.geometry.checks import as_pixels, as_points
 from armservo.geometry.linalg3 import adjugate, all_finite, det3, dot, mm, mv, rows_mv
 from armservo.status import DEGENERATE, NONFINITE, OK
@@ -47,39 +48,38 @@ def projective_basis(x: np.ndarray) -> tuple[int, np.ndarray]:
         ``OK``, ``NONFINITE`` or ``DEGENERATE`` (see :data:`COLLINEAR_TOL`).
     B : numpy.ndarray, shape (3, 3)
     """
-    X = x[:3].T.copy()  # columns x1, x2, x3
-    B = np.zeros((3, 3))
+    X = mat3_of(x).T  # columns x1, x2, x3
+    Z = 0.0 * eye3()
     if not all_finite(x[:4]):
-        return NONFINITE, B
-    n = np.array((math.sqrt(dot(x[0], x[0])), math.sqrt(dot(x[1], x[1])),
-                  math.sqrt(dot(x[2], x[2]))))
+        return NONFINITE, Z
+    n = vec3(math.sqrt(dot(x[0], x[0])), math.sqrt(dot(x[1], x[1])),
+             math.sqrt(dot(x[2], x[2])))
     d = det3(X)
     if not abs(d) > COLLINEAR_TOL * n[0] * n[1] * n[2]:
-        return DEGENERATE, B
+        return DEGENERATE, Z
     l = mv(adjugate(X), x[3]) / d  # Cramer's rule
     n4 = math.sqrt(dot(x[3], x[3]))
     for k in range(3):
         if not abs(l[k]) * n[k] > COLLINEAR_TOL * n4:
-            return DEGENERATE, B
-        B[:, k] = l[k] * X[:, k]
-    return OK, B
+            return DEGENERATE, Z
+    return OK, mat3(X[0] * l, X[1] * l, X[2] * l)  # column k: l_k x_k
 
 
 @kernel
 def hartley_transform(x: np.ndarray) -> np.ndarray:
     """``T`` moving affine points (rows ``(x, y, 1)``) to their centroid at the origin and
     a mean distance ``sqrt(2)`` (Hartley's normalization); the identity if they coincide."""
-    c = np.zeros(2)
     n = x.shape[0]
+    cx, cy = 0.0, 0.0
     for i in range(n):
-        c += x[i, :2]
-    c /= n
+        cx, cy = cx + x[i, 0], cy + x[i, 1]
+    cx, cy = cx / n, cy / n
     d = 0.0
     for i in range(n):
-        d += math.hypot(x[i, 0] - c[0], x[i, 1] - c[1])
+        d += math.hypot(x[i, 0] - cx, x[i, 1] - cy)
     d /= n
     s = math.sqrt(2.0) / d if d > 0.0 else 1.0
-    return np.array(((s, 0.0, -s * c[0]), (0.0, s, -s * c[1]), (0.0, 0.0, 1.0)))
+    return mat3(vec3(s, 0.0, -s * cx), vec3(0.0, s, -s * cy), vec3(0.0, 0.0, 1.0))
 
 
 @kernel
@@ -99,7 +99,7 @@ def dlt(x_ref: np.ndarray, x_cur: np.ndarray) -> tuple[int, np.ndarray]:
     """
     n = x_ref.shape[0]
     if not (all_finite(x_ref) and all_finite(x_cur)):
-        return NONFINITE, np.zeros((3, 3))
+        return NONFINITE, 0.0 * eye3()
     M = np.zeros((3 * n, 9))
     for i in range(n):
         r, a = x_ref[i], x_cur[i]  # [a]x (I kron r^T) h = 0
@@ -111,8 +111,9 @@ def dlt(x_ref: np.ndarray, x_cur: np.ndarray) -> tuple[int, np.ndarray]:
         M[3 * i + 2, 3:6] = a[0] * r
     _, sv, Vt = np.linalg.svd(M, False)  # descending
     if not sv[7] > RANK_TOL * sv[0]:
-        return DEGENERATE, np.zeros((3, 3))
-    return OK, Vt[8].copy().reshape(3, 3)
+        return DEGENERATE, 0.0 * eye3()
+    h = Vt[8]
+    return OK, mat3(vec3(h[0], h[1], h[2]), vec3(h[3], h[4], h[5]), vec3(h[6], h[7], h[8]))
 
 
 @kernel
@@ -129,7 +130,7 @@ def point_homography(x_ref: np.ndarray, x_cur: np.ndarray,
     H : numpy.ndarray, shape (3, 3)
         Any scale.
     """
-    T_ref, T_cur = np.eye(3), np.eye(3)
+    T_ref, T_cur = eye3(), eye3()
     if affine:
         T_ref, T_cur = hartley_transform(x_ref), hartley_transform(x_cur)
     a, b = rows_mv(T_ref, x_ref), rows_mv(T_cur, x_cur)
@@ -160,8 +161,8 @@ def reference_basis(x_ref: np.ndarray, affine: bool) -> tuple[int, np.ndarray, n
     C_ref : numpy.ndarray, shape (3, 3)
         ``adj(B(T_ref x*)) T_ref`` for four points (``~ B^-1 T_ref``); unused otherwise.
     """
-    T_ref = hartley_transform(x_ref) if affine else np.eye(3)
-    C = np.eye(3)
+    T_ref = hartley_transform(x_ref) if affine else eye3()
+    C = eye3()
     if x_ref.shape[0] == 4:
         s, B = projective_basis(rows_mv(T_ref, x_ref))
         if s != OK:
@@ -177,7 +178,7 @@ def homography_to_reference(x_ref: np.ndarray, T_ref: np.ndarray, C_ref: np.ndar
                             x_cur: np.ndarray, affine: bool) -> tuple[int, np.ndarray]:
     """:func:`point_homography` with the reference's part precomputed by
     :func:`reference_basis` (the per-tick path of a fixed reference image)."""
-    T_cur = hartley_transform(x_cur) if affine else np.eye(3)
+    T_cur = hartley_transform(x_cur) if affine else eye3()
     b = rows_mv(T_cur, x_cur)
     if x_ref.shape[0] == 4:
         s, B_cur = projective_basis(b)

@@ -20,6 +20,7 @@ import math
 import numpy as np
 
 from armservo._jit import kernel
+from armservo._values import eye3, mat3_of, quat, vec3, vec3_of, vec4, vec4_of
 from armservo.errors import InvalidMeasurementError
 from armservo.geometry.checks import as_matrix3, as_vector
 from armservo.geometry.linalg3 import cross, dot, outer, skew
@@ -72,8 +73,8 @@ def rot_z(angle: float) -> np.ndarray:
 @kernel
 def rotation_2_15(q: np.ndarray) -> np.ndarray:
     """``R(q) = (q0^2 - qv.qv) I + 2 qv qv^T - 2 q0 [qv]x`` of a unit quaternion, (2-15)."""
-    q0, qv = q[0], q[1:]
-    return (q0 * q0 - dot(qv, qv)) * np.eye(3) + 2.0 * outer(qv, qv) - 2.0 * q0 * skew(qv)
+    q0, qv = q[0], vec4_of(q)[1:]
+    return (q0 * q0 - dot(qv, qv)) * eye3() + 2.0 * outer(qv, qv) - 2.0 * q0 * skew(qv)
 
 
 @kernel
@@ -83,57 +84,56 @@ def quaternion_2_20(R: np.ndarray) -> np.ndarray:
     The largest of the four squared terms of (2-20) is the pivot, so the extraction
     stays accurate at 180 deg and near ``q0 = 0``.
     """
+    R = mat3_of(R)
     tr = R[0, 0] + R[1, 1] + R[2, 2]
-    s = np.array((tr + 1.0, 1.0 + 2.0 * R[0, 0] - tr, 1.0 + 2.0 * R[1, 1] - tr,
-                  1.0 + 2.0 * R[2, 2] - tr))  # (2-20): 4 q_k^2
-    w = np.array((R[1, 2] - R[2, 1], R[2, 0] - R[0, 2], R[0, 1] - R[1, 0]))  # 4 q0 qv
+    s = vec4(tr + 1.0, 1.0 + 2.0 * R[0, 0] - tr, 1.0 + 2.0 * R[1, 1] - tr,
+             1.0 + 2.0 * R[2, 2] - tr)  # (2-20): 4 q_k^2
+    w = vec3(R[1, 2] - R[2, 1], R[2, 0] - R[0, 2], R[0, 1] - R[1, 0])  # 4 q0 qv
     S = R + R.T  # off-diagonal: 4 (qj qk + qk qj) / 2
-    q = np.empty(4)
-    k = int(np.argmax(s))
+    k = 0  # np.argmax: the first largest, or the first NaN
+    for j in range(1, 4):
+        if s[j] > s[k] or (math.isnan(s[j]) and not math.isnan(s[k])):
+            k = j
     qk = 0.5 * math.sqrt(s[k])
     f = 0.25 / qk
     if k == 0:  # (2-21)
-        q[0], q[1:] = qk, w * f
+        q = quat(qk, w * f)
     else:  # (2-22)-(2-24)
         j = k - 1
-        q[0] = w[j] * f
-        for m in range(3):
-            q[1 + m] = qk if m == j else S[j, m] * f
-    if q[0] < 0.0:
-        q = -q
-    return q
+        r = S[j] * f
+        q = vec4(w[j] * f, qk if j == 0 else r[0], qk if j == 1 else r[1],
+                 qk if j == 2 else r[2])
+    return -q if q[0] < 0.0 else q
 
 
 @kernel
 def error_quaternion_3_5(q: np.ndarray, qd: np.ndarray) -> np.ndarray:
     """``q~`` of ``R~ = R Rd^T``, (3-5): ``q~0 = q0 q0d + qv.qvd``,
     ``q~v = q0d qv - q0 qvd + qv x qvd``."""
-    out = np.empty(4)
-    out[0] = q[0] * qd[0] + dot(q[1:], qd[1:])
-    out[1:] = qd[0] * q[1:] - q[0] * qd[1:] + cross(q[1:], qd[1:])
-    return out
+    q, qd = vec4_of(q), vec4_of(qd)
+    qv, qdv = q[1:], qd[1:]
+    return quat(q[0] * qd[0] + dot(qv, qdv), qd[0] * qv - q[0] * qdv + cross(qv, qdv))
 
 
 @kernel
 def quaternion_rate_3_12(q: np.ndarray, w: np.ndarray) -> np.ndarray:
     """``q_dot = 1/2 [-qv^T; q0 I + [qv]x] w`` for the body angular velocity ``w``, (3-12)."""
-    out = np.empty(4)
-    out[0] = -0.5 * dot(q[1:], w)
-    out[1:] = 0.5 * (q[0] * w + cross(q[1:], w))
-    return out
+    qv, w = vec4_of(q)[1:], vec3_of(w)
+    return quat(-0.5 * dot(qv, w), 0.5 * (q[0] * w + cross(qv, w)))
 
 
 @kernel
 def angular_velocity_3_14(q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
     """``w = 2 (q0 qv_dot - qv q0_dot) - 2 qv^x qv_dot``, (3-14)."""
-    return 2.0 * (q[0] * q_dot[1:] - q[1:] * q_dot[0]) - 2.0 * cross(q[1:], q_dot[1:])
+    qv, qv_dot = vec4_of(q)[1:], vec4_of(q_dot)[1:]
+    return 2.0 * (q[0] * qv_dot - qv * q_dot[0]) - 2.0 * cross(qv, qv_dot)
 
 
 @kernel
 def theta_u(q: np.ndarray) -> np.ndarray:
     """``theta u``, the rotation vector of ``R(q)^T`` for the (2-15) quaternion ``q``
     (``q_v = sin(theta/2) u``; the shorter way, ``theta <= pi``)."""
-    qv = q[1:] if q[0] >= 0.0 else -q[1:]
+    qv = vec4_of(q)[1:] if q[0] >= 0.0 else -vec4_of(q)[1:]
     s = math.sqrt(dot(qv, qv))
     if s < 1e-8:  # theta / sin(theta / 2) -> 2
         return 2.0 * qv

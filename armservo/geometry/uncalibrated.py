@@ -18,17 +18,19 @@ Convention (Section 2.1): ``R`` is the rotation of F* relative to F, a point is
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import eye3, mat3_of, quat, vec4
 from armservo.errors import DecompositionError, InsufficientFeaturesError, InvalidMeasurementError
 from armservo.geometry.camera.intrinsics import validate_intrinsics
 from armservo.geometry.checks import as_index, as_matrix3, as_pixels, as_points
 from armservo.geometry.homography.estimation import check_features
-from armservo.geometry.linalg3 import adjugate, cross, det3, dot
+from armservo.geometry.linalg3 import adjugate, cross, det3, dot, mm
 from armservo.geometry.projective import (
     ReferenceHomography,
     _homogeneous,
@@ -81,13 +83,12 @@ def measurable_quaternion_7_17(R_bar: np.ndarray) -> tuple[int, np.ndarray]:
     (2-15)); the largest of the three ``e_k x R_bar e_k`` decides.
     """
     status, q0, s, u = similar_rotation_axis(R_bar)
-    q = np.zeros(4)
-    q[0] = 1.0
+    q = vec4(1.0, 0.0, 0.0, 0.0)
     if status != st.OK:
         return status, q
     if s == 0.0:  # R_bar = I: no rotation
         return st.OK, q
-    e = np.eye(3)
+    e = eye3()
     best = 0.0
     for k in range(3):
         dk = dot(cross(e[k], R_bar[:, k]), u)
@@ -95,10 +96,8 @@ def measurable_quaternion_7_17(R_bar: np.ndarray) -> tuple[int, np.ndarray]:
             best = dk
     if best > 0.0:
         u = -u
-    k = 1.0 / np.sqrt(q0 * q0 + s * s)  # unit norm despite round-off
-    q[0] = q0 * k
-    q[1:] = s * k * u
-    return st.OK, q
+    k = 1.0 / math.sqrt(q0 * q0 + s * s)  # unit norm despite round-off
+    return st.OK, quat(q0 * k, (s * k) * u)
 
 
 def rotation_bar_from_vanishing_points(p_v_star: np.ndarray, p_v: np.ndarray) -> np.ndarray:
@@ -154,7 +153,8 @@ def measurable_quaternion(R_bar: np.ndarray) -> np.ndarray:
 def depth_ratios_e_3(R_bar: np.ndarray, G_n: np.ndarray, p_star: np.ndarray):
     """``G = g33 G_n`` with ``1/g33`` the double eigenvalue of ``R_bar^-1 G_n`` (E-3), and
     ``alpha_i = 1 / (G p_i*)_3`` (E-2). Returns ``(status, G, alpha)``."""
-    status, mu = double_eigenvalue(adjugate(R_bar) @ G_n)  # det R_bar = 1
+    G_n = mat3_of(G_n)
+    status, mu = double_eigenvalue(mm(adjugate(R_bar), G_n))  # det R_bar = 1
     alpha = np.zeros(p_star.shape[0])
     if status != st.OK:
         return status, G_n, alpha
@@ -183,7 +183,7 @@ def uncalibrated_measurement(p: np.ndarray, x_ref_v: np.ndarray, T_v: np.ndarray
     """
     n = x_ref_f.shape[0]
     x = _homogeneous(p)  # rows (u, v, 1): no A
-    I3, q = np.eye(3), np.zeros(4)
+    I3, q = eye3(), vec4(0.0, 0.0, 0.0, 0.0)
     status, H = homography_to_reference(x_ref_v, T_v, C_v, x[n:], True)  # (7-7)
     if status != st.OK:
         return status, I3, q, I3, np.zeros(n)

@@ -18,6 +18,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import eye3, mat3_of, vec3_of
 from armservo.control.quaternion_tracking import step_3_3
 from armservo.geometry.camera import project_2_6
 from armservo.geometry.catadioptric import project_5_17
@@ -42,14 +43,14 @@ _X, _NX = 21, 22  # lay: the column and the size of the law's own signals (after
 @kernel
 def xyzquat(M: np.ndarray) -> np.ndarray:
     """``[x, y, z, qx, qy, qz, qw]`` (pinocchio's order, Hamilton) of a 4x4 pose."""
-    q = quaternion_2_20(np.ascontiguousarray(M[:3, :3]))  # (2-15) of R is Hamilton of R^T
+    q = quaternion_2_20(M[:3, :3])  # (2-15) of R is Hamilton of R^T
     return np.array((M[0, 3], M[1, 3], M[2, 3], -q[1], -q[2], -q[3], q[0]))
 
 
 @kernel
 def se3_integrate(M: np.ndarray, twist: np.ndarray, dt: float) -> None:
     """``M <- M exp6(twist dt)`` in place: a body twist held over one step, exactly on SE(3)."""
-    v, w = twist[:3] * dt, twist[3:] * dt
+    v, w = vec3_of(twist) * dt, vec3_of(twist[3:]) * dt
     th = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
     W = skew(w)
     W2 = mm(W, W)
@@ -61,40 +62,44 @@ def se3_integrate(M: np.ndarray, twist: np.ndarray, dt: float) -> None:
     else:  # sin(th)/th, (1 - cos th)/th^2 = 2 sin^2(th/2)/th^2, (th - sin th)/th^3
         a, b = math.sin(th) / th, 2.0 * (math.sin(0.5 * th) / th) ** 2
         c = (th - math.sin(th)) / (t2 * th)
-    R = np.eye(3) + a * W + b * W2  # Rodrigues
-    p = mv(np.eye(3) + b * W + c * W2, v)  # the left Jacobian of SO(3)
-    M[:3, 3] += mv(M[:3, :3], p)
+    R = eye3() + a * W + b * W2  # Rodrigues
+    p = mv(eye3() + b * W + c * W2, v)  # the left Jacobian of SO(3)
+    M[:3, 3] = M[:3, 3] + mv(M[:3, :3], p)
     M[:3, :3] = mm(M[:3, :3], R)
 
 
 @kernel(inline="always")
-def _camera_points(lay: np.ndarray, M_body: np.ndarray, M_cam: np.ndarray,
-                   pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The camera pose and every point and direction of ``pts`` in the camera frame."""
+def _camera_points(lay: np.ndarray, M_body: np.ndarray, M_cam: np.ndarray, pts: np.ndarray):
+    """The camera pose ``(R, x)`` and every point and direction of ``pts`` in the camera
+    frame."""
     nb, nw, nd, on_body = lay[_NB], lay[_NW], lay[_ND], lay[_ON_BODY]
-    Mc = mm4(M_body, M_cam) if on_body else M_cam
-    R, x = Mc[:3, :3], Mc[:3, 3]
-    X = np.empty((nb + nw, 3))
-    for j in range(nb):  # the body's points, to the world
-        X[j] = mv(M_body[:3, :3], pts[j]) + M_body[:3, 3]
-    for j in range(nw):
-        X[nb + j] = pts[nb + j]
+    R_b, x_b = mat3_of(M_body), vec3_of(M_body[:3, 3])
+    if on_body:  # the body's pose times the camera's placement on it
+        R, x = mm(R_b, M_cam), mv(R_b, M_cam[:3, 3]) + x_b
+    else:
+        R, x = mat3_of(M_cam), vec3_of(M_cam[:3, 3])
+    Rt = R.T
     Xc = np.empty((nb + nw + nd, 3))
-    for j in range(nb + nw):  # R^T (X - x)
-        Xc[j] = mv(R.T, X[j] - x)
-    for j in range(nd):  # directions: the rotation only
-        Xc[nb + nw + j] = mv(R.T, pts[nb + nw + j])
-    return Mc, Xc
+    for j in range(nb):  # the body's points, to the world, then R^T (X - x)
+        Xc[j] = mv(Rt, mv(R_b, pts[j]) + x_b - x)
+    for j in range(nb, nb + nw):
+        Xc[j] = mv(Rt, pts[j] - x)
+    for j in range(nb + nw, nb + nw + nd):  # directions: the rotation only
+        Xc[j] = mv(Rt, pts[j])
+    return R, x, Xc
 
 
 @kernel(inline="always")
 def _log_sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray,
-               Mc: np.ndarray, q: np.ndarray, q_lim: np.ndarray, status: int,
+               R: np.ndarray, x: np.ndarray, q: np.ndarray, q_lim: np.ndarray, status: int,
                pix: np.ndarray, p: np.ndarray) -> int:
     """The state of tick ``k`` logged, and the pixels (into ``p``) when ``status`` is OK."""
     row = buf[k - lay[_BASE]]
     row[lay[_T]] = t
-    row[lay[_CAM]:lay[_CAM] + 12] = Mc[:3].ravel()  # [R | x], read back as x, quaternion
+    c = lay[_CAM]
+    for r in range(3):  # [R | x], read back as x, quaternion
+        row[c + 4 * r:c + 4 * r + 3] = R[r]
+        row[c + 4 * r + 3] = x[r]
     row[lay[_BODY]:lay[_BODY] + 12] = M_body[:3].ravel()
     if lay[_Q] >= 0:
         row[lay[_Q]:lay[_Q] + q.shape[0]] = q
@@ -118,9 +123,9 @@ def sense(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.ndarray
     of the buffer's first row. ``cam`` (4, 3):
     ``A``, then width, height and smallest depth. ``p`` receives the pixels.
     """
-    Mc, Xc = _camera_points(lay, M_body, M_cam, pts)
+    R, x, Xc = _camera_points(lay, M_body, M_cam, pts)
     status, pix = project_2_6(cam[:3], Xc, cam[3, 0], cam[3, 1], cam[3, 2], True)
-    return _log_sense(buf, k, t, lay, M_body, Mc, q, q_lim, status, pix, p)
+    return _log_sense(buf, k, t, lay, M_body, R, x, q, q_lim, status, pix, p)
 
 
 @kernel
@@ -131,20 +136,10 @@ def sense_5_17(buf: np.ndarray, k: int, t: float, lay: np.ndarray, M_body: np.nd
     :func:`~armservo.geometry.catadioptric.project_5_17` with the checks of
     ``CatadioptricCamera.project``. ``cam`` (5, 3): ``A``, then width, height and the
     smallest denominator, then ``xi`` and the cosine of the rim angle."""
-    Mc, Xc = _camera_points(lay, M_body, M_cam, pts)
+    R, x, Xc = _camera_points(lay, M_body, M_cam, pts)
     status, pix = project_5_17(cam[:3], cam[4, 0], Xc, cam[4, 1], cam[3, 0], cam[3, 1],
                                cam[3, 2], True)
-    return _log_sense(buf, k, t, lay, M_body, Mc, q, q_lim, status, pix, p)
-
-
-@kernel(inline="always")
-def mm4(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``A B`` of two 4x4 poses."""
-    C = np.zeros((4, 4))
-    C[:3, :3] = mm(A[:3, :3], B[:3, :3])
-    C[:3, 3] = mv(A[:3, :3], B[:3, 3]) + A[:3, 3]
-    C[3, 3] = 1.0
-    return C
+    return _log_sense(buf, k, t, lay, M_body, R, x, q, q_lim, status, pix, p)
 
 
 @kernel(inline="always")

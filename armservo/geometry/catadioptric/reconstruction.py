@@ -10,6 +10,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import mat3_of, vec3, vec3_of
 from armservo.errors import InvalidMeasurementError
 from armservo.geometry.catadioptric.camera import CatadioptricCamera
 from armservo.geometry.catadioptric.sphere import (
@@ -27,6 +28,7 @@ from armservo.geometry.homography.decomposition import (
     plane_basis,
     so3_projection,
 )
+from armservo.geometry.homography.reconstruction import failed_reconstruction
 from armservo.geometry.homography.selection import select_candidate, shared_normal
 from armservo.geometry.linalg3 import all_finite
 from armservo.geometry.projective import ReferenceHomography, homography_to_reference
@@ -57,32 +59,31 @@ def reconstruct_5_16(s: np.ndarray, s_ref: np.ndarray, T_ref: np.ndarray, C_ref:
     R : (3, 3), t : (3,), n : (3,), alpha : (N,), H : (3, 3)
     """
     N = s.shape[0]
-    I3, z3, za = np.eye(3), np.zeros(3), np.zeros(N)
     if check and N > 4:
         status = sphere_points_status(s)[0]
         if status != st.OK:
-            return status, I3, z3, z3, za, I3
+            return failed_reconstruction(status, N)
     status, G = homography_to_reference(s_ref, T_ref, C_ref, s, False)
     if status == st.OK and not all_finite(G):  # points too close for double precision
         status = st.DEGENERATE
     if status != st.OK:
-        return status, I3, z3, z3, za, I3
+        return failed_reconstruction(status, N)
     status, H = scale_sphere_5_16(G, s_ref, s)  # (5-16)
     if status != st.OK:
-        return status, I3, z3, z3, za, I3
+        return failed_reconstruction(status, N)
     count, Rs, ts, ns, vis = decompose_2_4(H, s_ref)
     if count == 0:  # pure rotation: x_f = 0, n unobservable
-        R, t = so3_projection(H), z3
-        n = normal.copy() if has_normal else np.full(3, np.nan)
+        R, t = mat3_of(so3_projection(H)), vec3(0.0, 0.0, 0.0)
+        n = vec3_of(normal) if has_normal else vec3(np.nan, np.nan, np.nan)
     else:
         status, k = select_candidate(ns, Rs, vis, normal, has_normal, previous_R,
                                      has_previous)
         if status != st.OK:
-            return status, I3, z3, z3, za, I3
-        R, t, n = Rs[k], ts[k], ns[k]
+            return failed_reconstruction(status, N)
+        R, t, n = mat3_of(Rs[k]), vec3_of(ts[k]), vec3_of(ns[k])
     status, alpha = depth_ratios_5_16(H, s_ref)  # (5-16)
     if status != st.OK:
-        return status, I3, z3, z3, za, I3
+        return failed_reconstruction(status, N)
     return st.OK, R, t, n, alpha, H
 
 

@@ -14,13 +14,14 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import array_of, mat3_of
 from armservo.errors import (
     InsufficientFeaturesError,
     InvalidMeasurementError,
     PointsBehindCameraError,
 )
 from armservo.geometry.checks import as_array, as_matrix3, as_points
-from armservo.geometry.linalg3 import all_finite, dot, mv
+from armservo.geometry.linalg3 import all_finite, dot, mm, mv
 from armservo.geometry.projective import COLLINEAR_TOL, point_homography, projective_basis
 
 __all__ = ["sphere_points_status", "check_sphere_points", "sphere_homography",
@@ -135,15 +136,16 @@ def scale_sphere_5_16(G: np.ndarray, s_ref: np.ndarray, s_cur: np.ndarray):
     """``H`` from ``G`` up to scale: unit middle singular value, and the sign that makes
     every depth ratio ``alpha_i`` positive, ``m_si . (H m_si*) > 0``. Returns
     ``(status, H)``."""
+    G = mat3_of(G)
     if not all_finite(G):
         return st.NONFINITE, G
-    w = np.linalg.eigvalsh(G.T @ G)  # ascending
+    w = np.linalg.eigvalsh(array_of(mm(G.T, G)))  # ascending
     if not (w[1] > 1e-300 and w[0] > 1e-24 * w[2]):
         return st.SINGULAR, G
     H = G / math.sqrt(w[1])
     pos, neg = 0, 0
     for i in range(s_ref.shape[0]):
-        side = dot(s_cur[i], H @ s_ref[i])
+        side = dot(s_cur[i], mv(H, s_ref[i]))
         pos += side > 0.0
         neg += side < 0.0
     if neg == s_ref.shape[0]:

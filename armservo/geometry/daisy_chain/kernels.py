@@ -13,6 +13,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import eye3, mat3_of, vec3, vec3_of
 from armservo.errors import DecompositionError, InvalidMeasurementError
 from armservo.geometry.daisy_chain.homographies import (
     FIT_TOL,
@@ -85,7 +86,9 @@ def m_prime_4_39(R_r: np.ndarray, x_hr: np.ndarray, alpha: np.ndarray, n_star: n
         return BEHIND_I, np.zeros((N, 3)), nm
     c = alpha * rows_dot(m_star, n_star) / nm
     # (R_r + x_hr c_i n^T) m_i = R_r m_i + x_hr c_i (n^T m_i)
-    w = rows_mv(R_r, m) + np.outer(c * nm, x_hr)
+    w = rows_mv(R_r, m)
+    for j in range(N):
+        w[j] = w[j] + (c[j] * nm[j]) * x_hr
     z_ratio = w[:, 2].copy()  # (4-40)
     if not z_ratio.min() > 0.0:
         return BEHIND_I_R, np.zeros((N, 3)), z_ratio
@@ -140,7 +143,7 @@ def daisy_chain_4_38(m: np.ndarray, m_s: np.ndarray, m_r_star: np.ndarray,
         ``OK`` and 0, or the failure and where (:func:`raise_chain`).
     H_r, H, R_r : (3, 3), x_hr, n_star : (3,), R_bar : (3, 3), x_h : (3,)
     """
-    I3, z3 = np.eye(3), np.zeros(3)
+    I3, z3 = eye3(), vec3(0.0, 0.0, 0.0)
     n_r = basis_r[2]
     # (4-38): m_ri* = alpha_ri (R_r + x_hr n*^T) m_i*
     status, H_r = scaled_homography(m_s, m_r_star)
@@ -168,24 +171,24 @@ def daisy_chain_4_38(m: np.ndarray, m_s: np.ndarray, m_r_star: np.ndarray,
         return st.OK, 0, H_r, H, R_r, x_hr, n_star, R_bar, x_h
     count, Rs, ts, ns, vis = decompose_2_4(H_r, m_s)
     if count == 0:  # pure rotation of I relative to I_R: the normal is unobservable
-        R_r, x_hr = so3_projection(H_r), z3
+        R_r, x_hr = mat3_of(so3_projection(H_r)), z3
         n_star = mv(R_r.T, n_r)
     else:
         score = np.array([dot(mv(Rs[k], ns[k]), n_r) for k in range(4)])  # R_r n* = n_r*
         k = pick_candidate(Rs, score, vis, count, previous[0], has_previous)
         if k < 0:
             return st.NOT_VISIBLE, PICK_G_R, I3, I3, I3, z3, z3, I3, z3
-        R_r, x_hr, n_star = Rs[k].copy(), ts[k].copy(), ns[k].copy()
+        R_r, x_hr, n_star = mat3_of(Rs[k]), vec3_of(ts[k]), vec3_of(ns[k])
     # (4-35): m_i = alpha_i (R_bar + x_h n*^T) m_i*, n* shared with G_r
     count, Rs, ts, ns, vis = decompose_2_4(H, m_s)
     if count == 0:
-        R_bar, x_h = so3_projection(H), z3
+        R_bar, x_h = mat3_of(so3_projection(H)), z3
     else:
         score = np.array([dot(ns[k], n_star) for k in range(4)])
         k = pick_candidate(Rs, score, vis, count, previous[1], has_previous)
         if k < 0:
             return st.NOT_VISIBLE, PICK_G, I3, I3, I3, z3, z3, I3, z3
-        R_bar, x_h = Rs[k].copy(), ts[k].copy()
+        R_bar, x_h = mat3_of(Rs[k]), vec3_of(ts[k])
     return st.OK, 0, H_r, H, R_r, x_hr, n_star, R_bar, x_h
 
 
@@ -203,7 +206,7 @@ def daisy_chain_4_39(H_r: np.ndarray, H: np.ndarray, m: np.ndarray, m_s: np.ndar
     alpha, alpha_r : (N,), H_n, R_n : (3, 3), n, x_nh : (3,), R_star, R, R_prime : (3, 3),
     m_prime : (N, 3), z_ratio : (N,)
     """
-    I3, z3, zN, zm = np.eye(3), np.zeros(3), np.zeros(m.shape[0]), np.zeros(m.shape)
+    I3, z3, zN, zm = eye3(), vec3(0.0, 0.0, 0.0), np.zeros(m.shape[0]), np.zeros(m.shape)
     alpha_r = depth_ratios_2_4(H_r, m_s, m_r_star)
     alpha = depth_ratios_2_4(H, m_s, m)
     if not (all_finite(alpha_r) and all_finite(alpha)):
@@ -216,7 +219,7 @@ def daisy_chain_4_39(H_r: np.ndarray, H: np.ndarray, m: np.ndarray, m_s: np.ndar
     if is_singular(H):
         return st.SINGULAR, INVERSE, zN, zN, I3, I3, z3, z3, I3, I3, I3, zm, zN
     H_n = inverse3(H)  # inv(H): also has a middle singular value of 1
-    R_n = R_bar.T.copy()
+    R_n = mat3_of(R_bar).T
     n = mv(R_bar, n_star)
     x_nh = mv(H_n - R_n, n)
     R_star = mm(R_r.T, R_r_star)  # (4-13): R_r = R_r* R*^T

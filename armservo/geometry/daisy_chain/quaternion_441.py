@@ -77,4 +77,4 @@ def quaternion_441_from_rotation(R: np.ndarray, out: np.ndarray | None = None) -
 def quaternion_4_41(R: np.ndarray) -> np.ndarray:
     """:func:`quaternion_441_from_rotation` of a finite 3x3 matrix: the (2-20) quaternion
     of ``R^T``."""
-    return quaternion_2_20(np.ascontiguousarray(R.T))
+    return quaternion_2_20(R.T)

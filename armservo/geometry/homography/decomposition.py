@@ -10,6 +10,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import array_of, mat3, mat3_of, vec3
 from armservo.errors import DecompositionError, InvalidMeasurementError
 from armservo.geometry.checks import as_matrix3, as_points, as_vector
 from armservo.geometry.linalg3 import cross, dot, mm, mv, outer, rows_dot
@@ -55,7 +56,7 @@ def decompose_2_4(H: np.ndarray, m_ref: np.ndarray):
     t = np.zeros((4, 3))
     n = np.zeros((4, 3))
     visible = np.zeros(4, dtype=np.bool_)
-    w, V = np.linalg.eigh(mm(H.T, H))  # ascending: s3^2 <= 1 <= s1^2
+    w, V = np.linalg.eigh(array_of(mm(H.T, H)))  # ascending: s3^2 <= 1 <= s1^2
     s1, s3 = max(w[2], 1.0), min(w[0], 1.0)
     if s1 - s3 <= PURE_ROTATION_TOL:
         return 0, R, t, n, visible
@@ -96,6 +97,7 @@ def known_normal_2_4(H_raw: np.ndarray, n: np.ndarray, a1: np.ndarray, a2: np.nd
         both signs.
     H, R : (3, 3), t : (3,)
     """
+    H_raw = mat3_of(H_raw)
     g, k = mv(H_raw, a1), mv(H_raw, a2)
     lg, lk = math.sqrt(dot(g, g)), math.sqrt(dot(k, k))
     if not (lg > 0.0 and lk > 0.0 and math.isfinite(lg + lk)):
@@ -125,7 +127,7 @@ def known_normal_2_4(H_raw: np.ndarray, n: np.ndarray, a1: np.ndarray, a2: np.nd
 @kernel
 def so3_projection(M: np.ndarray) -> np.ndarray:
     """The rotation nearest to ``M`` in the Frobenius norm (SVD projection)."""
-    U, _, Vt = np.linalg.svd(M)
+    U, _, Vt = np.linalg.svd(array_of(M))
     D = np.eye(3)
     if np.linalg.det(U @ Vt) < 0.0:
         D[2, 2] = -1.0
@@ -218,9 +220,7 @@ def plane_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 @kernel
 def plane_basis_rows(n: np.ndarray) -> np.ndarray:
     """:func:`plane_basis` of a unit normal, as the rows ``a1, a2, n`` of a (3, 3) array."""
-    e = np.array((1.0, 0.0, 0.0)) if abs(n[0]) < 0.9 else np.array((0.0, 1.0, 0.0))
+    e = vec3(1.0, 0.0, 0.0) if abs(n[0]) < 0.9 else vec3(0.0, 1.0, 0.0)
     a1 = cross(n, e)
     a1 = a1 / math.sqrt(dot(a1, a1))
-    B = np.empty((3, 3))
-    B[0], B[1], B[2] = a1, cross(n, a1), n
-    return B
+    return mat3(a1, cross(n, a1), n)

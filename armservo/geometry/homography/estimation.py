@@ -12,6 +12,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import array_of, mat3_of
 from armservo.errors import InsufficientFeaturesError, InvalidMeasurementError
 from armservo.geometry.camera.intrinsics import validate_intrinsics
 from armservo.geometry.checks import as_matrix3, as_pixels, as_points
@@ -136,9 +137,10 @@ def projective_homography(p_ref: np.ndarray, p_cur: np.ndarray, check: bool = Tr
 def scale_euclidean_2_4(H_raw: np.ndarray, m_ref: np.ndarray) -> tuple[int, np.ndarray]:
     """``H = R + t n^T`` from a homography up to scale: middle singular value 1 (which
     ``R + t n^T`` has), sign giving positive depths ``(H m_i*)_z`` of every point."""
+    H_raw = mat3_of(H_raw)
     if not all_finite(H_raw):
         return st.NONFINITE, H_raw
-    w = np.linalg.eigvalsh(mm(H_raw.T, H_raw))  # ascending
+    w = np.linalg.eigvalsh(array_of(mm(H_raw.T, H_raw)))  # ascending
     if not w[1] > 1e-300 or is_singular(H_raw):
         return st.SINGULAR, H_raw
     H = H_raw / math.sqrt(w[1])

@@ -9,6 +9,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import eye3, mat3_of, vec3, vec3_of
 from armservo.errors import DecompositionError, InvalidMeasurementError
 from armservo.geometry.camera.intrinsics import validate_intrinsics
 from armservo.geometry.camera.sensor import normalize_2_6
@@ -25,7 +26,8 @@ from armservo.geometry.homography.selection import select_candidate, shared_norm
 from armservo.geometry.linalg3 import dot, mv
 from armservo.geometry.projective import homography_to_reference, reference_basis
 
-__all__ = ["depth_ratios_2_4", "reconstruct_2_4", "depth_ratios", "Reconstruction",
+__all__ = ["depth_ratios_2_4", "reconstruct_2_4", "failed_reconstruction", "depth_ratios",
+           "Reconstruction",
            "EuclideanReconstructor", "estimate_reference_normal"]
 
 
@@ -58,34 +60,40 @@ def reconstruct_2_4(m: np.ndarray, m_ref: np.ndarray, T_ref: np.ndarray, C_ref: 
     R : (3, 3), t : (3,), n : (3,), alpha : (N,), H : (3, 3)
     """
     N = m.shape[0]
-    I3, z3, za = np.eye(3), np.zeros(3), np.zeros(N)
     status, H_raw = homography_to_reference(m_ref, T_ref, C_ref, m, True)
     if status != st.OK:
-        return status, I3, z3, z3, za, I3
+        return failed_reconstruction(status, N)
     if has_normal:
         status, H, R, t = known_normal_2_4(H_raw, basis[2], basis[0], basis[1], m_ref)
         if status == st.OK:
             alpha = depth_ratios_2_4(H, m_ref, m)
             if not alpha.min() > 0.0:
-                return st.NEGATIVE_DEPTH, I3, z3, z3, za, I3
-            return st.OK, R, t, basis[2].copy(), alpha, H
+                return failed_reconstruction(st.NEGATIVE_DEPTH, N)
+            return st.OK, R, t, vec3_of(basis[2]), alpha, H
     status, H = scale_euclidean_2_4(H_raw, m_ref)
     if status != st.OK:
-        return status, I3, z3, z3, za, I3
+        return failed_reconstruction(status, N)
     count, Rs, ts, ns, vis = decompose_2_4(H, m_ref)
     if count == 0:  # pure rotation: x_f = 0, the normal is unobservable
-        n = basis[2].copy() if has_normal else np.full(3, np.nan)
-        R, t = so3_projection(H), z3
+        n = vec3_of(basis[2]) if has_normal else vec3(np.nan, np.nan, np.nan)
+        R, t = mat3_of(so3_projection(H)), vec3(0.0, 0.0, 0.0)
     else:
         status, k = select_candidate(ns, Rs, vis, basis[2], has_normal, previous_R,
                                      has_previous)
         if status != st.OK:
-            return status, I3, z3, z3, za, I3
-        R, t, n = Rs[k], ts[k], ns[k]
+            return failed_reconstruction(status, N)
+        R, t, n = mat3_of(Rs[k]), vec3_of(ts[k]), vec3_of(ns[k])
     alpha = depth_ratios_2_4(H, m_ref, m)
     if not alpha.min() > 0.0:
-        return st.NEGATIVE_DEPTH, I3, z3, z3, za, I3
+        return failed_reconstruction(st.NEGATIVE_DEPTH, N)
     return st.OK, R, t, n, alpha, H
+
+
+@kernel
+def failed_reconstruction(status: int, N: int):
+    """What :func:`reconstruct_2_4` returns with a failed ``status``."""
+    z3 = vec3(0.0, 0.0, 0.0)
+    return status, eye3(), z3, z3, np.zeros(N), eye3()
 
 
 def depth_ratios(H: np.ndarray, m_ref: np.ndarray, m_cur: np.ndarray | None = None,

@@ -10,6 +10,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import eye3, quat, vec3, vec3_of, vec4
 from armservo.errors import ConfigError
 from armservo.geometry.checks import as_matrix3
 from armservo.geometry.linalg3 import adjugate, all_finite, dot
@@ -43,14 +44,14 @@ def similar_rotation_axis(Rs: np.ndarray) -> tuple[int, float, float, np.ndarray
     u : numpy.ndarray, shape (3,)
         Zeros when ``Rs = I`` (no axis).
     """
-    u = np.zeros(3)
+    u = vec3(0.0, 0.0, 0.0)
     if not all_finite(Rs):
         return st.NONFINITE, 1.0, 0.0, u
     tr = Rs[0, 0] + Rs[1, 1] + Rs[2, 2]
     if tr > 3.0 + TRACE_TOL or tr < -1.0 - TRACE_TOL:
         return st.NOT_ROTATION, 1.0, 0.0, u
     q0 = 0.5 * math.sqrt(min(max(1.0 + tr, 0.0), 4.0))  # (6-22), (7-16)
-    C = adjugate(Rs - np.eye(3))
+    C = adjugate(Rs - eye3())
     s = 0.5 * math.sqrt(min(max(C[0, 0] + C[1, 1] + C[2, 2], 0.0), 4.0))  # (6-23), (7-17)
     best, bn = -1, 0.0
     for k in range(3):
@@ -67,11 +68,14 @@ def similar_rotation_axis(Rs: np.ndarray) -> tuple[int, float, float, np.ndarray
 def skew_part_sign(Rs: np.ndarray, u: np.ndarray) -> float:
     """The sign of ``u`` that agrees with the skew part of ``Rs``, as (6-21) does for a
     rotation (``R - R^T = -4 q0 [qv]x`` by (2-15)); at 180 deg, a fixed convention."""
-    w = np.array((Rs[1, 2] - Rs[2, 1], Rs[2, 0] - Rs[0, 2], Rs[0, 1] - Rs[1, 0]))
+    w = vec3(Rs[1, 2] - Rs[2, 1], Rs[2, 0] - Rs[0, 2], Rs[0, 1] - Rs[1, 0])
     d = dot(u, w)
     if abs(d) > 1e-12:
         return 1.0 if d > 0.0 else -1.0
-    k = int(np.argmax(np.abs(u)))
+    k = 0  # np.argmax(np.abs(u))
+    for j in range(1, 3):
+        if abs(u[j]) > abs(u[k]):
+            k = j
     return 1.0 if u[k] > 0.0 else -1.0
 
 
@@ -186,14 +190,11 @@ def estimate_6_23(R_hat: np.ndarray, sign: int, u_prev: np.ndarray):
     """``q_hat`` of (6-22), (6-23) with the sign chosen once (``u_prev = 0``: not yet),
     then kept by continuity with ``u_prev``. Returns ``(status, q_hat, u_hat)``."""
     status, q0, s, u = similar_rotation_axis(R_hat)
-    q = np.zeros(4)
-    q[0] = q0
     if status != st.OK or s == 0.0:  # R_hat = I: the sign stays as chosen (or unchosen)
-        return status, q, u_prev.copy()
+        return status, vec4(q0, 0.0, 0.0, 0.0), vec3_of(u_prev)
     if not (u_prev[0] != 0.0 or u_prev[1] != 0.0 or u_prev[2] != 0.0):
         k = sign * skew_part_sign(R_hat, u)  # first non-trivial R_hat: chosen once
     else:
         k = 1.0 if dot(u, u_prev) >= 0.0 else -1.0  # continuity of u_hat
     u = k * u
-    q[1:] = s * u
-    return st.OK, q, u
+    return st.OK, quat(q0, s * u), u

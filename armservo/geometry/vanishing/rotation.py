@@ -15,11 +15,12 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import mat3_of
 from armservo.errors import InvalidMeasurementError, PointsBehindCameraError
 from armservo.geometry.camera.intrinsics import validate_intrinsics
 from armservo.geometry.checks import as_matrix3, as_pixels, as_points, as_scalar
 from armservo.geometry.homography.estimation import check_features
-from armservo.geometry.linalg3 import all_finite, det3
+from armservo.geometry.linalg3 import abs_max, all_finite, det3
 from armservo.geometry.projective import ReferenceHomography, homogeneous
 from armservo.geometry.projective import _normalized_coordinates as _normalized_estimates
 
@@ -73,15 +74,16 @@ def vanishing_rotation_6_13(H: np.ndarray) -> tuple[int, np.ndarray]:
     """``H_n = H / H33`` (6-10), ``R_hat = H_n / det(H_n)^(1/3)`` (6-13): ``det R_hat = 1``
     (6-11); the same scaling is (7-9)-(7-12). When ``H33`` vanishes the largest entry
     normalizes instead (the cube root fixes any scale)."""
+    H = mat3_of(H)
     if not all_finite(H):
         return st.NONFINITE, H
-    big = np.abs(H).max()
+    big = abs_max(H)
     if big == 0.0:
         return st.SINGULAR, H
     h33 = H[2, 2]
     Hn = H / h33 if abs(h33) > 1e-9 * big else H / big  # (6-10)
     d = det3(Hn)
-    if not abs(d) > 1e-12 * np.abs(Hn).max() ** 3:
+    if not abs(d) > 1e-12 * abs_max(Hn) ** 3:
         return st.SINGULAR, Hn
     return st.OK, Hn / math.copysign(abs(d) ** (1.0 / 3.0), d)  # (6-13)
 

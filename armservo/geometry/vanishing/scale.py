@@ -11,9 +11,10 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import eye3
 from armservo.errors import DecompositionError
 from armservo.geometry.checks import as_matrix3
-from armservo.geometry.linalg3 import adjugate, all_finite, det3, mm
+from armservo.geometry.linalg3 import adjugate, all_finite, det3, mm, sum_squares
 from armservo.geometry.projective import ReferenceHomography
 
 __all__ = ["RANK_ONE_TOL", "double_eigenvalue", "scale_6_6", "raise_for_scale", "point_homography",
@@ -47,14 +48,14 @@ def double_eigenvalue(W: np.ndarray) -> tuple[int, float]:
     c1 = W[0, 0] + W[1, 1] + W[2, 2]
     D = 0.5 * ((W[0, 0] - W[1, 1]) ** 2 + (W[0, 0] - W[2, 2]) ** 2 + (W[1, 1] - W[2, 2]) ** 2) \
         + 3.0 * (W[0, 1] * W[1, 0] + W[0, 2] * W[2, 0] + W[1, 2] * W[2, 1])
-    size2 = np.sum(W * W)
+    size2 = sum_squares(W)
     if D < -RANK_ONE_TOL * size2:  # complex roots beyond measurement noise
         return st.INCONSISTENT, 0.0
     r = math.sqrt(max(D, 0.0))
     best, mu = np.inf, 0.0
     for sgn in (1.0, -1.0):
         cand = (c1 + sgn * r) / 3.0
-        res = math.sqrt(np.sum(adjugate(W - cand * np.eye(3)) ** 2))  # 0 for rank one
+        res = math.sqrt(sum_squares(adjugate(W - cand * eye3())))  # 0 for rank one
         if res < best:
             best, mu = res, cand
     if not abs(mu) > 1e-12 * math.sqrt(size2):
