@@ -164,16 +164,22 @@ if JIT_ENABLED:
 
     @register_jitable
     def _load3(a):
+        if a.shape[0] != 3:  # numpy would not broadcast it either
+            raise ValueError("an operand of a 3-vector must have 3 elements")
         return _pack3((a[0], a[1], a[2]))
 
     @register_jitable
     def _load4(a):
+        if a.shape[0] != 4:
+            raise ValueError("an operand of a 4-vector must have 4 elements")
         return _pack4((a[0], a[1], a[2], a[3]))
 
     @register_jitable
     def _load33(a):
+        if a.shape[0] != 3 or a.shape[1] != 3:
+            raise ValueError("an operand of a 3x3 matrix must be 3x3")
         return _pack33((a[0, 0], a[0, 1], a[0, 2], a[1, 0], a[1, 1], a[1, 2],
-                              a[2, 0], a[2, 1], a[2, 2]))
+                        a[2, 0], a[2, 1], a[2, 2]))
 
     def _load_impl(shape):
         """The function reading a small array of ``shape`` as a value."""

@@ -569,8 +569,10 @@ def readme_table(result: dict) -> str:
                   "one): " + ", ".join(f"{k} {v:.0f}" for k, v in first.items()) + "."]
         kern = next(iter(result.get("kernel_allocations_per_tick", {}).values()), {})
         if kern:
-            lines += ["", "Of those, the kernels' own (not the wrappers of the arrays passed "
-                      "in): " + ", ".join(f"{k} {v:.0f}" for k, v in kern.items()) + "."]
+            lines += ["", "Of those, all but the wrappers of the arrays passed to the tick's "
+                      "entry points (the kernels' own arrays and, where the law is not "
+                      "fused into the tick, the wrappers of its kernels called one by one): "
+                      + ", ".join(f"{k} {v:.0f}" for k, v in kern.items()) + "."]
     if "render_over_warp" in result:
         lines += ["", f"A rendered 640x480 frame: {result['render_over_warp']:.2f} x a bare "
                   f"`cv2.warpPerspective` of the same size (target <= 4)."]

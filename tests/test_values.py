@@ -76,7 +76,7 @@ def test_values_store_into_arrays():
     np.testing.assert_array_equal(out3[0, :, 2], [1, 2, 3])
 
 
-def test_a_store_of_another_size_and_a_partial_column_are_errors():
+def test_mismatched_sizes_and_a_partial_column_are_errors():
     @numba.njit
     def short(out, a):
         out[0:2] = vec3_of(a)
@@ -85,6 +85,12 @@ def test_a_store_of_another_size_and_a_partial_column_are_errors():
     def partial_column(M):
         return mat3_of(M)[1:, 0]
 
+    @numba.njit
+    def mixed(a, b):
+        return vec3_of(a) + b
+
+    with pytest.raises(ValueError, match="3 elements"):
+        mixed(a, np.ones(4))  # numpy does not broadcast (3,) with (4,) either
     out = np.zeros(4)
     with pytest.raises(ValueError, match="another size"):
         short(out, a)
