@@ -25,6 +25,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import mat3, vec3, vec3_of
 from armservo.control.base import (
     DepthEstimate,
     KernelController,
@@ -78,15 +79,15 @@ _MIN_Z = 1e-6  # smallest z_i/L_i accepted for the feature of (5-24)
 @kernel
 def interaction_5_33(m1: float, m2: float) -> np.ndarray:
     """``L_v`` (and ``L_vd``) of (5-33) for ``m_e1 = x/z``, ``m_e2 = y/z``."""
-    return np.array(((1.0, 0.0, -m1), (0.0, 1.0, -m2), (0.0, 0.0, 1.0)))
+    return mat3(vec3(1.0, 0.0, -m1), vec3(0.0, 1.0, -m2), vec3(0.0, 0.0, 1.0))
 
 
 @kernel
 def interaction_5_34(m1: float, m2: float) -> np.ndarray:
     """``L_vw`` of (5-34) for ``m_e1 = x/z``, ``m_e2 = y/z``."""
-    return np.array(((m1 * m2, -1.0 - m1 * m1, m2),
-                     (1.0 + m2 * m2, -m1 * m2, -m1),
-                     (-m2, m1, 0.0)))
+    return mat3(vec3(m1 * m2, -1.0 - m1 * m1, m2),
+                vec3(1.0 + m2 * m2, -m1 * m2, -m1),
+                vec3(-m2, m1, 0.0))
 
 
 def matrix_Lv(m1: float, m2: float) -> np.ndarray:
@@ -109,7 +110,7 @@ def linear_velocity_5_37(beta: float, m_e: np.ndarray, m_d: np.ndarray, e: np.nd
     beta_d = 1.0 / m_d[2]
     W = mv(interaction_5_34(m_e[0], m_e[1]), w_c) \
         - beta_d * mv(interaction_5_33(m_d[0], m_d[1]), rho_dot)
-    L_inv = np.array(((1.0, 0.0, m_e[0]), (0.0, 1.0, m_e[1]), (0.0, 0.0, 1.0)))  # (5-33)^-1
+    L_inv = mat3(vec3(1.0, 0.0, m_e[0]), vec3(0.0, 1.0, m_e[1]), vec3(0.0, 0.0, 1.0))  # (5-33)^-1
     return mv(L_inv, K_v * e + z_hat * W) / beta, W
 
 
@@ -119,11 +120,11 @@ def feature_5_25(s_i: np.ndarray, alpha_i: float, zs_star: float, rho_d: np.ndar
     (5-25), ``beta_i = z_i*/z_i = alpha_i (z_i*/L_i*)/(z_i/L_i)``, ``m_d`` (5-26) of
     ``rho_d = m_bar_di / z_i*`` (``rho_d3 = z_di/z_i*``) and ``e = m_e - m_d`` (5-24)
     with ``e_3 = ln(z_i/z_di)``. Returns ``(m_e, beta, m_d, e)``."""
-    m_e = np.array((s_i[0] / s_i[2], s_i[1] / s_i[2], math.log(s_i[2])))  # (5-25)
+    m_e = vec3(s_i[0] / s_i[2], s_i[1] / s_i[2], math.log(s_i[2]))  # (5-25)
     beta = alpha_i * zs_star / s_i[2]  # beta_i = z_i*/z_i
-    m_d = np.array((rho_d[0] / rho_d[2], rho_d[1] / rho_d[2], rho_d[2]))  # (5-26)
-    e = np.array((m_e[0] - m_d[0], m_e[1] - m_d[1],
-                  -math.log(beta) - math.log(rho_d[2])))  # (5-24): ln(z_i/z_di)
+    m_d = vec3(rho_d[0] / rho_d[2], rho_d[1] / rho_d[2], rho_d[2])  # (5-26)
+    e = vec3(m_e[0] - m_d[0], m_e[1] - m_d[1],
+             -math.log(beta) - math.log(rho_d[2]))  # (5-24): ln(z_i/z_di)
     return m_e, beta, m_d, e
 
 
@@ -136,7 +137,7 @@ def desired_5_29(times: np.ndarray, coef: np.ndarray, h: float, t: float, n: int
     p_d = np.empty((n, 2))
     p_d[:, 0], p_d[:, 1] = y[:n], y[n:2 * n]
     q_d, w_cd = desired_rotation_3_14(y[2 * n + 3:], yd[2 * n + 3:])
-    return p_d, y[2 * n:2 * n + 3].copy(), yd[2 * n:2 * n + 3].copy(), q_d, w_cd
+    return p_d, vec3_of(y[2 * n:]), vec3_of(yd[2 * n:]), q_d, w_cd
 
 
 @kernel

@@ -38,7 +38,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
-from armservo._values import vec3
+from armservo._values import mat3, vec3
 from armservo.control.base import (
     DepthEstimate,
     KernelController,
@@ -74,7 +74,7 @@ __all__ = ["DaisyChainTracker", "translation_error", "translation_error_4_46",
 @kernel
 def interaction_4_51(m_prime: np.ndarray) -> np.ndarray:
     """``L_v' = [[1, 0, -x'/z'], [0, 1, -y'/z'], [0, 0, 1]]``, (4-51)."""
-    return np.array(((1.0, 0.0, -m_prime[0]), (0.0, 1.0, -m_prime[1]), (0.0, 0.0, 1.0)))
+    return mat3(vec3(1.0, 0.0, -m_prime[0]), vec3(0.0, 1.0, -m_prime[1]), vec3(0.0, 0.0, 1.0))
 
 
 def interaction_Lv_prime(m_prime: np.ndarray) -> np.ndarray:
@@ -89,7 +89,7 @@ def linear_velocity_4_54(z_ratio: float, R_prime: np.ndarray, m_prime: np.ndarra
     """``v_c = -(z_i'/z_ri*) R'^T L_v'^-1 (K_v e - z_hat m_ed_dot) - w_c^x s_i``, (4-54).
 
     ``L_v'^-1 = [[1, 0, x'], [0, 1, y'], [0, 0, 1]]`` (4-51)."""
-    L_inv = np.array(((1.0, 0.0, m_prime[0]), (0.0, 1.0, m_prime[1]), (0.0, 0.0, 1.0)))
+    L_inv = mat3(vec3(1.0, 0.0, m_prime[0]), vec3(0.0, 1.0, m_prime[1]), vec3(0.0, 0.0, 1.0))
     return -z_ratio * mv(R_prime.T, mv(L_inv, K_v * e - z_hat * m_ed_dot)) - cross(w_c, s_i)
 
 
@@ -98,8 +98,8 @@ def translation_error_4_46(m_prime_i: np.ndarray, ln_z_ratio: float, m_rd_i: np.
                            ln_z_rd_ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``e = m_e - m_ed`` (4-46) with ``m_e = [x_i', y_i', ln(z_i'/z_ri*)]`` and
     ``m_ed = [x_rdi, y_rdi, ln(z_rdi/z_ri*)]`` (4-47)."""
-    m_e = np.array((m_prime_i[0], m_prime_i[1], ln_z_ratio))  # (4-47)
-    m_ed = np.array((m_rd_i[0], m_rd_i[1], ln_z_rd_ratio))  # (4-47)
+    m_e = vec3(m_prime_i[0], m_prime_i[1], ln_z_ratio)  # (4-47)
+    m_ed = vec3(m_rd_i[0], m_rd_i[1], ln_z_rd_ratio)  # (4-47)
     return m_e - m_ed, m_e, m_ed  # (4-46)
 
 

@@ -32,6 +32,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import vec3
 from armservo.control.base import (
     KernelController,
     minimal_error_quaternion,
@@ -143,7 +144,7 @@ def step_ibvs(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_ref: np.nda
     s_d_dot = np.empty(2 * n)
     for j in range(n):
         e[2 * j], e[2 * j + 1] = m[j, 0] - m_d[j, 0], m[j, 1] - m_d[j, 1]
-        r = mv(A_inv, np.array((yd[j], yd[n + j], 0.0)))  # the rate of A^-1 p_d
+        r = mv(A_inv, vec3(yd[j], yd[n + j], 0.0))  # the rate of A^-1 p_d
         s_d_dot[2 * j], s_d_dot[2 * j + 1] = r[0], r[1]
     if mode == 0:
         L = interaction_points(m, Z)

@@ -22,6 +22,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import vec3
 from armservo.control.base import KernelController, ServoOutput, positive_gains
 from armservo.control.quaternion_tracking import translation_error_3_6
 from armservo.control.uncalibrated_gains import (
@@ -92,7 +93,7 @@ def translation_law_7_35(p_i: np.ndarray, alpha: float, w: np.ndarray, e: np.nda
     vc2 = (K_v[1] * e[1] + Y2 @ phi2) / alpha
     Y1 = np.array(_Y1(u, v, alpha, w[0], w[1], w[2], vc2, vc3))
     vc1 = (K_v[0] * e[0] + Y1 @ phi1) / alpha
-    return np.array((vc1, vc2, vc3)), Y1, Y2, Y3
+    return vec3(vc1, vc2, vc3), Y1, Y2, Y3
 
 
 @kernel
@@ -135,7 +136,7 @@ def step_7(p: np.ndarray, t: float, dt: float, x_ref_v: np.ndarray, x_ref_f: np.
     K_w, K_v, Gamma = par[2:5], par[5:8], par[8:]
     a = alpha[i]
     w_c = rotation_law_7_25(K_w, q_bar)  # (7-25)
-    p_e_star = np.array((p_star[i, 0], p_star[i, 1], 0.0))  # (7-22)
+    p_e_star = vec3(p_star[i, 0], p_star[i, 1], 0.0)  # (7-22)
     e = translation_error_3_6(p[i], a, p_e_star)  # (7-21): the form of (3-6)
     v_c, Y1, Y2, Y3 = translation_law_7_35(p[i], a, w_c, e, K_v, phi[:_CUTS[0]],
                                            phi[_CUTS[0]:_CUTS[1]], phi[_CUTS[1]:])  # (7-35)

@@ -26,6 +26,7 @@ import numpy as np
 
 from armservo import status as st
 from armservo._jit import kernel
+from armservo._values import mat3, vec3
 from armservo.control.base import (
     KernelController,
     minimal_error_quaternion,
@@ -44,8 +45,8 @@ __all__ = ["interaction_2_5d", "velocity_2_5d", "step_2_5d", "Servo25D"]
 def interaction_2_5d(m: np.ndarray, Z: float) -> tuple[np.ndarray, np.ndarray]:
     """``(L_v, L_w)`` of the extended coordinates ``(x, y, ln Z)`` of the point ``m``."""
     x, y = m[0], m[1]
-    L_v = np.array(((-1.0, 0.0, x), (0.0, -1.0, y), (0.0, 0.0, -1.0))) / Z
-    L_w = np.array(((x * y, -(1.0 + x * x), y), (1.0 + y * y, -x * y, -x), (-y, x, 0.0)))
+    L_v = mat3(vec3(-1.0, 0.0, x), vec3(0.0, -1.0, y), vec3(0.0, 0.0, -1.0)) / Z
+    L_w = mat3(vec3(x * y, -(1.0 + x * x), y), vec3(1.0 + y * y, -x * y, -x), vec3(-y, x, 0.0))
     return L_v, L_w
 
 
@@ -76,10 +77,10 @@ def step_2_5d(p: np.ndarray, t: float, dt: float, geo: np.ndarray, m_ref: np.nda
     p_d, p_ed, p_ed_dot, q_d, w_cd = desired_3_7(times, coef, h, t, n, i)
     qt = minimal_error_quaternion(quaternion_2_20(R), q_d)  # (3-5)
     w = -lam_w * theta_u(qt) + mv(rotation_2_15(qt), w_cd)
-    m_d = mv(A_inv, np.array((p_ed[0], p_ed[1], 1.0)))
-    e_v = np.array((m[i, 0] - m_d[0], m[i, 1] - m_d[1], -math.log(alpha[i]) - p_ed[2]))
-    r = mv(A_inv, np.array((p_ed_dot[0], p_ed_dot[1], 0.0)))
-    s_ed_dot = np.array((r[0], r[1], p_ed_dot[2]))
+    m_d = mv(A_inv, vec3(p_ed[0], p_ed[1], 1.0))
+    e_v = vec3(m[i, 0] - m_d[0], m[i, 1] - m_d[1], -math.log(alpha[i]) - p_ed[2])
+    r = mv(A_inv, vec3(p_ed_dot[0], p_ed_dot[1], 0.0))
+    s_ed_dot = vec3(r[0], r[1], p_ed_dot[2])
     L_v, L_w = interaction_2_5d(m[i], z_star / alpha[i])  # Z_i = z*_i / alpha_i
     v = velocity_2_5d(L_v, L_w, e_v, s_ed_dot, w, lam_v)
     if not (all_finite(v) and all_finite(w)):
