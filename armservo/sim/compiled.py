@@ -72,7 +72,7 @@ class CompiledTick:
         self.arm = isinstance(body, ArmBody)
         self.J0 = np.zeros((6, 0))
         self.fused = controller.kernel is step_3_3 and self.sense is K.sense
-        self._ep = None
+        self._ep = self._gep = None
         self._closed_inline = False
         if self.arm:
             robot, res = body.robot, body.resolver
@@ -99,11 +99,29 @@ class CompiledTick:
         if self.held is not None:
             self.held.sync()
 
+    def _generic_entry_points(self, k: int, t: float, dt: float, M_body, M_cam, J):
+        """The generic path's kernels bound to the types of the first tick's arguments, as
+        :meth:`_entry_points` (the same buffers every tick; Pinocchio's arrays keep their
+        layout)."""
+        if self._gep is None:
+            c, buf = self.controller, self.log.buffer
+            self._gep = (
+                entry_point(self.sense, buf, k, t, self.lay, M_body, M_cam, self.pts,
+                            self.cam, self.p, self.q, self.q_lim),
+                entry_point(ramp_in, self.qp[1]),
+                entry_point(c.kernel, self.p, t, dt, *c.kernel_args),
+                entry_point(K.command, buf, k, self.lay, c.out, J, self.q, *self.qp),
+                None if self.held is None else
+                entry_point(SK.hold, buf, k, t, self.lay, self.p, *self.held.arrays))
+        return self._gep
+
     def _measure_and_command(self, k: int, t: float, dt: float, M_body, M_cam, J) -> int:
         """The generic path: sense, the controller's own kernel, command (three calls)."""
         log, c = self.log, self.controller
-        s = self.sense(log.buffer, k, t, self.lay, M_body, M_cam, self.pts, self.cam, self.p,
-                    self.q, self.q_lim)
+        sense, ramp, law, command, hold = self._generic_entry_points(k, t, dt, M_body, M_cam,
+                                                                     J)
+        s = sense(log.buffer, k, t, self.lay, M_body, M_cam, self.pts, self.cam, self.p,
+                  self.q, self.q_lim)
         if s != st.OK:
             return s
         exposed = False
@@ -111,13 +129,13 @@ class CompiledTick:
             if self.held.rendered and self.held.due(t):
                 self._expose(t, M_body)
                 exposed = True
-            s = SK.hold(log.buffer, k, t, self.lay, self.p, *self.held.arrays)
+            s = hold(log.buffer, k, t, self.lay, self.p, *self.held.arrays)
             if s != st.OK:
                 return s
-        s = c.kernel(self.p, t, dt * ramp_in(self.qp[1]), *c.kernel_args)  # as the twist
+        s = law(self.p, t, dt * ramp(self.qp[1]), *c.kernel_args)  # as the twist
         if s != st.OK:
             return s
-        if not K.command(log.buffer, k, self.lay, c.out, J, self.q, *self.qp):
+        if not command(log.buffer, k, self.lay, c.out, J, self.q, *self.qp):
             return st.DEGENERATE
         if exposed:  # the frame's video overlay: this tick's desired pixels
             n = self.p.shape[0]
