@@ -145,10 +145,9 @@ def abs_max(x: np.ndarray) -> float:
     big = 0.0
     for i in range(flat.size):
         a = abs(flat[i])
-        if a > big or a != a:
-            big = a
-            if a != a:
-                return a
+        if math.isnan(a):
+            return a
+        big = max(big, a)
     return big
 
 
