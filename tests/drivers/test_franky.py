@@ -227,19 +227,13 @@ def _loop(driver: FrankyDriver, task: Task, servo: Servo, horizon: float,
 
 
 def _sent_limits(driver: FrankyDriver) -> tuple[float, float]:
-    """The largest finite-difference acceleration and jerk of the recorded signals over
-    their limits (FR3 datasheet, capped by franky's maxima).
-
-    The record misses some 1 ms cycles (its Python callback waits for the GIL: gaps of 2
-    to 5 ms measured), so each acceleration is the mean over its interval, at the
-    interval's middle, and the jerk is differenced over the spacing of those middles
-    (over the later interval alone, a 4 ms gap then 1 ms read 2.5 times the jerk)."""
+    """The largest finite-difference acceleration and jerk of the recorded commands over
+    their limits (FR3 datasheet, capped by franky's maxima)."""
     t = np.array([s[0] for s in driver.sent])
     v = np.array([s[1] for s in driver.sent])
-    h = np.diff(t)
-    assert len(t) > 100 and np.all(h > 0), (len(t), h.min())
-    a = np.diff(v, axis=0) / h[:, None]
-    j = np.diff(a, axis=0) / (0.5 * (h[:-1] + h[1:]))[:, None]
+    assert len(t) > 100 and np.all(np.diff(t) > 0), (len(t), np.diff(t).min())
+    a = np.diff(v, axis=0) / np.diff(t)[:, None]
+    j = np.diff(a, axis=0) / np.diff(t)[1:, None]
     assert np.all(driver.acceleration_limit <= FR3_ACCELERATION_LIMIT)
     assert np.all(driver.jerk_limit <= FR3_JERK_LIMIT)
     return (float(np.max(np.abs(a) / driver.acceleration_limit)),
