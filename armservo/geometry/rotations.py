@@ -48,8 +48,6 @@ __all__ = [
     "project_to_so3",
 ]
 
-_I3 = np.eye(3)
-
 
 def rot_x(angle: float) -> np.ndarray:
     """Right-handed elementary rotation about x by ``angle`` rad."""
